@@ -1,0 +1,216 @@
+"""Stage 4b: bounds, constraints and methods, in the canonical form solvers consume.
+
+A :class:`Constraint` is a :class:`~flextopp.quantities.Quantity` with a :class:`Bound`; on a
+grid it yields a :class:`CanonicalConstraint` (the quantity's :class:`LinearForm` plus lower
+and upper bound arrays).  Constraints know nothing about solvers.  A :class:`Method` (R, IC,
+ED) is just a set of quantities.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from enum import Enum
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+
+from .dynamics import ProjectedDynamics
+from .errors import InvalidInputError
+from .quantities import LinearForm, Quantity, linear_form
+from .robot import Robot
+
+__all__ = ["Bound", "Bounds", "Method", "METHOD_QUANTITIES", "Constraint",
+           "CanonicalConstraint", "constraints_for"]
+
+
+@dataclass(frozen=True)
+class Bound:
+    """lower <= x <= upper per joint, constant or tabulated in s (linear interpolation).
+
+    ``lower``/``upper`` have shape (n,) for a constant bound, or (len(s_table), n) together
+    with a strictly increasing ``s_table`` covering [0, 1].
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    s_table: np.ndarray | None = None
+
+    @classmethod
+    def symmetric(cls, value: float | Sequence[float]) -> "Bound":
+        v = np.asarray(value, dtype=float)
+        return cls(lower=-v, upper=v)
+
+    def validated(self, field_name: str, joint_names: Sequence[str]) -> "Bound":
+        n = len(joint_names)
+        lo = np.asarray(self.lower, dtype=float)
+        hi = np.asarray(self.upper, dtype=float)
+        rows = 1
+        st = None
+        if self.s_table is not None:
+            st = np.asarray(self.s_table, dtype=float)
+            if st.ndim != 1 or st.size < 2 or np.any(np.diff(st) <= 0) or \
+                    abs(st[0]) > 1e-12 or abs(st[-1] - 1) > 1e-12:
+                raise InvalidInputError(f"{field_name}.s_table", "must increase strictly "
+                                        "from 0 to 1", value=np.asarray(self.s_table).tolist())
+            rows = st.size
+        out = []
+        for tag, arr in (("lower", lo), ("upper", hi)):
+            if arr.ndim == 0:
+                arr = np.full(n, float(arr))
+            if st is None:
+                if arr.shape != (n,):
+                    raise InvalidInputError(f"{field_name}.{tag}", f"expected {n} values "
+                                            f"(one per joint)", value=arr.tolist())
+                arr = arr[None, :]
+            else:
+                if arr.shape == (n,):
+                    arr = np.repeat(arr[None, :], rows, axis=0)
+                if arr.shape != (rows, n):
+                    raise InvalidInputError(f"{field_name}.{tag}", f"expected shape "
+                                            f"{(rows, n)} for a tabulated bound",
+                                            value=arr.shape)
+            for (r, j) in np.argwhere(np.isnan(arr)):
+                raise InvalidInputError(f"{field_name}.{tag}", "bound is NaN",
+                                        joint=joint_names[j], value=float(arr[r, j]))
+            out.append(arr)
+        lo2, hi2 = out
+        for (r, j) in np.argwhere(~(lo2 < hi2)):
+            raise InvalidInputError(field_name, "lower bound must be below upper bound",
+                                    joint=joint_names[j],
+                                    value=(float(lo2[r, j]), float(hi2[r, j])))
+        return Bound(lower=lo2 if st is not None else lo2[0],
+                     upper=hi2 if st is not None else hi2[0], s_table=st)
+
+    def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) at the points s, each of shape (len(s), n)."""
+        lo = np.asarray(self.lower, dtype=float)
+        hi = np.asarray(self.upper, dtype=float)
+        if self.s_table is None:
+            return (np.broadcast_to(lo, (s.size, lo.size)).copy(),
+                    np.broadcast_to(hi, (s.size, hi.size)).copy())
+        st = np.asarray(self.s_table)
+        interp = np.stack
+        return (interp([np.interp(s, st, lo[:, i]) for i in range(lo.shape[1])], axis=1),
+                interp([np.interp(s, st, hi[:, i]) for i in range(hi.shape[1])], axis=1))
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Bounds per quantity (SI units); ``None`` means unbounded.
+
+    ``rigid_torque`` is the bound of method R on (M + B) q'' + C q' + G; when it is not given,
+    R uses ``motor_torque``.
+    """
+
+    link_velocity: Bound | None = None
+    link_acceleration: Bound | None = None
+    link_jerk: Bound | None = None
+    link_snap: Bound | None = None
+    motor_angle: Bound | None = None
+    motor_velocity: Bound | None = None
+    motor_torque: Bound | None = None
+    elastic_deflection: Bound | None = None
+    elastic_torque: Bound | None = None
+    rigid_torque: Bound | None = None
+
+    def get(self, quantity: Quantity) -> Bound | None:
+        quantity = Quantity(quantity)
+        if quantity is Quantity.RIGID_TORQUE and self.rigid_torque is None:
+            return self.motor_torque
+        return getattr(self, quantity.value, None)
+
+    def validated(self, robot: Robot) -> "Bounds":
+        kw = {}
+        for f in fields(self):
+            b = getattr(self, f.name)
+            if b is not None and not isinstance(b, Bound):
+                raise InvalidInputError(f"bounds.{f.name}", "expected a flextopp Bound",
+                                        value=type(b).__name__)
+            kw[f.name] = None if b is None else b.validated(f"bounds.{f.name}",
+                                                             robot.joint_names)
+        return Bounds(**kw)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Bound | float | Sequence[float]]) -> "Bounds":
+        names = {f.name for f in fields(cls)}
+        kw = {}
+        for key, val in data.items():
+            if key not in names:
+                raise InvalidInputError(f"bounds.{key}", f"unknown quantity; known: "
+                                        f"{sorted(names)}", value=key)
+            kw[key] = val if isinstance(val, Bound) else Bound.symmetric(val)
+        return cls(**kw)
+
+
+class Method(str, Enum):
+    """The paper's three planning methods."""
+
+    R = "r"     #: rigid model, torque of (M + B) q'' + C q' + G
+    IC = "ic"   #: integrator chain: link velocity, acceleration, jerk, snap
+    ED = "ed"   #: elastic dynamics: link vel/acc, motor angle/velocity/torque, deflection
+
+    @classmethod
+    def parse(cls, value: "Method | str") -> "Method":
+        if isinstance(value, Method):
+            return value
+        try:
+            return cls(str(value).lower())
+        except ValueError:
+            raise InvalidInputError("method", "unknown method; use r, ic or ed",
+                                    value=value) from None
+
+
+METHOD_QUANTITIES: dict[Method, tuple[Quantity, ...]] = {
+    Method.R: (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.RIGID_TORQUE),
+    Method.IC: (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.LINK_JERK,
+                Quantity.LINK_SNAP),
+    Method.ED: (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.MOTOR_ANGLE,
+                Quantity.MOTOR_VELOCITY, Quantity.MOTOR_TORQUE, Quantity.ELASTIC_DEFLECTION),
+}
+
+
+@dataclass(frozen=True)
+class CanonicalConstraint:
+    """lower <= form(b, a) <= upper on a grid; arrays of shape (len(s), n)."""
+
+    form: LinearForm
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @property
+    def quantity(self) -> Quantity:
+        return self.form.quantity
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """A bound on one quantity; turns itself into canonical form on a grid."""
+
+    quantity: Quantity
+    bound: Bound = field(repr=False)
+
+    def canonical(self, pd: ProjectedDynamics, robot: Robot,
+                  s_of_grid: np.ndarray | None = None) -> CanonicalConstraint:
+        """``s_of_grid`` is the original path coordinate of each grid point (for bounds
+        tabulated in s when the grid lives on a reparametrised path)."""
+        s = pd.s if s_of_grid is None else s_of_grid
+        lo, hi = self.bound.at(s)
+        return CanonicalConstraint(linear_form(self.quantity, pd, robot.stiffness,
+                                               robot.motor_inertia), lo, hi)
+
+
+def constraints_for(quantities: Iterable[Quantity | str], bounds: Bounds) -> list[Constraint]:
+    """The constraints for ``quantities``; a quantity with no bound is an input error."""
+    out = []
+    seen = set()
+    for q in quantities:
+        q = Quantity(q)
+        if q in seen:
+            continue
+        seen.add(q)
+        b = bounds.get(q)
+        if b is None:
+            name = "motor_torque (or rigid_torque)" if q is Quantity.RIGID_TORQUE else q.value
+            raise InvalidInputError(f"bounds.{name}", "the method needs this bound")
+        out.append(Constraint(q, b))
+    return out

@@ -1,0 +1,104 @@
+"""Stage 3 of the pipeline: path-projected rigid dynamics (formulation.md §2).
+
+For a path q(s) the elastic torque along any motion s(t) is::
+
+    tau_e = m(s) s'' + c(s) s'^2 + g(s),
+    m = M(q) q',   c = M(q) q'' + C(q, q') q',   g = G(q)
+
+and the planners need m, c, g and their first and second s-derivatives.
+
+How the derivatives are computed.  At each grid point s_j we take the degree-4 Taylor
+polynomial of the path, Q(e) = sum_k q^(k)(s_j) e^k / k!, which matches q up to its fourth
+derivative.  The functions m, c, g composed with Q are analytic in e and their first two
+derivatives at e = 0 equal m', m'', c', c'', g', g'' (these involve path derivatives up to
+order 4 only).  They are obtained by a 7-point central difference in e of batched Pinocchio
+RNEA evaluations.  Because Q is a polynomial, the stencil never leaves the path's domain and
+never straddles a spline knot, so the only errors are the O(h^6) truncation and round-off;
+``h`` is chosen per point so that the stencil moves the configuration by about 0.05 rad,
+which gives about 1e-10 relative accuracy (checked against analytic Pinocchio derivatives and
+an automatic-differentiation reference in the tests).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .path import Path, check_s, evaluate_jet
+from .robot import Robot
+
+__all__ = ["ProjectedDynamics", "project_dynamics"]
+
+# 7-point central-difference weights (offsets -3..3) for the first and second derivative,
+# both exact for polynomials of degree <= 6 (truncation O(h^6)).
+_OFFSETS = np.arange(-3, 4, dtype=float)
+_W1 = np.array([-1.0, 9.0, -45.0, 0.0, 45.0, -9.0, 1.0]) / 60.0
+_W2 = np.array([2.0, -27.0, 270.0, -490.0, 270.0, -27.0, 2.0]) / 180.0
+_STENCIL_MOTION = 0.05  # rad: configuration change across the stencil (round-off vs truncation)
+
+
+@dataclass(frozen=True)
+class ProjectedDynamics:
+    """Path-projected quantities on a grid; every array has shape (len(s), n)."""
+
+    s: np.ndarray
+    q: np.ndarray       #: q(s) and its s-derivatives q1..q4
+    q1: np.ndarray
+    q2: np.ndarray
+    q3: np.ndarray
+    q4: np.ndarray
+    m: np.ndarray
+    m1: np.ndarray      #: m'
+    m2: np.ndarray      #: m''
+    c: np.ndarray
+    c1: np.ndarray
+    c2: np.ndarray
+    g: np.ndarray
+    g1: np.ndarray
+    g2: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.q.shape[1])
+
+
+def project_dynamics(robot: Robot, path: Path, s: np.ndarray) -> ProjectedDynamics:
+    """Evaluate m, c, g and their first two s-derivatives at the points ``s``."""
+    s = check_s(s)
+    if path.n != robot.n:
+        from .errors import PathError
+        raise PathError("path", f"path has {path.n} joints, robot {robot.name} has {robot.n}",
+                        value=path.n)
+    jet = evaluate_jet(path, s)                     # (5, N, n)
+    N, n = s.size, robot.n
+    # step per point: the stencil moves Q by about _STENCIL_MOTION rad
+    scale = np.max(np.stack([np.abs(jet[k]).max(axis=1) ** (1.0 / k) for k in range(1, 5)]),
+                   axis=0)
+    h = _STENCIL_MOTION / (3.0 * np.maximum(scale, 1e-3))          # (N,)
+    e = h[:, None] * _OFFSETS[None, :]                              # (N, 7)
+    # Taylor polynomial Q(e) and its first two derivatives, shape (N, 7, n)
+    fact = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
+    Q = sum(jet[k][:, None, :] * (e[:, :, None] ** k) / fact[k] for k in range(5))
+    Q1 = sum(jet[k][:, None, :] * (e[:, :, None] ** (k - 1)) / fact[k - 1] for k in range(1, 5))
+    Q2 = sum(jet[k][:, None, :] * (e[:, :, None] ** (k - 2)) / fact[k - 2] for k in range(2, 5))
+    Qf, Q1f, Q2f = (x.reshape(N * 7, n) for x in (Q, Q1, Q2))
+    zero = np.zeros_like(Qf)
+    # one batched RNEA call for the three functions at every stencil point
+    tau = robot.rnea_batch(np.concatenate([Qf, Qf, Qf]), np.concatenate([zero, zero, Q1f]),
+                           np.concatenate([zero, Q1f, Q2f])).reshape(3, N, 7, n)
+    g_st = tau[0]
+    m_st = tau[1] - g_st
+    c_st = tau[2] - g_st
+
+    def d1(f: np.ndarray) -> np.ndarray:
+        return np.einsum("k,jki->ji", _W1, f) / h[:, None]
+
+    def d2(f: np.ndarray) -> np.ndarray:
+        return np.einsum("k,jki->ji", _W2, f) / h[:, None] ** 2
+
+    return ProjectedDynamics(
+        s=s, q=jet[0], q1=jet[1], q2=jet[2], q3=jet[3], q4=jet[4],
+        m=m_st[:, 3], m1=d1(m_st), m2=d2(m_st),
+        c=c_st[:, 3], c1=d1(c_st), c2=d2(c_st),
+        g=g_st[:, 3], g1=d1(g_st), g2=d2(g_st))

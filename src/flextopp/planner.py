@@ -1,0 +1,249 @@
+"""The planning pipeline end to end: robot + path + bounds + method -> :class:`Plan`.
+
+Strategy of the local solve (documented in docs/method.md):
+
+1. the path is re-timed by :class:`EndClusteredPath` with contact order p = the highest time
+   derivative the method bounds (2 for R, 4 for IC and ED), so b(u) is smooth and positive;
+2. rest-to-rest feasibility is checked before solving: at both ends the robot is at rest, so
+   every acceleration-level quantity equals its static value (motor angle q + K^-1 g, motor
+   torque g ...) and must lie within its bound; a violation is an ``INFEASIBLE`` status
+   naming the bound, joint and s;
+3. the initial guess is feasible: the constant b(u) = kappa (a smooth rest-to-rest motion
+   with u' constant), with kappa the largest value for which every bound holds;
+4. IPOPT solves the NLP with constraints at the nodes, the interval midpoints and (because
+   the coefficients of the higher derivatives of b vanish at the ends of the re-timed path)
+   on a finer sampling of the first and last intervals;
+5. the plan is verified on a dense resampling; points where a bound is exceeded by more than
+   ``PEAK_TOLERANCE`` are added to the constraint sampling and the NLP is re-solved from
+   the previous solution (at most ``refinements`` times).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable, Mapping
+
+import numpy as np
+
+from .constraints import (METHOD_QUANTITIES, Bounds, CanonicalConstraint, Constraint,
+                          Method, constraints_for)
+from .dynamics import project_dynamics
+from .errors import InvalidInputError, PathError
+from .path import EndClusteredPath, Path, check_s
+from .quantities import Quantity, evaluate
+from .result import (PEAK_TOLERANCE, Infeasibility, Plan, Status, normalised)
+from .robot import Robot
+from .solver import SolveOutcome, solver_for
+from .transcription import Grid, PiecewiseQuartic
+
+__all__ = ["PlanOptions", "plan", "TIME_DERIVATIVE_ORDER"]
+
+#: highest time derivative of q each quantity involves (sets the end contact order)
+TIME_DERIVATIVE_ORDER = {
+    Quantity.LINK_VELOCITY: 1, Quantity.LINK_ACCELERATION: 2, Quantity.LINK_JERK: 3,
+    Quantity.LINK_SNAP: 4, Quantity.ELASTIC_TORQUE: 2, Quantity.ELASTIC_DEFLECTION: 2,
+    Quantity.MOTOR_ANGLE: 2, Quantity.MOTOR_VELOCITY: 3, Quantity.MOTOR_ACCELERATION: 4,
+    Quantity.MOTOR_TORQUE: 4, Quantity.RIGID_TORQUE: 2,
+}
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Options of :func:`plan` (defaults are the documented ones)."""
+
+    grid: int = 150                 #: N, number of grid intervals
+    end_intervals: int = 5          #: intervals at each end sampled finely
+    end_points: int = 8             #: sub-intervals of each of those
+    refinements: int = 3            #: verification-driven re-solves at most
+    ipopt: Mapping[str, object] = field(default_factory=dict)
+
+    def validated(self) -> "PlanOptions":
+        if not isinstance(self.grid, (int, np.integer)) or self.grid < 8:
+            raise InvalidInputError("grid", "number of grid intervals must be an integer "
+                                    ">= 8", value=self.grid)
+        if self.end_intervals < 0 or 2 * self.end_intervals > self.grid:
+            raise InvalidInputError("end_intervals", "must be in 0..grid/2",
+                                    value=self.end_intervals)
+        if self.end_points < 1:
+            raise InvalidInputError("end_points", "must be >= 1", value=self.end_points)
+        return self
+
+
+def _eval_points(grid: Grid, opts: PlanOptions, extra: np.ndarray | None = None) -> np.ndarray:
+    pts = [grid.u, grid.midpoints()]
+    K, S = opts.end_intervals, opts.end_points
+    for j in list(range(K)) + list(range(grid.N - K, grid.N)):
+        pts.append(grid.u[j] + grid.h[j] * np.arange(1, S) / S)
+    if extra is not None:
+        pts.append(extra)
+    return np.unique(np.round(np.concatenate(pts), 14))
+
+
+def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
+               u: np.ndarray) -> list[CanonicalConstraint]:
+    pd = project_dynamics(robot, path, u)
+    s = path.phi(u)
+    return [c.canonical(pd, robot, s) for c in cons]
+
+
+def _static_check(canon: list[CanonicalConstraint], u: np.ndarray, s: np.ndarray,
+                  joint_names: list[str]) -> Infeasibility | None:
+    """At rest (both ends) every quantity takes its static value (constant coefficient)."""
+    ends = [0, u.size - 1]
+    for c in canon:
+        for e in ends:
+            static = 0.0 * c.form.coeffs[e, :, 0] if c.form.sqrt_b else c.form.coeffs[e, :, 0]
+            for i, v in enumerate(static):
+                if not (c.lower[e, i] <= v <= c.upper[e, i]):
+                    return Infeasibility(c.quantity.value, joint_names[i], float(s[e]),
+                                         float(v), float(c.lower[e, i]), float(c.upper[e, i]),
+                                         "static value at rest, before solving")
+    return None
+
+
+def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
+    """Largest kappa with b = kappa, a = 0 feasible everywhere (0 if none down to 1e-12)."""
+    zero = np.zeros(u.size)
+
+    def feasible(k: float) -> bool:
+        b = np.full(u.size, k)
+        return all(np.all((v := evaluate(c.form, b, zero, zero, zero)) >= c.lower)
+                   and np.all(v <= c.upper) for c in canon)
+
+    k = 1e6
+    while k > 1e-12 and not feasible(k):
+        k /= 4.0
+    if k <= 1e-12:
+        return 0.0
+    lo, hi = k, 4.0 * k
+    for _ in range(20):
+        mid = np.sqrt(lo * hi)
+        lo, hi = (mid, hi) if feasible(mid) else (lo, mid)
+    return lo
+
+
+def _worst_violation(canon: list[CanonicalConstraint], b: PiecewiseQuartic, u: np.ndarray,
+                     s: np.ndarray, joint_names: list[str], reason: str) -> Infeasibility:
+    st = b.states(u)
+    best = None
+    for c in canon:
+        v = evaluate(c.form, *st)
+        r = normalised(v, c.lower, c.upper)
+        e, i = np.unravel_index(np.argmax(r), r.shape)
+        if best is None or r[e, i] > best[0]:
+            best = (r[e, i], Infeasibility(c.quantity.value, joint_names[i], float(s[e]),
+                                           float(v[e, i]), float(c.lower[e, i]),
+                                           float(c.upper[e, i]), reason))
+    assert best is not None
+    return best[1]
+
+
+_OUTCOME_STATUS = {
+    SolveOutcome.OPTIMAL: Status.OPTIMAL, SolveOutcome.INFEASIBLE: Status.INFEASIBLE,
+    SolveOutcome.ITERATION_LIMIT: Status.ITERATION_LIMIT,
+    SolveOutcome.TIME_LIMIT: Status.TIME_LIMIT, SolveOutcome.FAILURE: Status.SOLVER_FAILURE,
+}
+
+
+def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
+         extra: Iterable[Quantity | str] = (), options: PlanOptions | None = None) -> Plan:
+    """Time-optimal rest-to-rest motion of ``robot`` along ``path`` within ``bounds``.
+
+    ``method`` selects the constrained quantities (R, IC or ED, formulation.md §4); ``extra``
+    adds more (e.g. ``["link_jerk"]`` with ED).  Invalid input raises a typed error before
+    any solving; an infeasible problem returns a plan with ``status == INFEASIBLE`` and
+    ``infeasibility`` naming the bound, joint and path coordinate.
+    """
+    opts = (options or PlanOptions()).validated()
+    method = Method.parse(method)
+    if not isinstance(robot, Robot):
+        raise InvalidInputError("robot", "expected a flextopp Robot", value=type(robot).__name__)
+    if not isinstance(path, Path):
+        raise PathError("path", "object does not follow the Path protocol (n, __call__(s, "
+                        "order))", value=type(path).__name__)
+    if path.n != robot.n:
+        raise PathError("path", f"path has {path.n} joints, robot {robot.name} has {robot.n}",
+                        value=path.n)
+    check_s(np.array([0.0, 1.0]))
+    bounds = bounds.validated(robot)
+    try:
+        extra_q = [Quantity(q) for q in extra]
+    except ValueError as exc:
+        raise InvalidInputError("extra", f"unknown quantity; known: "
+                                f"{[q.value for q in Quantity]}", value=list(extra)) from exc
+    quantities = tuple(dict.fromkeys(METHOD_QUANTITIES[method] + tuple(extra_q)))
+    cons = constraints_for(quantities, bounds)
+    order = max(TIME_DERIVATIVE_ORDER[c.quantity] for c in cons)
+    rpath = EndClusteredPath(path, order)
+    grid = Grid.uniform(opts.grid)
+    names = robot.joint_names
+
+    u = _eval_points(grid, opts)
+    canon = _canonical(robot, rpath, cons, u)
+    s = rpath.phi(u)
+
+    def result(status: Status, b: PiecewiseQuartic | None, secs: float, iters: int, msg: str,
+               inf: Infeasibility | None = None, obj: float = float("nan")) -> Plan:
+        p = Plan(method=method, status=status,
+                 duration=float("nan") if b is None else b.duration, robot=robot,
+                 path=rpath, bounds=bounds, constrained=tuple(c.quantity for c in cons),
+                 b=b, solve_seconds=secs, iterations=iters, message=msg,
+                 infeasibility=inf, objective=obj)
+        if b is None:
+            return p
+        ver = p.verify()
+        st = status
+        if status is Status.OPTIMAL and not ver.ok:
+            st = Status.BOUND_EXCEEDED
+            q, r = ver.worst_constrained
+            msg = f"{msg}; dense peak of {q} is {r:.4f} > 1 + {PEAK_TOLERANCE}"
+        return Plan(method=method, status=st, duration=p.duration, robot=robot, path=rpath,
+                    bounds=bounds, constrained=p.constrained, b=b, solve_seconds=secs,
+                    iterations=iters, message=msg, infeasibility=inf, verification=ver,
+                    objective=obj)
+
+    inf = _static_check(canon, u, s, names)
+    if inf is not None:
+        return result(Status.INFEASIBLE, None, 0.0, 0, "infeasible at rest", inf)
+
+    kappa = _constant_guess(canon, u)
+    z = np.zeros(grid.n_z)
+    z[: grid.N + 1] = max(0.9 * kappa, 1e-6)
+    total_secs, total_iter = 0.0, 0
+    extra_u: np.ndarray | None = None
+    sol = None
+    for _ in range(opts.refinements + 1):
+        solver = solver_for(grid, u, canon, dict(opts.ipopt))
+        sol = solver.solve(canon, z)
+        total_secs += sol.seconds
+        total_iter += sol.iterations
+        status = _OUTCOME_STATUS[sol.outcome]
+        if status is not Status.OPTIMAL:
+            break
+        z = sol.z
+        bq = PiecewiseQuartic(grid, z)
+        # verification-driven refinement: add dense points that exceed a bound
+        ud = np.unique(np.concatenate([np.linspace(grid.u[j], grid.u[j + 1], 11)
+                                       for j in range(grid.N)]))
+        cd = _canonical(robot, rpath, cons, ud)
+        std = bq.states(ud)
+        bad = np.zeros(ud.size, dtype=bool)
+        for c in cd:
+            r = normalised(evaluate(c.form, *std), c.lower, c.upper)
+            bad |= np.any(r > 1.0 + PEAK_TOLERANCE / 2, axis=1)
+        if not bad.any():
+            break
+        extra_u = ud[bad] if extra_u is None else np.concatenate([extra_u, ud[bad]])
+        u = _eval_points(grid, opts, extra_u)
+        canon = _canonical(robot, rpath, cons, u)
+        s = rpath.phi(u)
+    assert sol is not None
+    bq = PiecewiseQuartic(grid, sol.z)
+    if status is Status.OPTIMAL:
+        return result(status, bq, total_secs, total_iter, sol.message, obj=sol.objective)
+    inf = None
+    if status is Status.INFEASIBLE:
+        inf = _worst_violation(canon, bq, u, s, names, "most violated bound at IPOPT's "
+                               "infeasible point")
+    ok_b = bool(np.all(bq.states(grid.gauss(16)[0])[0] > 0))
+    return result(status, bq if ok_b else None, total_secs, total_iter, sol.message, inf)

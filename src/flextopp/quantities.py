@@ -1,0 +1,147 @@
+"""Stage 4 of the pipeline: every physical signal in one canonical form (formulation.md §3).
+
+With b = s'^2, a1 = b', a2 = b'', a3 = b''' every signal x of the flexible-joint robot is,
+per grid point and joint, either
+
+* ``plain``:   x = sum_k C_k(s) mu_k(b, a1, a2, a3), or
+* ``sqrt_b``:  x = sqrt(b) * sum_k C_k(s) mu_k(b, a1, a2, a3)  (velocity-level signals),
+
+over the monomials :data:`MONOMIALS` (the paper's beta variables).  A :class:`LinearForm`
+holds the coefficient array ``C`` of shape (len(s), n, len(MONOMIALS)).  Constraints,
+solvers, the verifier and the signal evaluator all consume this one form; none of them
+repeats the formulas below.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from .dynamics import ProjectedDynamics
+
+__all__ = ["MONOMIALS", "Quantity", "LinearForm", "linear_form", "monomials",
+           "evaluate", "evaluate_signals", "Signals"]
+
+#: Monomials in (b, a1, a2, a3); their order is the last axis of every coefficient array.
+MONOMIALS: tuple[str, ...] = ("1", "b", "a1", "a2", "a3", "b*b", "a1*b", "a2*b", "a3*b",
+                              "a1*a1", "a1*a2")
+_IDX = {name: i for i, name in enumerate(MONOMIALS)}
+
+
+class Quantity(str, Enum):
+    """Every signal flextopp can bound or report (SI units)."""
+
+    LINK_VELOCITY = "link_velocity"            # rad/s
+    LINK_ACCELERATION = "link_acceleration"    # rad/s^2
+    LINK_JERK = "link_jerk"                    # rad/s^3
+    LINK_SNAP = "link_snap"                    # rad/s^4
+    ELASTIC_TORQUE = "elastic_torque"          # N*m, tau_e = K (theta - q)
+    ELASTIC_DEFLECTION = "elastic_deflection"  # rad, delta = q - theta
+    MOTOR_ANGLE = "motor_angle"                # rad
+    MOTOR_VELOCITY = "motor_velocity"          # rad/s
+    MOTOR_ACCELERATION = "motor_acceleration"  # rad/s^2
+    MOTOR_TORQUE = "motor_torque"              # N*m, tau_m = B theta'' + tau_e
+    RIGID_TORQUE = "rigid_torque"              # N*m, (M + B) q'' + C q' + G (method R)
+
+
+_SQRT_B = {Quantity.LINK_VELOCITY, Quantity.LINK_JERK, Quantity.MOTOR_VELOCITY}
+
+
+@dataclass(frozen=True)
+class LinearForm:
+    """x = [sqrt(b) *] sum_k coeffs[..., k] * mu_k; coeffs has shape (len(s), n, 11)."""
+
+    quantity: Quantity
+    sqrt_b: bool
+    coeffs: np.ndarray
+
+
+def linear_form(quantity: Quantity, pd: ProjectedDynamics, stiffness: np.ndarray,
+                motor_inertia: np.ndarray) -> LinearForm:
+    """The canonical form of ``quantity`` on the grid of ``pd``."""
+    quantity = Quantity(quantity)
+    N, n = pd.q.shape
+    C = np.zeros((N, n, len(MONOMIALS)))
+    Kinv = 1.0 / np.asarray(stiffness, dtype=float)[None, :]
+    B = np.asarray(motor_inertia, dtype=float)[None, :]
+
+    def put(name: str, value: np.ndarray) -> None:
+        C[:, :, _IDX[name]] += value
+
+    Q = Quantity
+    if quantity is Q.LINK_VELOCITY:                     # q' sqrt(b)
+        put("1", pd.q1)
+    elif quantity is Q.LINK_ACCELERATION:               # q'' b + q' a1/2
+        put("b", pd.q2); put("a1", pd.q1 / 2)
+    elif quantity is Q.LINK_JERK:                       # sqrt(b)(q''' b + 3/2 q'' a1 + q' a2/2)
+        put("b", pd.q3); put("a1", 1.5 * pd.q2); put("a2", 0.5 * pd.q1)
+    elif quantity is Q.LINK_SNAP:
+        put("b*b", pd.q4); put("a1*b", 3 * pd.q3); put("a1*a1", 0.75 * pd.q2)
+        put("a2*b", 2 * pd.q2); put("a3*b", 0.5 * pd.q1); put("a1*a2", 0.25 * pd.q1)
+    elif quantity in (Q.ELASTIC_TORQUE, Q.ELASTIC_DEFLECTION, Q.MOTOR_ANGLE, Q.RIGID_TORQUE):
+        # tau_e = m a1/2 + c b + g
+        put("1", pd.g); put("b", pd.c); put("a1", pd.m / 2)
+        if quantity is Q.ELASTIC_DEFLECTION:            # delta = -K^-1 tau_e
+            C *= -Kinv[:, :, None]
+        elif quantity is Q.MOTOR_ANGLE:                 # theta = q + K^-1 tau_e
+            C *= Kinv[:, :, None]
+            put("1", pd.q)
+        elif quantity is Q.RIGID_TORQUE:                # tau_e + B q''
+            put("b", B * pd.q2); put("a1", B * pd.q1 / 2)
+    elif quantity is Q.MOTOR_VELOCITY:                  # sqrt(b) (q' + K^-1 tau_e')
+        put("1", pd.q1 + Kinv * pd.g1); put("b", Kinv * pd.c1)
+        put("a1", Kinv * (pd.m1 / 2 + pd.c)); put("a2", Kinv * pd.m / 2)
+    elif quantity in (Q.MOTOR_ACCELERATION, Q.MOTOR_TORQUE):
+        # theta'' = b theta'' + a1 theta'/2 with theta' = q' + K^-1 tau_e',
+        # theta'' = q'' + K^-1 tau_e''
+        put("b", pd.q2 + Kinv * pd.g2); put("a1", (pd.q1 + Kinv * pd.g1) / 2)
+        put("b*b", Kinv * pd.c2); put("a1*b", Kinv * (pd.m2 / 2 + 2.5 * pd.c1))
+        put("a2*b", Kinv * (pd.m1 + pd.c)); put("a3*b", Kinv * pd.m / 2)
+        put("a1*a1", Kinv * (pd.m1 / 4 + pd.c / 2)); put("a1*a2", Kinv * pd.m / 4)
+        if quantity is Q.MOTOR_TORQUE:                  # tau_m = B theta'' + tau_e
+            C *= B[:, :, None]
+            put("1", pd.g); put("b", pd.c); put("a1", pd.m / 2)
+    else:  # pragma: no cover - enum is exhaustive
+        raise AssertionError(quantity)
+    return LinearForm(quantity=quantity, sqrt_b=quantity in _SQRT_B, coeffs=C)
+
+
+def monomials(b: np.ndarray, a1: np.ndarray, a2: np.ndarray, a3: np.ndarray) -> np.ndarray:
+    """The monomial values, shape (len(b), 11), in the order of :data:`MONOMIALS`."""
+    one = np.ones_like(b)
+    return np.stack([one, b, a1, a2, a3, b * b, a1 * b, a2 * b, a3 * b, a1 * a1, a1 * a2],
+                    axis=-1)
+
+
+def evaluate(form: LinearForm, b: np.ndarray, a1: np.ndarray, a2: np.ndarray,
+             a3: np.ndarray) -> np.ndarray:
+    """Value of ``form`` for given (b, a1, a2, a3) per grid point, shape (len(b), n)."""
+    mu = monomials(np.asarray(b, float), np.asarray(a1, float), np.asarray(a2, float),
+                   np.asarray(a3, float))
+    val = np.einsum("jik,jk->ji", form.coeffs, mu)
+    if form.sqrt_b:
+        val = val * np.sqrt(np.maximum(b, 0.0))[:, None]
+    return val
+
+
+@dataclass(frozen=True)
+class Signals:
+    """Every physical signal on a grid, arrays of shape (len(s), n), SI units."""
+
+    s: np.ndarray
+    q: np.ndarray
+    values: dict[Quantity, np.ndarray]
+
+    def __getitem__(self, key: Quantity | str) -> np.ndarray:
+        return self.values[Quantity(key)]
+
+
+def evaluate_signals(pd: ProjectedDynamics, stiffness: np.ndarray, motor_inertia: np.ndarray,
+                     b: np.ndarray, a1: np.ndarray, a2: np.ndarray,
+                     a3: np.ndarray) -> Signals:
+    """All signals of formulation.md §3 for the motion given by (b, a1, a2, a3) on pd.s."""
+    vals = {qt: evaluate(linear_form(qt, pd, stiffness, motor_inertia), b, a1, a2, a3)
+            for qt in Quantity}
+    return Signals(s=pd.s, q=pd.q, values=vals)

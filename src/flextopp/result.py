@@ -1,0 +1,258 @@
+"""Stage 7 of the pipeline: the plan a user gets back, its verification and its exports."""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+
+from .constraints import Bounds, Method
+from .dynamics import project_dynamics
+from .path import EndClusteredPath
+from .quantities import Quantity, evaluate, linear_form
+from .robot import Robot
+from .transcription import PiecewiseQuartic
+
+__all__ = ["Status", "Infeasibility", "Verification", "SampledTrajectory", "Plan",
+           "PEAK_TOLERANCE", "normalised"]
+
+#: a plan whose dense peaks exceed 1 + PEAK_TOLERANCE of a bound of its method is flagged
+PEAK_TOLERANCE = 0.005
+
+#: the quantities reported in ``peaks`` (as in the paper's Table I), in this order
+REPORTED = (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.LINK_JERK,
+            Quantity.LINK_SNAP, Quantity.MOTOR_ANGLE, Quantity.MOTOR_VELOCITY,
+            Quantity.MOTOR_TORQUE, Quantity.ELASTIC_DEFLECTION)
+
+
+class Status(str, Enum):
+    OPTIMAL = "optimal"                    #: solved, dense check within 1 + PEAK_TOLERANCE
+    BOUND_EXCEEDED = "bound_exceeded"      #: solved, but a dense peak exceeds a bound
+    INFEASIBLE = "infeasible"
+    ITERATION_LIMIT = "iteration_limit"
+    TIME_LIMIT = "time_limit"
+    SOLVER_FAILURE = "solver_failure"
+
+
+@dataclass(frozen=True)
+class Infeasibility:
+    """Where an infeasible problem fails: the bound, the joint and the path coordinate."""
+
+    quantity: str
+    joint: str
+    s: float
+    value: float
+    lower: float
+    upper: float
+    reason: str
+
+    def __str__(self) -> str:
+        return (f"{self.quantity} of joint {self.joint} at s = {self.s:.4g} is "
+                f"{self.value:.6g}, outside [{self.lower:.6g}, {self.upper:.6g}] "
+                f"({self.reason})")
+
+
+def normalised(value: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """|x| / bound generalised to asymmetric bounds: (x - mid) / half-width, so that
+    <= 1 means within bounds; for symmetric bounds it is |x| / upper."""
+    mid = 0.5 * (lower + upper)
+    half = 0.5 * (upper - lower)
+    return np.abs(value - mid) / half
+
+
+@dataclass(frozen=True)
+class Verification:
+    """Peaks of every bounded quantity on a dense resampling, per joint."""
+
+    peaks: dict[str, np.ndarray]          #: quantity -> (n,) max normalised value
+    where_s: dict[str, np.ndarray]        #: quantity -> (n,) s of the peak
+    constrained: tuple[str, ...]
+    points: int
+
+    def peak(self, quantity: Quantity | str) -> float:
+        return float(np.max(self.peaks[Quantity(quantity).value]))
+
+    @property
+    def worst_constrained(self) -> tuple[str, float]:
+        if not self.constrained:
+            return ("", 0.0)
+        q = max(self.constrained, key=lambda k: float(np.max(self.peaks[k])))
+        return q, float(np.max(self.peaks[q]))
+
+    @property
+    def ok(self) -> bool:
+        return self.worst_constrained[1] <= 1.0 + PEAK_TOLERANCE
+
+
+@dataclass(frozen=True)
+class SampledTrajectory:
+    """A plan sampled on a uniform time grid; arrays are (len(t),) or (len(t), n), SI."""
+
+    t: np.ndarray
+    s: np.ndarray
+    s_dot: np.ndarray
+    s_ddot: np.ndarray
+    q: np.ndarray
+    signals: dict[str, np.ndarray]
+    joint_names: tuple[str, ...]
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """One column per signal and joint: t, s, s_dot, s_ddot, q_1, q_dot_1, ...,
+        theta_1, theta_dot_1, theta_ddot_1, tau_m_1, tau_e_1, delta_1 (joints from 1)."""
+        cols: dict[str, np.ndarray] = {"t": self.t, "s": self.s, "s_dot": self.s_dot,
+                                       "s_ddot": self.s_ddot}
+        names = [("q", self.q)] + [(COLUMN_NAMES[k], v) for k, v in self.signals.items()
+                                   if k in COLUMN_NAMES]
+        for prefix, arr in names:
+            for i in range(arr.shape[1]):
+                cols[f"{prefix}_{i + 1}"] = arr[:, i]
+        return cols
+
+    def to_csv(self, path: str | FsPath) -> None:
+        cols = self.columns()
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(list(cols))
+            w.writerows(np.column_stack(list(cols.values())).tolist())
+
+    def to_npz(self, path: str | FsPath) -> None:
+        np.savez(path, joint_names=np.array(self.joint_names), **self.columns())
+
+
+COLUMN_NAMES = {
+    Quantity.LINK_VELOCITY.value: "q_dot", Quantity.LINK_ACCELERATION.value: "q_ddot",
+    Quantity.LINK_JERK.value: "q_dddot", Quantity.LINK_SNAP.value: "q_ddddot",
+    Quantity.MOTOR_ANGLE.value: "theta", Quantity.MOTOR_VELOCITY.value: "theta_dot",
+    Quantity.MOTOR_ACCELERATION.value: "theta_ddot", Quantity.MOTOR_TORQUE.value: "tau_m",
+    Quantity.ELASTIC_TORQUE.value: "tau_e", Quantity.ELASTIC_DEFLECTION.value: "delta",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """The result of :func:`flextopp.plan`."""
+
+    method: Method
+    status: Status
+    duration: float                       #: s, true time of the returned b(u)
+    robot: Robot = field(repr=False)
+    path: EndClusteredPath = field(repr=False)
+    bounds: Bounds = field(repr=False)
+    constrained: tuple[Quantity, ...]
+    b: PiecewiseQuartic | None = field(repr=False)
+    solve_seconds: float
+    iterations: int
+    message: str
+    infeasibility: Infeasibility | None = None
+    verification: Verification | None = field(default=None, repr=False)
+    objective: float = float("nan")       #: the NLP objective (quadrature of T)
+
+    @property
+    def grid(self) -> int:
+        return 0 if self.b is None else self.b.grid.N
+
+    @property
+    def ok(self) -> bool:
+        return self.status is Status.OPTIMAL
+
+    # ------------------------------------------------------------------ evaluation
+    def _signals_at(self, u: np.ndarray) -> tuple[dict[str, np.ndarray], Any]:
+        assert self.b is not None
+        pd = project_dynamics(self.robot, self.path, u)
+        st = self.b.states(u)
+        vals = {q.value: evaluate(linear_form(q, pd, self.robot.stiffness,
+                                              self.robot.motor_inertia), *st)
+                for q in Quantity}
+        return vals, pd
+
+    def verify(self, per_interval: int = 10) -> Verification:
+        """Recompute every bounded quantity on a dense resampling (``per_interval`` points
+        per grid interval, fresh path-projected dynamics, the continuous b(u)), independently
+        of the solver's variables; report peak normalised values per quantity and joint."""
+        if self.b is None:
+            raise ValueError("plan has no trajectory")
+        g = self.b.grid
+        u = np.unique(np.concatenate([np.linspace(g.u[j], g.u[j + 1], per_interval + 1)
+                                      for j in range(g.N)]))
+        vals, _ = self._signals_at(u)
+        s = self.path.phi(u)
+        peaks, where = {}, {}
+        for q in REPORTED + (Quantity.RIGID_TORQUE,):
+            bound = self.bounds.get(q)
+            if bound is None:
+                continue
+            lo, hi = bound.at(s)
+            r = normalised(vals[q.value], lo, hi)
+            peaks[q.value] = r.max(axis=0)
+            where[q.value] = s[np.argmax(r, axis=0)]
+        return Verification(peaks=peaks, where_s=where,
+                            constrained=tuple(q.value for q in self.constrained
+                                              if q.value in peaks), points=u.size)
+
+    def sample(self, rate: float = 1000.0) -> SampledTrajectory:
+        """The trajectory on a uniform time grid at ``rate`` Hz (last sample at T)."""
+        if self.b is None:
+            raise ValueError(f"plan has no trajectory (status {self.status.value})")
+        if not np.isfinite(rate) or rate <= 0:
+            from .errors import InvalidInputError
+            raise InvalidInputError("rate", "sampling rate must be positive (Hz)", value=rate)
+        T = self.duration
+        t = np.arange(0.0, T, 1.0 / rate)
+        t = np.append(t, T) if t[-1] < T - 1e-12 else t
+        u = self.b.u_of_t(t)
+        vals, pd = self._signals_at(u)
+        b, a1 = self.b.states(u)[:2]
+        f1, f2 = self.path.phi(u, 1), self.path.phi(u, 2)
+        s = self.path.phi(u)
+        s_dot = f1 * np.sqrt(np.maximum(b, 0.0))
+        s_ddot = f2 * b + f1 * a1 / 2
+        return SampledTrajectory(t=t, s=s, s_dot=s_dot, s_ddot=s_ddot, q=pd.q, signals=vals,
+                                 joint_names=tuple(self.robot.joint_names))
+
+    # ------------------------------------------------------------------ reporting
+    def summary_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "method": self.method.name, "status": self.status.value,
+            "duration": self.duration, "grid": self.grid,
+            "solve_seconds": self.solve_seconds, "iterations": self.iterations,
+            "robot": self.robot.name, "joints": self.robot.joint_names,
+            "message": self.message,
+        }
+        if self.verification is not None:
+            v = self.verification
+            out["peaks"] = {k: float(np.max(p)) for k, p in v.peaks.items()}
+            out["peaks_per_joint"] = {k: p.tolist() for k, p in v.peaks.items()}
+            out["constrained"] = list(v.constrained)
+        if self.infeasibility is not None:
+            inf = self.infeasibility
+            out["infeasibility"] = {"quantity": inf.quantity, "joint": inf.joint, "s": inf.s,
+                                    "value": inf.value, "lower": inf.lower,
+                                    "upper": inf.upper, "reason": inf.reason}
+        return out
+
+    def to_json(self, path: str | FsPath | None = None) -> str:
+        text = json.dumps(self.summary_dict(), indent=2)
+        if path is not None:
+            FsPath(path).write_text(text + "\n")
+        return text
+
+    def summary(self) -> str:
+        lines = [f"method {self.method.name} on {self.robot.name}: status {self.status.value}",
+                 f"  duration T = {self.duration:.6g} s (grid N = {self.grid}, "
+                 f"{self.iterations} IPOPT iterations, {self.solve_seconds:.3f} s)"]
+        if self.infeasibility is not None:
+            lines.append(f"  infeasible: {self.infeasibility}")
+        if self.verification is not None:
+            v = self.verification
+            lines.append(f"  dense peaks |x|/bound ({v.points} points; * = bound of the "
+                         f"method):")
+            for k, p in v.peaks.items():
+                star = "*" if k in v.constrained else " "
+                js = ", ".join(f"{x:.3f}" for x in p)
+                lines.append(f"   {star} {k:<20s} max {np.max(p):8.3f}   per joint [{js}]")
+        return "\n".join(lines)

@@ -1,0 +1,173 @@
+"""Stage 6 of the pipeline: the local NLP solver (CasADi + IPOPT, exact sparse derivatives).
+
+The NLP is built once per *structure* (grid, and for each constraint its quantity kind and
+which monomials it uses) and cached; the coefficient arrays of the canonical constraints are
+NLP parameters, so re-solving with another robot, path or bound on the same structure costs
+no rebuild.  All expressions are vectorised over the grid (no per-point Python loop).
+
+Decision vector: x = (z, sigma) where z are the piecewise-quartic states of
+:mod:`flextopp.transcription` and sigma = sqrt(b) at the evaluation points (lifted variable,
+the paper's beta_7, with sigma^2 = b) so velocity-level bounds keep their sign.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from enum import Enum
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+from .constraints import CanonicalConstraint
+from .errors import SolverError
+from .quantities import MONOMIALS
+from .transcription import Grid, continuity_matrix, state_maps
+
+__all__ = ["SolveOutcome", "LocalSolution", "LocalSolver", "solve_local", "B_MIN"]
+
+#: floor on b = (du/dt)^2 at evaluation and quadrature points (keeps 1/sqrt(b) finite); far
+#: below any b of a real motion (u' >= 1e-4 / s would mean a 10^4 s motion).
+B_MIN = 1e-8
+
+
+class SolveOutcome(str, Enum):
+    OPTIMAL = "optimal"
+    INFEASIBLE = "infeasible"
+    ITERATION_LIMIT = "iteration_limit"
+    TIME_LIMIT = "time_limit"
+    FAILURE = "solver_failure"
+
+
+_IPOPT_MAP = {
+    "Solve_Succeeded": SolveOutcome.OPTIMAL,
+    "Solved_To_Acceptable_Level": SolveOutcome.OPTIMAL,
+    "Infeasible_Problem_Detected": SolveOutcome.INFEASIBLE,
+    "Maximum_Iterations_Exceeded": SolveOutcome.ITERATION_LIMIT,
+    "Maximum_CpuTime_Exceeded": SolveOutcome.TIME_LIMIT,
+    "Maximum_WallTime_Exceeded": SolveOutcome.TIME_LIMIT,
+}
+
+
+@dataclass(frozen=True)
+class LocalSolution:
+    outcome: SolveOutcome
+    z: np.ndarray
+    objective: float
+    iterations: int
+    seconds: float
+    message: str
+
+
+def _to_dm(m: sp.spmatrix) -> ca.DM:
+    m = sp.csc_matrix(m)
+    return ca.DM(ca.Sparsity(m.shape[0], m.shape[1], m.indptr.tolist(), m.indices.tolist()),
+                 m.data)
+
+
+def _mask(c: CanonicalConstraint) -> tuple[int, ...]:
+    used = np.any(c.form.coeffs != 0, axis=(0, 1))
+    return tuple(int(k) for k in np.flatnonzero(used))
+
+
+class LocalSolver:
+    """An IPOPT solver for one NLP structure; :meth:`solve` takes the numbers."""
+
+    def __init__(self, grid: Grid, eval_u: np.ndarray,
+                 signature: tuple[tuple[bool, int, tuple[int, ...]], ...],
+                 ipopt_options: dict | None = None) -> None:
+        self.grid = grid
+        self.eval_u = eval_u
+        self.signature = signature
+        E = eval_u.size
+        nz = grid.n_z
+        z = ca.SX.sym("z", nz)
+        sig = ca.SX.sym("sigma", E)
+        Eb, E1, E2, E3 = (_to_dm(m) for m in state_maps(grid, eval_u))
+        b = ca.mtimes(Eb, z); a1 = ca.mtimes(E1, z); a2 = ca.mtimes(E2, z)
+        a3 = ca.mtimes(E3, z)
+        mono = [ca.DM.ones(E), b, a1, a2, a3, b * b, a1 * b, a2 * b, a3 * b, a1 * a1, a1 * a2]
+        ug, wg = grid.gauss()
+        Gb = _to_dm(state_maps(grid, ug)[0])
+        bg = ca.mtimes(Gb, z)
+        f = ca.sum1(ca.DM(wg) / ca.sqrt(bg))
+        params = []
+        g = [ca.mtimes(_to_dm(continuity_matrix(grid)), z), sig * sig - b]
+        self._n_eq = grid.N * 4 + E
+        for sqrt_b, n, mask in signature:
+            P = ca.SX.sym("P", E, n * len(mask))
+            params.append(ca.vec(P))
+            for i in range(n):
+                val = 0
+                for kk, k in enumerate(mask):
+                    val = val + P[:, i * len(mask) + kk] * mono[k]
+                g.append(sig * val if sqrt_b else val)
+        g += [bg, b]
+        self._n_bfloor = ug.size + E
+        p = ca.vertcat(*params) if params else ca.SX.sym("p", 0)
+        x = ca.vertcat(z, sig)
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-7,
+                "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive"}
+        if ipopt_options:
+            opts.update({k if k.startswith("ipopt.") else f"ipopt.{k}": v
+                         for k, v in ipopt_options.items()})
+        self._solver = ca.nlpsol("flextopp_local", "ipopt", {"x": x, "p": p, "f": f,
+                                                             "g": ca.vertcat(*g)}, opts)
+        self.n_x = nz + E
+
+    def solve(self, constraints: list[CanonicalConstraint], z0: np.ndarray,
+              time_limit: float | None = None) -> LocalSolution:
+        E = self.eval_u.size
+        pvals, lbg, ubg = [], [np.zeros(self._n_eq)], [np.zeros(self._n_eq)]
+        for c, (_, n, mask) in zip(constraints, self.signature):
+            pvals.append(c.form.coeffs[:, :, list(mask)].reshape(E, n * len(mask))
+                         .ravel(order="F"))
+            lbg.append(c.lower.ravel(order="F"))
+            ubg.append(c.upper.ravel(order="F"))
+        lbg.append(np.full(self._n_bfloor, B_MIN)); ubg.append(np.full(self._n_bfloor, np.inf))
+        b0 = state_maps(self.grid, self.eval_u)[0] @ z0
+        x0 = np.concatenate([z0, np.sqrt(np.maximum(b0, B_MIN))])
+        lbx = np.full(self.n_x, -np.inf)
+        lbx[self.grid.n_z:] = 0.0
+        kw = {}
+        if time_limit is not None:
+            self._solver_opts_time = time_limit
+        t0 = time.perf_counter()
+        try:
+            res = self._solver(x0=x0, p=np.concatenate(pvals) if pvals else [],
+                               lbg=np.concatenate(lbg), ubg=np.concatenate(ubg), lbx=lbx, **kw)
+        except RuntimeError as exc:  # pragma: no cover - CasADi evaluation errors
+            raise SolverError(f"IPOPT failed: {exc}") from exc
+        secs = time.perf_counter() - t0
+        st = self._solver.stats()
+        msg = str(st.get("return_status", "unknown"))
+        outcome = _IPOPT_MAP.get(msg, SolveOutcome.FAILURE)
+        x = np.asarray(res["x"]).ravel()
+        return LocalSolution(outcome, x[: self.grid.n_z], float(res["f"]),
+                             int(st.get("iter_count", -1)), secs, msg)
+
+
+_CACHE: dict[tuple, LocalSolver] = {}
+
+
+def solver_for(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstraint],
+               ipopt_options: dict | None = None) -> LocalSolver:
+    """A cached :class:`LocalSolver` for this structure."""
+    sig = tuple((c.form.sqrt_b, c.form.coeffs.shape[1], _mask(c)) for c in constraints)
+    key = (grid.u.tobytes(), eval_u.tobytes(), sig,
+           tuple(sorted((ipopt_options or {}).items())))
+    if key not in _CACHE:
+        if len(_CACHE) > 16:
+            _CACHE.clear()
+        _CACHE[key] = LocalSolver(grid, eval_u, sig, ipopt_options)
+    return _CACHE[key]
+
+
+def solve_local(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstraint],
+                z0: np.ndarray, ipopt_options: dict | None = None) -> LocalSolution:
+    return solver_for(grid, eval_u, constraints, ipopt_options).solve(constraints, z0)
+
+
+assert len(MONOMIALS) == 11

@@ -1,0 +1,150 @@
+"""Stage 5 of the pipeline: transcription of b(u) on a grid.
+
+The decision function b(u) = (du/dt)^2 on the end-clustered path (see
+:class:`flextopp.path.EndClusteredPath`) is a C^3 piecewise quartic: node states
+(b, a1, a2, a3)_j, j = 0..N, with a1 = b', a2 = b'', a3 = b''', and a constant fourth
+derivative w_j on each interval.  Continuity of the four node states is a set of *linear*
+equalities, so every (b, a1, a2, a3) anywhere on the grid is a linear map of the decision
+vector z = (b, a1, a2, a3 at the nodes, w on the intervals).
+
+Why a C^3 quartic: a3 = b''' is continuous, so motor torque and snap (which contain a3 b) are
+continuous in s and a bound imposed at the nodes and interval midpoints holds in between up
+to O(h^2); the paper's piecewise cubic Lagrange b has a3 jumping at every node.  With the
+end-clustered path b stays positive and smooth at both ends, so T = int du / sqrt(b) is a
+smooth integral and a 4-point Gauss rule per interval integrates it to ~1e-9 relative.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["Grid", "PiecewiseQuartic", "state_maps", "continuity_matrix", "GAUSS_POINTS"]
+
+GAUSS_POINTS = 4
+_FACT = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Nodes u_0 = 0 < ... < u_N = 1 of the (re-timed) path coordinate."""
+
+    u: np.ndarray
+
+    @classmethod
+    def uniform(cls, N: int) -> "Grid":
+        return cls(np.linspace(0.0, 1.0, int(N) + 1))
+
+    @property
+    def N(self) -> int:
+        return int(self.u.size - 1)
+
+    @property
+    def h(self) -> np.ndarray:
+        return np.diff(self.u)
+
+    @property
+    def n_z(self) -> int:
+        return 4 * (self.N + 1) + self.N
+
+    def locate(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Interval index and local offset tau = u - u_j of each point."""
+        j = np.clip(np.searchsorted(self.u, u, side="right") - 1, 0, self.N - 1)
+        return j, u - self.u[j]
+
+    def midpoints(self) -> np.ndarray:
+        return 0.5 * (self.u[:-1] + self.u[1:])
+
+    def gauss(self, points: int = GAUSS_POINTS) -> tuple[np.ndarray, np.ndarray]:
+        """Gauss-Legendre points and weights on every interval (flattened)."""
+        x, w = np.polynomial.legendre.leggauss(points)
+        h = self.h[:, None]
+        u = self.u[:-1, None] + h * (x[None, :] + 1) / 2
+        return u.ravel(), (h * w[None, :] / 2).ravel()
+
+
+def state_maps(grid: Grid, u: np.ndarray) -> list[sp.csr_matrix]:
+    """Sparse matrices E_d (len(u) x n_z) with (b, a1, a2, a3)(u) = E_d @ z, d = 0..3.
+
+    Layout of z: b_0..b_N, a1_0..a1_N, a2_0..a2_N, a3_0..a3_N, w_0..w_{N-1}.
+    """
+    N = grid.N
+    j, tau = grid.locate(np.asarray(u, dtype=float))
+    rows = np.arange(j.size)
+    mats = []
+    for d in range(4):
+        r, c, v = [], [], []
+        for k in range(d, 4):                 # node state of order k contributes tau^(k-d)
+            r.append(rows); c.append(k * (N + 1) + j); v.append(tau ** (k - d) / _FACT[k - d])
+        r.append(rows); c.append(4 * (N + 1) + j); v.append(tau ** (4 - d) / _FACT[4 - d])
+        mats.append(sp.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))),
+                                  shape=(j.size, grid.n_z)))
+    return mats
+
+
+def continuity_matrix(grid: Grid) -> sp.csr_matrix:
+    """A with A z = 0 iff the node states are the end values of the previous interval."""
+    N = grid.N
+    h = grid.h
+    blocks = []
+    idx = np.arange(N)
+    for d in range(4):
+        r, c, v = [idx], [d * (N + 1) + idx + 1], [-np.ones(N)]
+        for k in range(d, 4):
+            r.append(idx); c.append(k * (N + 1) + idx); v.append(h ** (k - d) / _FACT[k - d])
+        r.append(idx); c.append(4 * (N + 1) + idx); v.append(h ** (4 - d) / _FACT[4 - d])
+        blocks.append(sp.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))),
+                                    shape=(N, grid.n_z)))
+    return sp.vstack(blocks).tocsr()
+
+
+@dataclass(frozen=True)
+class PiecewiseQuartic:
+    """A numeric b(u): node states and interval fourth derivatives."""
+
+    grid: Grid
+    z: np.ndarray
+
+    def states(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        u = np.asarray(u, dtype=float)
+        mats = state_maps(self.grid, u)
+        b, a1, a2, a3 = (m @ self.z for m in mats)
+        return b, a1, a2, a3
+
+    def time_at_nodes(self, points: int = 16) -> np.ndarray:
+        """t(u_j): cumulative int du / sqrt(b) with a ``points``-point Gauss rule per
+        interval (b is smooth and positive, so 16 points give round-off accuracy)."""
+        ug, wg = self.grid.gauss(points)
+        b = state_maps(self.grid, ug)[0] @ self.z
+        if np.any(b <= 0):
+            raise ValueError("b(u) is not positive on the grid")
+        per = (wg / np.sqrt(b)).reshape(self.grid.N, points).sum(axis=1)
+        return np.concatenate([[0.0], np.cumsum(per)])
+
+    @property
+    def duration(self) -> float:
+        return float(self.time_at_nodes()[-1])
+
+    def time(self, u: np.ndarray, points: int = 16) -> np.ndarray:
+        """t(u) at arbitrary points."""
+        u = np.asarray(u, dtype=float)
+        tn = self.time_at_nodes(points)
+        j, tau = self.grid.locate(u)
+        x, w = np.polynomial.legendre.leggauss(points)
+        ug = self.grid.u[j][:, None] + tau[:, None] * (x[None, :] + 1) / 2
+        b = (state_maps(self.grid, ug.ravel())[0] @ self.z).reshape(ug.shape)
+        return tn[j] + (tau[:, None] * w[None, :] / 2 / np.sqrt(b)).sum(axis=1)
+
+    def u_of_t(self, t: np.ndarray) -> np.ndarray:
+        """Invert t(u) (monotone): interpolation on a dense table, then Newton steps with
+        du/dt = sqrt(b)."""
+        t = np.asarray(t, dtype=float)
+        ud = np.linspace(0.0, 1.0, 16 * self.grid.N + 1)
+        td = self.time(ud)
+        u = np.interp(t, td, ud)
+        for _ in range(3):
+            b = self.states(u)[0]
+            u = np.clip(u - (self.time(u) - t) * np.sqrt(b), 0.0, 1.0)
+        return u

@@ -1,0 +1,27 @@
+"""Every numerical tolerance of the test suite, with its reason."""
+
+#: projected dynamics vs a closed form / AD reference.  The s-derivatives are 7-point
+#: central differences in the Taylor variable (truncation ~1e-13, round-off ~1e-11 relative
+#: for the second derivative at the chosen step); 1e-8 leaves two orders of margin.
+PROJECTED_REL = 1e-8
+
+#: signals vs the time-domain computation.  Position/velocity-level signals use only the
+#: projected dynamics (as above) and Pinocchio's analytic RNEA derivatives.
+SIGNAL_REL = 1e-8
+#: motor acceleration and torque need d^2 tau_e / dt^2 in the reference, taken as a
+#: Richardson-extrapolated central difference of the analytic d tau_e / dt (error ~1e-10).
+SIGNAL_REL_SECOND = 1e-7
+
+#: spline/path derivative checks by central differences with step 1e-4 (error ~h^2 = 1e-8
+#: times the next derivative, which is O(10..100) for these paths).
+PATH_FD_REL = 1e-5
+
+#: the continuous-time optimum: the issue's target at N = 150.
+T_REL = 3e-3
+
+#: the dense verification threshold of every plan (1 + 0.5 %).
+PEAK = 1.005
+
+#: true duration vs an adaptive quadrature of int du / sqrt(b): both integrate a smooth
+#: positive function; scipy's quad reaches ~1e-12, the 16-point Gauss rule better.
+DURATION_REL = 1e-9
