@@ -12,9 +12,10 @@ SIGNAL_REL = 1e-8
 #: Richardson-extrapolated central difference of the analytic d tau_e / dt (error ~1e-10).
 SIGNAL_REL_SECOND = 1e-7
 
-#: spline/path derivative checks by central differences with step 1e-4 (error ~h^2 = 1e-8
-#: times the next derivative, which is O(10..100) for these paths).
-PATH_FD_REL = 1e-5
+#: path derivative checks by a central difference with step h = 1e-4: error h^2/6 times the
+#: derivative two orders up, which is up to ~1e3 times the checked one for the random-walk
+#: spline (measured 4e-6); a wrong formula is off by O(1).
+PATH_FD_REL = 1e-4
 
 #: the continuous-time optimum: the issue's target at N = 150.
 T_REL = 3e-3

@@ -108,7 +108,9 @@ class LocalSolver:
         p = ca.vertcat(*params) if params else ca.SX.sym("p", 0)
         x = ca.vertcat(z, sig)
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-7,
+                "ipopt.tol": 1e-9, "ipopt.acceptable_tol": 1e-7,
+                "ipopt.mumps_pivot_order": 0, "ipopt.mumps_permuting_scaling": 0,
+                "ipopt.mumps_scaling": 0,
                 "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive"}
         if ipopt_options:
             opts.update({k if k.startswith("ipopt.") else f"ipopt.{k}": v
@@ -121,11 +123,15 @@ class LocalSolver:
               time_limit: float | None = None) -> LocalSolution:
         E = self.eval_u.size
         pvals, lbg, ubg = [], [np.zeros(self._n_eq)], [np.zeros(self._n_eq)]
-        for c, (_, n, mask) in zip(constraints, self.signature):
-            pvals.append(c.form.coeffs[:, :, list(mask)].reshape(E, n * len(mask))
-                         .ravel(order="F"))
-            lbg.append(c.lower.ravel(order="F"))
-            ubg.append(c.upper.ravel(order="F"))
+        for c, (sqrt_b, n, mask) in zip(constraints, self.signature):
+            # each row is divided by its bound's half-width (finite bounds), so that every
+            # inequality reads -1 <= . <= 1 up to a shift: rows of all quantities and joints
+            # are equally scaled for IPOPT
+            half = np.where(np.isfinite(c.upper - c.lower), 0.5 * (c.upper - c.lower), 1.0)
+            coeffs = c.form.coeffs[:, :, list(mask)] / half[:, :, None]
+            pvals.append(coeffs.reshape(E, n * len(mask)).ravel(order="F"))
+            lbg.append((c.lower / half).ravel(order="F"))
+            ubg.append((c.upper / half).ravel(order="F"))
         lbg.append(np.full(self._n_bfloor, B_MIN)); ubg.append(np.full(self._n_bfloor, np.inf))
         b0 = state_maps(self.grid, self.eval_u)[0] @ z0
         x0 = np.concatenate([z0, np.sqrt(np.maximum(b0, B_MIN))])
