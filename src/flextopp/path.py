@@ -265,7 +265,12 @@ class EndClusteredPath:
 
     def phi(self, u: np.ndarray, order: int = 0) -> np.ndarray:
         """s = phi(u) and its u-derivatives."""
-        return np.clip(self._phi[0](u), 0.0, 1.0) if order == 0 else self._phi[order](u)
+        u = np.asarray(u, dtype=float)
+        if order == 0:
+            # phi(1 - u) = 1 - phi(u): evaluate near 1 through the symmetry, so phi(1) is 1
+            # exactly, not 1 - round-off
+            return np.where(u <= 0.5, self._phi[0](u), 1.0 - self._phi[0](1.0 - u))
+        return self._phi[order](u)
 
     def __call__(self, u: np.ndarray, order: int = 0) -> np.ndarray:
         u = check_s(u, order)

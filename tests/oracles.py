@@ -1,0 +1,169 @@
+"""Independent reference solutions for the planner tests.
+
+* :func:`closed_form_2r` - the qb-2dof arm's dynamics written by hand (CasADi symbols);
+* :func:`snap_limited_lp` - the 1-D rest-to-rest problem of a straight path with bounds on
+  velocity, acceleration, jerk and snap, as a fine time-grid LP (piecewise constant snap,
+  exact integration, bisection on T), solved by HiGHS;
+* :func:`elastic_time_domain_ocp` - the ED problem in the time domain (states s, s', s'',
+  s'''; control s''''; free final time), with the closed-form 2R model and CasADi AD for the
+  time derivatives of the elastic torque; no b, alpha or path projection involved;
+* :func:`toppra_r` - method R by toppra (rigid torque of (M + B) q'' + C q' + G).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import linprog
+
+M1 = M2 = 0.55
+L1, LC1, LC2, I1, I2 = 0.089, 0.085, 0.085, 0.001, 0.001
+PSI = -1.57 + np.pi / 2   # the URDF's world rotation (-1.57 rad) plus the links' +y axis
+
+
+def closed_form_2r(q, v, a, gy):
+    """(M(q) a + C(q, v) v, G(q)) of a planar 2R arm, by hand; gravity (0, gy, 0)."""
+    c2, s2 = ca.cos(q[1]), ca.sin(q[1])
+    m11 = I1 + I2 + M1 * LC1**2 + M2 * (L1**2 + LC2**2 + 2 * L1 * LC2 * c2)
+    m12 = I2 + M2 * (LC2**2 + L1 * LC2 * c2)
+    m22 = I2 + M2 * LC2**2
+    h = -M2 * L1 * LC2 * s2
+    ma = ca.vertcat(m11 * a[0] + m12 * a[1], m12 * a[0] + m22 * a[1])
+    cv = ca.vertcat(h * (2 * v[0] * v[1] + v[1] ** 2), -h * v[0] ** 2)
+    phi1 = PSI + q[0]
+    g = -gy * ca.vertcat((M1 * LC1 + M2 * L1) * ca.cos(phi1) + M2 * LC2 * ca.cos(phi1 + q[1]),
+                         M2 * LC2 * ca.cos(phi1 + q[1]))
+    return ma + cv, g
+
+
+def _chain_matrices(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    A = np.array([[1, dt, dt**2 / 2, dt**3 / 6], [0, 1, dt, dt**2 / 2], [0, 0, 1, dt],
+                  [0, 0, 0, 1]])
+    B = np.array([dt**4 / 24, dt**3 / 6, dt**2 / 2, dt])
+    return A, B
+
+
+def snap_limited_lp(distance: float, v: float, a: float, j: float, snap: float,
+                    steps: int = 1000, rel_tol: float = 1e-6) -> float:
+    """Minimum T of a rest-to-rest 1-D move of ``distance`` (bounds at the time nodes)."""
+    M = steps
+
+    def feasible(T: float) -> bool:
+        A, B = _chain_matrices(T / M)
+        nx = 4 * (M + 1)
+        rows, cols, vals = [], [], []
+        r = 0
+        for k in range(M):                     # x_{k+1} - A x_k - B u_k = 0
+            for i in range(4):
+                rows += [r]; cols += [4 * (k + 1) + i]; vals += [1.0]
+                for jj in range(4):
+                    if A[i, jj]:
+                        rows += [r]; cols += [4 * k + jj]; vals += [-A[i, jj]]
+                rows += [r]; cols += [nx + k]; vals += [-B[i]]
+                r += 1
+        Aeq = sp.csr_matrix((vals, (rows, cols)), shape=(r + 8, nx + M)).tolil()
+        beq = np.zeros(r + 8)
+        for i in range(4):
+            Aeq[r + i, i] = 1.0
+            Aeq[r + 4 + i, 4 * M + i] = 1.0
+        beq[r + 4] = distance
+        lb = np.concatenate([np.tile([-np.inf, -v, -a, -j], M + 1), np.full(M, -snap)])
+        ub = np.concatenate([np.tile([np.inf, v, a, j], M + 1), np.full(M, snap)])
+        res = linprog(np.zeros(nx + M), A_eq=Aeq.tocsr(), b_eq=beq,
+                      bounds=list(zip(lb, ub)), method="highs")
+        return res.status == 0
+
+    lo, hi = 0.0, 1.0
+    while not feasible(hi):
+        lo, hi = hi, 2 * hi
+    while hi - lo > rel_tol * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
+    return hi
+
+
+def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
+                            T_guess: float = 2.0) -> float:
+    """Minimum time of the ED problem on the straight path q0 -> q1 for the 2R arm.
+
+    Piecewise constant snap on ``steps`` equal time intervals, exact integration, bounds
+    at every node (motor torque on both sides of each snap switch)."""
+    q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
+    D = q1 - q0
+    K = np.asarray(K, float)
+    Bm = np.asarray(B, float)
+    # symbolic elastic torque and its time derivatives along the straight path
+    s, sd, sdd, sddd, sdddd = (ca.SX.sym(n) for n in ("s", "sd", "sdd", "sddd", "sdddd"))
+    q = ca.DM(q0) + s * ca.DM(D)
+    qd, qdd, qddd, qdddd = (x * ca.DM(D) for x in (sd, sdd, sddd, sdddd))
+    mcv, g = closed_form_2r(q, qd, qdd, gy)
+    tau = mcv + g
+    state = ca.vertcat(s, sd, sdd, sddd)
+    rate = ca.vertcat(sd, sdd, sddd, sdddd)
+    taud = ca.jtimes(tau, state, rate)
+    taudd = ca.jtimes(taud, ca.vertcat(state, sdddd), ca.vertcat(rate, 0))
+    theta = q + tau / ca.DM(K)
+    thetad = qd + taud / ca.DM(K)
+    thetadd = qdd + taudd / ca.DM(K)
+    taum = ca.DM(Bm) * thetadd + tau
+    sig = ca.Function("sig", [state, sdddd],
+                      [ca.vertcat(qd, qdd, theta, thetad, taum, -tau / ca.DM(K))])
+    lim = np.concatenate([np.full(2, bounds[k]) for k in
+                          ("link_velocity", "link_acceleration", "motor_angle",
+                           "motor_velocity", "motor_torque", "elastic_deflection")])
+    M = steps
+    opti = ca.Opti()
+    T = opti.variable()
+    X = opti.variable(4, M + 1)
+    U = opti.variable(1, M)
+    dt = T / M
+    A = ca.vertcat(ca.horzcat(1, dt, dt**2 / 2, dt**3 / 6), ca.horzcat(0, 1, dt, dt**2 / 2),
+                   ca.horzcat(0, 0, 1, dt), ca.horzcat(0, 0, 0, 1))
+    Bv = ca.vertcat(dt**4 / 24, dt**3 / 6, dt**2 / 2, dt)
+    opti.subject_to(X[:, 1:] == ca.mtimes(A, X[:, :-1]) + ca.mtimes(Bv, U))
+    opti.subject_to(X[:, 0] == 0)
+    opti.subject_to(X[:, M] == ca.DM([1, 0, 0, 0]))
+    sig_map = sig.map(M)
+    for cols, us in ((slice(0, M), U), (slice(1, M + 1), U)):
+        vals = sig_map(X[:, cols], us)
+        opti.subject_to(opti.bounded(-ca.repmat(ca.DM(lim), 1, M), vals,
+                                     ca.repmat(ca.DM(lim), 1, M)))
+    opti.subject_to(T >= 1e-3)
+    opti.minimize(T)
+    # feasible-ish smooth initial guess: septic smoothstep over T_guess
+    tt = np.linspace(0, 1, M + 1)
+    P = np.polynomial.Polynomial([0, 0, 0, 0, 35, -84, 70, -20])
+    opti.set_initial(T, T_guess)
+    opti.set_initial(X, np.vstack([P.deriv(k)(tt) / T_guess**k if k else P(tt)
+                                   for k in range(4)]))
+    opti.set_initial(U, P.deriv(4)(tt[:-1] + 0.5 / M) / T_guess**4)
+    opti.solver("ipopt", {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                          "ipopt.max_iter": 3000, "ipopt.tol": 1e-10})
+    sol = opti.solve()
+    return float(sol.value(T))
+
+
+def toppra_r(robot, path, bounds, gridpoints: int) -> float:
+    """Method R by toppra on ``gridpoints`` + 1 points (rest to rest)."""
+    import pinocchio as pin
+    import toppra as ta
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+    ta.setup_logging("WARNING")
+    s = np.linspace(0, 1, 11)
+    tpath = ta.SplineInterpolator(s, path(s))
+    data = robot.model.createData()
+    Bm = robot.motor_inertia
+
+    def invdyn(q, qd, qdd):
+        return pin.rnea(robot.model, data, q, qd, qdd) + Bm * qdd
+
+    v, a, t = bounds.link_velocity, bounds.link_acceleration, bounds.motor_torque
+    cons = [constraint.JointVelocityConstraint(np.column_stack([v.lower, v.upper])),
+            constraint.JointAccelerationConstraint(np.column_stack([a.lower, a.upper])),
+            constraint.JointTorqueConstraint(invdyn, np.column_stack([t.lower, t.upper]),
+                                             np.zeros(robot.n))]
+    inst = algo.TOPPRA(cons, tpath, gridpoints=np.linspace(0, 1, gridpoints + 1),
+                       parametrizer="ParametrizeConstAccel")
+    return float(inst.compute_trajectory(0, 0).duration)

@@ -1,0 +1,193 @@
+"""The planners R, IC, ED against independent continuous-time optima, dense verification,
+statuses, sampling and exports."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+import flextopp as ft
+from flextopp.quantities import Quantity
+from oracles import elastic_time_domain_ocp, snap_limited_lp, toppra_r
+from tolerances import DURATION_REL, PEAK, T_REL
+
+ALL_CASES = [("qb-2dof", "r"), ("qb-2dof", "ic"), ("qb-2dof", "ed"),
+             ("qb-2dof-vertical", "ed"), ("panda-sea", "ed")]
+
+
+def test_r_matches_bang_coast_bang_closed_form(get_plan):
+    # straight path, both joints pi/2, torque inactive: T = D / v + v / a
+    T = np.pi / 2 / 6.0 + 6.0 / 50.0
+    p = get_plan("qb-2dof", "r")
+    assert p.status is ft.Status.OPTIMAL
+    assert abs(p.duration - T) <= T_REL * T
+    # the rigid torque is not active here (it would change T): the closed form applies
+    assert p.verification.peak("rigid_torque") < 0.99
+
+
+@pytest.mark.parametrize("name", ["qb-2dof-vertical", "panda-sea"])
+def test_r_matches_toppra(get_case, get_plan, name):
+    c = get_case(name)
+    # toppra converges at first order in its grid; at 2000 intervals it is within ~1e-6
+    ref = toppra_r(c.robot, c.path, c.bounds, 2000)
+    p = get_plan(name, "r")
+    assert abs(p.duration - ref) <= T_REL * ref, (p.duration, ref)
+
+
+def test_ic_matches_time_grid_lp(get_plan):
+    D = np.pi / 2   # both joints move pi/2 with equal bounds: a 1-D problem in s
+    ref = snap_limited_lp(1.0, 6.0 / D, 50.0 / D, 400.0 / D, 500.0 / D, steps=400)
+    p = get_plan("qb-2dof", "ic")
+    assert abs(p.duration - ref) <= T_REL * ref, (p.duration, ref)
+
+
+def test_ed_matches_time_domain_ocp(get_case, get_plan):
+    c = get_case("qb-2dof")
+    bounds = dict(link_velocity=6.0, link_acceleration=50.0, motor_angle=1.75,
+                  motor_velocity=3.0, motor_torque=3.0, elastic_deflection=np.pi)
+    ref = elastic_time_domain_ocp(c.path.q_start, c.path.q_end, c.robot.stiffness,
+                                  c.robot.motor_inertia, 0.0, bounds, steps=200)
+    p = get_plan("qb-2dof", "ed")
+    assert abs(p.duration - ref) <= T_REL * ref, (p.duration, ref)
+
+
+def test_ed_vertical_matches_time_domain_ocp(get_case, get_plan):
+    c = get_case("qb-2dof-vertical")
+    bounds = dict(link_velocity=6.0, link_acceleration=50.0, motor_angle=1.75,
+                  motor_velocity=3.0, motor_torque=3.0, elastic_deflection=np.pi)
+    ref = elastic_time_domain_ocp(c.path.q_start, c.path.q_end, c.robot.stiffness,
+                                  c.robot.motor_inertia, -9.81, bounds, steps=200)
+    p = get_plan("qb-2dof-vertical", "ed")
+    assert abs(p.duration - ref) <= T_REL * ref, (p.duration, ref)
+
+
+def test_ed_panda_grid_refinement(get_plan):
+    coarse, fine = get_plan("panda-sea", "ed"), get_plan("panda-sea", "ed", 450)
+    assert fine.status is ft.Status.OPTIMAL
+    assert abs(coarse.duration - fine.duration) <= T_REL * fine.duration
+
+
+@pytest.mark.parametrize("name,method", ALL_CASES)
+def test_dense_peaks_within_bounds(get_plan, name, method):
+    p = get_plan(name, method)
+    assert p.status is ft.Status.OPTIMAL, p.message
+    v = p.verification
+    for q in v.constrained:
+        assert v.peak(q) <= PEAK, (q, v.peak(q))
+    # at least one bound of the method is active: the plan is not merely feasible
+    assert max(v.peak(q) for q in v.constrained) >= 0.999
+
+
+def test_rigid_plan_violates_motor_bounds(get_plan):
+    """The paper's point (Table I): R's motor velocity and torque are far beyond bounds."""
+    v = get_plan("qb-2dof", "r").verification
+    assert v.peak("motor_velocity") > 10 and v.peak("motor_torque") > 100
+    ed = get_plan("qb-2dof", "ed").verification
+    assert ed.peak("motor_velocity") <= PEAK and ed.peak("motor_torque") <= PEAK
+
+
+@pytest.mark.parametrize("name,method", [("qb-2dof", "ed"), ("panda-sea", "ed"),
+                                         ("qb-2dof", "r")])
+def test_duration_is_true_time(get_plan, name, method):
+    p = get_plan(name, method)
+    g = p.b.grid
+
+    def inv_sqrt_b(u):
+        return 1.0 / np.sqrt(p.b.states(np.array([u]))[0][0])
+
+    T = sum(quad(inv_sqrt_b, g.u[j], g.u[j + 1], epsabs=0, epsrel=1e-12)[0]
+            for j in range(g.N))
+    assert abs(p.duration - T) <= DURATION_REL * T
+
+
+def test_sample_is_consistent(get_case, get_plan):
+    c = get_case("qb-2dof")
+    p = get_plan("qb-2dof", "ed")
+    tr = p.sample(1000.0)
+    assert tr.t[0] == 0 and abs(tr.t[-1] - p.duration) < 1e-12
+    assert np.allclose(np.diff(tr.t)[:-1], 1e-3, rtol=0, atol=1e-12)
+    # rest to rest, at the path's ends
+    assert np.allclose(tr.q[0], c.path.q_start, atol=1e-9)
+    assert np.allclose(tr.q[-1], c.path.q_end, atol=1e-9)
+    for key in ("link_velocity", "motor_velocity"):
+        assert np.abs(tr.signals[key][[0, -1]]).max() < 1e-9
+    # s_dot integrates to s (trapezoid at 1 kHz: error ~ dt^2 * max|s'''| ~ 1e-4)
+    s_int = np.concatenate([[0], np.cumsum(np.diff(tr.t) * 0.5 * (tr.s_dot[1:] + tr.s_dot[:-1]))])
+    assert np.abs(s_int - tr.s).max() < 1e-4
+    # theta_dot integrates to theta (same reason)
+    th, thd = tr.signals["motor_angle"], tr.signals["motor_velocity"]
+    th_int = th[0] + np.concatenate([np.zeros((1, 2)),
+                                     np.cumsum(np.diff(tr.t)[:, None] * 0.5 * (thd[1:] + thd[:-1]),
+                                               axis=0)])
+    assert np.abs(th_int - th).max() < 1e-4
+
+
+def test_exports(get_plan, tmp_path):
+    p = get_plan("qb-2dof", "ed")
+    tr = p.sample(500.0)
+    tr.to_csv(tmp_path / "t.csv")
+    head = (tmp_path / "t.csv").read_text().splitlines()[0].split(",")
+    for col in ("t", "s", "q_1", "q_2", "theta_dot_2", "tau_m_1", "theta_1", "delta_2"):
+        assert col in head
+    data = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
+    assert data.shape == (tr.t.size, len(head))
+    assert np.allclose(data[:, head.index("tau_m_1")], tr.signals["motor_torque"][:, 0])
+    tr.to_npz(tmp_path / "t.npz")
+    z = np.load(tmp_path / "t.npz")
+    assert np.allclose(z["theta_dot_2"], tr.signals["motor_velocity"][:, 1])
+    js = json.loads(p.to_json(tmp_path / "p.json"))
+    assert js["status"] == "optimal" and js["method"] == "ED" and js["grid"] == 150
+    assert set(js["peaks"]) >= {"link_velocity", "link_acceleration", "link_jerk", "link_snap",
+                                "motor_angle", "motor_velocity", "motor_torque",
+                                "elastic_deflection"}
+
+
+def test_infeasible_motor_angle_at_rest(get_case):
+    c = get_case("qb-2dof-vertical")
+    b = ft.Bounds(**{**c.bounds.__dict__, "motor_angle": ft.Bound.symmetric([0.7, 1.75])})
+    p = ft.plan(c.robot, c.path, b, "ed")
+    assert p.status is ft.Status.INFEASIBLE
+    inf = p.infeasibility
+    # static motor angle q + K^-1 g at both ends, from Pinocchio's gravity torque
+    ends = np.vstack([c.path.q_start, c.path.q_end])
+    theta = ends + c.robot.static_elastic_torque(ends) / c.robot.stiffness
+    bad_end = int(np.flatnonzero(np.abs(theta[:, 0]) > 0.7)[0])
+    assert (inf.quantity, inf.joint) == ("motor_angle", "J1")
+    assert inf.s == float(bad_end)
+    assert inf.value == pytest.approx(theta[bad_end, 0], rel=1e-9)
+    assert p.b is None and np.isnan(p.duration)
+
+
+def test_infeasible_torque_below_gravity(get_case):
+    c = get_case("qb-2dof-vertical")
+    ends = np.vstack([c.path.q_start, c.path.q_end])
+    g = np.abs(c.robot.static_elastic_torque(ends))      # static gravity torque at rest
+    tau = np.array([0.5 * (g[0, 0] + g[1, 0]), 3.0])     # joint 1: between the two ends
+    b = ft.Bounds(**{**c.bounds.__dict__, "motor_torque": ft.Bound.symmetric(tau)})
+    p = ft.plan(c.robot, c.path, b, "ed")
+    assert p.status is ft.Status.INFEASIBLE
+    inf = p.infeasibility
+    assert (inf.quantity, inf.joint) == ("motor_torque", "J1")
+    assert inf.s == float(np.argmax(g[:, 0]))
+    assert abs(inf.value) == pytest.approx(g[:, 0].max(), rel=1e-9)
+
+
+def test_extra_quantities_and_s_dependent_bounds(get_case, get_plan):
+    c = get_case("qb-2dof")
+    # ED plus a link jerk bound: slower than plain ED, jerk within its bound
+    bj = ft.Bounds(**{**c.bounds.__dict__, "link_jerk": ft.Bound.symmetric(100.0)})
+    p = ft.plan(c.robot, c.path, bj, "ed", extra=["link_jerk"])
+    assert p.status is ft.Status.OPTIMAL
+    assert p.verification.peak("link_jerk") <= PEAK
+    assert p.duration > get_plan("qb-2dof", "ed").duration
+    # velocity bound tabulated in s: 6 rad/s, 3 rad/s on the middle part
+    st = np.array([0.0, 0.4, 0.4 + 1e-6, 0.6, 0.6 + 1e-6, 1.0])
+    v = np.array([6, 6, 3, 3, 6, 6], float)[:, None].repeat(2, axis=1)
+    bv = ft.Bounds(**{**c.bounds.__dict__, "link_velocity": ft.Bound(-v, v, st)})
+    pv = ft.plan(c.robot, c.path, bv, "r")
+    assert pv.status is ft.Status.OPTIMAL
+    tr = pv.sample(2000.0)
+    mid = (tr.s > 0.41) & (tr.s < 0.59)
+    assert np.abs(tr.signals["link_velocity"][mid]).max() <= 3.0 * PEAK
+    assert np.abs(tr.signals["link_velocity"][~mid]).max() > 4.0
