@@ -20,7 +20,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
-	$(PY) bench/run_all.py
+	cd bench && ../$(PY) run_all.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info

@@ -1,4 +1,4 @@
-"""The ``flextopp`` command line: ``plan``, ``reproduce``, ``robots``.
+"""The ``flextopp`` command line: ``plan``, ``simulate``, ``reproduce``, ``robots``.
 
 Exit codes: 0 planned (status optimal), 2 invalid input, 3 infeasible, 4 solver failure or
 limit, 5 planned but a dense peak exceeds a bound.
@@ -11,6 +11,7 @@ import json
 import sys
 import time
 import tomllib
+from dataclasses import replace
 from pathlib import Path as FsPath
 from typing import Any, Sequence
 
@@ -19,9 +20,10 @@ import numpy as np
 from .builtins import BUILTIN_NAMES, load_case, load_robot
 from .constraints import Bound, Bounds, Method
 from .errors import FlexToppError, InvalidInputError
-from .path import SplinePath, StraightPath
+from .path import CartesianPath, SplinePath, StraightPath
 from .planner import PlanOptions, plan
 from .result import Plan, Status
+from .simulate import SimulationOptions, simulate
 from .robot import Robot
 
 EXIT = {Status.OPTIMAL: 0, Status.INFEASIBLE: 3, Status.ITERATION_LIMIT: 4,
@@ -37,9 +39,38 @@ PAPER_TABLE_I = {  # T [s], max theta/bar, max theta_dot/bar, max tau_m/bar
 _CASE_KEYS = {"robot", "path", "bounds", "plan", "output"}
 _ROBOT_KEYS = {"builtin", "urdf", "stiffness", "motor_inertia", "locked_joints", "gravity",
                "name"}
-_PATH_KEYS = {"type", "waypoints", "start", "end", "degree"}
-_PLAN_KEYS = {"method", "grid", "extra"}
-_OUTPUT_KEYS = {"rate", "csv", "npz", "json"}
+_PATH_KEYS = {"type", "waypoints", "start", "end", "degree", "frame", "points", "q_init",
+              "axes"}
+_PLAN_KEYS = {"method", "grid", "extra", "refinements", "ipopt"}
+_OUTPUT_KEYS = {"rate", "csv", "npz", "json", "yaml", "plot"}
+
+
+_TEXT: list[str] = []   # lines of the case file being read, for error messages
+
+
+def _line_of(section: str, key: str) -> int | None:
+    """1-based line of ``key`` in table ``section`` of the current case file."""
+    current = "case"
+    for i, line in enumerate(_TEXT, 1):
+        t = line.strip()
+        if t.startswith("[") and t.endswith("]"):
+            current = t.strip("[]").strip()
+        elif current == section or section == "case":
+            name = t.split("=", 1)[0].strip().strip('"')
+            if "=" in t and name == key:
+                return i
+            if section == "case" and t.strip("[]").strip() == key:
+                return i
+    if section == "case":
+        for i, line in enumerate(_TEXT, 1):
+            if line.strip().strip("[]").strip() == key:
+                return i
+    return None
+
+
+def _where(section: str, key: str) -> str:
+    line = _line_of(section, key)
+    return f"{section}.{key}" + (f" (line {line})" if line else "")
 
 
 def _check_keys(section: str, data: dict[str, Any], allowed: set[str]) -> None:
@@ -47,8 +78,24 @@ def _check_keys(section: str, data: dict[str, Any], allowed: set[str]) -> None:
         raise InvalidInputError(section, "expected a table", value=type(data).__name__)
     for k in data:
         if k not in allowed:
-            raise InvalidInputError(f"{section}.{k}", f"unknown key; allowed: "
+            raise InvalidInputError(_where(section, k), f"unknown key; allowed: "
                                     f"{sorted(allowed)}", value=k)
+
+
+def _typed(section: str, data: dict[str, Any], key: str, types: tuple[type, ...],
+           default: Any = None) -> Any:
+    """data[key] if it has one of ``types`` (bool is not a number here)."""
+    if key not in data:
+        return default
+    v = data[key]
+    if isinstance(v, bool) and bool not in types:
+        ok = False
+    else:
+        ok = isinstance(v, types)
+    if not ok:
+        raise InvalidInputError(_where(section, key), f"expected "
+                                f"{' or '.join(t.__name__ for t in types)}", value=v)
+    return v
 
 
 def _bound_from(key: str, val: Any) -> Bound:
@@ -68,7 +115,9 @@ def load_case_file(path: str | FsPath) -> dict[str, Any]:
     """Parse a TOML case file into robot, path, bounds, method, grid, extra, output."""
     p = FsPath(path)
     try:
-        data = tomllib.loads(p.read_text())
+        text = p.read_text()
+        _TEXT[:] = text.splitlines()
+        data = tomllib.loads(text)
     except FileNotFoundError:
         raise InvalidInputError("case", "file not found", value=str(p)) from None
     except tomllib.TOMLDecodeError as exc:
@@ -103,9 +152,17 @@ def load_case_file(path: str | FsPath) -> dict[str, Any]:
     elif kind == "straight":
         path = StraightPath(np.asarray(pth.get("start"), float), np.asarray(pth.get("end"), float))
     elif kind == "waypoints":
-        path = SplinePath(np.asarray(pth.get("waypoints"), float), degree=int(pth.get("degree", 7)))
+        path = SplinePath(np.asarray(_typed("path", pth, "waypoints", (list,)), float),
+                          degree=_typed("path", pth, "degree", (int,), 7))
+    elif kind == "cartesian":
+        path = CartesianPath(robot, _typed("path", pth, "frame", (str,)),
+                             points=np.asarray(_typed("path", pth, "points", (list,)), float),
+                             q_init=_typed("path", pth, "q_init", (list,)),
+                             axes=tuple(_typed("path", pth, "axes", (list,), [0, 1, 2])),
+                             degree=_typed("path", pth, "degree", (int,), 7))
     else:
-        raise InvalidInputError("path.type", "use builtin, straight or waypoints", value=kind)
+        raise InvalidInputError(_where("path", "type"), "use builtin, straight, waypoints or "
+                                "cartesian", value=kind)
     bnd = data.get("bounds", {})
     if not isinstance(bnd, dict):
         raise InvalidInputError("bounds", "expected a table")
@@ -115,117 +172,258 @@ def load_case_file(path: str | FsPath) -> dict[str, Any]:
         base = {} if case is None else {k: getattr(case.bounds, k)
                                         for k in Bounds.__dataclass_fields__
                                         if getattr(case.bounds, k) is not None}
+        for k in bnd:
+            if k not in Bounds.__dataclass_fields__:
+                raise InvalidInputError(_where("bounds", k), "unknown quantity; known: "
+                                        f"{sorted(Bounds.__dataclass_fields__)}", value=k)
         base.update({k: _bound_from(k, v) for k, v in bnd.items()})
         bounds = Bounds.from_mapping(base)
     pl = data.get("plan", {})
     _check_keys("plan", pl, _PLAN_KEYS)
     out = data.get("output", {})
     _check_keys("output", out, _OUTPUT_KEYS)
+    ipopt = _typed("plan", pl, "ipopt", (dict,), {})
+    options = PlanOptions(grid=_typed("plan", pl, "grid", (int,), 150),
+                          refinements=_typed("plan", pl, "refinements", (int,), 3),
+                          ipopt=ipopt)
+    for k, tp in (("rate", (int, float)), ("csv", (str,)), ("npz", (str,)), ("json", (str,)),
+                  ("yaml", (str,)), ("plot", (str,))):
+        _typed("output", out, k, tp)
     return {"robot": robot, "path": path, "bounds": bounds,
-            "method": Method.parse(pl.get("method", "ed")), "grid": int(pl.get("grid", 150)),
-            "extra": list(pl.get("extra", [])), "output": out}
+            "method": Method.parse(_typed("plan", pl, "method", (str,), "ed")),
+            "grid": options.grid, "options": options,
+            "extra": list(_typed("plan", pl, "extra", (list,), [])), "output": out}
 
 
 # ---------------------------------------------------------------------- commands
-def _write_outputs(p: Plan, rate: float, csv: str | None, npz: str | None,
-                   js: str | None) -> None:
+def _progress(msg: str) -> None:
+    """One progress line on stderr (stdout stays clean for --json)."""
+    print(f"[flextopp] {msg}", file=sys.stderr, flush=True)
+
+
+def _resolve(args: argparse.Namespace) -> dict[str, Any]:
+    """Robot, path, bounds, method, options and outputs from a case file or --robot."""
+    if getattr(args, "case", None):
+        c = load_case_file(args.case)
+        out = dict(c["output"])
+    else:
+        case = load_case(args.robot)
+        c = {"robot": case.robot, "path": case.path, "bounds": case.bounds,
+             "method": Method.ED, "options": PlanOptions(grid=case.grid), "extra": []}
+        out = {}
+    if getattr(args, "method", None):
+        c["method"] = Method.parse(args.method)
+    if getattr(args, "grid", None):
+        c["options"] = replace(c["options"], grid=args.grid)
+    for key in ("rate", "csv", "npz", "yaml", "plot"):
+        v = getattr(args, "out" if key == "csv" else key, None)
+        if v is not None:
+            out[key] = v
+    c["output"] = out
+    return c
+
+
+def _write_outputs(p: Plan, out: dict[str, Any]) -> list[str]:
+    written = []
     if p.b is None:
-        return
-    if csv or npz:
+        return written
+    rate = float(out.get("rate", 1000.0))
+    if any(out.get(k) for k in ("csv", "npz", "yaml")):
         tr = p.sample(rate)
-        if csv:
-            tr.to_csv(csv)
-        if npz:
-            tr.to_npz(npz)
-    if js:
-        p.to_json(js)
+        for key, fn in (("csv", tr.to_csv), ("npz", tr.to_npz),
+                        ("yaml", tr.to_joint_trajectory_yaml)):
+            if out.get(key):
+                fn(out[key])
+                written.append(f"{key} at {rate:g} Hz: {out[key]}")
+    if out.get("json"):
+        p.to_json(out["json"])
+        written.append(f"json: {out['json']}")
+    if out.get("plot"):
+        from .plots import plot_plan
+        plot_plan(p, out["plot"])
+        written.append(f"plot: {out['plot']}")
+    return written
+
+
+def _plan_from(c: dict[str, Any]) -> tuple[Plan, float]:
+    _progress(f"planning {c['method'].name} on {c['robot'].name}, N = {c['options'].grid} ...")
+    t0 = time.perf_counter()
+    p = plan(c["robot"], c["path"], c["bounds"], c["method"], extra=c["extra"],
+             options=c["options"])
+    wall = time.perf_counter() - t0
+    _progress(f"done in {wall:.2f} s: {p.status.value}, T = {p.duration:.4f} s")
+    return p, wall
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    if args.case:
-        c = load_case_file(args.case)
-        robot, path, bounds = c["robot"], c["path"], c["bounds"]
-        method = Method.parse(args.method) if args.method else c["method"]
-        grid = args.grid or c["grid"]
-        extra = c["extra"]
-        out = c["output"]
-        rate = float(args.rate or out.get("rate", 1000.0))
-        csv, npz, js = args.out or out.get("csv"), args.npz or out.get("npz"), out.get("json")
-    else:
-        case = load_case(args.robot)
-        robot, path, bounds = case.robot, case.path, case.bounds
-        method = Method.parse(args.method or "ed")
-        grid = args.grid or case.grid
-        extra, rate, csv, npz, js = [], float(args.rate or 1000.0), args.out, args.npz, None
-    t0 = time.perf_counter()
-    p = plan(robot, path, bounds, method, extra=extra, options=PlanOptions(grid=grid))
-    wall = time.perf_counter() - t0
-    _write_outputs(p, rate, csv, npz, js)
+    c = _resolve(args)
+    p, wall = _plan_from(c)
+    written = _write_outputs(p, c["output"])
     if args.json:
         d = p.summary_dict()
         d["wall_seconds"] = wall
         print(json.dumps(d, indent=2))
     else:
         print(p.summary())
-        if csv:
-            print(f"  trajectory at {rate:g} Hz written to {csv}")
+        for w in written:
+            print(f"  wrote {w}")
+    return EXIT[p.status]
+
+
+def _sim_options(args: argparse.Namespace) -> SimulationOptions:
+    return SimulationOptions(viscous_friction=args.viscous_friction,
+                             coulomb_friction=args.coulomb_friction,
+                             stiffness_error=args.stiffness_error / 100.0,
+                             inertia_error=args.inertia_error / 100.0,
+                             torque_limit=args.torque_limit)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    c = _resolve(args)
+    p, _ = _plan_from(c)
+    print(p.summary())
+    if p.b is None:
+        return EXIT[p.status]
+    _progress("simulating execution on the elastic robot ...")
+    r = simulate(p, _sim_options(args))
+    print(r.summary())
+    if args.plot:
+        from .plots import plot_executed
+        plot_executed(p, r.signals, r.t, args.plot)
+        print(f"  wrote plot: {args.plot}")
     return EXIT[p.status]
 
 
 def reproduce_table(grid: int = 150) -> tuple[str, dict[str, Plan]]:
     case = load_case("qb-2dof")
-    plans = {m.name: plan(case.robot, case.path, case.bounds, m,
-                          options=PlanOptions(grid=grid)) for m in (Method.R, Method.IC,
-                                                                   Method.ED)}
-    head = (f"{'method':<7}{'T [s]':>9}{'paper':>8}  {'max th/th_':>11}{'paper':>7}  "
-            f"{'max thd/thd_':>13}{'paper':>7}  {'max tau/tau_':>13}{'paper':>7}  status")
-    lines = ["Table I on qb-2dof (planned; peaks of |x|/bound on a dense resampling)", head]
+    plans = {}
+    for m in (Method.R, Method.IC, Method.ED):
+        _progress(f"Table I: planning {m.name} ...")
+        plans[m.name] = plan(case.robot, case.path, case.bounds, m,
+                             options=PlanOptions(grid=grid))
+    lines = ["Table I on qb-2dof (planned; peaks of |x|/bound on a dense resampling)",
+             _table_head()]
     for name, p in plans.items():
         v = p.verification
-        pt = PAPER_TABLE_I[name]
         if v is None:
             lines.append(f"{name:<7}{'-':>9}  status {p.status.value}")
             continue
-        lines.append(f"{name:<7}{p.duration:>9.4f}{pt[0]:>8.2f}  {v.peak('motor_angle'):>11.3f}"
-                     f"{pt[1]:>7.2f}  {v.peak('motor_velocity'):>13.3f}{pt[2]:>7.2f}  "
-                     f"{v.peak('motor_torque'):>13.3f}{pt[3]:>7.2f}  {p.status.value}")
+        lines.append(_table_row(name, p.duration, v.peak("motor_angle"),
+                                v.peak("motor_velocity"), v.peak("motor_torque"),
+                                PAPER_TABLE_I[name], p.status.value))
     lines.append("The paper's link masses are unknown; this uses the example-robot-data 2R "
                  "model (reference-robots.md).")
     return "\n".join(lines), plans
 
 
+PAPER_TABLE_II = {"R": (0.39, 0.45, 2.25, 2.42), "IC": (1.03, 0.45, 0.76, 0.38),
+                  "ED": (0.70, 0.45, 0.99, 0.98)}
+
+
+def _table_head() -> str:
+    return (f"{'method':<7}{'T [s]':>9}{'paper':>8}  {'max th/th_':>11}{'paper':>7}  "
+            f"{'max thd/thd_':>13}{'paper':>7}  {'max tau/tau_':>13}{'paper':>7}  status")
+
+
+def _table_row(name: str, T: float, a: float, v: float, t: float,
+               paper: tuple[float, float, float, float], status: str) -> str:
+    return (f"{name:<7}{T:>9.4f}{paper[0]:>8.2f}  {a:>11.3f}{paper[1]:>7.2f}  "
+            f"{v:>13.3f}{paper[2]:>7.2f}  {t:>13.3f}{paper[3]:>7.2f}  {status}")
+
+
+def reproduce_simulated(plans: dict[str, Plan], opts: SimulationOptions) -> str:
+    lines = ["Table II on qb-2dof (executed on the simulated elastic robot: PD on the motor "
+             "angles + torque feed-forward)", _table_head() + "  link err [rad]"]
+    for name, p in plans.items():
+        if p.b is None:
+            continue
+        _progress(f"Table II: simulating {name} ...")
+        r = simulate(p, opts)
+        lines.append(_table_row(name, r.duration, r.peaks["motor_angle"],
+                                r.peaks["motor_velocity"], r.peaks["motor_torque"],
+                                PAPER_TABLE_II[name], "executed")
+                     + f"  {r.tracking_error:.2e}")
+    return "\n".join(lines)
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     text, plans = reproduce_table(args.grid)
     print(text)
+    if args.simulate:
+        print()
+        print(reproduce_simulated(plans, _sim_options(args)))
+    if args.plot:
+        from .plots import plot_comparison
+        plot_comparison(plans, args.plot)
+        print(f"wrote plot: {args.plot}")
     return max(EXIT[p.status] for p in plans.values())
 
 
 def cmd_robots(args: argparse.Namespace) -> int:
     for name in BUILTIN_NAMES:
-        r = load_robot(name)
-        print(r.summary())
+        case = load_case(name)
+        print(f"{name}: {case.description}")
+        print(case.robot.summary())
+        b = case.bounds
+        for f in Bounds.__dataclass_fields__:
+            bound = getattr(b, f)
+            if bound is not None:
+                print(f"  default bound {f}: [{', '.join(f'{x:g}' for x in bound.lower)}] .. "
+                      f"[{', '.join(f'{x:g}' for x in bound.upper)}]")
+        print()
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="flextopp", description="Time-optimal motion of "
-                                 "flexible-joint robots along a path.")
-    sub = ap.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("plan", help="plan one case (built-in robot or TOML case file)")
-    p.add_argument("case", nargs="?", help="TOML case file")
+def _add_sim_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("simulated execution (model mismatch)")
+    g.add_argument("--viscous-friction", type=float, default=0.0, metavar="NMS",
+                   help="viscous motor friction, N*m*s/rad")
+    g.add_argument("--coulomb-friction", type=float, default=0.0, metavar="NM",
+                   help="Coulomb motor friction, N*m")
+    g.add_argument("--stiffness-error", type=float, default=0.0, metavar="PERCENT",
+                   help="true stiffness = planned * (1 + PERCENT/100)")
+    g.add_argument("--inertia-error", type=float, default=0.0, metavar="PERCENT",
+                   help="true motor inertia = planned * (1 + PERCENT/100)")
+    g.add_argument("--torque-limit", type=float, default=None, metavar="NM",
+                   help="saturate the commanded motor torque at this value, N*m")
+
+
+def _add_case_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("case", nargs="?", help="TOML case file (see examples/)")
     p.add_argument("--robot", default="qb-2dof", choices=BUILTIN_NAMES,
-                   help="built-in robot with its default path and bounds")
+                   help="built-in robot with its default path and bounds (default qb-2dof)")
     p.add_argument("--method", choices=["r", "ic", "ed"], help="planning method (default ed)")
     p.add_argument("--grid", type=int, help="grid intervals N (default 150)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="flextopp", description="Time-optimal motion of flexible-joint robots along a "
+        "path.", epilog="Exit codes: 0 planned; 2 invalid input; 3 infeasible; 4 solver "
+        "failure or limit; 5 planned but a dense peak exceeds a bound.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("plan", help="plan one case (built-in robot or TOML case file)")
+    _add_case_args(p)
     p.add_argument("--rate", type=float, help="output sampling rate, Hz (default 1000)")
     p.add_argument("--out", help="write the sampled trajectory as CSV")
     p.add_argument("--npz", help="write the sampled trajectory as NPZ")
+    p.add_argument("--yaml", help="write the motor references as a JointTrajectory YAML")
+    p.add_argument("--plot", help="write the paper's Fig. 3 for this plan (PNG)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_plan)
-    r = sub.add_parser("reproduce", help="the paper's Table I for R, IC and ED on qb-2dof")
+    sm = sub.add_parser("simulate", help="plan, then execute on the simulated elastic robot")
+    _add_case_args(sm)
+    sm.add_argument("--plot", help="planned vs executed figure (PNG)")
+    _add_sim_args(sm)
+    sm.set_defaults(func=cmd_simulate)
+    r = sub.add_parser("reproduce", help="the paper's Table I (and II) for R, IC, ED on qb-2dof")
     r.add_argument("--grid", type=int, default=150)
+    r.add_argument("--simulate", action="store_true", help="also Table II, executed on the "
+                   "simulated robot")
+    r.add_argument("--plot", help="the paper's Fig. 3 a-c (PNG)")
+    _add_sim_args(r)
     r.set_defaults(func=cmd_reproduce)
-    b = sub.add_parser("robots", help="list the built-in robots")
+    b = sub.add_parser("robots", help="list the built-in robots with their parameters")
     b.set_defaults(func=cmd_robots)
     return ap
 

@@ -55,6 +55,7 @@ class PlanOptions:
     end_intervals: int = 5          #: intervals at each end sampled finely
     end_points: int = 8             #: sub-intervals of each of those
     refinements: int = 3            #: verification-driven re-solves at most
+    midpoints: bool = True          #: also constrain the interval midpoints
     ipopt: Mapping[str, object] = field(default_factory=dict)
 
     def validated(self) -> "PlanOptions":
@@ -70,7 +71,7 @@ class PlanOptions:
 
 
 def _eval_points(grid: Grid, opts: PlanOptions, extra: np.ndarray | None = None) -> np.ndarray:
-    pts = [grid.u, grid.midpoints()]
+    pts = [grid.u] + ([grid.midpoints()] if opts.midpoints else [])
     K, S = opts.end_intervals, opts.end_points
     for j in list(range(K)) + list(range(grid.N - K, grid.N)):
         pts.append(grid.u[j] + grid.h[j] * np.arange(1, S) / S)

@@ -30,6 +30,21 @@ REPORTED = (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.LINK_JE
             Quantity.MOTOR_TORQUE, Quantity.ELASTIC_DEFLECTION)
 
 
+#: a bound counts as active where |x|/bound >= ACTIVE
+ACTIVE = 0.995
+
+
+def _ranges(s: np.ndarray, mask: np.ndarray, gap: float = 0.01) -> list[tuple[float, float]]:
+    """Runs of ``mask`` as (s_start, s_end) pairs; runs closer than ``gap`` in s merge."""
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return []
+    breaks = np.flatnonzero((np.diff(idx) > 1) & (np.diff(s[idx]) > gap))
+    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
+    ends = np.concatenate([idx[breaks], [idx[-1]]])
+    return [(float(s[a]), float(s[b])) for a, b in zip(starts, ends)]
+
+
 class Status(str, Enum):
     OPTIMAL = "optimal"                    #: solved, dense check within 1 + PEAK_TOLERANCE
     BOUND_EXCEEDED = "bound_exceeded"      #: solved, but a dense peak exceeds a bound
@@ -73,6 +88,8 @@ class Verification:
     where_s: dict[str, np.ndarray]        #: quantity -> (n,) s of the peak
     constrained: tuple[str, ...]
     points: int
+    #: quantity -> per joint, the s-intervals where the bound is active (|x|/bound >= 0.995)
+    active: dict[str, list[list[tuple[float, float]]]] = field(default_factory=dict)
 
     def peak(self, quantity: Quantity | str) -> float:
         return float(np.max(self.peaks[Quantity(quantity).value]))
@@ -122,6 +139,35 @@ class SampledTrajectory:
 
     def to_npz(self, path: str | FsPath) -> None:
         np.savez(path, joint_names=np.array(self.joint_names), **self.columns())
+
+    def to_joint_trajectory_yaml(self, path: str | FsPath, *, motor: bool = True) -> None:
+        """A ROS-style ``trajectory_msgs/JointTrajectory`` in YAML: positions, velocities,
+        accelerations (and efforts = motor torque feed-forward) of the motor references
+        (``motor=True``) or of the links, with ``time_from_start``."""
+        if motor:
+            pos, vel, acc = (self.signals[k] for k in ("motor_angle", "motor_velocity",
+                                                       "motor_acceleration"))
+            eff = self.signals["motor_torque"]
+        else:
+            pos, vel, acc = self.q, self.signals["link_velocity"], \
+                self.signals["link_acceleration"]
+            eff = None
+
+        def row(v: np.ndarray) -> str:
+            return "[" + ", ".join(f"{x:.10g}" for x in v) + "]"
+
+        lines = ["header:", "  frame_id: ''", "joint_names: ["
+                 + ", ".join(f"'{j}'" for j in self.joint_names) + "]", "points:"]
+        for k, t in enumerate(self.t):
+            secs = int(np.floor(t))
+            nsecs = int(round((t - secs) * 1e9))
+            if nsecs >= 1_000_000_000:
+                secs, nsecs = secs + 1, nsecs - 1_000_000_000
+            lines += [f"  - positions: {row(pos[k])}", f"    velocities: {row(vel[k])}",
+                      f"    accelerations: {row(acc[k])}"]
+            lines.append(f"    effort: {row(eff[k])}" if eff is not None else "    effort: []")
+            lines.append(f"    time_from_start: {{secs: {secs}, nsecs: {nsecs}}}")
+        FsPath(path).write_text("\n".join(lines) + "\n")
 
 
 COLUMN_NAMES = {
@@ -181,7 +227,7 @@ class Plan:
                                       for j in range(g.N)]))
         vals, _ = self._signals_at(u)
         s = self.path.phi(u)
-        peaks, where = {}, {}
+        peaks, where, active = {}, {}, {}
         for q in REPORTED + (Quantity.RIGID_TORQUE,):
             bound = self.bounds.get(q)
             if bound is None:
@@ -190,9 +236,11 @@ class Plan:
             r = normalised(vals[q.value], lo, hi)
             peaks[q.value] = r.max(axis=0)
             where[q.value] = s[np.argmax(r, axis=0)]
+            active[q.value] = [_ranges(s, r[:, i] >= ACTIVE) for i in range(r.shape[1])]
         return Verification(peaks=peaks, where_s=where,
                             constrained=tuple(q.value for q in self.constrained
-                                              if q.value in peaks), points=u.size)
+                                              if q.value in peaks), points=u.size,
+                            active=active)
 
     def sample(self, rate: float = 1000.0) -> SampledTrajectory:
         """The trajectory on a uniform time grid at ``rate`` Hz (last sample at T)."""
@@ -251,8 +299,16 @@ class Plan:
             v = self.verification
             lines.append(f"  dense peaks |x|/bound ({v.points} points; * = bound of the "
                          f"method):")
+            names = self.robot.joint_names
             for k, p in v.peaks.items():
                 star = "*" if k in v.constrained else " "
                 js = ", ".join(f"{x:.3f}" for x in p)
                 lines.append(f"   {star} {k:<20s} max {np.max(p):8.3f}   per joint [{js}]")
+                if k in v.constrained:
+                    for i, rng in enumerate(v.active.get(k, [])):
+                        if rng:
+                            txt = ", ".join(f"{a:.3f}-{b:.3f}" if b > a else f"{a:.3f}"
+                                            for a, b in rng[:6])
+                            more = " ..." if len(rng) > 6 else ""
+                            lines.append(f"{'':27s}active on {names[i]} at s = {txt}{more}")
         return "\n".join(lines)

@@ -166,8 +166,8 @@ class Robot:
         q = np.ascontiguousarray(np.asarray(q, dtype=float).T)
         v = np.ascontiguousarray(np.asarray(v, dtype=float).T)
         a = np.ascontiguousarray(np.asarray(a, dtype=float).T)
-        out = pin.rneaInParallel(1, self.pool(1), q, v, a)
-        return np.asarray(out).T
+        out = np.asarray(pin.rneaInParallel(1, self.pool(1), q, v, a))
+        return out.reshape(self.n, -1).T
 
     def static_elastic_torque(self, q: np.ndarray) -> np.ndarray:
         """Gravity torque ``G(q)`` for configurations ``q`` (batch, n): the elastic torque at rest."""

@@ -1,0 +1,200 @@
+"""Simulated execution of a plan on the flexible-joint robot (the paper's Table II).
+
+Plant (Spong's reduced model, link dynamics by Pinocchio's ABA)::
+
+    M(q) q'' + C(q, q') q' + G(q) = K_true (theta - q)
+    B_true theta'' = tau_m - K_true (theta - q) - tau_friction(theta')
+
+Controller, as on the paper's robot: the motors are position controlled, tracking the planned
+motor angles with a stiff PD loop plus the planned motor torque as feed-forward::
+
+    tau_m = tau_ff(t) + kp (theta_ref - theta) + kd (theta_dot_ref - theta_dot)
+
+with kp = B w^2, kd = 2 zeta B w (w = 2 pi ``bandwidth_hz``), evaluated continuously with the
+references sampled at ``control_rate`` and interpolated linearly, optionally saturated at
+``torque_limit``.  The plant is integrated by classical RK4 with ``substeps`` steps per
+sample period; signals are reported at the sample rate.  Model mismatch: viscous and Coulomb motor friction, a
+relative stiffness error and a relative motor inertia error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import InvalidInputError
+from .quantities import Quantity
+from .result import Plan, normalised
+
+#: rad: the link counts as arrived once it stays this close to the goal
+SETTLE_TOL = 1e-3
+
+__all__ = ["SimulationOptions", "SimulationResult", "simulate", "locked_motor_energy"]
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """Options of :func:`simulate` (SI units)."""
+
+    control_rate: float = 1000.0      #: Hz, controller period and feed-forward hold
+    substeps: int = 10                #: RK4 steps per control period
+    bandwidth_hz: float = 30.0        #: PD loop natural frequency on the motor inertia
+    damping_ratio: float = 1.0
+    settle: float = 0.3               #: s simulated after the planned end
+    viscous_friction: float = 0.0     #: N*m*s/rad on each motor
+    coulomb_friction: float = 0.0     #: N*m on each motor (smoothed over 1e-3 rad/s)
+    stiffness_error: float = 0.0      #: relative: K_true = K (1 + e)
+    inertia_error: float = 0.0        #: relative: B_true = B (1 + e)
+    torque_limit: np.ndarray | float | None = None   #: motor torque saturation, N*m
+    lock_motors: bool = False         #: hold theta fixed (for energy checks)
+
+    def validated(self) -> "SimulationOptions":
+        for name in ("control_rate", "bandwidth_hz", "damping_ratio"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= 0:
+                raise InvalidInputError(f"simulation.{name}", "must be positive", value=v)
+        if self.substeps < 1:
+            raise InvalidInputError("simulation.substeps", "must be >= 1", value=self.substeps)
+        for name in ("viscous_friction", "coulomb_friction", "settle"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise InvalidInputError(f"simulation.{name}", "must be >= 0", value=v)
+        for name in ("stiffness_error", "inertia_error"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= -1:
+                raise InvalidInputError(f"simulation.{name}", "relative error must be > -1",
+                                        value=v)
+        return self
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Executed signals at the control rate; arrays (len(t), n)."""
+
+    t: np.ndarray
+    signals: dict[str, np.ndarray]            #: q, link_velocity, motor_angle, ...
+    planned_duration: float
+    duration: float                           #: time when the link settles at the goal
+    peaks: dict[str, float] = field(default_factory=dict)   #: executed max |x|/bound
+    tracking_error: float = float("nan")      #: max |q_exec - q_plan| over the motion, rad
+
+    def summary(self) -> str:
+        lines = [f"executed: T = {self.duration:.4f} s (planned {self.planned_duration:.4f} s), "
+                 f"max link tracking error {self.tracking_error:.3g} rad"]
+        for k, v in self.peaks.items():
+            lines.append(f"   {k:<20s} executed peak |x|/bound {v:8.3f}")
+        return "\n".join(lines)
+
+
+def simulate(plan: Plan, options: SimulationOptions | None = None) -> SimulationResult:
+    """Execute ``plan`` on the simulated elastic robot."""
+    opts = (options or SimulationOptions()).validated()
+    if plan.b is None:
+        raise InvalidInputError("plan", "plan has no trajectory", value=plan.status.value)
+    robot = plan.robot
+    n = robot.n
+    model, data = robot.model, robot.model.createData()
+    K = robot.stiffness * (1 + opts.stiffness_error)
+    B = robot.motor_inertia * (1 + opts.inertia_error)
+    w = 2 * np.pi * opts.bandwidth_hz
+    kp = robot.motor_inertia * w**2
+    kd = 2 * opts.damping_ratio * robot.motor_inertia * w
+    lim = None if opts.torque_limit is None else np.broadcast_to(
+        np.asarray(opts.torque_limit, float), (n,))
+
+    ref = plan.sample(opts.control_rate)
+    th_ref = ref.signals[Quantity.MOTOR_ANGLE.value]
+    thd_ref = ref.signals[Quantity.MOTOR_VELOCITY.value]
+    tau_ff = ref.signals[Quantity.MOTOR_TORQUE.value]
+    dt = 1.0 / opts.control_rate
+    steps = int(np.ceil((plan.duration + opts.settle) / dt))
+    h = dt / opts.substeps
+
+    def friction(thd: np.ndarray) -> np.ndarray:
+        return opts.viscous_friction * thd + opts.coulomb_friction * np.tanh(thd / 1e-3)
+
+    def rhs(x: np.ndarray, tau_m: np.ndarray) -> np.ndarray:
+        q, qd, th, thd = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+        tau_e = K * (th - q)
+        qdd = pin.aba(model, data, q, qd, tau_e)
+        thdd = np.zeros(n) if opts.lock_motors else (tau_m - tau_e - friction(thd)) / B
+        return np.concatenate([qd, qdd, np.zeros(n) if opts.lock_motors else thd, thdd])
+
+    # after the planned end the references are the rest state at the goal: motor angle
+    # q_end + K^-1 g(q_end), zero velocity, feed-forward the static gravity torque
+    tau_rest = robot.static_elastic_torque(ref.q[-1][None, :])[0]
+    th_rest = ref.q[-1] + tau_rest / robot.stiffness
+    t_ref = np.concatenate([ref.t, [ref.t[-1] + 1e-9, ref.t[-1] + 10 * (plan.duration + 1)]])
+    R = np.concatenate([np.hstack([th_ref, thd_ref, tau_ff]),
+                        np.tile(np.concatenate([th_rest, np.zeros(n), tau_rest]), (2, 1))])
+
+    def control(tt: float, x: np.ndarray) -> np.ndarray:
+        """PD + feed-forward, references linearly interpolated between their samples."""
+        j = min(int(np.searchsorted(t_ref, tt, side="right")) - 1, len(t_ref) - 2)
+        w_ = (tt - t_ref[j]) / (t_ref[j + 1] - t_ref[j])
+        r = (1 - w_) * R[j] + w_ * R[j + 1]
+        tau = r[2 * n:] + kp * (r[:n] - x[2 * n:3 * n]) + kd * (r[n:2 * n] - x[3 * n:])
+        return tau if lim is None else np.clip(tau, -lim, lim)
+
+    def f(tt: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        tau = control(tt, x)
+        return rhs(x, tau), tau
+
+    x = np.concatenate([ref.q[0], np.zeros(n), th_ref[0], np.zeros(n)])
+    X = np.empty((steps + 1, 4 * n))
+    TAU = np.empty((steps + 1, n))
+    X[0] = x
+    for k in range(steps):
+        for m in range(opts.substeps):
+            tt = k * dt + m * h
+            k1, tau = f(tt, x)
+            if m == 0:
+                TAU[k] = tau
+            k2 = f(tt + h / 2, x + 0.5 * h * k1)[0]
+            k3 = f(tt + h / 2, x + 0.5 * h * k2)[0]
+            k4 = f(tt + h, x + h * k3)[0]
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        X[k + 1] = x
+    TAU[-1] = control(steps * dt, x)
+    t = np.arange(steps + 1) * dt
+    q, qd, th, thd = X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:]
+    tau_e = K * (th - q)
+    sig = {"q": q, Quantity.LINK_VELOCITY.value: qd, Quantity.MOTOR_ANGLE.value: th,
+           Quantity.MOTOR_VELOCITY.value: thd, Quantity.MOTOR_TORQUE.value: TAU,
+           Quantity.ELASTIC_TORQUE.value: tau_e, Quantity.ELASTIC_DEFLECTION.value: q - th}
+    # executed duration: the planned one, or later if the link is still outside a band of
+    # SETTLE_TOL rad around the goal after it
+    err_goal = np.abs(q - ref.q[-1]).max(axis=1)
+    outside = np.flatnonzero(err_goal > SETTLE_TOL)
+    duration = max(plan.duration, float(t[min(outside[-1] + 1, steps)]) if outside.size else 0.0)
+    m = min(len(ref.t), steps + 1)
+    track = float(np.abs(q[:m] - ref.q[:m]).max())
+    peaks = {}
+    for key in (Quantity.MOTOR_ANGLE, Quantity.MOTOR_VELOCITY, Quantity.MOTOR_TORQUE,
+                Quantity.ELASTIC_DEFLECTION):
+        bound = plan.bounds.get(key)
+        if bound is None:
+            continue
+        qs = np.interp(t, ref.t, ref.s)
+        lo, hi = bound.at(np.clip(qs, 0, 1))
+        peaks[key.value] = float(normalised(sig[key.value], lo, hi).max())
+    return SimulationResult(t=t, signals=sig, planned_duration=plan.duration,
+                            duration=duration, peaks=peaks, tracking_error=track)
+
+
+def locked_motor_energy(plan: Plan, result: SimulationResult) -> np.ndarray:
+    """Link kinetic + gravity potential + spring energy along a simulation (for checks with
+    ``lock_motors=True`` and no friction: it is conserved)."""
+    robot = plan.robot
+    model, data = robot.model, robot.model.createData()
+    q = result.signals["q"]
+    qd = result.signals[Quantity.LINK_VELOCITY.value]
+    th = result.signals[Quantity.MOTOR_ANGLE.value]
+    E = np.empty(len(result.t))
+    for k in range(len(result.t)):
+        M = pin.crba(model, data, q[k])
+        pot = pin.computePotentialEnergy(model, data, q[k])
+        E[k] = 0.5 * qd[k] @ M @ qd[k] + pot + 0.5 * np.sum(robot.stiffness * (q[k] - th[k]) ** 2)
+    return E

@@ -1,0 +1,92 @@
+"""The command line: JSON output, exit codes, case files."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from flextopp.cli import EXIT_INVALID, load_case_file, main
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "flextopp.cli", *args], capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_plan_json_and_csv(tmp_path):
+    out = tmp_path / "traj.csv"
+    r = run("plan", "--robot", "qb-2dof", "--method", "r", "--json", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    for key in ("method", "status", "duration", "grid", "solve_seconds", "peaks"):
+        assert key in d
+    assert d["method"] == "R" and d["status"] == "optimal" and d["grid"] == 150
+    assert set(d["peaks"]) >= {"link_velocity", "link_acceleration", "link_jerk", "link_snap",
+                               "motor_angle", "motor_velocity", "motor_torque",
+                               "elastic_deflection"}
+    assert out.read_text().startswith("t,s,s_dot,s_ddot,q_1,q_2,")
+
+
+CASE = """
+[robot]
+builtin = "qb-2dof-vertical"
+
+[bounds]
+motor_angle = [0.7, 1.75]
+
+[plan]
+method = "ed"
+grid = 60
+"""
+
+
+def test_case_file_infeasible_exit_code(tmp_path):
+    f = tmp_path / "case.toml"
+    f.write_text(CASE)
+    assert main(["plan", str(f)]) == 3
+
+
+def test_case_file_urdf_and_waypoints(tmp_path):
+    from flextopp.robot import example_robot_data_dir
+    urdf = example_robot_data_dir() / "asr_twodof_description/urdf/TwoDofs.urdf"
+    f = tmp_path / "case.toml"
+    f.write_text(f"""
+[robot]
+urdf = "{urdf}"
+stiffness = [3.7092, 2.1392]
+motor_inertia = [0.0231, 0.0231]
+
+[path]
+type = "waypoints"
+waypoints = [[-0.8, -0.8], [-0.6, -0.5], [-0.4, -0.3], [-0.2, -0.1], [0.0, 0.1], [0.2, 0.3],
+             [0.4, 0.4], [0.6, 0.6], [0.8, 0.8]]
+
+[bounds]
+link_velocity = 6.0
+link_acceleration = 50.0
+motor_angle = 1.75
+motor_velocity = 3.0
+motor_torque = 3.0
+elastic_deflection = 3.14159
+
+[plan]
+method = "ed"
+grid = 60
+""")
+    c = load_case_file(f)
+    assert c["robot"].n == 2 and c["grid"] == 60
+    assert main(["plan", str(f)]) == 0
+
+
+@pytest.mark.parametrize("text,match", [
+    ("[robot]\nbuiltin = 'qb-2dof'\ncolour = 'red'\n", "robot.colour"),
+    ("[robot]\nbuiltin = 'qb-2dof'\n[bounds]\nmotor_speed = 1.0\n", "bounds.motor_speed"),
+    ("[robot]\nbuiltin = 'qb-9dof'\n", "qb-9dof"),
+    ("[robot]\nbuiltin = 'qb-2dof'\n[plan]\nmethod = 'fast'\n", "unknown method"),
+])
+def test_case_file_errors(tmp_path, capsys, text, match):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    assert main(["plan", str(f)]) == EXIT_INVALID
+    assert match in capsys.readouterr().err
