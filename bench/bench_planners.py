@@ -74,7 +74,7 @@ def main() -> None:
             lines.append(f"| {name} | {N} | {p.duration:.6f} | {T_t:.6f} | {t_f:.3f} | "
                          f"{t_t:.3f} | {t_f / t_t:.1f} |")
     lines += ["", "## Convergence of T with N (ED)", "",
-              "| case | N | T [s] | T - T(N=1200) [rel] |", "|---|---|---|---|"]
+              "| case | N | T [s] | (T - T_finest) / T_finest |", "|---|---|---|---|"]
     for name in ("qb-2dof", "qb-2dof-vertical", "panda-sea"):
         c = ft.load_case(name)
         Ns = (50, 100, 150, 300, 600, 1200) if name != "panda-sea" else (50, 100, 150, 300, 600)

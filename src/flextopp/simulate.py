@@ -49,6 +49,7 @@ class SimulationOptions:
     inertia_error: float = 0.0        #: relative: B_true = B (1 + e)
     torque_limit: np.ndarray | float | None = None   #: motor torque saturation, N*m
     lock_motors: bool = False         #: hold theta fixed (for energy checks)
+    initial_link_offset: np.ndarray | float = 0.0    #: rad added to the initial link angles
 
     def validated(self) -> "SimulationOptions":
         for name in ("control_rate", "bandwidth_hz", "damping_ratio"):
@@ -77,6 +78,7 @@ class SimulationResult:
     signals: dict[str, np.ndarray]            #: q, link_velocity, motor_angle, ...
     planned_duration: float
     duration: float                           #: time when the link settles at the goal
+    stiffness: np.ndarray                     #: the plant's (true) K
     peaks: dict[str, float] = field(default_factory=dict)   #: executed max |x|/bound
     tracking_error: float = float("nan")      #: max |q_exec - q_plan| over the motion, rad
 
@@ -142,7 +144,8 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
         tau = control(tt, x)
         return rhs(x, tau), tau
 
-    x = np.concatenate([ref.q[0], np.zeros(n), th_ref[0], np.zeros(n)])
+    q_init = ref.q[0] + np.broadcast_to(np.asarray(opts.initial_link_offset, float), (n,))
+    x = np.concatenate([q_init, np.zeros(n), th_ref[0], np.zeros(n)])
     X = np.empty((steps + 1, 4 * n))
     TAU = np.empty((steps + 1, n))
     X[0] = x
@@ -181,7 +184,7 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
         lo, hi = bound.at(np.clip(qs, 0, 1))
         peaks[key.value] = float(normalised(sig[key.value], lo, hi).max())
     return SimulationResult(t=t, signals=sig, planned_duration=plan.duration,
-                            duration=duration, peaks=peaks, tracking_error=track)
+                            duration=duration, stiffness=K, peaks=peaks, tracking_error=track)
 
 
 def locked_motor_energy(plan: Plan, result: SimulationResult) -> np.ndarray:
@@ -196,5 +199,5 @@ def locked_motor_energy(plan: Plan, result: SimulationResult) -> np.ndarray:
     for k in range(len(result.t)):
         M = pin.crba(model, data, q[k])
         pot = pin.computePotentialEnergy(model, data, q[k])
-        E[k] = 0.5 * qd[k] @ M @ qd[k] + pot + 0.5 * np.sum(robot.stiffness * (q[k] - th[k]) ** 2)
+        E[k] = 0.5 * qd[k] @ M @ qd[k] + pot + 0.5 * np.sum(result.stiffness * (q[k] - th[k]) ** 2)
     return E

@@ -1,0 +1,66 @@
+"""Simulated execution: against the plan (perfect model), against physics (energy), and the
+paper's Table II shape."""
+
+import numpy as np
+import pytest
+
+from flextopp.errors import InvalidInputError
+from flextopp.simulate import SimulationOptions, locked_motor_energy, simulate
+from tolerances import PEAK
+
+#: perfect model: references are sampled at 1 kHz and interpolated linearly (error
+#: dt^2/8 * max|theta''| ~ 2e-5 rad), the plant is integrated by RK4 at 10 kHz
+TRACK_PERFECT = 1e-4
+#: energy drift of RK4 at h = 1e-4 s on oscillations of at most ~50 rad/s: (w h)^4 per step
+ENERGY_REL = 1e-8
+
+
+@pytest.fixture(scope="module")
+def executed(request):
+    from conftest import planned
+    return {m: (planned("qb-2dof", m), simulate(planned("qb-2dof", m)))
+            for m in ("r", "ic", "ed")}
+
+
+def test_perfect_model_reproduces_the_plan(executed):
+    plan, res = executed["ed"]
+    assert res.tracking_error < TRACK_PERFECT
+    assert res.duration == pytest.approx(plan.duration, abs=1e-12)
+    for key in ("motor_angle", "motor_velocity", "motor_torque"):
+        assert res.peaks[key] == pytest.approx(plan.verification.peak(key), abs=5e-3)
+
+
+def test_table_ii_shape(executed):
+    r, ic, ed = (executed[m][1] for m in ("r", "ic", "ed"))
+    assert r.peaks["motor_velocity"] > 2 and r.peaks["motor_torque"] > 2
+    for res in (ic, ed):
+        assert res.peaks["motor_velocity"] <= PEAK and res.peaks["motor_torque"] <= PEAK
+    assert ed.duration < ic.duration
+
+
+def test_energy_is_conserved_with_locked_motors(get_case):
+    from conftest import planned
+    plan = planned("qb-2dof-vertical", "ed")
+    res = simulate(plan, SimulationOptions(lock_motors=True, initial_link_offset=0.3,
+                                           settle=1.0))
+    E = locked_motor_energy(plan, res)
+    assert np.ptp(res.signals["q"][:, 0]) > 0.1          # it does move
+    assert np.ptp(E) <= ENERGY_REL * np.abs(E).max()
+
+
+def test_friction_and_mismatch_degrade_tracking(executed):
+    plan, perfect = executed["ed"]
+    fr = simulate(plan, SimulationOptions(viscous_friction=0.01, coulomb_friction=0.02))
+    mis = simulate(plan, SimulationOptions(stiffness_error=0.1, inertia_error=0.1))
+    assert fr.tracking_error > 10 * perfect.tracking_error
+    assert mis.tracking_error > 10 * perfect.tracking_error
+    # saturation caps the commanded torque
+    sat = simulate(executed["r"][0], SimulationOptions(torque_limit=6.0))
+    assert np.abs(sat.signals["motor_torque"]).max() <= 6.0
+
+
+@pytest.mark.parametrize("kw", [dict(control_rate=0.0), dict(substeps=0),
+                                dict(stiffness_error=-1.0), dict(viscous_friction=-1.0)])
+def test_bad_options(executed, kw):
+    with pytest.raises(InvalidInputError, match="simulation"):
+        simulate(executed["ed"][0], SimulationOptions(**kw))
