@@ -327,19 +327,22 @@ def _table_head() -> str:
 
 def _table_row(name: str, T: float, a: float, v: float, t: float,
                paper: tuple[float, float, float, float], status: str) -> str:
-    return (f"{name:<7}{T:>9.4f}{paper[0]:>8.2f}  {a:>11.3f}{paper[1]:>7.2f}  "
+    Ts = f"{T:>9.4f}" if T >= 0 else f"{'>' + format(-T, '.2f'):>9}"   # T < 0: not settled
+    return (f"{name:<7}{Ts}{paper[0]:>8.2f}  {a:>11.3f}{paper[1]:>7.2f}  "
             f"{v:>13.3f}{paper[2]:>7.2f}  {t:>13.3f}{paper[3]:>7.2f}  {status}")
 
 
 def reproduce_simulated(plans: dict[str, Plan], opts: SimulationOptions) -> str:
     lines = ["Table II on qb-2dof (executed on the simulated elastic robot: PD on the motor "
-             "angles + torque feed-forward)", _table_head() + "  link err [rad]"]
+             "angles + torque feed-forward; T '>x': the link has not settled within 1 mrad "
+             "of the goal by t = x)", _table_head() + "  link err [rad]"]
     for name, p in plans.items():
         if p.b is None:
             continue
         _progress(f"Table II: simulating {name} ...")
         r = simulate(p, opts)
-        lines.append(_table_row(name, r.duration, r.peaks["motor_angle"],
+        lines.append(_table_row(name, r.duration if r.settled else -r.t[-1],
+                                r.peaks["motor_angle"],
                                 r.peaks["motor_velocity"], r.peaks["motor_torque"],
                                 PAPER_TABLE_II[name], "executed")
                      + f"  {r.tracking_error:.2e}")

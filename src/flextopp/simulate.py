@@ -77,13 +77,16 @@ class SimulationResult:
     t: np.ndarray
     signals: dict[str, np.ndarray]            #: q, link_velocity, motor_angle, ...
     planned_duration: float
-    duration: float                           #: time when the link settles at the goal
+    duration: float                           #: time when the link settles (NaN: never)
     stiffness: np.ndarray                     #: the plant's (true) K
+    settled: bool = True                      #: within SETTLE_TOL of the goal at the end
     peaks: dict[str, float] = field(default_factory=dict)   #: executed max |x|/bound
     tracking_error: float = float("nan")      #: max |q_exec - q_plan| over the motion, rad
 
     def summary(self) -> str:
-        lines = [f"executed: T = {self.duration:.4f} s (planned {self.planned_duration:.4f} s), "
+        T = (f"T = {self.duration:.4f} s" if self.settled else
+             f"not settled within {SETTLE_TOL:g} rad by t = {self.t[-1]:.3f} s")
+        lines = [f"executed: {T} (planned {self.planned_duration:.4f} s), "
                  f"max link tracking error {self.tracking_error:.3g} rad"]
         for k, v in self.peaks.items():
             lines.append(f"   {k:<20s} executed peak |x|/bound {v:8.3f}")
@@ -171,7 +174,9 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
     # SETTLE_TOL rad around the goal after it
     err_goal = np.abs(q - ref.q[-1]).max(axis=1)
     outside = np.flatnonzero(err_goal > SETTLE_TOL)
-    duration = max(plan.duration, float(t[min(outside[-1] + 1, steps)]) if outside.size else 0.0)
+    settled = not (outside.size and outside[-1] == steps)
+    duration = max(plan.duration, float(t[min(outside[-1] + 1, steps)]) if outside.size
+                   else 0.0) if settled else float("nan")
     m = min(len(ref.t), steps + 1)
     track = float(np.abs(q[:m] - ref.q[:m]).max())
     peaks = {}
@@ -184,7 +189,7 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
         lo, hi = bound.at(np.clip(qs, 0, 1))
         peaks[key.value] = float(normalised(sig[key.value], lo, hi).max())
     return SimulationResult(t=t, signals=sig, planned_duration=plan.duration,
-                            duration=duration, stiffness=K, peaks=peaks, tracking_error=track)
+                            duration=duration, stiffness=K, settled=settled, peaks=peaks, tracking_error=track)
 
 
 def locked_motor_energy(plan: Plan, result: SimulationResult) -> np.ndarray:
