@@ -99,6 +99,9 @@ def _typed(section: str, data: dict[str, Any], key: str, types: tuple[type, ...]
 
 
 def _bound_from(key: str, val: Any) -> Bound:
+    if isinstance(val, bool):
+        raise InvalidInputError(_where("bounds", key), "expected a number, a list or a table",
+                                value=val)
     if isinstance(val, dict):
         _check_keys(f"bounds.{key}", val, {"lower", "upper", "s"})
         if "lower" not in val or "upper" not in val:
@@ -107,7 +110,7 @@ def _bound_from(key: str, val: Any) -> Bound:
                      s_table=None if "s" not in val else np.asarray(val["s"], float))
     if isinstance(val, (int, float, list)):
         return Bound.symmetric(val)
-    raise InvalidInputError(f"bounds.{key}", "expected a number, a list or a table",
+    raise InvalidInputError(_where("bounds", key), "expected a number, a list or a table",
                             value=val)
 
 
@@ -125,6 +128,10 @@ def load_case_file(path: str | FsPath) -> dict[str, Any]:
     _check_keys("case", data, _CASE_KEYS)
     rob = data.get("robot", {})
     _check_keys("robot", rob, _ROBOT_KEYS)
+    for k, tp in (("builtin", (str,)), ("urdf", (str,)), ("stiffness", (list, int, float)),
+                  ("motor_inertia", (list, int, float)), ("locked_joints", (list,)),
+                  ("gravity", (list,)), ("name", (str,))):
+        _typed("robot", rob, k, tp)
     case = None
     if "builtin" in rob:
         case = load_case(str(rob["builtin"]))

@@ -111,7 +111,8 @@ class LocalSolver:
                 "ipopt.tol": 1e-9, "ipopt.acceptable_tol": 1e-7,
                 "ipopt.mumps_pivot_order": 0, "ipopt.mumps_permuting_scaling": 0,
                 "ipopt.mumps_scaling": 0,
-                "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive"}
+                "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive",
+                "ipopt.mu_oracle": "probing"}
         if ipopt_options:
             opts.update({k if k.startswith("ipopt.") else f"ipopt.{k}": v
                          for k, v in ipopt_options.items()})
