@@ -125,3 +125,14 @@ def test_plan_input_errors(get_case):
         ft.Bounds.from_mapping({"motor_speed": 1.0})
     with pytest.raises(InvalidInputError, match="grid"):
         ft.plan(c.robot, c.path, c.bounds, "r", options=ft.PlanOptions(grid=3))
+
+
+def test_more_plan_input_errors(get_case):
+    c = get_case("qb-2dof")
+    inf = ft.Bounds(**{**c.bounds.__dict__, "link_velocity": ft.Bound([-np.inf, -6.0], [6.0, 6.0])})
+    with pytest.raises(InvalidInputError, match=r"link_velocity.lower \(joint J1\): bound is infinite"):
+        ft.plan(c.robot, c.path, inf, "r")
+    with pytest.raises(InvalidInputError, match="refinements"):
+        ft.plan(c.robot, c.path, c.bounds, "r", options=ft.PlanOptions(refinements=-1))
+    with pytest.raises(InvalidInputError, match="plan.ipopt.*no_such_option"):
+        ft.plan(c.robot, c.path, c.bounds, "r", options=ft.PlanOptions(ipopt={"no_such_option": 1}))

@@ -9,8 +9,9 @@ from scipy.integrate import quad
 
 import flextopp as ft
 from flextopp.quantities import Quantity
-from oracles import elastic_time_domain_ocp, snap_limited_lp, toppra_r
-from tolerances import DURATION_REL, PEAK, T_REL
+from flextopp.result import normalised
+from oracles import elastic_time_domain_ocp, snap_limited_lp, time_domain_signals, toppra_r
+from tolerances import DURATION_REL, PEAK, PEAK_TIME_DOMAIN, T_REL, T_REL_STEP_BOUND
 
 ALL_CASES = [("qb-2dof", "r"), ("qb-2dof", "ic"), ("qb-2dof", "ed"),
              ("qb-2dof-vertical", "ed"), ("panda-sea", "ed")]
@@ -69,12 +70,20 @@ def test_ed_panda_grid_refinement(get_plan):
 
 
 @pytest.mark.parametrize("name,method", ALL_CASES)
-def test_dense_peaks_within_bounds(get_plan, name, method):
+def test_peaks_within_bounds_in_the_time_domain(get_plan, name, method):
+    """The method's bounds hold on the executed-at-20-kHz trajectory recomputed in time
+    (independent of flextopp's signal formulas), and agree with the plan's own check."""
     p = get_plan(name, method)
     assert p.status is ft.Status.OPTIMAL, p.message
+    td = time_domain_signals(p)
     v = p.verification
     for q in v.constrained:
-        assert v.peak(q) <= PEAK, (q, v.peak(q))
+        if q not in td:
+            continue
+        lo, hi = p.bounds.get(q).at(td["s"])
+        peak = float(normalised(td[q], lo, hi).max())
+        assert peak <= PEAK + PEAK_TIME_DOMAIN, (q, peak)
+        assert abs(peak - v.peak(q)) <= PEAK_TIME_DOMAIN, (q, peak, v.peak(q))
     # at least one bound of the method is active: the plan is not merely feasible
     assert max(v.peak(q) for q in v.constrained) >= 0.999
 
@@ -107,11 +116,9 @@ def test_sample_is_consistent(get_case, get_plan):
     tr = p.sample(1000.0)
     assert tr.t[0] == 0 and abs(tr.t[-1] - p.duration) < 1e-12
     assert np.allclose(np.diff(tr.t)[:-1], 1e-3, rtol=0, atol=1e-12)
-    # rest to rest, at the path's ends
+    # starts and ends at the path's ends (u_of_t inverts t(u) at t = 0 and t = T)
     assert np.allclose(tr.q[0], c.path.q_start, atol=1e-9)
     assert np.allclose(tr.q[-1], c.path.q_end, atol=1e-9)
-    for key in ("link_velocity", "motor_velocity"):
-        assert np.abs(tr.signals[key][[0, -1]]).max() < 1e-9
     # s_dot integrates to s (trapezoid at 1 kHz: error ~ dt^2 * max|s'''| ~ 1e-4)
     s_int = np.concatenate([[0], np.cumsum(np.diff(tr.t) * 0.5 * (tr.s_dot[1:] + tr.s_dot[:-1]))])
     assert np.abs(s_int - tr.s).max() < 1e-4
@@ -187,7 +194,50 @@ def test_extra_quantities_and_s_dependent_bounds(get_case, get_plan):
     bv = ft.Bounds(**{**c.bounds.__dict__, "link_velocity": ft.Bound(-v, v, st)})
     pv = ft.plan(c.robot, c.path, bv, "r")
     assert pv.status is ft.Status.OPTIMAL
+    # closed form (torque inactive): accelerate at a to v1 and brake to 3 rad/s at the slow
+    # zone, which starts 0.4 * pi/2 rad in; cross it at 3 rad/s; mirror
+    a, D = 50.0, np.pi / 2
+    x1 = (9.0 + 2 * a * 0.4 * D) / (4 * a)          # where accelerating meets braking
+    v1 = np.sqrt(2 * a * x1)
+    T = 2 * (v1 / a + (v1 - 3.0) / a) + 0.2 * D / 3.0
+    assert abs(pv.duration - T) <= T_REL_STEP_BOUND * T, (pv.duration, T)
     tr = pv.sample(2000.0)
     mid = (tr.s > 0.41) & (tr.s < 0.59)
     assert np.abs(tr.signals["link_velocity"][mid]).max() <= 3.0 * PEAK
-    assert np.abs(tr.signals["link_velocity"][~mid]).max() > 4.0
+    before = (tr.s > 0.36) & (tr.s < 0.39)          # still above 3 rad/s just before the zone
+    assert np.abs(tr.signals["link_velocity"][before]).max() > 3.5
+
+
+def test_end_conditions_follow_the_highest_bounded_derivative(get_plan):
+    # ED bounds the motor torque (order 4): the first three derivatives of s vanish at both
+    # ends, so the motor starts and stops at rest.  R bounds the acceleration (order 2): it
+    # jumps at the ends, as in the classical rigid problem (T is the bang-coast-bang one).
+    ed = get_plan("qb-2dof", "ed").sample(1000.0)
+    for key in ("motor_velocity", "link_acceleration", "link_jerk"):
+        assert np.abs(ed.signals[key][[0, -1]]).max() < 1e-9      # round-off
+    r = get_plan("qb-2dof", "r").sample(1000.0)
+    assert np.abs(r.signals["link_acceleration"][0]).min() > 0.99 * 50.0
+
+
+def test_elastic_torque_bound_is_verified(get_case):
+    c = get_case("qb-2dof")
+    b = ft.Bounds(**{**c.bounds.__dict__, "elastic_torque": ft.Bound.symmetric(0.5)})
+    p = ft.plan(c.robot, c.path, b, "ed", extra=["elastic_torque"])
+    assert "elastic_torque" in p.verification.constrained
+    assert p.verification.peak("elastic_torque") <= PEAK
+    assert p.verification.peak("elastic_torque") >= 0.999     # it binds (ED alone: 0.74 N m)
+
+
+def test_interior_infeasibility_is_reported(get_case):
+    """Motor angle >= 0.5 rad around s = 0.5, where q is within 0.08 rad of 0, needs a
+    deflection |theta - q| >= 0.42 rad there, but the deflection is bounded by 0.2 rad."""
+    c = get_case("qb-2dof")
+    st = np.array([0.0, 0.45, 0.55, 1.0])
+    lo = np.array([[-1.75, -1.75], [0.5, -1.75], [0.5, -1.75], [-1.75, -1.75]])
+    hi = np.full((4, 2), 1.75)
+    b = ft.Bounds(**{**c.bounds.__dict__, "motor_angle": ft.Bound(lo, hi, st),
+                     "elastic_deflection": ft.Bound.symmetric(0.2)})
+    p = ft.plan(c.robot, c.path, b, "ed")
+    assert p.status is not ft.Status.OPTIMAL
+    assert p.infeasibility is not None
+    assert p.infeasibility.quantity in ("motor_angle", "elastic_deflection")

@@ -26,6 +26,8 @@ def test_perfect_model_reproduces_the_plan(executed):
     plan, res = executed["ed"]
     assert res.tracking_error < TRACK_PERFECT
     assert res.duration == pytest.approx(plan.duration, abs=1e-12)
+    # executed peaks are read at 1 kHz, the plan's on 10 points per grid interval; the PD
+    # corrects ~1e-5 rad errors with kp ~ 820 N m/rad, i.e. ~1e-2 N m = 3e-3 of the bound
     for key in ("motor_angle", "motor_velocity", "motor_torque"):
         assert res.peaks[key] == pytest.approx(plan.verification.peak(key), abs=5e-3)
 

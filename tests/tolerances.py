@@ -17,8 +17,11 @@ SIGNAL_REL_SECOND = 1e-7
 #: spline (measured 4e-6); a wrong formula is off by O(1).
 PATH_FD_REL = 1e-4
 
-#: the continuous-time optimum: the issue's target at N = 150.
-T_REL = 3e-3
+#: T at N = 150 vs an independent continuous-time optimum.  The discretisation error of T at
+#: N = 150 is <= 3e-4 (grid refinement, docs/bench/planners.md) and the references are within
+#: ~1e-4 of their own limits (OCP 200 vs 400 steps: 7.5e-5; LP 400 vs 800 steps: 1e-5;
+#: toppra at 2000 intervals: ~1e-6); 5e-4 catches a 0.05 % regression (the contract is 0.3 %).
+T_REL = 5e-4
 
 #: the dense verification threshold of every plan (1 + 0.5 %).
 PEAK = 1.005
@@ -26,3 +29,13 @@ PEAK = 1.005
 #: true duration vs an adaptive quadrature of int du / sqrt(b): both integrate a smooth
 #: positive function; scipy's quad reaches ~1e-12, the 16-point Gauss rule better.
 DURATION_REL = 1e-9
+
+#: peaks recomputed in the time domain from the sampled s(t) (Pinocchio RNEA, analytic
+#: derivatives, central differences in time at 20 kHz) vs the plan's own dense check: the
+#: differences of the motor torque cross jumps of the fifth derivative of s at grid nodes
+#: (error ~ h/4 * jump, measured < 1e-3) and the two checks sample different points.
+PEAK_TIME_DOMAIN = 3e-3
+
+#: T with a bound that steps in s: the C^3 b(u) rounds the corners of the velocity profile
+#: over about one grid interval at each step (measured 5.9e-4 at N = 150, two steps)
+T_REL_STEP_BOUND = 1.5e-3

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 import tomllib
@@ -19,7 +20,7 @@ import numpy as np
 
 from .builtins import BUILTIN_NAMES, load_case, load_robot
 from .constraints import Bound, Bounds, Method
-from .errors import FlexToppError, InvalidInputError
+from .errors import FlexToppError, InvalidInputError, SolverError
 from .path import CartesianPath, SplinePath, StraightPath
 from .planner import PlanOptions, plan
 from .result import Plan, Status
@@ -29,6 +30,7 @@ from .robot import Robot
 EXIT = {Status.OPTIMAL: 0, Status.INFEASIBLE: 3, Status.ITERATION_LIMIT: 4,
         Status.TIME_LIMIT: 4, Status.SOLVER_FAILURE: 4, Status.BOUND_EXCEEDED: 5}
 EXIT_INVALID = 2
+EXIT_SOLVER = 4
 
 PAPER_TABLE_I = {  # T [s], max theta/bar, max theta_dot/bar, max tau_m/bar
     "R": (0.39, 0.43, 83.0, 532.0), "IC": (1.03, 0.45, 0.70, 0.27),
@@ -48,23 +50,29 @@ _OUTPUT_KEYS = {"rate", "csv", "npz", "json", "yaml", "plot"}
 _TEXT: list[str] = []   # lines of the case file being read, for error messages
 
 
+_HEADER = re.compile(r"^\[\s*([A-Za-z0-9_.\-]+)\s*\]\s*(#.*)?$")
+_KEY = re.compile(r"^([A-Za-z0-9_\-]+|\"[^\"]*\")\s*=")
+
+
 def _line_of(section: str, key: str) -> int | None:
-    """1-based line of ``key`` in table ``section`` of the current case file."""
+    """1-based line of ``key`` in table ``section`` (or of table ``key`` at the top level)
+    of the current case file; lines inside multi-line arrays are skipped."""
     current = "case"
+    depth = 0                                   # bracket depth of an open multi-line value
     for i, line in enumerate(_TEXT, 1):
-        t = line.strip()
-        if t.startswith("[") and t.endswith("]"):
-            current = t.strip("[]").strip()
-        elif current == section or section == "case":
-            name = t.split("=", 1)[0].strip().strip('"')
-            if "=" in t and name == key:
+        t = line.split("#", 1)[0].strip() if '"' not in line else line.strip()
+        if depth == 0:
+            m = _HEADER.match(t)
+            if m:
+                current = m.group(1)
+                if section == "case" and current == key:
+                    return i
+                continue
+            k = _KEY.match(t)
+            if k and current == section and k.group(1).strip('"') == key:
                 return i
-            if section == "case" and t.strip("[]").strip() == key:
-                return i
-    if section == "case":
-        for i, line in enumerate(_TEXT, 1):
-            if line.strip().strip("[]").strip() == key:
-                return i
+        depth += t.count("[") + t.count("{") - t.count("]") - t.count("}")
+        depth = max(depth, 0)
     return None
 
 
@@ -102,14 +110,20 @@ def _bound_from(key: str, val: Any) -> Bound:
     if isinstance(val, bool):
         raise InvalidInputError(_where("bounds", key), "expected a number, a list or a table",
                                 value=val)
-    if isinstance(val, dict):
-        _check_keys(f"bounds.{key}", val, {"lower", "upper", "s"})
-        if "lower" not in val or "upper" not in val:
-            raise InvalidInputError(f"bounds.{key}", "a table bound needs lower and upper")
-        return Bound(lower=np.asarray(val["lower"], float), upper=np.asarray(val["upper"], float),
-                     s_table=None if "s" not in val else np.asarray(val["s"], float))
-    if isinstance(val, (int, float, list)):
-        return Bound.symmetric(val)
+    try:
+        if isinstance(val, dict):
+            _check_keys(f"bounds.{key}", val, {"lower", "upper", "s"})
+            if "lower" not in val or "upper" not in val:
+                raise InvalidInputError(_where("bounds", key),
+                                        "a table bound needs lower and upper")
+            return Bound(lower=np.asarray(val["lower"], float),
+                         upper=np.asarray(val["upper"], float),
+                         s_table=None if "s" not in val else np.asarray(val["s"], float))
+        if isinstance(val, (int, float, list)):
+            return Bound.symmetric(val)
+    except (TypeError, ValueError):
+        raise InvalidInputError(_where("bounds", key), "bounds must be numbers",
+                                value=val) from None
     raise InvalidInputError(_where("bounds", key), "expected a number, a list or a table",
                             value=val)
 
@@ -134,6 +148,11 @@ def load_case_file(path: str | FsPath) -> dict[str, Any]:
         _typed("robot", rob, k, tp)
     case = None
     if "builtin" in rob:
+        for k in rob:
+            if k != "builtin":
+                raise InvalidInputError(_where("robot", k), "not used with robot.builtin "
+                                        "(give robot.urdf with stiffness and motor_inertia "
+                                        "for a custom robot)", value=k)
         case = load_case(str(rob["builtin"]))
         robot: Robot = case.robot
     elif "urdf" in rob:
@@ -151,6 +170,13 @@ def load_case_file(path: str | FsPath) -> dict[str, Any]:
     pth = data.get("path", {"type": "builtin"})
     _check_keys("path", pth, _PATH_KEYS)
     kind = pth.get("type", "builtin")
+    applies = {"builtin": {"type"}, "straight": {"type", "start", "end"},
+               "waypoints": {"type", "waypoints", "degree"},
+               "cartesian": {"type", "frame", "points", "q_init", "axes", "degree"}}
+    for k in pth:
+        if kind in applies and k not in applies[kind]:
+            raise InvalidInputError(_where("path", k), f"not used with path.type = {kind!r}",
+                                    value=k)
     if kind == "builtin":
         if case is None:
             raise InvalidInputError("path.type", "a builtin path needs a builtin robot",
@@ -442,6 +468,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
+    except SolverError as exc:
+        print(f"flextopp: solver failure: {exc}", file=sys.stderr)
+        return EXIT_SOLVER
     except FlexToppError as exc:
         print(f"flextopp: error: {exc}", file=sys.stderr)
         return EXIT_INVALID

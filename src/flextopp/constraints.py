@@ -42,8 +42,12 @@ class Bound:
 
     def validated(self, field_name: str, joint_names: Sequence[str]) -> "Bound":
         n = len(joint_names)
-        lo = np.asarray(self.lower, dtype=float)
-        hi = np.asarray(self.upper, dtype=float)
+        try:
+            lo = np.asarray(self.lower, dtype=float)
+            hi = np.asarray(self.upper, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidInputError(field_name, "bounds must be numbers",
+                                    value=(self.lower, self.upper)) from None
         rows = 1
         st = None
         if self.s_table is not None:
@@ -71,6 +75,10 @@ class Bound:
                                             value=arr.shape)
             for (r, j) in np.argwhere(np.isnan(arr)):
                 raise InvalidInputError(f"{field_name}.{tag}", "bound is NaN",
+                                        joint=joint_names[j], value=float(arr[r, j]))
+            for (r, j) in np.argwhere(np.isinf(arr)):
+                raise InvalidInputError(f"{field_name}.{tag}", "bound is infinite; leave the "
+                                        "quantity unbounded or give a finite value",
                                         joint=joint_names[j], value=float(arr[r, j]))
             out.append(arr)
         lo2, hi2 = out
@@ -190,11 +198,10 @@ class Constraint:
     bound: Bound = field(repr=False)
 
     def canonical(self, pd: ProjectedDynamics, robot: Robot,
-                  s_of_grid: np.ndarray | None = None) -> CanonicalConstraint:
-        """``s_of_grid`` is the original path coordinate of each grid point (for bounds
-        tabulated in s when the grid lives on a reparametrised path)."""
-        s = pd.s if s_of_grid is None else s_of_grid
-        lo, hi = self.bound.at(s)
+                  s_of_grid: np.ndarray) -> CanonicalConstraint:
+        """``s_of_grid`` is the original path coordinate of each grid point (where bounds
+        tabulated in s are read; ``pd.s`` is the re-timed coordinate u)."""
+        lo, hi = self.bound.at(np.asarray(s_of_grid, dtype=float))
         return CanonicalConstraint(linear_form(self.quantity, pd, robot.stiffness,
                                                robot.motor_inertia), lo, hi)
 

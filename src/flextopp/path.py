@@ -244,7 +244,8 @@ class EndClusteredPath:
     whose highest bounded derivative has order p starts like s ~ t^p, so u = phi^-1(s) grows
     like t and u' = sqrt(b~) stays finite and positive at the ends: the end singularities of
     b(s) (b ~ s^(3/2) for finite snap) and of T = int ds / sqrt(b) disappear, and the
-    rest-to-rest conditions hold by construction (q~' = ... = q~^(p-1) = 0 at the ends).
+    end conditions hold by construction (q~' = ... = q~^(p-1) = 0 at the ends: the first
+    p - 1 time derivatives of s vanish there).
     The geometric path, and so the optimal duration, are unchanged.
     """
 

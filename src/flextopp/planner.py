@@ -38,7 +38,12 @@ from .transcription import Grid, PiecewiseQuartic
 
 __all__ = ["PlanOptions", "plan", "TIME_DERIVATIVE_ORDER"]
 
-#: highest time derivative of q each quantity involves (sets the end contact order)
+#: highest time derivative of q each quantity involves; the largest over the bounded ones is
+#: the end contact order p of the re-timed path.  The first p - 1 derivatives of s vanish at
+#: both ends; a quantity of order p may jump there, as the link acceleration does in R (and
+#: the motor velocity when it is bounded without the motor torque): for such a bound set the
+#: infimum of T is only approached with that jump, and formulation.md §4's end conditions
+#: on the higher derivatives cost no time in the limit
 TIME_DERIVATIVE_ORDER = {
     Quantity.LINK_VELOCITY: 1, Quantity.LINK_ACCELERATION: 2, Quantity.LINK_JERK: 3,
     Quantity.LINK_SNAP: 4, Quantity.ELASTIC_TORQUE: 2, Quantity.ELASTIC_DEFLECTION: 2,
@@ -67,6 +72,9 @@ class PlanOptions:
                                     value=self.end_intervals)
         if self.end_points < 1:
             raise InvalidInputError("end_points", "must be >= 1", value=self.end_points)
+        if not isinstance(self.refinements, (int, np.integer)) or self.refinements < 0:
+            raise InvalidInputError("refinements", "must be an integer >= 0",
+                                    value=self.refinements)
         return self
 
 
@@ -83,7 +91,7 @@ def _eval_points(grid: Grid, opts: PlanOptions, extra: np.ndarray | None = None)
 def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
                u: np.ndarray) -> list[CanonicalConstraint]:
     pd = project_dynamics(robot, path, u)
-    s = path.phi(u)
+    s = path.phi(u)              # bounds tabulated in s are read at the original coordinate
     return [c.canonical(pd, robot, s) for c in cons]
 
 
@@ -242,9 +250,9 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     bq = PiecewiseQuartic(grid, sol.z)
     if status is Status.OPTIMAL:
         return result(status, bq, total_secs, total_iter, sol.message, obj=sol.objective)
-    inf = None
-    if status is Status.INFEASIBLE:
-        inf = _worst_violation(canon, bq, u, s, names, "most violated bound at IPOPT's "
-                               "infeasible point")
+    # every non-optimal status names the most violated bound at IPOPT's last iterate
+    reason = ("most violated bound at IPOPT's infeasible point" if status is Status.INFEASIBLE
+              else f"most violated bound at IPOPT's last iterate ({sol.message})")
+    inf = _worst_violation(canon, bq, u, s, names, reason)
     ok_b = bool(np.all(bq.states(grid.gauss(16)[0])[0] > 0))
     return result(status, bq if ok_b else None, total_secs, total_iter, sol.message, inf)

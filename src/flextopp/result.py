@@ -228,7 +228,7 @@ class Plan:
         vals, _ = self._signals_at(u)
         s = self.path.phi(u)
         peaks, where, active = {}, {}, {}
-        for q in REPORTED + (Quantity.RIGID_TORQUE,):
+        for q in tuple(dict.fromkeys(REPORTED + (Quantity.RIGID_TORQUE,) + self.constrained)):
             bound = self.bounds.get(q)
             if bound is None:
                 continue

@@ -47,7 +47,10 @@ def check_joint_vector(field_name: str, values: Sequence[float] | np.ndarray | f
     A scalar applies to every joint.  The error names the field, the joint and the value.
     """
     n = len(joint_names)
-    arr = np.asarray(values, dtype=float)
+    try:
+        arr = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(field_name, "expected numbers", value=values) from None
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):

@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .constraints import CanonicalConstraint
-from .errors import SolverError
+from .errors import InvalidInputError, SolverError
 from .quantities import MONOMIALS
 from .transcription import Grid, continuity_matrix, state_maps
 
@@ -91,7 +91,8 @@ class LocalSolver:
         ug, wg = grid.gauss()
         Gb = _to_dm(state_maps(grid, ug)[0])
         bg = ca.mtimes(Gb, z)
-        f = ca.sum1(ca.DM(wg) / ca.sqrt(bg))
+        # fmax keeps the objective finite at iterates where b dips below its floor
+        f = ca.sum1(ca.DM(wg) / ca.sqrt(ca.fmax(bg, B_MIN)))
         params = []
         g = [ca.mtimes(_to_dm(continuity_matrix(grid)), z), sig * sig - b]
         self._n_eq = grid.N * 4 + E
@@ -111,17 +112,21 @@ class LocalSolver:
                 "ipopt.tol": 1e-9, "ipopt.acceptable_tol": 1e-7,
                 "ipopt.mumps_pivot_order": 0, "ipopt.mumps_permuting_scaling": 0,
                 "ipopt.mumps_scaling": 0,
-                "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive",
+                "ipopt.max_iter": 1000, "ipopt.mu_strategy": "adaptive",
                 "ipopt.mu_oracle": "probing"}
         if ipopt_options:
             opts.update({k if k.startswith("ipopt.") else f"ipopt.{k}": v
                          for k, v in ipopt_options.items()})
-        self._solver = ca.nlpsol("flextopp_local", "ipopt", {"x": x, "p": p, "f": f,
-                                                             "g": ca.vertcat(*g)}, opts)
+        try:
+            self._solver = ca.nlpsol("flextopp_local", "ipopt", {"x": x, "p": p, "f": f,
+                                                                 "g": ca.vertcat(*g)}, opts)
+        except RuntimeError as exc:
+            raise InvalidInputError("plan.ipopt", f"IPOPT rejected the options: "
+                                    f"{str(exc).strip().splitlines()[-1]}",
+                                    value=dict(ipopt_options or {})) from None
         self.n_x = nz + E
 
-    def solve(self, constraints: list[CanonicalConstraint], z0: np.ndarray,
-              time_limit: float | None = None) -> LocalSolution:
+    def solve(self, constraints: list[CanonicalConstraint], z0: np.ndarray) -> LocalSolution:
         E = self.eval_u.size
         pvals, lbg, ubg = [], [np.zeros(self._n_eq)], [np.zeros(self._n_eq)]
         for c, (sqrt_b, n, mask) in zip(constraints, self.signature):
@@ -138,13 +143,10 @@ class LocalSolver:
         x0 = np.concatenate([z0, np.sqrt(np.maximum(b0, B_MIN))])
         lbx = np.full(self.n_x, -np.inf)
         lbx[self.grid.n_z:] = 0.0
-        kw = {}
-        if time_limit is not None:
-            self._solver_opts_time = time_limit
         t0 = time.perf_counter()
         try:
             res = self._solver(x0=x0, p=np.concatenate(pvals) if pvals else [],
-                               lbg=np.concatenate(lbg), ubg=np.concatenate(ubg), lbx=lbx, **kw)
+                               lbg=np.concatenate(lbg), ubg=np.concatenate(ubg), lbx=lbx)
         except RuntimeError as exc:  # pragma: no cover - CasADi evaluation errors
             raise SolverError(f"IPOPT failed: {exc}") from exc
         secs = time.perf_counter() - t0
