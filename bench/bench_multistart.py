@@ -3,38 +3,27 @@ default feasible constant-speed guess."""
 
 import numpy as np
 
-import flextopp as ft
-import flextopp.planner as P
-from flextopp.constraints import METHOD_QUANTITIES, constraints_for
 from flextopp.solver import SolveOutcome, solver_for
 from flextopp.transcription import PiecewiseQuartic
-from common import write_section
+from common import first_nlp, write_section
 
 STARTS = 20
 
 
 def study(name: str, method: str, N: int = 150, seed: int = 1) -> tuple[str, list[float]]:
-    c = ft.load_case(name)
-    opts = ft.PlanOptions(grid=N)
-    m = ft.Method.parse(method)
-    cons = constraints_for(METHOD_QUANTITIES[m], c.bounds)
-    order = max(P.TIME_DERIVATIVE_ORDER[x.quantity] for x in cons)
-    path = ft.EndClusteredPath(c.path, order)
-    grid = P.Grid.uniform(N)
-    u = P._eval_points(grid, opts)
-    canon = P._canonical(c.robot, path, cons, u)
-    kappa = P._constant_guess(canon, u)
+    nlp = first_nlp(name, method, N)
+    grid, u, canon, kappa = nlp.grid, nlp.u, nlp.canon, nlp.kappa
     solver = solver_for(grid, u, canon)
     rng = np.random.default_rng(seed)
     results = []
     for k in range(STARTS + 1):
-        z = np.zeros(grid.n_z)
         if k == 0:
-            z[: N + 1] = 0.9 * kappa                     # the default guess
+            z = nlp.guess()                                  # the default guess
         else:                                            # random smooth positive profile
             amp = rng.uniform(0.2, 3.0)
             modes = rng.normal(size=4)
             shape = 1 + 0.5 * sum(a * np.sin((i + 1) * np.pi * grid.u) for i, a in enumerate(modes))
+            z = np.zeros(grid.n_z)
             z[: N + 1] = amp * kappa * np.maximum(shape, 0.1)
         sol = solver.solve(canon, z)
         ok = sol.outcome is SolveOutcome.OPTIMAL

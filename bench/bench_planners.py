@@ -8,10 +8,8 @@ from pathlib import Path
 import numpy as np
 
 import flextopp as ft
-import flextopp.planner as P
-from flextopp.constraints import METHOD_QUANTITIES, constraints_for
 from flextopp.solver import solver_for
-from common import median_seconds, write_section
+from common import first_nlp, median_seconds, write_section
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from oracles import toppra_r  # noqa: E402
@@ -19,18 +17,8 @@ from oracles import toppra_r  # noqa: E402
 
 def solve_only(name: str, method: str, N: int, repeat: int = 5) -> tuple[float, int, float]:
     """Median IPOPT time of one solve of the first NLP of plan() (built and cached)."""
-    c = ft.load_case(name)
-    opts = ft.PlanOptions(grid=N)
-    m = ft.Method.parse(method)
-    cons = constraints_for(METHOD_QUANTITIES[m], c.bounds)
-    order = max(P.TIME_DERIVATIVE_ORDER[x.quantity] for x in cons)
-    path = ft.EndClusteredPath(c.path, order)
-    grid = P.Grid.uniform(N)
-    u = P._eval_points(grid, opts)
-    canon = P._canonical(c.robot, path, cons, u)
-    k = P._constant_guess(canon, u)
-    z = np.zeros(grid.n_z)
-    z[: N + 1] = 0.9 * k
+    nlp = first_nlp(name, method, N)
+    grid, u, canon, z = nlp.grid, nlp.u, nlp.canon, nlp.guess()
     t0 = time.perf_counter()
     solver = solver_for(grid, u, canon)
     build = time.perf_counter() - t0

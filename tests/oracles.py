@@ -17,13 +17,15 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
+# the asr_twodof URDF: two 0.55 kg links, 0.089 m apart, COM 0.085 m, izz 0.001 kg m^2;
+# the world frame is rotated by -1.57 rad about z, links point along their local y axis
 M1 = M2 = 0.55
 L1, LC1, LC2, I1, I2 = 0.089, 0.085, 0.085, 0.001, 0.001
-PSI = -1.57 + np.pi / 2   # the URDF's world rotation (-1.57 rad) plus the links' +y axis
+PSI = -1.57 + np.pi / 2
 
 
-def closed_form_2r(q, v, a, gy):
-    """(M(q) a + C(q, v) v, G(q)) of a planar 2R arm, by hand; gravity (0, gy, 0)."""
+def closed_form_2r_terms(q, v, a, gy):
+    """(M(q) a, C(q, v) v, G(q)) of a planar 2R arm, by hand; gravity (0, gy, 0)."""
     c2, s2 = ca.cos(q[1]), ca.sin(q[1])
     m11 = I1 + I2 + M1 * LC1**2 + M2 * (L1**2 + LC2**2 + 2 * L1 * LC2 * c2)
     m12 = I2 + M2 * (LC2**2 + L1 * LC2 * c2)
@@ -32,8 +34,15 @@ def closed_form_2r(q, v, a, gy):
     ma = ca.vertcat(m11 * a[0] + m12 * a[1], m12 * a[0] + m22 * a[1])
     cv = ca.vertcat(h * (2 * v[0] * v[1] + v[1] ** 2), -h * v[0] ** 2)
     phi1 = PSI + q[0]
+    # potential -gy * sum m_i y_i
     g = -gy * ca.vertcat((M1 * LC1 + M2 * L1) * ca.cos(phi1) + M2 * LC2 * ca.cos(phi1 + q[1]),
                          M2 * LC2 * ca.cos(phi1 + q[1]))
+    return ma, cv, g
+
+
+def closed_form_2r(q, v, a, gy):
+    """(M(q) a + C(q, v) v, G(q))."""
+    ma, cv, g = closed_form_2r_terms(q, v, a, gy)
     return ma + cv, g
 
 

@@ -11,30 +11,8 @@ import flextopp as ft
 from flextopp.dynamics import project_dynamics
 from flextopp.path import evaluate_jet
 from flextopp.quantities import Quantity, evaluate_signals
+from oracles import closed_form_2r_terms as closed_form_2r
 from tolerances import PROJECTED_REL, SIGNAL_REL, SIGNAL_REL_SECOND
-
-# the asr_twodof URDF: two 0.55 kg links, 0.089 m apart, COM 0.085 m, izz 0.001 kg m^2;
-# the world frame is rotated by -1.57 rad about z, links point along their local y axis
-M1 = M2 = 0.55
-L1, LC1, LC2, I1, I2 = 0.089, 0.085, 0.085, 0.001, 0.001
-PSI = -1.57 + np.pi / 2
-
-
-def closed_form_2r(q, v, a, gy):
-    """M(q) a + C(q, v) v and G(q) of a planar 2R arm, written by hand (CasADi symbols)."""
-    c2, s2 = ca.cos(q[1]), ca.sin(q[1])
-    m11 = I1 + I2 + M1 * LC1**2 + M2 * (L1**2 + LC2**2 + 2 * L1 * LC2 * c2)
-    m12 = I2 + M2 * (LC2**2 + L1 * LC2 * c2)
-    m22 = I2 + M2 * LC2**2
-    h = -M2 * L1 * LC2 * s2
-    ma = ca.vertcat(m11 * a[0] + m12 * a[1], m12 * a[0] + m22 * a[1])
-    cv = ca.vertcat(h * (2 * v[0] * v[1] + v[1] ** 2), -h * v[0] ** 2)
-    phi1 = PSI + q[0]
-    # gravity (0, gy, 0): potential -gy * sum m_i y_i
-    g = -gy * ca.vertcat((M1 * LC1 + M2 * L1) * ca.cos(phi1) + M2 * LC2 * ca.cos(phi1 + q[1]),
-                         M2 * LC2 * ca.cos(phi1 + q[1]))
-    return ma, cv, g
-
 
 def reference_projection(jet_j, gy):
     """m, c, g and their first two s-derivatives at one point, by AD of the closed form

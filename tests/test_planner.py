@@ -43,23 +43,14 @@ def test_ic_matches_time_grid_lp(get_plan):
     assert abs(p.duration - ref) <= T_REL * ref, (p.duration, ref)
 
 
-def test_ed_matches_time_domain_ocp(get_case, get_plan):
-    c = get_case("qb-2dof")
+@pytest.mark.parametrize("name,gy", [("qb-2dof", 0.0), ("qb-2dof-vertical", -9.81)])
+def test_ed_matches_time_domain_ocp(get_case, get_plan, name, gy):
+    c = get_case(name)
     bounds = dict(link_velocity=6.0, link_acceleration=50.0, motor_angle=1.75,
                   motor_velocity=3.0, motor_torque=3.0, elastic_deflection=np.pi)
     ref = elastic_time_domain_ocp(c.path.q_start, c.path.q_end, c.robot.stiffness,
-                                  c.robot.motor_inertia, 0.0, bounds, steps=200)
-    p = get_plan("qb-2dof", "ed")
-    assert abs(p.duration - ref) <= T_REL * ref, (p.duration, ref)
-
-
-def test_ed_vertical_matches_time_domain_ocp(get_case, get_plan):
-    c = get_case("qb-2dof-vertical")
-    bounds = dict(link_velocity=6.0, link_acceleration=50.0, motor_angle=1.75,
-                  motor_velocity=3.0, motor_torque=3.0, elastic_deflection=np.pi)
-    ref = elastic_time_domain_ocp(c.path.q_start, c.path.q_end, c.robot.stiffness,
-                                  c.robot.motor_inertia, -9.81, bounds, steps=200)
-    p = get_plan("qb-2dof-vertical", "ed")
+                                  c.robot.motor_inertia, gy, bounds, steps=200)
+    p = get_plan(name, "ed")
     assert abs(p.duration - ref) <= T_REL * ref, (p.duration, ref)
 
 
@@ -241,3 +232,22 @@ def test_interior_infeasibility_is_reported(get_case):
     assert p.status is not ft.Status.OPTIMAL
     assert p.infeasibility is not None
     assert p.infeasibility.quantity in ("motor_angle", "elastic_deflection")
+
+
+def test_jerk_limited_matches_ruckig(get_case):
+    """Link velocity, acceleration and jerk bounds on the straight path (rigid torque made
+    inactive): a 1-D jerk-limited rest-to-rest move, which Ruckig solves in closed form."""
+    from ruckig import InputParameter, Result, Ruckig, Trajectory
+    c = get_case("qb-2dof")
+    inp = InputParameter(1)
+    inp.current_position, inp.target_position = [-np.pi / 4], [np.pi / 4]
+    inp.current_velocity = inp.current_acceleration = [0.0]
+    inp.target_velocity = inp.target_acceleration = [0.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [6.0], [50.0], [400.0]
+    traj = Trajectory(1)
+    assert Ruckig(1).calculate(inp, traj) == Result.Working
+    b = ft.Bounds(link_velocity=ft.Bound.symmetric(6.0), link_acceleration=ft.Bound.symmetric(50.0),
+                  link_jerk=ft.Bound.symmetric(400.0), motor_torque=ft.Bound.symmetric(1e6))
+    p = ft.plan(c.robot, c.path, b, "r", extra=["link_jerk"])
+    assert p.status is ft.Status.OPTIMAL
+    assert abs(p.duration - traj.duration) <= T_REL * traj.duration, (p.duration, traj.duration)
