@@ -251,3 +251,18 @@ def test_jerk_limited_matches_ruckig(get_case):
     p = ft.plan(c.robot, c.path, b, "r", extra=["link_jerk"])
     assert p.status is ft.Status.OPTIMAL
     assert abs(p.duration - traj.duration) <= T_REL * traj.duration, (p.duration, traj.duration)
+
+
+def test_grid_solution_is_consistent(get_plan):
+    p = get_plan("qb-2dof", "ed")
+    g = p.grid_solution()
+    assert g["s"][0] == 0.0 and g["s"][-1] == 1.0 and np.all(np.diff(g["s"]) > 0)
+    assert g["t"][-1] == pytest.approx(p.duration, rel=1e-12)
+    # rest to rest in the paper's variables: b = alpha1 = 0 at both ends (round-off)
+    assert np.abs(g["b"][[0, -1]]).max() < 1e-12 and np.abs(g["alpha1"][[0, -1]]).max() < 1e-9
+    # b = s_dot^2 integrates to T: int ds / sqrt(b) on the nodes (trapezoid in t instead,
+    # as 1/sqrt(b) is singular at the ends): sum dt = T, and ds/dt ~ s_dot (2nd order)
+    dt = np.diff(g["t"])
+    ds = np.diff(g["s"])
+    mid = 0.5 * (g["s_dot"][1:] + g["s_dot"][:-1])
+    assert np.abs(ds - mid * dt).max() < 1e-4

@@ -206,6 +206,20 @@ class Plan:
     def ok(self) -> bool:
         return self.status is Status.OPTIMAL
 
+    def grid_solution(self) -> dict[str, np.ndarray]:
+        """The solution at the grid nodes: re-timed coordinate u and its b~, a1..a3, and the
+        paper's variables on the original path, s, b = s_dot^2 and alpha1 = 2 s_ddot."""
+        if self.b is None:
+            raise ValueError(f"plan has no trajectory (status {self.status.value})")
+        u = self.b.grid.u
+        bt, a1, a2, a3 = self.b.states(u)
+        f1, f2 = self.path.phi(u, 1), self.path.phi(u, 2)
+        s_dot = f1 * np.sqrt(np.maximum(bt, 0.0))
+        s_ddot = f2 * bt + f1 * a1 / 2
+        return {"u": u, "b_u": bt, "a1_u": a1, "a2_u": a2, "a3_u": a3, "s": self.path.phi(u),
+                "s_dot": s_dot, "b": s_dot**2, "alpha1": 2 * s_ddot,
+                "t": self.b.time_at_nodes()}
+
     # ------------------------------------------------------------------ evaluation
     def _signals_at(self, u: np.ndarray) -> tuple[dict[str, np.ndarray], Any]:
         assert self.b is not None
