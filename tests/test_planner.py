@@ -260,8 +260,8 @@ def test_grid_solution_is_consistent(get_plan):
     assert g["t"][-1] == pytest.approx(p.duration, rel=1e-12)
     # rest to rest in the paper's variables: b = alpha1 = 0 at both ends (round-off)
     assert np.abs(g["b"][[0, -1]]).max() < 1e-12 and np.abs(g["alpha1"][[0, -1]]).max() < 1e-9
-    # b = s_dot^2 integrates to T: int ds / sqrt(b) on the nodes (trapezoid in t instead,
-    # as 1/sqrt(b) is singular at the ends): sum dt = T, and ds/dt ~ s_dot (2nd order)
+    # node times and speeds agree: ds = s_dot dt per interval by the trapezoid rule, whose
+    # error dt^3 max|d^3 s/dt^3| / 12 is below 1e-4 on this grid
     dt = np.diff(g["t"])
     ds = np.diff(g["s"])
     mid = 0.5 * (g["s_dot"][1:] + g["s_dot"][:-1])
