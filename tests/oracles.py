@@ -181,14 +181,14 @@ def toppra_r(robot, path, bounds, gridpoints: int) -> float:
 def time_domain_signals(plan, rate: float = 20000.0) -> dict:
     """Motor angle, velocity and torque and link velocity/acceleration of a plan, recomputed
     in time from its sampled s(t), s'(t), s''(t) only: chain rule on the path, Pinocchio RNEA
-    and analytic RNEA derivatives, central differences in time for the third and fourth derivatives of s and
-    d^2 tau_e / dt^2.  Uses nothing of flextopp's signal formulas."""
+    and analytic RNEA derivatives, central differences in time for the third and fourth
+    derivatives of s and for d^2 tau_e / dt^2.  Uses nothing of flextopp's signal formulas."""
     import pinocchio as pin
     tr = plan.sample(rate)
-    dt = 1.0 / rate
     s, s1, s2 = tr.s, tr.s_dot, tr.s_ddot
-    s3 = np.gradient(s2, dt, edge_order=2)
-    s4 = np.gradient(s3, dt, edge_order=2)
+    t = tr.t                                   # uniform but for a shorter last step
+    s3 = np.gradient(s2, t, edge_order=2)
+    s4 = np.gradient(s3, t, edge_order=2)
     path = plan.path.base
     jet = [path(s, k) for k in range(5)]
     c1, c2, c3, c4 = (x[:, None] for x in (s1, s2, s3, s4))
@@ -196,6 +196,8 @@ def time_domain_signals(plan, rate: float = 20000.0) -> dict:
     qd = jet[1] * c1
     qdd = jet[2] * c1**2 + jet[1] * c2
     qddd = jet[3] * c1**3 + 3 * jet[2] * c1 * c2 + jet[1] * c3
+    qdddd = (jet[4] * c1**4 + 6 * jet[3] * c1**2 * c2 + jet[2] * (3 * c2**2 + 4 * c1 * c3)
+             + jet[1] * c4)
     robot = plan.robot
     model, data = robot.model, robot.model.createData()
     tau = np.array([pin.rnea(model, data, *x) for x in zip(q, qd, qdd)])
@@ -204,9 +206,11 @@ def time_domain_signals(plan, rate: float = 20000.0) -> dict:
         pin.computeRNEADerivatives(model, data, x[0], x[1], x[2])
         taud.append(data.dtau_dq @ x[1] + data.dtau_dv @ x[2] + data.M @ x[3])
     taud = np.array(taud)
-    taudd = np.gradient(taud, dt, axis=0, edge_order=2)
+    taudd = np.gradient(taud, t, axis=0, edge_order=2)
     K, B = robot.stiffness, robot.motor_inertia
     thdd = qdd + taudd / K
-    return {"link_velocity": qd, "link_acceleration": qdd, "motor_angle": q + tau / K,
-            "motor_velocity": qd + taud / K, "motor_torque": B * thdd + tau,
-            "elastic_deflection": -tau / K, "s": s}
+    return {"link_velocity": qd, "link_acceleration": qdd, "link_jerk": qddd,
+            "link_snap": qdddd,
+            "motor_angle": q + tau / K, "motor_velocity": qd + taud / K,
+            "motor_torque": B * thdd + tau, "elastic_torque": tau,
+            "elastic_deflection": -tau / K, "rigid_torque": tau + B * qdd, "s": s}

@@ -69,8 +69,6 @@ def test_peaks_within_bounds_in_the_time_domain(get_plan, name, method):
     td = time_domain_signals(p)
     v = p.verification
     for q in v.constrained:
-        if q not in td:
-            continue
         lo, hi = p.bounds.get(q).at(td["s"])
         peak = float(normalised(td[q], lo, hi).max())
         assert peak <= PEAK + PEAK_TIME_DOMAIN, (q, peak)
@@ -229,9 +227,10 @@ def test_interior_infeasibility_is_reported(get_case):
     b = ft.Bounds(**{**c.bounds.__dict__, "motor_angle": ft.Bound(lo, hi, st),
                      "elastic_deflection": ft.Bound.symmetric(0.2)})
     p = ft.plan(c.robot, c.path, b, "ed")
-    assert p.status is not ft.Status.OPTIMAL
-    assert p.infeasibility is not None
+    assert p.status is ft.Status.INFEASIBLE, p.message
+    assert p.infeasibility is not None and p.infeasibility.violated
     assert p.infeasibility.quantity in ("motor_angle", "elastic_deflection")
+    assert 0.3 < p.infeasibility.s < 0.7
 
 
 def test_jerk_limited_matches_ruckig(get_case):

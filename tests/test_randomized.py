@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 import flextopp as ft
-from tolerances import PEAK
+from flextopp.result import normalised
+from oracles import time_domain_signals
+from tolerances import PEAK, PEAK_TIME_DOMAIN
 
 SEEDS = [11, 12, 13]
 
@@ -26,7 +28,10 @@ def test_random_paths_plan_within_bounds(get_case, seed):
     for method in ("r", "ed"):
         p = ft.plan(c.robot, path, c.bounds, method, options=ft.PlanOptions(grid=60))
         assert p.status is ft.Status.OPTIMAL, (method, p.message)
-        assert p.verification.worst_constrained[1] <= PEAK
+        td = time_domain_signals(p)            # independent of flextopp's signal formulas
+        for q in p.verification.constrained:
+            lo, hi = p.bounds.get(q).at(td["s"])
+            assert float(normalised(td[q], lo, hi).max()) <= PEAK + PEAK_TIME_DOMAIN, q
 
 
 @pytest.mark.parametrize("seed", SEEDS)

@@ -31,10 +31,10 @@ PEAK = 1.005
 DURATION_REL = 1e-9
 
 #: peaks recomputed in the time domain from the sampled s(t) (Pinocchio RNEA, analytic
-#: derivatives, central differences in time at 20 kHz) vs the plan's own dense check: the
-#: differences of the motor torque cross jumps of the fifth derivative of s at grid nodes
-#: (error ~ h/4 * jump, measured < 1e-3) and the two checks sample different points.
-PEAK_TIME_DOMAIN = 3e-3
+#: derivatives, central differences in time at 20 kHz) vs the plan's own check on 10 points
+#: per grid interval: the two sample different points and the differences cross jumps of
+#: the fifth derivative of s at the grid nodes; measured <= 7.6e-4 (panda-sea motor torque)
+PEAK_TIME_DOMAIN = 2e-3
 
 #: T with a bound that steps in s: the C^3 b(u) rounds the corners of the velocity profile
 #: over about one grid interval at each step (measured 5.9e-4 at N = 150, two steps)

@@ -50,17 +50,50 @@ _OUTPUT_KEYS = {"rate", "csv", "npz", "json", "yaml", "plot"}
 _TEXT: list[str] = []   # lines of the case file being read, for error messages
 
 
-_HEADER = re.compile(r"^\[\s*([A-Za-z0-9_.\-]+)\s*\]\s*(#.*)?$")
-_KEY = re.compile(r"^([A-Za-z0-9_\-]+|\"[^\"]*\")\s*=")
+_HEADER = re.compile(r"^\[\s*([A-Za-z0-9_.\-]+)\s*\]$")
+_KEY = re.compile(r"^([A-Za-z0-9_\-]+|\"[^\"]*\"|'[^']*')\s*=")
+
+
+def _code_lines(lines: list[str]) -> list[str]:
+    """The case file's lines with string contents blanked and comments removed, so that
+    brackets, '#' and '=' inside strings or comments do not confuse :func:`_line_of`;
+    multi-line strings become empty lines."""
+    out, quote = [], None            # quote: the open delimiter of a multi-line string
+    for line in lines:
+        buf, i = [], 0
+        while i < len(line):
+            if quote is not None:
+                if line.startswith(quote, i):
+                    buf.append('""')
+                    i += len(quote)
+                    quote = None
+                else:
+                    i += 2 if line[i] == "\\" and quote.startswith('"') else 1
+                continue
+            ch = line[i]
+            if ch == "#":
+                break
+            if line.startswith('"""', i) or line.startswith("'''", i):
+                quote = line[i:i + 3]
+                i += 3
+            elif ch in "\"'":
+                quote = ch
+                i += 1
+            else:
+                buf.append(ch)
+                i += 1
+        if quote in ('"', "'"):       # a basic string cannot span lines (invalid TOML)
+            quote = None
+        out.append("".join(buf).strip())
+    return out
 
 
 def _line_of(section: str, key: str) -> int | None:
     """1-based line of ``key`` in table ``section`` (or of table ``key`` at the top level)
-    of the current case file; lines inside multi-line arrays are skipped."""
+    of the current case file; lines inside multi-line arrays and strings are skipped."""
     current = "case"
     depth = 0                                   # bracket depth of an open multi-line value
-    for i, line in enumerate(_TEXT, 1):
-        t = line.split("#", 1)[0].strip() if '"' not in line else line.strip()
+    for i, t in enumerate(_code_lines(_TEXT), 1):
         if depth == 0:
             m = _HEADER.match(t)
             if m:
@@ -69,10 +102,9 @@ def _line_of(section: str, key: str) -> int | None:
                     return i
                 continue
             k = _KEY.match(t)
-            if k and current == section and k.group(1).strip('"') == key:
+            if k and k.group(1).strip("\"'") == key and current == section:
                 return i
-        depth += t.count("[") + t.count("{") - t.count("]") - t.count("}")
-        depth = max(depth, 0)
+        depth = max(depth + t.count("[") + t.count("{") - t.count("]") - t.count("}"), 0)
     return None
 
 
@@ -110,22 +142,29 @@ def _bound_from(key: str, val: Any) -> Bound:
     if isinstance(val, bool):
         raise InvalidInputError(_where("bounds", key), "expected a number, a list or a table",
                                 value=val)
-    try:
-        if isinstance(val, dict):
-            _check_keys(f"bounds.{key}", val, {"lower", "upper", "s"})
-            if "lower" not in val or "upper" not in val:
-                raise InvalidInputError(_where("bounds", key),
-                                        "a table bound needs lower and upper")
-            return Bound(lower=np.asarray(val["lower"], float),
-                         upper=np.asarray(val["upper"], float),
-                         s_table=None if "s" not in val else np.asarray(val["s"], float))
-        if isinstance(val, (int, float, list)):
-            return Bound.symmetric(val)
-    except (TypeError, ValueError):
-        raise InvalidInputError(_where("bounds", key), "bounds must be numbers",
-                                value=val) from None
+    if isinstance(val, dict):
+        _check_keys(f"bounds.{key}", val, {"lower", "upper", "s"})
+        if "lower" not in val or "upper" not in val:
+            raise InvalidInputError(_where("bounds", key), "a table bound needs lower and upper")
+        return Bound(lower=_floats("bounds", key, val["lower"]),
+                     upper=_floats("bounds", key, val["upper"]),
+                     s_table=None if "s" not in val else _floats("bounds", key, val["s"]))
+    if isinstance(val, (int, float, list)):
+        return Bound.symmetric(_floats("bounds", key, val))
     raise InvalidInputError(_where("bounds", key), "expected a number, a list or a table",
                             value=val)
+
+
+def _floats(section: str, key: str, val: Any) -> np.ndarray:
+    """A numeric array from a case-file value, or a typed error with the key's line."""
+    if isinstance(val, bool) or (isinstance(val, list) and any(isinstance(x, bool)
+                                                                for x in np.ravel(val))):
+        raise InvalidInputError(_where(section, key), "expected numbers", value=val)
+    try:
+        return np.asarray(val, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(_where(section, key), "expected numbers (a number or a "
+                                "rectangular array)", value=val) from None
 
 
 def load_case_file(path: str | FsPath) -> dict[str, Any]:
@@ -169,7 +208,7 @@ def load_case_file(path: str | FsPath) -> dict[str, Any]:
         raise InvalidInputError("robot", "give robot.builtin or robot.urdf")
     pth = data.get("path", {"type": "builtin"})
     _check_keys("path", pth, _PATH_KEYS)
-    kind = pth.get("type", "builtin")
+    kind = _typed("path", pth, "type", (str,), "builtin")
     applies = {"builtin": {"type"}, "straight": {"type", "start", "end"},
                "waypoints": {"type", "waypoints", "degree"},
                "cartesian": {"type", "frame", "points", "q_init", "axes", "degree"}}
@@ -183,16 +222,26 @@ def load_case_file(path: str | FsPath) -> dict[str, Any]:
                                     value=kind)
         path = case.path
     elif kind == "straight":
-        path = StraightPath(np.asarray(pth.get("start"), float), np.asarray(pth.get("end"), float))
+        for k in ("start", "end"):
+            if k not in pth:
+                raise InvalidInputError(f"path.{k}", "required with path.type = 'straight'")
+        path = StraightPath(_floats("path", "start", pth["start"]),
+                            _floats("path", "end", pth["end"]))
     elif kind == "waypoints":
-        path = SplinePath(np.asarray(_typed("path", pth, "waypoints", (list,)), float),
+        path = SplinePath(_floats("path", "waypoints",
+                                  _typed("path", pth, "waypoints", (list,))),
                           degree=_typed("path", pth, "degree", (int,), 7))
     elif kind == "cartesian":
+        q_init = _typed("path", pth, "q_init", (list,))
+        axes = _typed("path", pth, "axes", (list,), [0, 1, 2])
+        if not all(isinstance(a, int) and not isinstance(a, bool) for a in axes):
+            raise InvalidInputError(_where("path", "axes"), "expected integers 0, 1, 2",
+                                    value=axes)
         path = CartesianPath(robot, _typed("path", pth, "frame", (str,)),
-                             points=np.asarray(_typed("path", pth, "points", (list,)), float),
-                             q_init=_typed("path", pth, "q_init", (list,)),
-                             axes=tuple(_typed("path", pth, "axes", (list,), [0, 1, 2])),
-                             degree=_typed("path", pth, "degree", (int,), 7))
+                             points=_floats("path", "points",
+                                            _typed("path", pth, "points", (list,))),
+                             q_init=None if q_init is None else _floats("path", "q_init", q_init),
+                             axes=tuple(axes), degree=_typed("path", pth, "degree", (int,), 7))
     else:
         raise InvalidInputError(_where("path", "type"), "use builtin, straight, waypoints or "
                                 "cartesian", value=kind)
@@ -209,13 +258,27 @@ def load_case_file(path: str | FsPath) -> dict[str, Any]:
             if k not in Bounds.__dataclass_fields__:
                 raise InvalidInputError(_where("bounds", k), "unknown quantity; known: "
                                         f"{sorted(Bounds.__dataclass_fields__)}", value=k)
-        base.update({k: _bound_from(k, v) for k, v in bnd.items()})
+        for k, v in bnd.items():
+            b = _bound_from(k, v)
+            try:                      # shapes, NaN, inf, order: checked here for the line
+                b.validated(f"bounds.{k}", robot.joint_names)
+            except InvalidInputError as exc:
+                line = _line_of("bounds", k)
+                if line is None:
+                    raise
+                raise InvalidInputError(f"{exc.field} (line {line})", exc.message,
+                                        joint=exc.joint, value=exc.value) from None
+            base[k] = b
         bounds = Bounds.from_mapping(base)
     pl = data.get("plan", {})
     _check_keys("plan", pl, _PLAN_KEYS)
     out = data.get("output", {})
     _check_keys("output", out, _OUTPUT_KEYS)
     ipopt = _typed("plan", pl, "ipopt", (dict,), {})
+    for k, v in ipopt.items():
+        if isinstance(v, (list, dict)):
+            raise InvalidInputError(_where("plan", "ipopt"), f"option {k} must be a number "
+                                    "or a string", value=v)
     options = PlanOptions(grid=_typed("plan", pl, "grid", (int,), 150),
                           refinements=_typed("plan", pl, "refinements", (int,), 3),
                           ipopt=ipopt)

@@ -19,7 +19,7 @@ from .errors import InvalidInputError
 from .quantities import LinearForm, Quantity, linear_form
 from .robot import Robot
 
-__all__ = ["Bound", "Bounds", "Method", "METHOD_QUANTITIES", "Constraint",
+__all__ = ["Bound", "Bounds", "Method", "METHOD_QUANTITIES", "METHOD_OPTIONAL", "Constraint",
            "CanonicalConstraint", "constraints_for"]
 
 
@@ -52,8 +52,8 @@ class Bound:
         st = None
         if self.s_table is not None:
             st = np.asarray(self.s_table, dtype=float)
-            if st.ndim != 1 or st.size < 2 or np.any(np.diff(st) <= 0) or \
-                    abs(st[0]) > 1e-12 or abs(st[-1] - 1) > 1e-12:
+            if st.ndim != 1 or st.size < 2 or not np.all(np.isfinite(st)) or \
+                    not np.all(np.diff(st) > 0) or abs(st[0]) > 1e-12 or abs(st[-1] - 1) > 1e-12:
                 raise InvalidInputError(f"{field_name}.s_table", "must increase strictly "
                                         "from 0 to 1", value=np.asarray(self.s_table).tolist())
             rows = st.size
@@ -175,6 +175,11 @@ METHOD_QUANTITIES: dict[Method, tuple[Quantity, ...]] = {
     Method.ED: (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.MOTOR_ANGLE,
                 Quantity.MOTOR_VELOCITY, Quantity.MOTOR_TORQUE, Quantity.ELASTIC_DEFLECTION),
 }
+
+
+#: quantities a method also constrains when the user bounds them: ED bounds the elastic
+#: torque "or" the deflection (formulation.md §4)
+METHOD_OPTIONAL: dict[Method, tuple[Quantity, ...]] = {Method.ED: (Quantity.ELASTIC_TORQUE,)}
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ class InvalidInputError(FlexToppError, ValueError):
         self.field = field
         self.joint = joint
         self.value = value
+        self.message = message
         where = f"{field}"
         if joint is not None:
             where += f" (joint {joint})"

@@ -25,13 +25,14 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from .constraints import (METHOD_QUANTITIES, Bounds, CanonicalConstraint, Constraint,
+from .constraints import (METHOD_OPTIONAL, METHOD_QUANTITIES, Bounds, CanonicalConstraint, Constraint,
                           Method, constraints_for)
 from .dynamics import project_dynamics
 from .errors import InvalidInputError, PathError
 from .path import EndClusteredPath, Path, check_s
 from .quantities import Quantity, evaluate
-from .result import (PEAK_TOLERANCE, Infeasibility, Plan, Status, normalised)
+from .result import (PEAK_TOLERANCE, Infeasibility, Plan, Status, dense_resampling,
+                     normalised)
 from .robot import Robot
 from .solver import SolveOutcome, solver_for
 from .transcription import Grid, PiecewiseQuartic
@@ -67,9 +68,8 @@ class PlanOptions:
         if not isinstance(self.grid, (int, np.integer)) or self.grid < 8:
             raise InvalidInputError("grid", "number of grid intervals must be an integer "
                                     ">= 8", value=self.grid)
-        if self.end_intervals < 0 or 2 * self.end_intervals > self.grid:
-            raise InvalidInputError("end_intervals", "must be in 0..grid/2",
-                                    value=self.end_intervals)
+        if self.end_intervals < 0:
+            raise InvalidInputError("end_intervals", "must be >= 0", value=self.end_intervals)
         if self.end_points < 1:
             raise InvalidInputError("end_points", "must be >= 1", value=self.end_points)
         if not isinstance(self.refinements, (int, np.integer)) or self.refinements < 0:
@@ -80,7 +80,7 @@ class PlanOptions:
 
 def _eval_points(grid: Grid, opts: PlanOptions, extra: np.ndarray | None = None) -> np.ndarray:
     pts = [grid.u] + ([grid.midpoints()] if opts.midpoints else [])
-    K, S = opts.end_intervals, opts.end_points
+    K, S = min(opts.end_intervals, grid.N // 4), opts.end_points
     for j in list(range(K)) + list(range(grid.N - K, grid.N)):
         pts.append(grid.u[j] + grid.h[j] * np.arange(1, S) / S)
     if extra is not None:
@@ -180,7 +180,8 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     except ValueError as exc:
         raise InvalidInputError("extra", f"unknown quantity; known: "
                                 f"{[q.value for q in Quantity]}", value=list(extra)) from exc
-    quantities = tuple(dict.fromkeys(METHOD_QUANTITIES[method] + tuple(extra_q)))
+    optional = tuple(q for q in METHOD_OPTIONAL.get(method, ()) if bounds.get(q) is not None)
+    quantities = tuple(dict.fromkeys(METHOD_QUANTITIES[method] + optional + tuple(extra_q)))
     cons = constraints_for(quantities, bounds)
     order = max(TIME_DERIVATIVE_ORDER[c.quantity] for c in cons)
     rpath = EndClusteredPath(path, order)
@@ -232,13 +233,12 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         z = sol.z
         bq = PiecewiseQuartic(grid, z)
         # verification-driven refinement: add dense points that exceed a bound
-        ud = np.unique(np.concatenate([np.linspace(grid.u[j], grid.u[j + 1], 11)
-                                       for j in range(grid.N)]))
-        cd = _canonical(robot, rpath, cons, ud)
-        std = bq.states(ud)
+        ud, vals = dense_resampling(bq, robot, rpath, bounds, tuple(c.quantity for c in cons))
+        sd = rpath.phi(ud)
         bad = np.zeros(ud.size, dtype=bool)
-        for c in cd:
-            r = normalised(evaluate(c.form, *std), c.lower, c.upper)
+        for c in cons:
+            lo, hi = c.bound.at(sd)
+            r = normalised(vals[c.quantity.value], lo, hi)
             bad |= np.any(r > 1.0 + PEAK_TOLERANCE / 2, axis=1)
         if not bad.any():
             break
@@ -251,8 +251,6 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     if status is Status.OPTIMAL:
         return result(status, bq, total_secs, total_iter, sol.message, obj=sol.objective)
     # every non-optimal status names the most violated bound at IPOPT's last iterate
-    reason = ("most violated bound at IPOPT's infeasible point" if status is Status.INFEASIBLE
-              else f"most violated bound at IPOPT's last iterate ({sol.message})")
-    inf = _worst_violation(canon, bq, u, s, names, reason)
+    inf = _worst_violation(canon, bq, u, s, names, f"IPOPT: {sol.message}")
     ok_b = bool(np.all(bq.states(grid.gauss(16)[0])[0] > 0))
     return result(status, bq if ok_b else None, total_secs, total_iter, sol.message, inf)

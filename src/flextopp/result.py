@@ -27,7 +27,7 @@ PEAK_TOLERANCE = 0.005
 #: the quantities reported in ``peaks`` (as in the paper's Table I), in this order
 REPORTED = (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.LINK_JERK,
             Quantity.LINK_SNAP, Quantity.MOTOR_ANGLE, Quantity.MOTOR_VELOCITY,
-            Quantity.MOTOR_TORQUE, Quantity.ELASTIC_DEFLECTION)
+            Quantity.MOTOR_TORQUE, Quantity.ELASTIC_DEFLECTION, Quantity.ELASTIC_TORQUE)
 
 
 #: a bound counts as active where |x|/bound >= ACTIVE
@@ -66,9 +66,14 @@ class Infeasibility:
     upper: float
     reason: str
 
+    @property
+    def violated(self) -> bool:
+        return not (self.lower <= self.value <= self.upper)
+
     def __str__(self) -> str:
+        where = "outside" if self.violated else "closest to (no bound violated) its bound"
         return (f"{self.quantity} of joint {self.joint} at s = {self.s:.4g} is "
-                f"{self.value:.6g}, outside [{self.lower:.6g}, {self.upper:.6g}] "
+                f"{self.value:.6g}, {where} [{self.lower:.6g}, {self.upper:.6g}] "
                 f"({self.reason})")
 
 
@@ -78,6 +83,50 @@ def normalised(value: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.nd
     mid = 0.5 * (lower + upper)
     half = 0.5 * (upper - lower)
     return np.abs(value - mid) / half
+
+
+#: dense resampling: points per grid interval everywhere, then FINE points per interval in
+#: the intervals where a constrained quantity comes within NEAR of its bound (a narrow peak
+#: between two coarse points is found there)
+DENSE_POINTS = 10
+FINE_POINTS = 80
+NEAR = 0.98
+
+
+def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
+                     bounds: Bounds, constrained: tuple[Quantity, ...]
+                     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Points u and every signal there: DENSE_POINTS per interval, refined to FINE_POINTS in
+    the intervals where a constrained quantity is near its bound."""
+    g = b.grid
+
+    def signals(u: np.ndarray) -> dict[str, np.ndarray]:
+        pd = project_dynamics(robot, path, u)
+        st = b.states(u)
+        return {q.value: evaluate(linear_form(q, pd, robot.stiffness, robot.motor_inertia),
+                                  *st) for q in Quantity}
+
+    u = np.unique(np.concatenate([np.linspace(g.u[j], g.u[j + 1], DENSE_POINTS + 1)
+                                  for j in range(g.N)]))
+    vals = signals(u)
+    s = path.phi(u)
+    r = np.zeros(u.size)
+    for q in constrained:
+        bound = bounds.get(q)
+        if bound is not None:
+            lo, hi = bound.at(s)
+            r = np.maximum(r, normalised(vals[q.value], lo, hi).max(axis=1))
+    j, _ = g.locate(u)
+    near = np.zeros(g.N, dtype=bool)
+    hot = r > NEAR
+    near[j[hot]] = True
+    near[np.clip(j[hot] - 1, 0, g.N - 1)] = True          # nodes belong to both intervals
+    if near.any():
+        fine = np.concatenate([np.linspace(g.u[k], g.u[k + 1], FINE_POINTS + 1)
+                               for k in np.flatnonzero(near)])
+        u = np.unique(np.concatenate([u, fine]))
+        vals = signals(u)
+    return u, vals
 
 
 @dataclass(frozen=True)
@@ -222,6 +271,7 @@ class Plan:
 
     # ------------------------------------------------------------------ evaluation
     def _signals_at(self, u: np.ndarray) -> tuple[dict[str, np.ndarray], Any]:
+        """Every signal at the re-timed coordinates u (and the projected dynamics)."""
         assert self.b is not None
         pd = project_dynamics(self.robot, self.path, u)
         st = self.b.states(u)
@@ -230,16 +280,14 @@ class Plan:
                 for q in Quantity}
         return vals, pd
 
-    def verify(self, per_interval: int = 10) -> Verification:
-        """Recompute every bounded quantity on a dense resampling (``per_interval`` points
-        per grid interval, fresh path-projected dynamics, the continuous b(u)), independently
-        of the solver's variables; report peak normalised values per quantity and joint."""
+    def verify(self) -> Verification:
+        """Recompute every bounded quantity on a dense resampling (:func:`dense_resampling`:
+        fresh path-projected dynamics and the continuous b(u), not the solver's variables);
+        report peak normalised values per quantity and joint."""
         if self.b is None:
             raise ValueError("plan has no trajectory")
-        g = self.b.grid
-        u = np.unique(np.concatenate([np.linspace(g.u[j], g.u[j + 1], per_interval + 1)
-                                      for j in range(g.N)]))
-        vals, _ = self._signals_at(u)
+        u, vals = dense_resampling(self.b, self.robot, self.path, self.bounds,
+                                   self.constrained)
         s = self.path.phi(u)
         peaks, where, active = {}, {}, {}
         for q in tuple(dict.fromkeys(REPORTED + (Quantity.RIGID_TORQUE,) + self.constrained)):
@@ -294,7 +342,8 @@ class Plan:
             inf = self.infeasibility
             out["infeasibility"] = {"quantity": inf.quantity, "joint": inf.joint, "s": inf.s,
                                     "value": inf.value, "lower": inf.lower,
-                                    "upper": inf.upper, "reason": inf.reason}
+                                    "upper": inf.upper, "violated": inf.violated,
+                                    "reason": inf.reason}
         return out
 
     def to_json(self, path: str | FsPath | None = None) -> str:
