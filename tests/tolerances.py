@@ -18,9 +18,10 @@ SIGNAL_REL_SECOND = 1e-7
 PATH_FD_REL = 1e-4
 
 #: T at N = 150 vs an independent continuous-time optimum.  The discretisation error of T at
-#: N = 150 is <= 3e-4 (grid refinement, docs/bench/planners.md) and the references are within
-#: ~1e-4 of their own limits (OCP 200 vs 400 steps: 7.5e-5; LP 400 vs 800 steps: 1e-5;
-#: toppra at 2000 intervals: ~1e-6); 5e-4 catches a 0.05 % regression (the contract is 0.3 %).
+#: N = 150 is <= 3e-4 (grid refinement, docs/bench/planners.md); the references' own errors
+#: are of the same order (OCP at 200 steps: 2-3e-4 above its limit; LP at 400 steps: 1e-5;
+#: toppra at 2000 intervals: ~1e-4); measured agreement <= 2e-4.  5e-4 catches a 0.05 %
+#: regression (the contract is 0.3 %).
 T_REL = 5e-4
 
 #: the dense verification threshold of every plan (1 + 0.5 %).

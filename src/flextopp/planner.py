@@ -156,7 +156,9 @@ _OUTCOME_STATUS = {
 
 def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
          extra: Iterable[Quantity | str] = (), options: PlanOptions | None = None) -> Plan:
-    """Time-optimal rest-to-rest motion of ``robot`` along ``path`` within ``bounds``.
+    """Time-optimal motion of ``robot`` along ``path`` within ``bounds``, from rest to rest
+    (the first p - 1 time derivatives of s vanish at both ends, p the highest derivative
+    order the bounds involve: 4 for IC and ED, 2 for R; see TIME_DERIVATIVE_ORDER).
 
     ``method`` selects the constrained quantities (R, IC or ED, formulation.md §4); ``extra``
     adds more (e.g. ``["link_jerk"]`` with ED).  Invalid input raises a typed error before
