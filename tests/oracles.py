@@ -178,34 +178,42 @@ def toppra_r(robot, path, bounds, gridpoints: int) -> float:
     return float(inst.compute_trajectory(0, 0).duration)
 
 
-def time_domain_signals(plan, rate: float = 20000.0) -> dict:
-    """Motor angle, velocity and torque and link velocity/acceleration of a plan, recomputed
-    in time from its sampled s(t), s'(t), s''(t) only: chain rule on the path, Pinocchio RNEA
-    and analytic RNEA derivatives, central differences in time for the third and fourth
-    derivatives of s and for d^2 tau_e / dt^2.  Uses nothing of flextopp's signal formulas."""
+def link_motion_in_time(robot, path, s, s1, s2, s3, s4) -> dict:
+    """q and its time derivatives up to the fourth along s(t) (chain rule on the path), the
+    elastic torque RNEA(q, q_dot, q_ddot) and its rate from Pinocchio's analytic RNEA
+    derivatives; the arguments are s and its first four time derivatives."""
     import pinocchio as pin
-    tr = plan.sample(rate)
-    s, s1, s2 = tr.s, tr.s_dot, tr.s_ddot
-    t = tr.t                                   # uniform but for a shorter last step
-    s3 = np.gradient(s2, t, edge_order=2)
-    s4 = np.gradient(s3, t, edge_order=2)
-    path = plan.path.base
     jet = [path(s, k) for k in range(5)]
-    c1, c2, c3, c4 = (x[:, None] for x in (s1, s2, s3, s4))
+    c1, c2, c3, c4 = (np.asarray(x, float)[:, None] for x in (s1, s2, s3, s4))
     q = jet[0]
     qd = jet[1] * c1
     qdd = jet[2] * c1**2 + jet[1] * c2
     qddd = jet[3] * c1**3 + 3 * jet[2] * c1 * c2 + jet[1] * c3
     qdddd = (jet[4] * c1**4 + 6 * jet[3] * c1**2 * c2 + jet[2] * (3 * c2**2 + 4 * c1 * c3)
              + jet[1] * c4)
-    robot = plan.robot
     model, data = robot.model, robot.model.createData()
     tau = np.array([pin.rnea(model, data, *x) for x in zip(q, qd, qdd)])
     taud = []
     for x in zip(q, qd, qdd, qddd):
         pin.computeRNEADerivatives(model, data, x[0], x[1], x[2])
         taud.append(data.dtau_dq @ x[1] + data.dtau_dv @ x[2] + data.M @ x[3])
-    taud = np.array(taud)
+    return dict(q=q, qd=qd, qdd=qdd, qddd=qddd, qdddd=qdddd, tau=tau, taud=np.array(taud))
+
+
+def time_domain_signals(plan, rate: float = 20000.0) -> dict:
+    """Every boundable signal of a plan, recomputed in time from its sampled s(t), s'(t),
+    s''(t) only (:func:`link_motion_in_time`, central differences in time for the third and
+    fourth derivatives of s and for d^2 tau_e / dt^2).  Uses nothing of flextopp's signal
+    formulas."""
+    tr = plan.sample(rate)
+    s, s1, s2 = tr.s, tr.s_dot, tr.s_ddot
+    t = tr.t                                   # uniform but for a shorter last step
+    s3 = np.gradient(s2, t, edge_order=2)
+    s4 = np.gradient(s3, t, edge_order=2)
+    m = link_motion_in_time(plan.robot, plan.path.base, s, s1, s2, s3, s4)
+    q, qd, qdd, qddd, qdddd, tau = (m[k] for k in ("q", "qd", "qdd", "qddd", "qdddd", "tau"))
+    taud = m["taud"]
+    robot = plan.robot
     taudd = np.gradient(taud, t, axis=0, edge_order=2)
     K, B = robot.stiffness, robot.motor_inertia
     thdd = qdd + taudd / K

@@ -12,6 +12,7 @@ from flextopp.dynamics import project_dynamics
 from flextopp.path import evaluate_jet
 from flextopp.quantities import Quantity, evaluate_signals
 from oracles import closed_form_2r_terms as closed_form_2r
+from oracles import link_motion_in_time
 from tolerances import PROJECTED_REL, SIGNAL_REL, SIGNAL_REL_SECOND
 
 def reference_projection(jet_j, gy):
@@ -81,21 +82,7 @@ def _time_domain_reference(robot, path, t):
     cs = np.array([0.1, 0.5, 0.2, 0.1, -0.05])            # s(t) = sum cs_k t^k
     P = np.polynomial.Polynomial(cs)
     sd = [P.deriv(k)(t) if k else P(t) for k in range(5)]
-    jet = evaluate_jet(path, sd[0])
-    s1, s2, s3, s4 = (x[:, None] for x in sd[1:])
-    q = jet[0]
-    qd = jet[1] * s1
-    qdd = jet[2] * s1**2 + jet[1] * s2
-    qddd = jet[3] * s1**3 + 3 * jet[2] * s1 * s2 + jet[1] * s3
-    qdddd = (jet[4] * s1**4 + 6 * jet[3] * s1**2 * s2 + jet[2] * (3 * s2**2 + 4 * s1 * s3)
-             + jet[1] * s4)
-    model, data = robot.model, robot.model.createData()
-    tau = np.array([pin.rnea(model, data, *x) for x in zip(q, qd, qdd)])
-    taud = []
-    for x in zip(q, qd, qdd, qddd):
-        pin.computeRNEADerivatives(model, data, x[0], x[1], x[2])
-        taud.append(data.dtau_dq @ x[1] + data.dtau_dv @ x[2] + data.M @ x[3])
-    return sd, dict(q=q, qd=qd, qdd=qdd, qddd=qddd, qdddd=qdddd, tau=tau, taud=np.array(taud))
+    return sd, link_motion_in_time(robot, path, *sd)
 
 
 def _taudd(robot, path, t):
