@@ -195,7 +195,8 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     s = rpath.phi(u)
 
     def result(status: Status, b: PiecewiseQuartic | None, secs: float, iters: int, msg: str,
-               inf: Infeasibility | None = None, obj: float = float("nan")) -> Plan:
+               inf: Infeasibility | None = None, obj: float = float("nan"),
+               resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None) -> Plan:
         p = Plan(method=method, status=status,
                  duration=float("nan") if b is None else b.duration, robot=robot,
                  path=rpath, bounds=bounds, constrained=tuple(c.quantity for c in cons),
@@ -203,7 +204,7 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
                  infeasibility=inf, objective=obj)
         if b is None:
             return p
-        ver = p.verify()
+        ver = p.verify(resampled)
         st = status
         if status is Status.OPTIMAL and not ver.ok:
             st = Status.BOUND_EXCEEDED
@@ -224,6 +225,7 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     total_secs, total_iter = 0.0, 0
     extra_u: np.ndarray | None = None
     sol = None
+    dense = None
     for _ in range(opts.refinements + 1):
         solver = solver_for(grid, u, canon, dict(opts.ipopt))
         sol = solver.solve(canon, z)
@@ -235,7 +237,8 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         z = sol.z
         bq = PiecewiseQuartic(grid, z)
         # verification-driven refinement: add dense points that exceed a bound
-        ud, vals = dense_resampling(bq, robot, rpath, bounds, tuple(c.quantity for c in cons))
+        dense = dense_resampling(bq, robot, rpath, bounds, tuple(c.quantity for c in cons))
+        ud, vals = dense
         sd = rpath.phi(ud)
         bad = np.zeros(ud.size, dtype=bool)
         for c in cons:
@@ -251,7 +254,9 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     assert sol is not None
     bq = PiecewiseQuartic(grid, sol.z)
     if status is Status.OPTIMAL:
-        return result(status, bq, total_secs, total_iter, sol.message, obj=sol.objective)
+        # an optimal exit always comes right after the dense resampling of this solution
+        return result(status, bq, total_secs, total_iter, sol.message, obj=sol.objective,
+                      resampled=dense)
     # every non-optimal status names the most violated bound at IPOPT's last iterate
     inf = _worst_violation(canon, bq, u, s, names, f"IPOPT: {sol.message}")
     ok_b = bool(np.all(bq.states(grid.gauss(16)[0])[0] > 0))

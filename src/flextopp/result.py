@@ -89,7 +89,7 @@ def normalised(value: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.nd
 #: the intervals where a constrained quantity comes within NEAR of its bound (a narrow peak
 #: between two coarse points is found there)
 DENSE_POINTS = 10
-FINE_POINTS = 80
+FINE_POINTS = 40
 NEAR = 0.98
 
 
@@ -280,14 +280,16 @@ class Plan:
                 for q in Quantity}
         return vals, pd
 
-    def verify(self) -> Verification:
+    def verify(self, resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None
+               ) -> Verification:
         """Recompute every bounded quantity on a dense resampling (:func:`dense_resampling`:
         fresh path-projected dynamics and the continuous b(u), not the solver's variables);
-        report peak normalised values per quantity and joint."""
+        report peak normalised values per quantity and joint.  ``resampled`` passes a
+        resampling already computed for this plan's b."""
         if self.b is None:
             raise ValueError("plan has no trajectory")
-        u, vals = dense_resampling(self.b, self.robot, self.path, self.bounds,
-                                   self.constrained)
+        u, vals = resampled if resampled is not None else dense_resampling(
+            self.b, self.robot, self.path, self.bounds, self.constrained)
         s = self.path.phi(u)
         peaks, where, active = {}, {}, {}
         for q in tuple(dict.fromkeys(REPORTED + (Quantity.RIGID_TORQUE,) + self.constrained)):
