@@ -4,7 +4,6 @@ import runpy
 import shutil
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from flextopp.cli import EXIT_INVALID, main

@@ -18,7 +18,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .builtins import BUILTIN_NAMES, load_case, load_robot
+from .builtins import BUILTIN_NAMES, load_case
 from .constraints import Bound, Bounds, Method
 from .errors import FlexToppError, InvalidInputError, SolverError
 from .path import CartesianPath, SplinePath, StraightPath
