@@ -12,13 +12,13 @@ STARTS = 20
 
 def study(name: str, method: str, N: int = 150, seed: int = 1) -> tuple[str, list[float]]:
     nlp = first_nlp(name, method, N)
-    grid, u, canon, kappa = nlp.grid, nlp.u, nlp.canon, nlp.kappa
+    grid, u, canon, kappa = nlp.grid, nlp.u, nlp.canon, nlp.kappa()
     solver = solver_for(grid, u, canon)
     rng = np.random.default_rng(seed)
     results = []
     for k in range(STARTS + 1):
         if k == 0:
-            z = nlp.guess()                                  # the default guess
+            z = nlp.constant_guess()                         # the default guess
         else:                                            # random smooth positive profile
             amp = rng.uniform(0.2, 3.0)
             modes = rng.normal(size=4)

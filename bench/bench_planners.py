@@ -18,7 +18,7 @@ from oracles import toppra_r  # noqa: E402
 def solve_only(name: str, method: str, N: int, repeat: int = 5) -> tuple[float, int, float]:
     """Median IPOPT time of one solve of the first NLP of plan() (built and cached)."""
     nlp = first_nlp(name, method, N)
-    grid, u, canon, z = nlp.grid, nlp.u, nlp.canon, nlp.guess()
+    grid, u, canon, z = nlp.grid, nlp.u, nlp.canon, nlp.constant_guess()
     t0 = time.perf_counter()
     solver = solver_for(grid, u, canon)
     build = time.perf_counter() - t0

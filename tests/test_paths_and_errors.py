@@ -35,7 +35,7 @@ def test_end_clustered_path_derivatives_and_contact():
         ends = np.array([0.0, 1.0])
         for k in range(1, order):                    # q~^(k) = 0 at the ends for k < p
             assert np.abs(p(ends, k)).max() < 1e-10
-        assert np.allclose(p(ends), base(ends), atol=1e-14)
+        assert np.allclose(p(ends), base(ends), atol=1e-14)   # phi(0) = 0, phi(1) = 1 exactly
 
 
 def test_cartesian_path_reaches_its_points(get_case):

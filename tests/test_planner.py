@@ -102,6 +102,7 @@ def test_sample_is_consistent(get_case, get_plan):
     c = get_case("qb-2dof")
     p = get_plan("qb-2dof", "ed")
     tr = p.sample(1000.0)
+    # the time grid is k / rate with T appended: steps equal 1 ms up to round-off
     assert tr.t[0] == 0 and abs(tr.t[-1] - p.duration) < 1e-12
     assert np.allclose(np.diff(tr.t)[:-1], 1e-3, rtol=0, atol=1e-12)
     # starts and ends at the path's ends (u_of_t inverts t(u) at t = 0 and t = T)
@@ -150,7 +151,7 @@ def test_infeasible_motor_angle_at_rest(get_case):
     bad_end = int(np.flatnonzero(np.abs(theta[:, 0]) > 0.7)[0])
     assert (inf.quantity, inf.joint) == ("motor_angle", "J1")
     assert inf.s == float(bad_end)
-    assert inf.value == pytest.approx(theta[bad_end, 0], rel=1e-9)
+    assert inf.value == pytest.approx(theta[bad_end, 0], rel=1e-9)   # same RNEA: round-off
     assert p.b is None and np.isnan(p.duration)
 
 
@@ -165,7 +166,7 @@ def test_infeasible_torque_below_gravity(get_case):
     inf = p.infeasibility
     assert (inf.quantity, inf.joint) == ("motor_torque", "J1")
     assert inf.s == float(np.argmax(g[:, 0]))
-    assert abs(inf.value) == pytest.approx(g[:, 0].max(), rel=1e-9)
+    assert abs(inf.value) == pytest.approx(g[:, 0].max(), rel=1e-9)   # same RNEA: round-off
 
 
 def test_extra_quantities_and_s_dependent_bounds(get_case, get_plan):
@@ -255,7 +256,7 @@ def test_grid_solution_is_consistent(get_plan):
     p = get_plan("qb-2dof", "ed")
     g = p.grid_solution()
     assert g["s"][0] == 0.0 and g["s"][-1] == 1.0 and np.all(np.diff(g["s"]) > 0)
-    assert g["t"][-1] == pytest.approx(p.duration, rel=1e-12)
+    assert g["t"][-1] == pytest.approx(p.duration, rel=1e-12)   # the same quadrature
     # rest to rest in the paper's variables: b = alpha1 = 0 at both ends (round-off)
     assert np.abs(g["b"][[0, -1]]).max() < 1e-12 and np.abs(g["alpha1"][[0, -1]]).max() < 1e-9
     # node times and speeds agree: ds = s_dot dt per interval by the trapezoid rule, whose

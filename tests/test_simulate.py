@@ -16,7 +16,7 @@ ENERGY_REL = 1e-8
 
 
 @pytest.fixture(scope="module")
-def executed(request):
+def executed():
     from conftest import planned
     return {m: (planned("qb-2dof", m), simulate(planned("qb-2dof", m)))
             for m in ("r", "ic", "ed")}
@@ -25,6 +25,7 @@ def executed(request):
 def test_perfect_model_reproduces_the_plan(executed):
     plan, res = executed["ed"]
     assert res.tracking_error < TRACK_PERFECT
+    # settled within SETTLE_TOL by the planned end: the executed duration is the planned one
     assert res.duration == pytest.approx(plan.duration, abs=1e-12)
     # executed peaks are read at 1 kHz, the plan's on 10 points per grid interval; the PD
     # corrects ~1e-5 rad errors with kp ~ 820 N m/rad, i.e. ~1e-2 N m = 3e-3 of the bound
@@ -40,7 +41,7 @@ def test_table_ii_shape(executed):
     assert ed.duration < ic.duration
 
 
-def test_energy_is_conserved_with_locked_motors(get_case):
+def test_energy_is_conserved_with_locked_motors():
     from conftest import planned
     plan = planned("qb-2dof-vertical", "ed")
     res = simulate(plan, SimulationOptions(lock_motors=True, initial_link_offset=0.3,

@@ -20,7 +20,7 @@ Strategy of the local solve (documented in docs/method.md):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Iterable, Mapping
 
 import numpy as np
@@ -37,7 +37,7 @@ from .robot import Robot
 from .solver import SolveOutcome, solver_for
 from .transcription import Grid, PiecewiseQuartic
 
-__all__ = ["PlanOptions", "plan", "TIME_DERIVATIVE_ORDER"]
+__all__ = ["PlanOptions", "plan", "transcribe", "Transcription", "TIME_DERIVATIVE_ORDER"]
 
 #: highest time derivative of q each quantity involves; the largest over the bounded ones is
 #: the end contact order p of the re-timed path.  The first p - 1 derivatives of s vanish at
@@ -154,17 +154,45 @@ _OUTCOME_STATUS = {
 }
 
 
-def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
-         extra: Iterable[Quantity | str] = (), options: PlanOptions | None = None) -> Plan:
-    """Time-optimal motion of ``robot`` along ``path`` within ``bounds``, from rest to rest
-    (the first p - 1 time derivatives of s vanish at both ends, p the highest derivative
-    order the bounds involve: 4 for IC and ED, 2 for R; see TIME_DERIVATIVE_ORDER).
+@dataclass
+class Transcription:
+    """The NLP data of one planning problem: validated inputs, the re-timed path, the grid,
+    the constraint sampling points u and the canonical constraints there."""
 
-    ``method`` selects the constrained quantities (R, IC or ED, formulation.md §4); ``extra``
-    adds more (e.g. ``["link_jerk"]`` with ED).  Invalid input raises a typed error before
-    any solving; an infeasible problem returns a plan with ``status == INFEASIBLE`` and
-    ``infeasibility`` naming the bound, joint and path coordinate.
-    """
+    robot: Robot
+    bounds: Bounds
+    method: Method
+    options: PlanOptions
+    constraints: list[Constraint]
+    path: EndClusteredPath
+    grid: Grid
+    u: np.ndarray
+    canon: list[CanonicalConstraint]
+
+    @property
+    def s(self) -> np.ndarray:
+        return self.path.phi(self.u)
+
+    def resample(self, extra_u: np.ndarray | None) -> "Transcription":
+        """The same problem constrained also at ``extra_u``."""
+        u = _eval_points(self.grid, self.options, extra_u)
+        return replace(self, u=u, canon=_canonical(self.robot, self.path, self.constraints, u))
+
+    def kappa(self) -> float:
+        """The largest constant b(u) with every bound satisfied (:func:`_constant_guess`)."""
+        return _constant_guess(self.canon, self.u)
+
+    def constant_guess(self) -> np.ndarray:
+        """The feasible start: b(u) = 0.9 kappa, a = w = 0."""
+        z = np.zeros(self.grid.n_z)
+        z[: self.grid.N + 1] = max(0.9 * self.kappa(), 1e-6)
+        return z
+
+
+def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
+               extra: Iterable[Quantity | str] = (),
+               options: PlanOptions | None = None) -> Transcription:
+    """Validate the inputs (typed errors) and build the problem's :class:`Transcription`."""
     opts = (options or PlanOptions()).validated()
     method = Method.parse(method)
     if not isinstance(robot, Robot):
@@ -188,76 +216,77 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     order = max(TIME_DERIVATIVE_ORDER[c.quantity] for c in cons)
     rpath = EndClusteredPath(path, order)
     grid = Grid.uniform(opts.grid)
-    names = robot.joint_names
-
     u = _eval_points(grid, opts)
-    canon = _canonical(robot, rpath, cons, u)
-    s = rpath.phi(u)
+    return Transcription(robot=robot, bounds=bounds, method=method, options=opts,
+                         constraints=cons, path=rpath, grid=grid, u=u,
+                         canon=_canonical(robot, rpath, cons, u))
+
+
+def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
+         extra: Iterable[Quantity | str] = (), options: PlanOptions | None = None) -> Plan:
+    """Time-optimal motion of ``robot`` along ``path`` within ``bounds``, from rest to rest
+    (the first p - 1 time derivatives of s vanish at both ends, p the highest derivative
+    order the bounds involve: 4 for IC and ED, 2 for R; see TIME_DERIVATIVE_ORDER).
+
+    ``method`` selects the constrained quantities (R, IC or ED, formulation.md §4); ``extra``
+    adds more (e.g. ``["link_jerk"]`` with ED).  Invalid input raises a typed error before
+    any solving; an infeasible problem returns a plan with ``status == INFEASIBLE`` and
+    ``infeasibility`` naming the bound, joint and path coordinate.
+    """
+    tr = transcribe(robot, path, bounds, method, extra=extra, options=options)
+    opts, grid, names = tr.options, tr.grid, tr.robot.joint_names
+    constrained = tuple(c.quantity for c in tr.constraints)
 
     def result(status: Status, b: PiecewiseQuartic | None, secs: float, iters: int, msg: str,
                inf: Infeasibility | None = None, obj: float = float("nan"),
                resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None) -> Plan:
-        p = Plan(method=method, status=status,
-                 duration=float("nan") if b is None else b.duration, robot=robot,
-                 path=rpath, bounds=bounds, constrained=tuple(c.quantity for c in cons),
-                 b=b, solve_seconds=secs, iterations=iters, message=msg,
-                 infeasibility=inf, objective=obj)
+        p = Plan(method=tr.method, status=status,
+                 duration=float("nan") if b is None else b.duration, robot=tr.robot,
+                 path=tr.path, bounds=tr.bounds, constrained=constrained, b=b,
+                 solve_seconds=secs, iterations=iters, message=msg, infeasibility=inf,
+                 objective=obj)
         if b is None:
             return p
         ver = p.verify(resampled)
-        st = status
         if status is Status.OPTIMAL and not ver.ok:
-            st = Status.BOUND_EXCEEDED
             q, r = ver.worst_constrained
+            status = Status.BOUND_EXCEEDED
             msg = f"{msg}; dense peak of {q} is {r:.4f} > 1 + {PEAK_TOLERANCE}"
-        return Plan(method=method, status=st, duration=p.duration, robot=robot, path=rpath,
-                    bounds=bounds, constrained=p.constrained, b=b, solve_seconds=secs,
-                    iterations=iters, message=msg, infeasibility=inf, verification=ver,
-                    objective=obj)
+        return replace(p, status=status, message=msg, verification=ver)
 
-    inf = _static_check(canon, u, s, names)
+    inf = _static_check(tr.canon, tr.u, tr.s, names)
     if inf is not None:
         return result(Status.INFEASIBLE, None, 0.0, 0, "infeasible at rest", inf)
 
-    kappa = _constant_guess(canon, u)
-    z = np.zeros(grid.n_z)
-    z[: grid.N + 1] = max(0.9 * kappa, 1e-6)
+    z = tr.constant_guess()
     total_secs, total_iter = 0.0, 0
     extra_u: np.ndarray | None = None
     sol = None
     dense = None
     for _ in range(opts.refinements + 1):
-        solver = solver_for(grid, u, canon, dict(opts.ipopt))
-        sol = solver.solve(canon, z)
+        solver = solver_for(grid, tr.u, tr.canon, dict(opts.ipopt))
+        sol = solver.solve(tr.canon, z)
         total_secs += sol.seconds
         total_iter += sol.iterations
         status = _OUTCOME_STATUS[sol.outcome]
         if status is not Status.OPTIMAL:
             break
         z = sol.z
-        bq = PiecewiseQuartic(grid, z)
         # verification-driven refinement: add dense points that exceed a bound
-        dense = dense_resampling(bq, robot, rpath, bounds, tuple(c.quantity for c in cons))
-        ud, vals = dense
-        sd = rpath.phi(ud)
-        bad = np.zeros(ud.size, dtype=bool)
-        for c in cons:
-            lo, hi = c.bound.at(sd)
-            r = normalised(vals[c.quantity.value], lo, hi)
-            bad |= np.any(r > 1.0 + PEAK_TOLERANCE / 2, axis=1)
+        ud, vals, worst = dense = dense_resampling(PiecewiseQuartic(grid, z), tr.robot, tr.path,
+                                                   tr.bounds, constrained)
+        bad = worst > 1.0 + PEAK_TOLERANCE / 2
         if not bad.any():
             break
         extra_u = ud[bad] if extra_u is None else np.concatenate([extra_u, ud[bad]])
-        u = _eval_points(grid, opts, extra_u)
-        canon = _canonical(robot, rpath, cons, u)
-        s = rpath.phi(u)
+        tr = tr.resample(extra_u)
     assert sol is not None
     bq = PiecewiseQuartic(grid, sol.z)
     if status is Status.OPTIMAL:
         # an optimal exit always comes right after the dense resampling of this solution
         return result(status, bq, total_secs, total_iter, sol.message, obj=sol.objective,
-                      resampled=dense)
+                      resampled=None if dense is None else dense[:2])
     # every non-optimal status names the most violated bound at IPOPT's last iterate
-    inf = _worst_violation(canon, bq, u, s, names, f"IPOPT: {sol.message}")
+    inf = _worst_violation(tr.canon, bq, tr.u, tr.s, names, f"IPOPT: {sol.message}")
     ok_b = bool(np.all(bq.states(grid.gauss(16)[0])[0] > 0))
     return result(status, bq if ok_b else None, total_secs, total_iter, sol.message, inf)

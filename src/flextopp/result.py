@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from .constraints import Bounds, Method
-from .dynamics import project_dynamics
+from .dynamics import ProjectedDynamics, project_dynamics
 from .path import EndClusteredPath
 from .quantities import Quantity, evaluate, linear_form
 from .robot import Robot
@@ -93,29 +93,38 @@ FINE_POINTS = 40
 NEAR = 0.98
 
 
+def signals_at(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
+               u: np.ndarray) -> tuple[dict[str, np.ndarray], ProjectedDynamics]:
+    """Every signal at the re-timed coordinates u of the motion b(u), from fresh
+    path-projected dynamics (and those dynamics)."""
+    pd = project_dynamics(robot, path, u)
+    st = b.states(u)
+    return ({q.value: evaluate(linear_form(q, pd, robot.stiffness, robot.motor_inertia), *st)
+             for q in Quantity}, pd)
+
+
 def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
                      bounds: Bounds, constrained: tuple[Quantity, ...]
-                     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Points u and every signal there: DENSE_POINTS per interval, refined to FINE_POINTS in
-    the intervals where a constrained quantity is near its bound."""
+                     ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+    """Points u, every signal there, and per point the largest normalised value of the
+    constrained quantities: DENSE_POINTS per interval, refined to FINE_POINTS in the
+    intervals where a constrained quantity is near its bound."""
     g = b.grid
 
-    def signals(u: np.ndarray) -> dict[str, np.ndarray]:
-        pd = project_dynamics(robot, path, u)
-        st = b.states(u)
-        return {q.value: evaluate(linear_form(q, pd, robot.stiffness, robot.motor_inertia),
-                                  *st) for q in Quantity}
+    def worst(u: np.ndarray, vals: dict[str, np.ndarray]) -> np.ndarray:
+        s = path.phi(u)
+        r = np.zeros(u.size)
+        for q in constrained:
+            bound = bounds.get(q)
+            if bound is not None:
+                lo, hi = bound.at(s)
+                r = np.maximum(r, normalised(vals[q.value], lo, hi).max(axis=1))
+        return r
 
     u = np.unique(np.concatenate([np.linspace(g.u[j], g.u[j + 1], DENSE_POINTS + 1)
                                   for j in range(g.N)]))
-    vals = signals(u)
-    s = path.phi(u)
-    r = np.zeros(u.size)
-    for q in constrained:
-        bound = bounds.get(q)
-        if bound is not None:
-            lo, hi = bound.at(s)
-            r = np.maximum(r, normalised(vals[q.value], lo, hi).max(axis=1))
+    vals = signals_at(b, robot, path, u)[0]
+    r = worst(u, vals)
     j, _ = g.locate(u)
     near = np.zeros(g.N, dtype=bool)
     hot = r > NEAR
@@ -125,8 +134,9 @@ def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
         fine = np.concatenate([np.linspace(g.u[k], g.u[k + 1], FINE_POINTS + 1)
                                for k in np.flatnonzero(near)])
         u = np.unique(np.concatenate([u, fine]))
-        vals = signals(u)
-    return u, vals
+        vals = signals_at(b, robot, path, u)[0]
+        r = worst(u, vals)
+    return u, vals, r
 
 
 @dataclass(frozen=True)
@@ -270,15 +280,6 @@ class Plan:
                 "t": self.b.time_at_nodes()}
 
     # ------------------------------------------------------------------ evaluation
-    def _signals_at(self, u: np.ndarray) -> tuple[dict[str, np.ndarray], Any]:
-        """Every signal at the re-timed coordinates u (and the projected dynamics)."""
-        assert self.b is not None
-        pd = project_dynamics(self.robot, self.path, u)
-        st = self.b.states(u)
-        vals = {q.value: evaluate(linear_form(q, pd, self.robot.stiffness,
-                                              self.robot.motor_inertia), *st)
-                for q in Quantity}
-        return vals, pd
 
     def verify(self, resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None
                ) -> Verification:
@@ -289,7 +290,7 @@ class Plan:
         if self.b is None:
             raise ValueError("plan has no trajectory")
         u, vals = resampled if resampled is not None else dense_resampling(
-            self.b, self.robot, self.path, self.bounds, self.constrained)
+            self.b, self.robot, self.path, self.bounds, self.constrained)[:2]
         s = self.path.phi(u)
         peaks, where, active = {}, {}, {}
         for q in tuple(dict.fromkeys(REPORTED + (Quantity.RIGID_TORQUE,) + self.constrained)):
@@ -317,7 +318,7 @@ class Plan:
         t = np.arange(0.0, T, 1.0 / rate)
         t = np.append(t, T) if t[-1] < T - 1e-12 else t
         u = self.b.u_of_t(t)
-        vals, pd = self._signals_at(u)
+        vals, pd = signals_at(self.b, self.robot, self.path, u)
         b, a1 = self.b.states(u)[:2]
         f1, f2 = self.path.phi(u, 1), self.path.phi(u, 2)
         s = self.path.phi(u)

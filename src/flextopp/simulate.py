@@ -180,13 +180,13 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
     m = min(len(ref.t), steps + 1)
     track = float(np.abs(q[:m] - ref.q[:m]).max())
     peaks = {}
+    s_of_t = np.clip(np.interp(t, ref.t, ref.s), 0, 1)    # planned s (1 after the end)
     for key in (Quantity.MOTOR_ANGLE, Quantity.MOTOR_VELOCITY, Quantity.MOTOR_TORQUE,
                 Quantity.ELASTIC_DEFLECTION):
         bound = plan.bounds.get(key)
         if bound is None:
             continue
-        qs = np.interp(t, ref.t, ref.s)
-        lo, hi = bound.at(np.clip(qs, 0, 1))
+        lo, hi = bound.at(s_of_t)
         peaks[key.value] = float(normalised(sig[key.value], lo, hi).max())
     return SimulationResult(t=t, signals=sig, planned_duration=plan.duration,
                             duration=duration, stiffness=K, settled=settled, peaks=peaks, tracking_error=track)

@@ -22,10 +22,9 @@ import scipy.sparse as sp
 
 from .constraints import CanonicalConstraint
 from .errors import InvalidInputError, SolverError
-from .quantities import MONOMIALS
 from .transcription import Grid, continuity_matrix, state_maps
 
-__all__ = ["SolveOutcome", "LocalSolution", "LocalSolver", "solve_local", "B_MIN"]
+__all__ = ["SolveOutcome", "LocalSolution", "LocalSolver", "solver_for", "B_MIN"]
 
 #: floor on b = (du/dt)^2 at evaluation and quadrature points (keeps 1/sqrt(b) finite); far
 #: below any b of a real motion (u' >= 1e-4 / s would mean a 10^4 s motion).
@@ -172,11 +171,3 @@ def solver_for(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstr
             _CACHE.clear()
         _CACHE[key] = LocalSolver(grid, eval_u, sig, ipopt_options)
     return _CACHE[key]
-
-
-def solve_local(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstraint],
-                z0: np.ndarray, ipopt_options: dict | None = None) -> LocalSolution:
-    return solver_for(grid, eval_u, constraints, ipopt_options).solve(constraints, z0)
-
-
-assert len(MONOMIALS) == 11
