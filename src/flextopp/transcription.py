@@ -16,7 +16,7 @@ smooth integral and a 4-point Gauss rule per interval integrates it to ~1e-9 rel
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -106,6 +106,7 @@ class PiecewiseQuartic:
 
     grid: Grid
     z: np.ndarray
+    _node_times: dict = field(default_factory=dict, repr=False, compare=False)
 
     def states(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         u = np.asarray(u, dtype=float)
@@ -115,13 +116,19 @@ class PiecewiseQuartic:
 
     def time_at_nodes(self, points: int = 16) -> np.ndarray:
         """t(u_j): cumulative int du / sqrt(b) with a ``points``-point Gauss rule per
-        interval (b is smooth and positive, so 16 points give round-off accuracy)."""
+        interval (b is smooth and positive, so 16 points give round-off accuracy); cached,
+        as sampling and time inversion ask for it repeatedly."""
+        if points in self._node_times:
+            return self._node_times[points]
         ug, wg = self.grid.gauss(points)
         b = state_maps(self.grid, ug)[0] @ self.z
         if np.any(b <= 0):
             raise ValueError("b(u) is not positive on the grid")
         per = (wg / np.sqrt(b)).reshape(self.grid.N, points).sum(axis=1)
-        return np.concatenate([[0.0], np.cumsum(per)])
+        t = np.concatenate([[0.0], np.cumsum(per)])
+        t.setflags(write=False)
+        self._node_times[points] = t
+        return t
 
     @property
     def duration(self) -> float:
