@@ -43,7 +43,8 @@ _ROBOT_KEYS = {"builtin", "urdf", "stiffness", "motor_inertia", "locked_joints",
                "name"}
 _PATH_KEYS = {"type", "waypoints", "start", "end", "degree", "frame", "points", "q_init",
               "axes"}
-_PLAN_KEYS = {"method", "grid", "extra", "refinements", "ipopt"}
+_PLAN_KEYS = {"method", "grid", "extra", "refinements", "ipopt", "solver", "bound",
+              "time_limit", "gap"}
 _OUTPUT_KEYS = {"rate", "csv", "npz", "json", "yaml", "plot"}
 
 
@@ -281,7 +282,12 @@ def load_case_file(path: str | FsPath) -> dict[str, Any]:
                                     "or a string", value=v)
     options = PlanOptions(grid=_typed("plan", pl, "grid", (int,), 150),
                           refinements=_typed("plan", pl, "refinements", (int,), 3),
-                          ipopt=ipopt)
+                          ipopt=ipopt,
+                          solver=_typed("plan", pl, "solver", (str,), "local"),
+                          bound=_typed("plan", pl, "bound", (bool,), False),
+                          time_limit=float(_typed("plan", pl, "time_limit", (int, float),
+                                                  60.0)),
+                          gap=float(_typed("plan", pl, "gap", (int, float), 1e-3)))
     for k, tp in (("rate", (int, float)), ("csv", (str,)), ("npz", (str,)), ("json", (str,)),
                   ("yaml", (str,)), ("plot", (str,))):
         _typed("output", out, k, tp)
@@ -311,6 +317,13 @@ def _resolve(args: argparse.Namespace) -> dict[str, Any]:
         c["method"] = Method.parse(args.method)
     if getattr(args, "grid", None):
         c["options"] = replace(c["options"], grid=args.grid)
+    for key in ("solver", "time_limit", "gap"):
+        if getattr(args, key, None) is not None:
+            c["options"] = replace(c["options"], **{key: getattr(args, key)})
+    if getattr(args, "bound", False):
+        c["options"] = replace(c["options"], bound=True)
+    if c["options"].solver == "global":
+        c["options"] = replace(c["options"], progress=True)
     for key in ("rate", "csv", "npz", "yaml", "plot"):
         v = getattr(args, "out" if key == "csv" else key, None)
         if v is not None:
@@ -509,6 +522,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--yaml", help="write the motor references as a JointTrajectory YAML")
     p.add_argument("--plot", help="write the paper's Fig. 3 for this plan (PNG)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    g = p.add_argument_group("global optimality (SCIP)")
+    g.add_argument("--solver", choices=["local", "global"], help="local: IPOPT (default); "
+                   "global: IPOPT, then SCIP's spatial branch-and-bound from that incumbent")
+    g.add_argument("--bound", action="store_true", help="also certify a lower bound on T "
+                   "by the convex relaxation (no branching) and report the gap")
+    g.add_argument("--time-limit", dest="time_limit", type=float, metavar="S",
+                   help="SCIP's time limit with --solver global (default 60)")
+    g.add_argument("--gap", type=float, help="relative gap at which SCIP stops "
+                   "(default 0.001)")
     p.set_defaults(func=cmd_plan)
     sm = sub.add_parser("simulate", help="plan, then execute on the simulated elastic robot")
     _add_case_args(sm)

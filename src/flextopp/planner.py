@@ -20,6 +20,7 @@ Strategy of the local solve (documented in docs/method.md):
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field, replace
 from typing import Iterable, Mapping
 
@@ -31,8 +32,8 @@ from .dynamics import project_dynamics
 from .errors import InvalidInputError, PathError
 from .path import EndClusteredPath, Path, check_s
 from .quantities import Quantity, evaluate
-from .result import (PEAK_TOLERANCE, Infeasibility, Plan, Status, dense_resampling,
-                     normalised)
+from .result import (PEAK_TOLERANCE, Certificate, Infeasibility, Plan, Status,
+                     dense_resampling, normalised)
 from .robot import Robot
 from .solver import SolveOutcome, solver_for
 from .transcription import Grid, PiecewiseQuartic
@@ -63,6 +64,11 @@ class PlanOptions:
     refinements: int = 3            #: verification-driven re-solves at most
     midpoints: bool = True          #: also constrain the interval midpoints
     ipopt: Mapping[str, object] = field(default_factory=dict)
+    solver: str = "local"           #: "local" (IPOPT) or "global" (IPOPT, then SCIP)
+    bound: bool = False             #: also certify a lower bound on T (convex relaxation)
+    time_limit: float = 60.0        #: s, SCIP's time limit with solver="global"
+    gap: float = 1e-3               #: relative gap at which SCIP stops
+    progress: bool = False          #: live progress line of SCIP on stderr
 
     def validated(self) -> "PlanOptions":
         if not isinstance(self.grid, (int, np.integer)) or self.grid < 8:
@@ -75,6 +81,13 @@ class PlanOptions:
         if not isinstance(self.refinements, (int, np.integer)) or self.refinements < 0:
             raise InvalidInputError("refinements", "must be an integer >= 0",
                                     value=self.refinements)
+        if self.solver not in ("local", "global"):
+            raise InvalidInputError("solver", "use 'local' or 'global'", value=self.solver)
+        if not (isinstance(self.time_limit, (int, float)) and self.time_limit > 0):
+            raise InvalidInputError("time_limit", "must be a positive number of seconds",
+                                    value=self.time_limit)
+        if not (isinstance(self.gap, (int, float)) and 0 <= self.gap < 1):
+            raise InvalidInputError("gap", "relative gap must be in [0, 1)", value=self.gap)
         return self
 
 
@@ -222,6 +235,65 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
                          canon=_canonical(robot, rpath, cons, u))
 
 
+_GLOBAL_STATUS = {
+    SolveOutcome.OPTIMAL: Status.OPTIMAL, SolveOutcome.INFEASIBLE: Status.SOLVER_FAILURE,
+    SolveOutcome.ITERATION_LIMIT: Status.ITERATION_LIMIT,
+    SolveOutcome.TIME_LIMIT: Status.TIME_LIMIT, SolveOutcome.FAILURE: Status.SOLVER_FAILURE,
+}
+
+
+def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: float,
+             opts: PlanOptions) -> tuple[Certificate, np.ndarray | None, Status, str]:
+    """Lower bound on T (and, with solver="global", SCIP's branch-and-bound) for the
+    problem whose local optimum is ``z``.  Returns the certificate, a better z if SCIP found
+    one, the status of the plan and a message.
+
+    Boxes: :func:`flextopp.relaxation.linear_boxes` with the cut-off T <= objective
+    (1 + 1e-6).  Bound: the convex relaxation on those boxes
+    (:func:`flextopp.relaxation.lower_bound`), and with solver="global" the larger of it and
+    SCIP's dual bound.  The relaxation is built on ``base``, the transcription before
+    verification-driven refinement: it has a subset of the constraint points of ``tr``, so
+    its bound holds for ``tr`` too, and it leaves out the clusters of added points that
+    make the LP badly conditioned."""
+    from .global_solver import solve_global
+    from .lifted import lift
+    from .relaxation import linear_boxes, lower_bound
+
+    t0 = time.perf_counter()
+    cut = objective * (1 + 1e-6)
+    prog0 = lift(base.grid, base.u, base.canon)
+    root = lower_bound(prog0, linear_boxes(prog0, cut, prog0.coefficients(z)))[0]
+    if opts.solver != "global":
+        gap = (objective - root) / objective if np.isfinite(root) else 1.0
+        cert = Certificate(solver="relaxation", lower_bound=float(root),
+                           gap=float(max(0.0, gap)), root_bound=float(root), nodes=0,
+                           seconds=time.perf_counter() - t0, status="relaxation solved"
+                           if np.isfinite(root) else "relaxation LP failed")
+        return cert, None, Status.OPTIMAL, f"lower bound by convex relaxation " \
+            f"{root:.6g} s"
+    prog = prog0 if tr.u.size == base.u.size else lift(tr.grid, tr.u, tr.canon)
+    boxes = linear_boxes(prog, cut, prog.coefficients(z))
+    g = solve_global(prog, boxes, z, time_limit=opts.time_limit, gap=opts.gap,
+                     progress=opts.progress)
+    lb = max(root, g.lower_bound if abs(g.lower_bound) < 1e19 else -np.inf)
+    # an incumbent of SCIP's less than 1e-6 below the local objective is the same point
+    # to SCIP's feasibility tolerance; only a clearly better one replaces the local plan
+    better = g.z is not None and g.objective < objective * (1 - 1e-6)
+    ref = g.objective if better else objective
+    cert = Certificate(solver="global", lower_bound=float(lb),
+                       gap=float(max(0.0, (ref - lb) / ref)) if np.isfinite(lb) else 1.0,
+                       root_bound=float(max(root, g.root_bound if abs(g.root_bound) < 1e19
+                                            else -np.inf)),
+                       nodes=g.nodes, seconds=time.perf_counter() - t0, status=g.message)
+    status = _GLOBAL_STATUS[g.outcome]
+    if g.outcome is SolveOutcome.INFEASIBLE:
+        # the local optimum is feasible, so "infeasible" can only be numerical trouble
+        msg = "SCIP reported the problem infeasible although the local plan is feasible"
+    else:
+        msg = f"{g.message}, gap {100 * cert.gap:.3g} %"
+    return cert, g.z if better else None, status, msg
+
+
 def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
          extra: Iterable[Quantity | str] = (), options: PlanOptions | None = None) -> Plan:
     """Time-optimal motion of ``robot`` along ``path`` within ``bounds``, from rest to rest
@@ -259,6 +331,7 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         return result(Status.INFEASIBLE, None, 0.0, 0, "infeasible at rest", inf)
 
     z = tr.constant_guess()
+    base = tr
     total_secs, total_iter = 0.0, 0
     extra_u: np.ndarray | None = None
     sol = None
@@ -282,6 +355,24 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         tr = tr.resample(extra_u)
     assert sol is not None
     bq = PiecewiseQuartic(grid, sol.z)
+    if status is Status.OPTIMAL and (opts.solver == "global" or opts.bound):
+        cert, z_glob, gstatus, gmsg = _certify(tr, base, sol.z, sol.objective, opts)
+        obj, msg = sol.objective, f"{sol.message}; {gmsg}"
+        if z_glob is not None:
+            # SCIP found a better point: polish it with IPOPT in its basin, keep the better
+            pol = solver_for(grid, tr.u, tr.canon, dict(opts.ipopt)).solve(tr.canon, z_glob)
+            total_secs += pol.seconds
+            total_iter += pol.iterations
+            zb = pol.z if pol.outcome is SolveOutcome.OPTIMAL else z_glob
+            bq = PiecewiseQuartic(grid, zb)
+            obj = pol.objective if pol.outcome is SolveOutcome.OPTIMAL else float("nan")
+            msg += "; incumbent improved by branch-and-bound"
+            dense = None
+        p = result(gstatus, bq, total_secs, total_iter, msg, obj=obj,
+                   resampled=None if dense is None else dense[:2])
+        if np.isfinite(obj) and obj > 0:
+            cert = replace(cert, gap=max(0.0, (obj - cert.lower_bound) / obj))
+        return replace(p, certificate=cert)
     if status is Status.OPTIMAL:
         # an optimal exit always comes right after the dense resampling of this solution
         return result(status, bq, total_secs, total_iter, sol.message, obj=sol.objective,

@@ -18,7 +18,7 @@ from .quantities import Quantity, evaluate, linear_form
 from .robot import Robot
 from .transcription import PiecewiseQuartic
 
-__all__ = ["Status", "Infeasibility", "Verification", "SampledTrajectory", "Plan",
+__all__ = ["Status", "Infeasibility", "Verification", "SampledTrajectory", "Plan", "Certificate",
            "PEAK_TOLERANCE", "normalised"]
 
 #: a plan whose dense peaks exceed 1 + PEAK_TOLERANCE of a bound of its method is flagged
@@ -238,6 +238,28 @@ COLUMN_NAMES = {
 }
 
 
+@dataclass(frozen=True)
+class Certificate:
+    """A lower bound on T for the transcribed problem, and what produced it.
+
+    ``gap = (objective - lower_bound) / objective`` with ``objective`` the plan's NLP
+    objective (the quadrature of T that the bound is about); ``solver`` is ``"relaxation"``
+    (convex relaxation only, no branching) or ``"global"`` (SCIP's branch-and-bound)."""
+
+    solver: str
+    lower_bound: float
+    gap: float
+    root_bound: float
+    nodes: int
+    seconds: float
+    status: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"solver": self.solver, "lower_bound": self.lower_bound, "gap": self.gap,
+                "root_bound": self.root_bound, "nodes": self.nodes,
+                "seconds": self.seconds, "status": self.status}
+
+
 @dataclass(frozen=True, eq=False)
 class Plan:
     """The result of :func:`flextopp.plan`."""
@@ -256,6 +278,15 @@ class Plan:
     infeasibility: Infeasibility | None = None
     verification: Verification | None = field(default=None, repr=False)
     objective: float = float("nan")       #: the NLP objective (quadrature of T)
+    certificate: Certificate | None = None  #: lower bound and gap (global / --bound)
+
+    @property
+    def lower_bound(self) -> float | None:
+        return None if self.certificate is None else self.certificate.lower_bound
+
+    @property
+    def gap(self) -> float | None:
+        return None if self.certificate is None else self.certificate.gap
 
     @property
     def grid(self) -> int:
@@ -341,6 +372,10 @@ class Plan:
             out["peaks"] = {k: float(np.max(p)) for k, p in v.peaks.items()}
             out["peaks_per_joint"] = {k: p.tolist() for k, p in v.peaks.items()}
             out["constrained"] = list(v.constrained)
+        if self.certificate is not None:
+            out["lower_bound"] = self.certificate.lower_bound
+            out["gap"] = self.certificate.gap
+            out["certificate"] = self.certificate.as_dict()
         if self.infeasibility is not None:
             inf = self.infeasibility
             out["infeasibility"] = {"quantity": inf.quantity, "joint": inf.joint, "s": inf.s,
@@ -359,6 +394,12 @@ class Plan:
         lines = [f"method {self.method.name} on {self.robot.name}: status {self.status.value}",
                  f"  duration T = {self.duration:.6g} s (grid N = {self.grid}, "
                  f"{self.iterations} IPOPT iterations, {self.solve_seconds:.3f} s)"]
+        if self.certificate is not None:
+            c = self.certificate
+            how = ("SCIP branch-and-bound" if c.solver == "global"
+                   else "convex relaxation, no branching")
+            lines.append(f"  lower bound {c.lower_bound:.6g} s, gap {100 * c.gap:.3g} % "
+                         f"({how}: {c.nodes} nodes, {c.seconds:.1f} s, {c.status})")
         if self.infeasibility is not None:
             lines.append(f"  infeasible: {self.infeasibility}")
         if self.verification is not None:

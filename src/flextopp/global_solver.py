@@ -1,0 +1,226 @@
+"""Stage 6d: spatial branch-and-bound with SCIP (PySCIPOpt) on the lifted program.
+
+The model handed to SCIP is the transcription of :mod:`flextopp.transcription` written with
+the state values (b, a1, a2, a3) at every evaluation point as variables of their own (linked
+to the spline coefficients z by linear equalities) and boxed by :func:`flextopp.relaxation.tighten`;
+sigma = sqrt(b) with sigma^2 = b; every constraint row as the quadratic expression of its
+canonical form (SCIP introduces one auxiliary variable per product and builds McCormick
+envelopes on the boxes); the objective through r_g >= b_g^(-1/2) at the Gauss points (convex,
+recognised by SCIP).  The local plan is the starting incumbent.
+
+SCIP's statuses map onto :class:`SolveOutcome`; the incumbent, the dual bound, the relative
+gap (T - bound) / T, the node count and the time are returned.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from typing import Callable, TextIO
+
+import numpy as np
+
+from .lifted import PRODUCTS, LiftedProgram
+from .quantities import MONOMIALS
+from .relaxation import B_FLOOR, Boxes
+from .solver import SolveOutcome
+
+__all__ = ["GlobalSolution", "solve_global"]
+
+
+@dataclass(frozen=True)
+class GlobalSolution:
+    outcome: SolveOutcome
+    z: np.ndarray | None          #: incumbent spline coefficients (None if SCIP has none)
+    objective: float              #: incumbent's objective in SCIP's model
+    lower_bound: float            #: SCIP's dual bound on T
+    gap: float                    #: (objective - lower_bound) / objective
+    root_bound: float             #: dual bound at the end of the root node
+    nodes: int
+    seconds: float
+    message: str
+
+
+_STATUS = {"optimal": SolveOutcome.OPTIMAL, "gaplimit": SolveOutcome.OPTIMAL,
+           "infeasible": SolveOutcome.INFEASIBLE, "timelimit": SolveOutcome.TIME_LIMIT,
+           "nodelimit": SolveOutcome.ITERATION_LIMIT, "totalnodelimit":
+           SolveOutcome.ITERATION_LIMIT, "stallnodelimit": SolveOutcome.ITERATION_LIMIT,
+           "memlimit": SolveOutcome.FAILURE, "userinterrupt": SolveOutcome.TIME_LIMIT}
+
+
+def _linear(row, cols):
+    from pyscipopt import quicksum
+    return quicksum(float(v) * cols[int(j)] for j, v in zip(row.indices, row.data))
+
+
+def _progress_handler(stream: TextIO, every: float):
+    from pyscipopt import SCIP_EVENTTYPE, Eventhdlr
+
+    class Progress(Eventhdlr):
+        """A live line: elapsed time, incumbent, bound, gap (at most every ``every`` s)."""
+
+        def __init__(self) -> None:
+            self.t0 = time.perf_counter()
+            self.last = -np.inf
+
+        def eventinit(self) -> None:
+            self.model.catchEvent(SCIP_EVENTTYPE.NODESOLVED | SCIP_EVENTTYPE.BESTSOLFOUND,
+                                  self)
+
+        def eventexit(self) -> None:
+            self.model.dropEvent(SCIP_EVENTTYPE.NODESOLVED | SCIP_EVENTTYPE.BESTSOLFOUND,
+                                 self)
+
+        def eventexec(self, event) -> dict:
+            now = time.perf_counter() - self.t0
+            if now - self.last >= every:
+                self.last = now
+                m = self.model
+                p, d = m.getPrimalbound(), m.getDualbound()
+                gap = (p - d) / abs(p) if abs(p) < 1e19 else float("inf")
+                stream.write(f"\r  global: {now:7.1f} s  incumbent {p:.6f} s  bound "
+                             f"{d:.6f} s  gap {100 * gap:8.3f} %  nodes {m.getNNodes()}   ")
+                stream.flush()
+            return {}
+
+    return Progress()
+
+
+def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
+                 time_limit: float = 60.0, gap: float = 1e-3, node_limit: int = -1,
+                 progress: bool | TextIO = False, every: float = 1.0,
+                 scip_params: dict | None = None,
+                 on_model: Callable | None = None, debug: bool = False) -> GlobalSolution:
+    """Branch-and-bound on ``prog`` within ``boxes`` (see the module docstring).
+
+    ``z0`` (the local solution) becomes SCIP's first incumbent; ``gap`` is the relative gap
+    at which SCIP stops; ``node_limit = 1`` stops after the root node.
+    """
+    from pyscipopt import Model, quicksum
+
+    E, nz = prog.E, prog.n_vars
+    lo, hi = boxes.lo, boxes.hi
+    m = Model("flextopp_global")
+    m.hideOutput(True)
+    INF = m.infinity()
+
+    def fin(x: float) -> float | None:
+        return float(x) if np.isfinite(x) else None
+
+    z = [m.addVar(f"c{i}", lb=None, ub=None) for i in range(nz)]
+    X = []
+    for d in range(4):
+        Md = prog.maps[d].tocsr()
+        col = []
+        for e in range(E):
+            v = m.addVar(f"x{d}_{e}", lb=fin(max(lo[d, e], B_FLOOR) if d == 0 else lo[d, e]),
+                         ub=fin(hi[d, e]))
+            m.addCons(v == _linear(Md[e], z), name=f"link{d}_{e}")
+            col.append(v)
+        X.append(col)
+    sig = []
+    for e in range(E):
+        s = m.addVar(f"sigma{e}", lb=float(np.sqrt(max(lo[0, e], B_FLOOR))),
+                     ub=fin(np.sqrt(hi[0, e])) if np.isfinite(hi[0, e]) else None)
+        m.addCons(s * s == X[0][e], name=f"sqrtb{e}")
+        sig.append(s)
+
+    def mono(k: int, e: int):
+        name = MONOMIALS[k]
+        if name == "1":
+            return 1.0
+        if name in PRODUCTS:
+            i, j = PRODUCTS[name]
+            return X[i][e] * X[j][e]
+        return X[("b", "a1", "a2", "a3").index(name)][e]
+
+    for row in prog.rows:
+        C = row.coeffs
+        for e in range(E):
+            for jn in range(C.shape[1]):
+                c = C[e, jn]
+                ks = np.flatnonzero(c != 0)
+                if ks.size == 0:
+                    continue
+                if row.sqrt_b and list(ks) == [0]:
+                    # sqrt(b) c0 in [lo, hi], and the same squared: linear in b, which
+                    # the relaxation of sigma^2 = b alone does not give on a wide box
+                    top = max(float(row.lower[e, jn]) ** 2, float(row.upper[e, jn]) ** 2)
+                    m.addCons(float(c[0]) ** 2 * X[0][e] <= top, name=f"{row.name}2_{e}_{jn}")
+                    expr = float(c[0]) * sig[e]
+                elif row.sqrt_b:
+                    expr = sig[e] * quicksum(float(c[k]) * mono(k, e) for k in ks)
+                else:
+                    expr = quicksum(float(c[k]) * mono(k, e) for k in ks if k != 0)
+                    expr = expr + float(c[0]) if 0 in ks else expr
+                lo_r, hi_r = float(row.lower[e, jn]), float(row.upper[e, jn])
+                if np.isfinite(lo_r) and np.isfinite(hi_r):
+                    m.addCons((lo_r <= expr) <= hi_r, name=f"{row.name}_{e}_{jn}")
+                elif np.isfinite(hi_r):
+                    m.addCons(expr <= hi_r, name=f"{row.name}_{e}_{jn}")
+                elif np.isfinite(lo_r):
+                    m.addCons(expr >= lo_r, name=f"{row.name}_{e}_{jn}")
+    Gm = prog.gauss_map.tocsr()
+    w = prog.gauss_weights
+    bg, rg = [], []
+    for g in range(Gm.shape[0]):
+        b = m.addVar(f"bg{g}", lb=B_FLOOR, ub=None)
+        m.addCons(b == _linear(Gm[g], z), name=f"gauss{g}")
+        r = m.addVar(f"r{g}", lb=0.0, ub=None)
+        m.addCons(r >= b ** (-0.5), name=f"obj{g}")
+        bg.append(b); rg.append(r)
+    T = m.addVar("T", lb=0.0, ub=None)
+    m.addCons(T == quicksum(float(w[g]) * rg[g] for g in range(len(rg))), name="duration")
+    m.setObjective(T, "minimize")
+
+    accepted = None
+    if z0 is not None:
+        c0 = prog.coefficients(z0)
+        sol = m.createSol()
+        for i, v in enumerate(z):
+            m.setSolVal(sol, v, float(c0[i]))
+        st = [Md @ c0 for Md in prog.maps]
+        for d in range(4):
+            for e in range(E):
+                m.setSolVal(sol, X[d][e], float(st[d][e]))
+        for e in range(E):
+            m.setSolVal(sol, sig[e], float(np.sqrt(max(st[0][e], 0.0))))
+        b0 = Gm @ c0
+        for g in range(len(bg)):
+            m.setSolVal(sol, bg[g], float(b0[g]))
+            m.setSolVal(sol, rg[g], float(b0[g] ** -0.5))
+        m.setSolVal(sol, T, float(np.sum(w / np.sqrt(b0))))
+        if debug:
+            m.hideOutput(False)
+        if not m.checkSol(sol, printreason=bool(debug), original=True):
+            accepted = False
+        else:
+            accepted = m.addSol(sol, free=True)
+
+    m.setParam("limits/time", float(time_limit))
+    m.setParam("limits/gap", float(gap))
+    if node_limit > 0:
+        m.setParam("limits/nodes", int(node_limit))
+    for k, v in (scip_params or {}).items():
+        m.setParam(k, v)
+    if progress:
+        stream = progress if hasattr(progress, "write") else sys.stderr
+        m.includeEventhdlr(_progress_handler(stream, every), "flextopp_progress",
+                           "live progress line")
+    if on_model is not None:
+        on_model(m)
+    t0 = time.perf_counter()
+    m.optimize()
+    secs = time.perf_counter() - t0
+    if progress:
+        stream.write("\n")
+    status = m.getStatus()
+    outcome = _STATUS.get(status, SolveOutcome.FAILURE)
+    best = m.getBestSol() if m.getNSols() > 0 else None
+    zb = None if best is None else prog.z(np.array([m.getSolVal(best, v) for v in z]))
+    p, d = m.getPrimalbound(), m.getDualbound()
+    g = (p - d) / abs(p) if best is not None and abs(p) < INF else float("inf")
+    return GlobalSolution(outcome=outcome, z=zb, objective=float(p), lower_bound=float(d),
+                          gap=float(g), root_bound=float(m.getDualboundRoot()),
+                          nodes=int(m.getNNodes()), seconds=secs, message=f"SCIP: {status}")

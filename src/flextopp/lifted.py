@@ -1,0 +1,126 @@
+"""Stage 6b: the lifted bilinear program and its boxes (formulation.md §3, the paper's beta).
+
+Every canonical constraint is affine in the monomials {1, b, a1, a2, a3, b^2, a1 b, a2 b,
+a3 b, a1^2, a1 a2} (velocity-level ones times sqrt(b)).  Lifting each product into a variable
+of its own makes every constraint *linear*; the non-convexity is then only in
+
+* the product definitions w = x y (bilinear) and w = x^2 (quadratic) at every evaluation
+  point,
+* sigma^2 = b (sigma = sqrt(b), the paper's beta_7) and, for a velocity-level signal
+  sqrt(b) L with L affine but not constant, v = sigma * l with l = L (one product a row),
+
+while the objective T = sum_g w_g / sqrt(b_g) over the Gauss points is convex.  This module
+builds that program once, as plain arrays that any global solver consumes (the SCIP model in
+:mod:`flextopp.global_solver`), and derives the variable boxes on which McCormick envelopes are
+built.
+
+Boxes (:func:`derive_boxes`) must be *valid*: they may only remove points that cannot be
+optimal.  They come from
+
+1. the constraints read point by point (interval arithmetic): b <= (v/q')^2 from the link
+   velocity; at the two ends of the re-timed path, where only b^2 and the constant survive
+   in the snap-level rows, b <= sqrt(bound / coefficient);
+2. the objective cut-off T <= T_incumbent, which bounds b from below: b is a C^3 piecewise
+   quartic, and a dip of b to a small value costs time;
+3. optimisation-based bound tightening (OBBT) on the linear relaxation, done by SCIP at the
+   root node, with the incumbent's cut-off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.interpolate import BSpline
+
+from .constraints import CanonicalConstraint
+from .quantities import MONOMIALS
+from .transcription import Grid, state_maps
+
+__all__ = ["LiftedProgram", "lift", "PRODUCTS"]
+
+#: product monomials and their factors (indices into (b, a1, a2, a3))
+PRODUCTS: dict[str, tuple[int, int]] = {"b*b": (0, 0), "a1*b": (1, 0), "a2*b": (2, 0),
+                                         "a3*b": (3, 0), "a1*a1": (1, 1), "a1*a2": (1, 2)}
+_LINEAR = {"b": 0, "a1": 1, "a2": 2, "a3": 3}
+
+
+@dataclass
+class LiftedRow:
+    """lower <= sum_k C[:, :, k] mu_k [* sigma] <= upper at every evaluation point and joint,
+    scaled so that the bound half-width is 1."""
+
+    name: str
+    sqrt_b: bool
+    coeffs: np.ndarray          # (E, n, 11)
+    lower: np.ndarray           # (E, n)
+    upper: np.ndarray           # (E, n)
+
+
+def quartic_basis(grid: Grid) -> sp.csr_matrix:
+    """Z with z = Z c: the C^3 piecewise quartics on ``grid`` are exactly the quartic
+    B-splines (N + 4 coefficients c, knots at the nodes, 5-fold at the ends).  Written in c
+    the continuity equalities hold identically: no free values of a1..a3 where no row
+    constrains them (at the two end nodes of the re-timed path every coefficient of a1..a3
+    vanishes), which keep a branch-and-bound away from degenerate, badly scaled variables."""
+    k = 4
+    t = np.concatenate([[0.0] * k, grid.u, [1.0] * k])
+    n = t.size - k - 1
+    basis = BSpline(t, np.eye(n), k)
+    Z = np.vstack([basis(grid.u, nu=d) for d in range(4)] + [basis(grid.midpoints(), nu=4)])
+    Z[np.abs(Z) < 1e-13 * np.abs(Z).max()] = 0.0
+    return sp.csr_matrix(Z)
+
+
+@dataclass
+class LiftedProgram:
+    """The lifted program in the B-spline coefficients c of b(u) (n_vars = N + 4)."""
+
+    grid: Grid
+    u: np.ndarray                       # evaluation points (E)
+    basis: sp.csr_matrix                # z = basis @ c
+    maps: list[sp.csr_matrix]           # (b, a1, a2, a3)(u) = maps[d] @ c
+    gauss_map: sp.csr_matrix            # b at the Gauss points
+    gauss_weights: np.ndarray
+    rows: list[LiftedRow]
+    products: tuple[str, ...]           # the product monomials any row uses
+
+    @property
+    def E(self) -> int:
+        return int(self.u.size)
+
+    @property
+    def n_vars(self) -> int:
+        return int(self.basis.shape[1])
+
+    def coefficients(self, z: np.ndarray) -> np.ndarray:
+        """c of a transcription vector z (least squares: exact when z is continuous)."""
+        return np.linalg.lstsq(self.basis.toarray(), np.asarray(z, float), rcond=None)[0]
+
+    def z(self, c: np.ndarray) -> np.ndarray:
+        return self.basis @ np.asarray(c, float)
+
+    def states(self, c: np.ndarray) -> np.ndarray:
+        """(b, a1, a2, a3) at the evaluation points, shape (4, E)."""
+        return np.stack([M @ c for M in self.maps])
+
+
+def lift(grid: Grid, u: np.ndarray, canon: list[CanonicalConstraint]) -> LiftedProgram:
+    rows = []
+    used: set[str] = set()
+    for c in canon:
+        half = np.where(np.isfinite(c.upper - c.lower), 0.5 * (c.upper - c.lower), 1.0)
+        C = c.form.coeffs / half[:, :, None]
+        rows.append(LiftedRow(c.quantity.value, c.form.sqrt_b, C, c.lower / half,
+                              c.upper / half))
+        for k, name in enumerate(MONOMIALS):
+            if name in PRODUCTS and np.any(C[:, :, k] != 0):
+                used.add(name)
+    ug, wg = grid.gauss()
+    Z = quartic_basis(grid)
+    maps = [sp.csr_matrix(M @ Z) for M in state_maps(grid, u)]
+    return LiftedProgram(grid=grid, u=np.asarray(u, float), basis=Z, maps=maps,
+                         gauss_map=sp.csr_matrix(state_maps(grid, ug)[0] @ Z),
+                         gauss_weights=wg, rows=rows,
+                         products=tuple(p for p in PRODUCTS if p in used))
