@@ -28,3 +28,13 @@ def get_case():
 @pytest.fixture
 def get_plan():
     return planned
+
+
+@pytest.fixture
+def qb():
+    return case("qb-2dof")
+
+
+@pytest.fixture
+def qb_vertical():
+    return case("qb-2dof-vertical")

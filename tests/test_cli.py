@@ -90,3 +90,24 @@ def test_case_file_errors(tmp_path, capsys, text, match):
     f.write_text(text)
     assert main(["plan", str(f)]) == EXIT_INVALID
     assert match in capsys.readouterr().err
+
+
+def test_plan_bound_and_global_flags():
+    # --bound: the relaxation's certificate in the JSON (R is convex: gap ~ 0, within the
+    # LP and IPOPT tolerances of 1e-6, see test_global.CONVEX_EXACT)
+    r = run("plan", "--robot", "qb-2dof", "--method", "r", "--grid", "20", "--bound",
+            "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["certificate"]["solver"] == "relaxation"
+    assert d["lower_bound"] <= d["duration"] * (1 + 1e-6) and d["gap"] <= 1e-6
+    # --solver global with a short limit: SCIP stops at its limit (exit code 4), the plan
+    # is the verified local one, with a lower bound below it and a live progress line
+    r = run("plan", "--robot", "qb-2dof", "--grid", "8", "--solver", "global",
+            "--time-limit", "3", "--json")
+    d = json.loads(r.stdout)
+    assert r.returncode in (0, 4), r.stderr
+    assert d["certificate"]["solver"] == "global" and "global:" in r.stderr
+    assert d["status"] in ("optimal", "time_limit")
+    assert d["lower_bound"] <= d["duration"] * (1 + 1e-6)
+    assert max(d["peaks"][k] for k in d["constrained"]) <= 1.005

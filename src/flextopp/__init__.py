@@ -4,6 +4,8 @@ Pipeline, one module per stage: :mod:`robot` -> :mod:`path` -> :mod:`dynamics` (
 rigid dynamics) -> :mod:`quantities` (every signal in one canonical form) ->
 :mod:`constraints` (bounds and methods) -> :mod:`transcription` (b(u) on a grid) ->
 :mod:`solver` (CasADi + IPOPT) -> :mod:`result` (plan, verification, export).
+Global optimality: :mod:`lifted` (the lifted bilinear program) -> :mod:`relaxation` (boxes by
+OBBT, convex relaxation, lower bound) -> :mod:`global_solver` (SCIP branch-and-bound).
 """
 
 from .builtins import BUILTIN_NAMES, load_case, load_robot
@@ -13,7 +15,7 @@ from .errors import (FlexToppError, IKError, InvalidInputError, PathError, Robot
 from .path import CartesianPath, EndClusteredPath, Path, SplinePath, StraightPath
 from .planner import PlanOptions, plan
 from .quantities import Quantity
-from .result import Plan, Status
+from .result import Certificate, Plan, Status
 from .robot import Robot
 
 __version__ = "0.1.0"
@@ -21,4 +23,5 @@ __version__ = "0.1.0"
 __all__ = ["BUILTIN_NAMES", "load_case", "load_robot", "Bound", "Bounds", "Method",
            "FlexToppError", "IKError", "InvalidInputError", "PathError", "RobotModelError",
            "SolverError", "CartesianPath", "EndClusteredPath", "Path", "SplinePath",
-           "StraightPath", "PlanOptions", "plan", "Quantity", "Plan", "Status", "Robot"]
+           "StraightPath", "PlanOptions", "plan", "Quantity", "Plan", "Status", "Robot",
+           "Certificate"]

@@ -40,6 +40,7 @@ class GlobalSolution:
     nodes: int
     seconds: float
     message: str
+    start_accepted: bool | None = None   #: whether SCIP accepted z0 as its first incumbent
 
 
 _STATUS = {"optimal": SolveOutcome.OPTIMAL, "gaplimit": SolveOutcome.OPTIMAL,
@@ -54,7 +55,7 @@ def _linear(row, cols):
     return quicksum(float(v) * cols[int(j)] for j, v in zip(row.indices, row.data))
 
 
-def _progress_handler(stream: TextIO, every: float):
+def _progress_handler(stream: TextIO | None, every: float, trace: list | None):
     from pyscipopt import SCIP_EVENTTYPE, Eventhdlr
 
     class Progress(Eventhdlr):
@@ -74,7 +75,9 @@ def _progress_handler(stream: TextIO, every: float):
 
         def eventexec(self, event) -> dict:
             now = time.perf_counter() - self.t0
-            if now - self.last >= every:
+            if trace is not None:
+                trace.append((now, self.model.getPrimalbound(), self.model.getDualbound()))
+            if stream is not None and now - self.last >= every:
                 self.last = now
                 m = self.model
                 p, d = m.getPrimalbound(), m.getDualbound()
@@ -91,11 +94,13 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
                  time_limit: float = 60.0, gap: float = 1e-3, node_limit: int = -1,
                  progress: bool | TextIO = False, every: float = 1.0,
                  scip_params: dict | None = None,
-                 on_model: Callable | None = None, debug: bool = False) -> GlobalSolution:
+                 on_model: Callable | None = None,
+                 trace: list | None = None) -> GlobalSolution:
     """Branch-and-bound on ``prog`` within ``boxes`` (see the module docstring).
 
     ``z0`` (the local solution) becomes SCIP's first incumbent; ``gap`` is the relative gap
-    at which SCIP stops; ``node_limit = 1`` stops after the root node.
+    at which SCIP stops; ``node_limit = 1`` stops after the root node.  ``trace`` (a list)
+    receives (seconds, incumbent, bound) at every solved node and new incumbent.
     """
     from pyscipopt import Model, quicksum
 
@@ -109,31 +114,40 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
         return float(x) if np.isfinite(x) else None
 
     z = [m.addVar(f"c{i}", lb=None, ub=None) for i in range(nz)]
+    # every state variable scaled by its box (x = S x~, |x~| <= 1): the products of the
+    # end states (a3 ~ 1e4 with coefficients ~ 1e-8) otherwise leave SCIP's LPs so badly
+    # conditioned that it prunes feasible regions (a wrong "optimal" was observed)
+    S = np.where(np.isfinite(lo) & np.isfinite(hi), np.maximum(np.abs(lo), np.abs(hi)), 1.0)
+    S = np.where(S > 0, S, 1.0)
     X = []
     for d in range(4):
         Md = prog.maps[d].tocsr()
         col = []
         for e in range(E):
-            v = m.addVar(f"x{d}_{e}", lb=fin(max(lo[d, e], B_FLOOR) if d == 0 else lo[d, e]),
-                         ub=fin(hi[d, e]))
-            m.addCons(v == _linear(Md[e], z), name=f"link{d}_{e}")
+            lb = max(lo[d, e], B_FLOOR) if d == 0 else lo[d, e]
+            v = m.addVar(f"x{d}_{e}", lb=fin(lb / S[d, e]), ub=fin(hi[d, e] / S[d, e]))
+            m.addCons(v == _linear(Md[e] / S[d, e], z), name=f"link{d}_{e}")
             col.append(v)
         X.append(col)
     sig = []
     for e in range(E):
         s = m.addVar(f"sigma{e}", lb=float(np.sqrt(max(lo[0, e], B_FLOOR))),
                      ub=fin(np.sqrt(hi[0, e])) if np.isfinite(hi[0, e]) else None)
-        m.addCons(s * s == X[0][e], name=f"sqrtb{e}")
+        m.addCons(s * s == float(S[0, e]) * X[0][e], name=f"sqrtb{e}")
         sig.append(s)
 
     def mono(k: int, e: int):
+        """(scale, expression) of monomial k at point e."""
         name = MONOMIALS[k]
-        if name == "1":
-            return 1.0
         if name in PRODUCTS:
             i, j = PRODUCTS[name]
-            return X[i][e] * X[j][e]
-        return X[("b", "a1", "a2", "a3").index(name)][e]
+            return float(S[i, e] * S[j, e]), X[i][e] * X[j][e]
+        d = ("b", "a1", "a2", "a3").index(name)
+        return float(S[d, e]), X[d][e]
+
+    def term(c: np.ndarray, k: int, e: int):
+        sc, ex = mono(k, e)
+        return float(c[k]) * sc * ex
 
     for row in prog.rows:
         C = row.coeffs
@@ -147,14 +161,18 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
                     # sqrt(b) c0 in [lo, hi], and the same squared: linear in b, which
                     # the relaxation of sigma^2 = b alone does not give on a wide box
                     top = max(float(row.lower[e, jn]) ** 2, float(row.upper[e, jn]) ** 2)
-                    m.addCons(float(c[0]) ** 2 * X[0][e] <= top, name=f"{row.name}2_{e}_{jn}")
+                    m.addCons(float(c[0]) ** 2 * float(S[0, e]) * X[0][e] <= top,
+                              name=f"{row.name}2_{e}_{jn}")
                     expr = float(c[0]) * sig[e]
                 elif row.sqrt_b:
-                    expr = sig[e] * quicksum(float(c[k]) * mono(k, e) for k in ks)
+                    expr = sig[e] * quicksum((term(c, k, e) if k else float(c[0]))
+                                             for k in ks)
                 else:
-                    expr = quicksum(float(c[k]) * mono(k, e) for k in ks if k != 0)
-                    expr = expr + float(c[0]) if 0 in ks else expr
-                lo_r, hi_r = float(row.lower[e, jn]), float(row.upper[e, jn])
+                    expr = quicksum(term(c, k, e) for k in ks if k != 0)
+                # the constant goes into the sides (PySCIPOpt drops the constant of a
+                # nonlinear expression in a ranged constraint)
+                c0 = float(c[0]) if (0 in ks and not row.sqrt_b) else 0.0
+                lo_r, hi_r = float(row.lower[e, jn]) - c0, float(row.upper[e, jn]) - c0
                 if np.isfinite(lo_r) and np.isfinite(hi_r):
                     m.addCons((lo_r <= expr) <= hi_r, name=f"{row.name}_{e}_{jn}")
                 elif np.isfinite(hi_r):
@@ -183,7 +201,7 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
         st = [Md @ c0 for Md in prog.maps]
         for d in range(4):
             for e in range(E):
-                m.setSolVal(sol, X[d][e], float(st[d][e]))
+                m.setSolVal(sol, X[d][e], float(st[d][e] / S[d, e]))
         for e in range(E):
             m.setSolVal(sol, sig[e], float(np.sqrt(max(st[0][e], 0.0))))
         b0 = Gm @ c0
@@ -191,12 +209,8 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
             m.setSolVal(sol, bg[g], float(b0[g]))
             m.setSolVal(sol, rg[g], float(b0[g] ** -0.5))
         m.setSolVal(sol, T, float(np.sum(w / np.sqrt(b0))))
-        if debug:
-            m.hideOutput(False)
-        if not m.checkSol(sol, printreason=bool(debug), original=True):
-            accepted = False
-        else:
-            accepted = m.addSol(sol, free=True)
+        # a start that SCIP finds infeasible (to its tolerances) is left out, not forced
+        accepted = bool(m.checkSol(sol, original=True)) and bool(m.addSol(sol, free=True))
 
     m.setParam("limits/time", float(time_limit))
     m.setParam("limits/gap", float(gap))
@@ -204,17 +218,21 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
         m.setParam("limits/nodes", int(node_limit))
     for k, v in (scip_params or {}).items():
         m.setParam(k, v)
-    if progress:
-        stream = progress if hasattr(progress, "write") else sys.stderr
-        m.includeEventhdlr(_progress_handler(stream, every), "flextopp_progress",
+    stream = (progress if hasattr(progress, "write") else sys.stderr) if progress else None
+    if stream is not None or trace is not None:
+        m.includeEventhdlr(_progress_handler(stream, every, trace), "flextopp_progress",
                            "live progress line")
     if on_model is not None:
         on_model(m)
     t0 = time.perf_counter()
     m.optimize()
     secs = time.perf_counter() - t0
-    if progress:
-        stream.write("\n")
+    if stream is not None:
+        p_, d_ = m.getPrimalbound(), m.getDualbound()
+        g_ = (p_ - d_) / abs(p_) if abs(p_) < 1e19 else float("inf")
+        stream.write(f"\r  global: {secs:7.1f} s  incumbent {p_:.6f} s  bound {d_:.6f} s  "
+                     f"gap {100 * g_:8.3f} %  nodes {m.getNNodes()}  ({m.getStatus()})\n")
+        stream.flush()
     status = m.getStatus()
     outcome = _STATUS.get(status, SolveOutcome.FAILURE)
     best = m.getBestSol() if m.getNSols() > 0 else None
@@ -223,4 +241,5 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
     g = (p - d) / abs(p) if best is not None and abs(p) < INF else float("inf")
     return GlobalSolution(outcome=outcome, z=zb, objective=float(p), lower_bound=float(d),
                           gap=float(g), root_bound=float(m.getDualboundRoot()),
-                          nodes=int(m.getNNodes()), seconds=secs, message=f"SCIP: {status}")
+                          nodes=int(m.getNNodes()), seconds=secs, message=f"SCIP: {status}",
+                          start_accepted=accepted)

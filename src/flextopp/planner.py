@@ -359,15 +359,16 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         cert, z_glob, gstatus, gmsg = _certify(tr, base, sol.z, sol.objective, opts)
         obj, msg = sol.objective, f"{sol.message}; {gmsg}"
         if z_glob is not None:
-            # SCIP found a better point: polish it with IPOPT in its basin, keep the better
+            # SCIP found a better point: polish it with IPOPT in its basin and keep it if
+            # the polished point is optimal and better than the local plan
             pol = solver_for(grid, tr.u, tr.canon, dict(opts.ipopt)).solve(tr.canon, z_glob)
             total_secs += pol.seconds
             total_iter += pol.iterations
-            zb = pol.z if pol.outcome is SolveOutcome.OPTIMAL else z_glob
-            bq = PiecewiseQuartic(grid, zb)
-            obj = pol.objective if pol.outcome is SolveOutcome.OPTIMAL else float("nan")
-            msg += "; incumbent improved by branch-and-bound"
-            dense = None
+            if pol.outcome is SolveOutcome.OPTIMAL and pol.objective < sol.objective:
+                bq = PiecewiseQuartic(grid, pol.z)
+                obj = pol.objective
+                msg += "; incumbent improved by branch-and-bound"
+                dense = None
         p = result(gstatus, bq, total_secs, total_iter, msg, obj=obj,
                    resampled=None if dense is None else dense[:2])
         if np.isfinite(obj) and obj > 0:

@@ -296,6 +296,12 @@ class Relaxation:
             bld.rows(_pad(sp.csr_matrix(np.concatenate([np.zeros(r0), w])[None, :]), bld.n),
                      -_INF, cutoff)
         A = bld.matrix()
+        row_lo, row_hi = np.concatenate(bld.lo), np.concatenate(bld.hi)
+        # every row scaled to unit largest coefficient: the state rows carry 1/h^3
+        scale = np.asarray(abs(A).max(axis=1).todense()).ravel()
+        scale = np.where(scale > 0, scale, 1.0)
+        A = sp.diags(1.0 / scale) @ A
+        row_lo, row_hi = row_lo / scale, row_hi / scale
         n = bld.n
         cost = np.zeros(n)
         cost[r0:r0 + G] = w
@@ -307,8 +313,9 @@ class Relaxation:
         lp.col_cost_ = cost
         lp.col_lower_ = np.concatenate(bld.col_lo)
         lp.col_upper_ = np.concatenate(bld.col_hi)
-        lp.row_lower_ = np.concatenate(bld.lo)
-        lp.row_upper_ = np.concatenate(bld.hi)
+        lp.row_lower_ = row_lo
+        lp.row_upper_ = row_hi
+        A = sp.csr_matrix(A)
         lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
         lp.a_matrix_.start_ = A.indptr.astype(np.int32)
         lp.a_matrix_.index_ = A.indices.astype(np.int32)
@@ -431,6 +438,10 @@ def linear_boxes(prog: LiftedProgram, cutoff: float | None = None,
         Ac, rc = _cutoff_rows(prog, cutoff, c_inc)
         A = sp.vstack([A, Ac]).tocsr()
         lo = np.concatenate([lo, np.full(rc.size, -_INF)]); hi = np.concatenate([hi, rc])
+    scale = np.asarray(abs(A).max(axis=1).todense()).ravel()
+    keep = scale > 0
+    A = sp.csr_matrix(sp.diags(1.0 / scale[keep]) @ A[keep])
+    lo, hi = lo[keep] / scale[keep], hi[keep] / scale[keep]
     n = prog.n_vars
     with _quiet():
         h = highspy.Highs()

@@ -1,0 +1,129 @@
+"""Global optimality: the convex relaxation's bound and SCIP's branch-and-bound.
+
+Independent references: for R the transcribed problem is convex, so its relaxation (an LP
+with tangent cuts, HiGHS) is exact and must reproduce the IPOPT optimum; for ED the bound
+must lie below every feasible plan, and SCIP's certified optimum must equal the best of
+many local starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import flextopp as ft
+from flextopp.constraints import Bound
+from flextopp.errors import InvalidInputError
+from flextopp.global_solver import solve_global
+from flextopp.lifted import lift, quartic_basis
+from flextopp.planner import transcribe
+from flextopp.relaxation import linear_boxes, lower_bound
+from flextopp.solver import SolveOutcome, solver_for
+from flextopp.transcription import Grid, continuity_matrix
+
+#: IPOPT's tol is 1e-9 and HiGHS's feasibility tolerance 1e-7 (relative, rows scaled to
+#: bound half-width 1); Kelley's tangent loop stops when the LP value and the true
+#: objective of its iterate agree to 1e-7: 1e-6 relative covers the three
+CONVEX_EXACT = 1e-6
+#: a lower bound may exceed a feasible T only by the LP's tolerances (see above)
+BOUND_SLACK = 1e-6
+
+
+def test_quartic_basis_spans_the_continuous_quartics():
+    # every column of the B-spline basis satisfies the C^3 continuity equalities, and the
+    # basis has the dimension of their null space (N + 4)
+    g = Grid.uniform(11)
+    Z = quartic_basis(g).toarray()
+    A = continuity_matrix(g).toarray()
+    assert np.abs(A @ Z).max() < 1e-9 * np.abs(Z).max()
+    null_dim = g.n_z - np.linalg.matrix_rank(A)
+    assert Z.shape[1] == null_dim == g.N + 4
+    assert np.linalg.matrix_rank(Z) == g.N + 4
+
+
+def test_relaxation_is_exact_for_the_convex_rigid_problem(qb):
+    # R is convex in (b, a1): no products, so the relaxation's bound equals the optimum
+    p = ft.plan(qb.robot, qb.path, qb.bounds, "r",
+                options=ft.PlanOptions(grid=30, bound=True))
+    assert p.ok and p.certificate is not None
+    assert abs(p.lower_bound - p.objective) <= CONVEX_EXACT * p.objective
+    assert p.gap <= CONVEX_EXACT
+
+
+@pytest.mark.parametrize("method", ["ed", "ic"])
+def test_relaxation_bound_lies_below_the_plan(qb, method):
+    p = ft.plan(qb.robot, qb.path, qb.bounds, method,
+                options=ft.PlanOptions(grid=16, bound=True))
+    assert p.ok
+    lb = p.lower_bound
+    assert np.isfinite(lb) and lb <= p.objective * (1 + BOUND_SLACK)
+    # the relaxation keeps the link velocity and acceleration rows exactly (they are
+    # linear), so its bound is at least the optimum of those two alone: R with its torque
+    # row inactive (1e6 N m).  The two are transcribed on different re-timed paths (end
+    # contact order 2 vs 4); 1e-3 covers their discretisation errors at N = 16
+    va = dataclasses.replace(qb.bounds, motor_torque=Bound.symmetric([1e6, 1e6]))
+    r = ft.plan(qb.robot, qb.path, va, "r", options=ft.PlanOptions(grid=16))
+    assert r.ok and lb >= r.objective * (1 - 1e-3)
+    js = p.summary_dict()
+    assert js["lower_bound"] == lb and js["gap"] == p.gap and "certificate" in js
+
+
+def _best_local(tr, starts: int, seed: int = 0) -> float:
+    solver = solver_for(tr.grid, tr.u, tr.canon)
+    rng = np.random.default_rng(seed)
+    kappa = tr.kappa()
+    best = np.inf
+    for k in range(starts):
+        if k == 0:
+            z = tr.constant_guess()
+        else:
+            amp = rng.uniform(0.2, 3.0)
+            modes = rng.normal(size=4)
+            shape = 1 + 0.5 * sum(a * np.sin((i + 1) * np.pi * tr.grid.u)
+                                  for i, a in enumerate(modes))
+            z = np.zeros(tr.grid.n_z)
+            z[: tr.grid.N + 1] = amp * kappa * np.maximum(shape, 0.1)
+        sol = solver.solve(tr.canon, z)
+        if sol.outcome is SolveOutcome.OPTIMAL:
+            best = min(best, sol.objective)
+    return best
+
+
+def test_branch_and_bound_escapes_a_poorer_local_minimum(qb_vertical):
+    # qb-2dof-vertical ED at N = 10 has two local minima: IPOPT from the default start
+    # ends at T = 0.77756, from some random starts at 0.77694 (0.08 % lower).  From the
+    # poorer one as incumbent, SCIP must reach the better within its time limit, and its
+    # bound must stay below it
+    c = qb_vertical
+    tr = transcribe(c.robot, c.path, c.bounds, "ed", options=ft.PlanOptions(grid=10))
+    best = _best_local(tr, starts=12)
+    sol = solver_for(tr.grid, tr.u, tr.canon).solve(tr.canon, tr.constant_guess())
+    assert sol.objective > best * (1 + 5e-4)                # the case is what it claims
+    prog = lift(tr.grid, tr.u, tr.canon)
+    boxes = linear_boxes(prog, sol.objective * (1 + 1e-6), prog.coefficients(sol.z))
+    assert boxes.contains(prog.states(prog.coefficients(sol.z)))
+    root = lower_bound(prog, boxes)[0]
+    # SCIP stops once its incumbent is within 1e-6 of the best local T (``limits/primal``;
+    # 7 s here, measured); the time limit leaves room for a slower, loaded machine
+    g = solve_global(prog, boxes, sol.z, time_limit=120, gap=1e-4,
+                     scip_params={"limits/primal": best * (1 + 1e-6)})
+    assert g.start_accepted and g.z is not None
+    # SCIP's incumbent is feasible to its tolerances (1e-6 on rows scaled to 1): the same
+    # point as the best local one to 1e-6
+    assert abs(g.objective - best) <= 1e-6 * best
+    assert root <= g.lower_bound * (1 + BOUND_SLACK)
+    assert g.lower_bound <= best * (1 + BOUND_SLACK)
+
+
+def test_global_options_are_validated():
+    with pytest.raises(InvalidInputError) as e:
+        ft.PlanOptions(solver="branch").validated()
+    assert e.value.field == "solver"
+    with pytest.raises(InvalidInputError) as e:
+        ft.PlanOptions(gap=1.5).validated()
+    assert e.value.field == "gap"
+    with pytest.raises(InvalidInputError) as e:
+        ft.PlanOptions(time_limit=0).validated()
+    assert e.value.field == "time_limit"
