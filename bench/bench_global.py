@@ -19,7 +19,7 @@ from flextopp.relaxation import linear_boxes, lower_bound
 from flextopp.solver import solver_for
 from common import first_nlp, write_section
 
-TIME_LIMIT = float(sys.argv[1]) if len(sys.argv) > 1 else 300.0
+TIME_LIMIT = float(sys.argv[1]) if len(sys.argv) > 1 and __name__ == "__main__" else 120.0
 
 
 def first_time_below(trace: list, T: float, gap: float) -> str:

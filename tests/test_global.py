@@ -127,3 +127,22 @@ def test_global_options_are_validated():
     with pytest.raises(InvalidInputError) as e:
         ft.PlanOptions(time_limit=0).validated()
     assert e.value.field == "time_limit"
+
+
+def test_plan_global_returns_the_better_minimum_verified(qb_vertical):
+    # end to end on the two-minimum case: plan(solver="global") starts from IPOPT's poorer
+    # minimum, SCIP finds the better point (~7 s), IPOPT polishes it, the plan is verified;
+    # SCIP cannot certify it in 40 s, so the status is time_limit with a bound below T
+    c = qb_vertical
+    opts = ft.PlanOptions(grid=10, refinements=0, solver="global", time_limit=40)
+    p = ft.plan(c.robot, c.path, c.bounds, "ed", options=opts)
+    local = ft.plan(c.robot, c.path, c.bounds, "ed",
+                    options=ft.PlanOptions(grid=10, refinements=0))
+    assert p.status in (ft.Status.TIME_LIMIT, ft.Status.OPTIMAL), p.message
+    assert p.b is not None and p.verification is not None
+    # the 0.08 % better minimum (see the test above), to IPOPT's tolerance
+    assert p.objective < local.objective * (1 - 5e-4)
+    assert "improved by branch-and-bound" in p.message
+    assert p.lower_bound <= p.objective * (1 + BOUND_SLACK)
+    # the reported duration is the true time of the returned b(u)
+    assert abs(p.duration - p.b.duration) == 0.0

@@ -320,9 +320,10 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         if b is None:
             return p
         ver = p.verify(resampled)
-        if status is Status.OPTIMAL and not ver.ok:
+        if not ver.ok:
+            # every status that returns a trajectory says when it exceeds a bound
             q, r = ver.worst_constrained
-            status = Status.BOUND_EXCEEDED
+            status = Status.BOUND_EXCEEDED if status is Status.OPTIMAL else status
             msg = f"{msg}; dense peak of {q} is {r:.4f} > 1 + {PEAK_TOLERANCE}"
         return replace(p, status=status, message=msg, verification=ver)
 
@@ -336,7 +337,7 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     extra_u: np.ndarray | None = None
     sol = None
     dense = None
-    for _ in range(opts.refinements + 1):
+    for it in range(opts.refinements + 1):
         solver = solver_for(grid, tr.u, tr.canon, dict(opts.ipopt))
         sol = solver.solve(tr.canon, z)
         total_secs += sol.seconds
@@ -349,8 +350,8 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         ud, vals, worst = dense = dense_resampling(PiecewiseQuartic(grid, z), tr.robot, tr.path,
                                                    tr.bounds, constrained)
         bad = worst > 1.0 + PEAK_TOLERANCE / 2
-        if not bad.any():
-            break
+        if not bad.any() or it == opts.refinements:
+            break      # (tr stays the transcription this solution was computed on)
         extra_u = ud[bad] if extra_u is None else np.concatenate([extra_u, ud[bad]])
         tr = tr.resample(extra_u)
     assert sol is not None
