@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from flextopp.global_solver import solve_global
+from flextopp.global_solver import solve_global_isolated as solve_global
 from flextopp.lifted import lift
 from flextopp.relaxation import linear_boxes, lower_bound
 from flextopp.solver import solver_for

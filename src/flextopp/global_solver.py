@@ -26,7 +26,7 @@ from .quantities import MONOMIALS
 from .relaxation import B_FLOOR, Boxes
 from .solver import SolveOutcome
 
-__all__ = ["GlobalSolution", "solve_global"]
+__all__ = ["GlobalSolution", "solve_global", "solve_global_isolated"]
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,11 @@ class GlobalSolution:
     message: str
     start_accepted: bool | None = None   #: whether SCIP accepted z0 as its first incumbent
 
+
+#: SCIP 10 (PySCIPOpt 6.3) aborted with heap corruption inside optimize() whenever a start
+#: solution was handed to a model of this size or more (qb-2dof ED at N = 150: ~11 000
+#: variables; never below ~4 000); beyond it only the objective limit carries the incumbent
+MAX_VARS_WITH_START = 6000
 
 _STATUS = {"optimal": SolveOutcome.OPTIMAL, "gaplimit": SolveOutcome.OPTIMAL,
            "infeasible": SolveOutcome.INFEASIBLE, "timelimit": SolveOutcome.TIME_LIMIT,
@@ -195,22 +200,28 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
     accepted = None
     if z0 is not None:
         c0 = prog.coefficients(z0)
+        st = [Md @ c0 for Md in prog.maps]
+        b0 = Gm @ c0
+        T0 = float(np.sum(w / np.sqrt(b0)))
+        # the local optimum's T is an objective limit: SCIP prunes every node whose bound
+        # reaches it, as it would with the incumbent itself
+        m.setObjlimit(T0 * (1 + 1e-9))
+    if z0 is not None and m.getNVars() <= MAX_VARS_WITH_START:
         sol = m.createSol()
         for i, v in enumerate(z):
             m.setSolVal(sol, v, float(c0[i]))
-        st = [Md @ c0 for Md in prog.maps]
         for d in range(4):
             for e in range(E):
                 m.setSolVal(sol, X[d][e], float(st[d][e] / S[d, e]))
         for e in range(E):
             m.setSolVal(sol, sig[e], float(np.sqrt(max(st[0][e], 0.0))))
-        b0 = Gm @ c0
         for g in range(len(bg)):
             m.setSolVal(sol, bg[g], float(b0[g]))
             m.setSolVal(sol, rg[g], float(b0[g] ** -0.5))
-        m.setSolVal(sol, T, float(np.sum(w / np.sqrt(b0))))
-        # a start that SCIP finds infeasible (to its tolerances) is left out, not forced
-        accepted = bool(m.checkSol(sol, original=True)) and bool(m.addSol(sol, free=True))
+        m.setSolVal(sol, T, T0)
+        # stored as a candidate: SCIP checks it when solving starts and drops it if it is
+        # infeasible to its tolerances
+        accepted = bool(m.addSol(sol, free=True))
 
     m.setParam("limits/time", float(time_limit))
     m.setParam("limits/gap", float(gap))
@@ -235,6 +246,13 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
         stream.flush()
     status = m.getStatus()
     outcome = _STATUS.get(status, SolveOutcome.FAILURE)
+    if status == "infeasible" and z0 is not None:
+        # under the objective limit this says: no point better than the local optimum
+        return GlobalSolution(outcome=SolveOutcome.OPTIMAL, z=None, objective=T0,
+                              lower_bound=T0, gap=0.0, root_bound=float(m.getDualboundRoot()),
+                              nodes=int(m.getNNodes()), seconds=secs,
+                              message="SCIP: no point better than the local optimum",
+                              start_accepted=accepted)
     best = m.getBestSol() if m.getNSols() > 0 else None
     zb = None if best is None else prog.z(np.array([m.getSolVal(best, v) for v in z]))
     p, d = m.getPrimalbound(), m.getDualbound()
@@ -243,3 +261,45 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
                           gap=float(g), root_bound=float(m.getDualboundRoot()),
                           nodes=int(m.getNNodes()), seconds=secs, message=f"SCIP: {status}",
                           start_accepted=accepted)
+
+
+def _child(conn, args, kwargs) -> None:  # pragma: no cover - runs in the child process
+    try:
+        conn.send(solve_global(*args, **kwargs))
+    except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent
+        conn.send(exc)
+    finally:
+        conn.close()
+
+
+def solve_global_isolated(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None,
+                          **kwargs) -> GlobalSolution:
+    """:func:`solve_global` in a child process.
+
+    SCIP 10 (PySCIPOpt 6.3) was seen to abort with heap corruption inside ``optimize()`` on
+    the panda-sized and N = 150 models; in a child process such a crash becomes a
+    ``FAILURE`` outcome instead of killing the caller."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    parent, child = ctx.Pipe(duplex=False)
+    t0 = time.perf_counter()
+    proc = ctx.Process(target=_child, args=(child, (prog, boxes, z0), kwargs), daemon=True)
+    proc.start()
+    child.close()
+    result = None
+    try:
+        result = parent.recv()
+    except EOFError:
+        pass
+    proc.join()
+    if isinstance(result, GlobalSolution):
+        return result
+    if isinstance(result, BaseException):
+        raise result
+    return GlobalSolution(outcome=SolveOutcome.FAILURE, z=None, objective=float("nan"),
+                          lower_bound=float("-inf"), gap=float("inf"),
+                          root_bound=float("-inf"), nodes=0,
+                          seconds=time.perf_counter() - t0,
+                          message=f"SCIP process ended without a result (exit code "
+                                  f"{proc.exitcode})")

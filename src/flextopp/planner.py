@@ -255,7 +255,7 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
     verification-driven refinement: it has a subset of the constraint points of ``tr``, so
     its bound holds for ``tr`` too, and it leaves out the clusters of added points that
     make the LP badly conditioned."""
-    from .global_solver import solve_global
+    from .global_solver import solve_global_isolated
     from .lifted import lift
     from .relaxation import linear_boxes, lower_bound
 
@@ -273,7 +273,7 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
             f"{root:.6g} s"
     prog = prog0 if tr.u.size == base.u.size else lift(tr.grid, tr.u, tr.canon)
     boxes = linear_boxes(prog, cut, prog.coefficients(z))
-    g = solve_global(prog, boxes, z, time_limit=opts.time_limit, gap=opts.gap,
+    g = solve_global_isolated(prog, boxes, z, time_limit=opts.time_limit, gap=opts.gap,
                      progress=opts.progress)
     lb = max(root, g.lower_bound if abs(g.lower_bound) < 1e19 else -np.inf)
     # an incumbent of SCIP's less than 1e-6 below the local objective is the same point
