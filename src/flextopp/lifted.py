@@ -10,20 +10,10 @@ of its own makes every constraint *linear*; the non-convexity is then only in
   sqrt(b) L with L affine but not constant, v = sigma * l with l = L (one product a row),
 
 while the objective T = sum_g w_g / sqrt(b_g) over the Gauss points is convex.  This module
-builds that program once, as plain arrays that any global solver consumes (the SCIP model in
-:mod:`flextopp.global_solver`), and derives the variable boxes on which McCormick envelopes are
-built.
-
-Boxes (:func:`derive_boxes`) must be *valid*: they may only remove points that cannot be
-optimal.  They come from
-
-1. the constraints read point by point (interval arithmetic): b <= (v/q')^2 from the link
-   velocity; at the two ends of the re-timed path, where only b^2 and the constant survive
-   in the snap-level rows, b <= sqrt(bound / coefficient);
-2. the objective cut-off T <= T_incumbent, which bounds b from below: b is a C^3 piecewise
-   quartic, and a dip of b to a small value costs time;
-3. optimisation-based bound tightening (OBBT) on the linear relaxation, done by SCIP at the
-   root node, with the incumbent's cut-off.
+builds that program once, as plain arrays that the relaxation (:mod:`flextopp.relaxation`) and
+the SCIP model (:mod:`flextopp.global_solver`) both consume, in the B-spline coefficients of
+b(u) (:func:`quartic_basis`).  The boxes on which envelopes are built come from
+:func:`flextopp.relaxation.linear_boxes`.
 """
 
 from __future__ import annotations

@@ -56,12 +56,6 @@ class Boxes:
         lo[0] = B_FLOOR
         return cls(lo, np.full((4, E), _INF))
 
-    def copy(self) -> "Boxes":
-        return Boxes(self.lo.copy(), self.hi.copy())
-
-    def width(self) -> np.ndarray:
-        return self.hi - self.lo
-
     def contains(self, states: np.ndarray, tol: float = 1e-7) -> bool:
         scale = 1.0 + np.abs(states)
         return bool(np.all(states >= self.lo - tol * scale) and
