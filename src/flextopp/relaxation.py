@@ -480,5 +480,11 @@ def linear_boxes(prog: LiftedProgram, cutoff: float | None = None,
 
 
 def lower_bound(prog: LiftedProgram, boxes: Boxes) -> tuple[float, np.ndarray | None]:
-    """The relaxation's lower bound on T on ``boxes`` (no cut-off)."""
-    return Relaxation.build(prog, boxes, None).solve_bound()
+    """The relaxation's lower bound on T on ``boxes`` (no cut-off).  If HiGHS cannot solve
+    the LP with the envelopes (seen on panda-sea at N = 150: status unknown with simplex
+    and with the interior point method), the bound of the rows linear in the states alone
+    is returned: weaker, still valid."""
+    val, c = Relaxation.build(prog, boxes, None).solve_bound()
+    if np.isfinite(val) or val > 0:
+        return val, c
+    return Relaxation.build(prog, Boxes.unbounded(prog.E), None).solve_bound()
