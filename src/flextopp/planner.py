@@ -262,7 +262,8 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
     t0 = time.perf_counter()
     cut = objective * (1 + 1e-6)
     prog0 = lift(base.grid, base.u, base.canon)
-    root = lower_bound(prog0, linear_boxes(prog0, cut, prog0.coefficients(z)))[0]
+    boxes0 = linear_boxes(prog0, cut, prog0.coefficients(z))
+    root = lower_bound(prog0, boxes0)[0]
     if opts.solver != "global":
         gap = (objective - root) / objective if np.isfinite(root) else 1.0
         cert = Certificate(solver="relaxation", lower_bound=float(root),
@@ -271,10 +272,13 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
                            if np.isfinite(root) else "relaxation LP failed")
         return cert, None, Status.OPTIMAL, f"lower bound by convex relaxation " \
             f"{root:.6g} s"
-    prog = prog0 if tr.u.size == base.u.size else lift(tr.grid, tr.u, tr.canon)
-    boxes = linear_boxes(prog, cut, prog.coefficients(z))
+    if tr.u.size == base.u.size:          # no refinement points: the same program
+        prog, boxes = prog0, boxes0
+    else:
+        prog = lift(tr.grid, tr.u, tr.canon)
+        boxes = linear_boxes(prog, cut, prog.coefficients(z))
     g = solve_global_isolated(prog, boxes, z, time_limit=opts.time_limit, gap=opts.gap,
-                     progress=opts.progress)
+                              progress=opts.progress)
     lb = max(root, g.lower_bound if abs(g.lower_bound) < 1e19 else -np.inf)
     # an incumbent of SCIP's less than 1e-6 below the local objective is the same point
     # to SCIP's feasibility tolerance; only a clearly better one replaces the local plan
