@@ -60,6 +60,13 @@ def _linear(row, cols):
     return quicksum(float(v) * cols[int(j)] for j, v in zip(row.indices, row.data))
 
 
+def _progress_line(m, seconds: float) -> str:
+    p, d = m.getPrimalbound(), m.getDualbound()
+    gap = (p - d) / abs(p) if abs(p) < 1e19 else float("inf")
+    return (f"\r  global: {seconds:7.1f} s  incumbent {p:.6f} s  bound {d:.6f} s  "
+            f"gap {100 * gap:8.3f} %  nodes {m.getNNodes()}   ")
+
+
 def _progress_handler(stream: TextIO | None, every: float, trace: list | None):
     from pyscipopt import SCIP_EVENTTYPE, Eventhdlr
 
@@ -84,11 +91,7 @@ def _progress_handler(stream: TextIO | None, every: float, trace: list | None):
                 trace.append((now, self.model.getPrimalbound(), self.model.getDualbound()))
             if stream is not None and now - self.last >= every:
                 self.last = now
-                m = self.model
-                p, d = m.getPrimalbound(), m.getDualbound()
-                gap = (p - d) / abs(p) if abs(p) < 1e19 else float("inf")
-                stream.write(f"\r  global: {now:7.1f} s  incumbent {p:.6f} s  bound "
-                             f"{d:.6f} s  gap {100 * gap:8.3f} %  nodes {m.getNNodes()}   ")
+                stream.write(_progress_line(self.model, now))
                 stream.flush()
             return {}
 
@@ -239,10 +242,7 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
     m.optimize()
     secs = time.perf_counter() - t0
     if stream is not None:
-        p_, d_ = m.getPrimalbound(), m.getDualbound()
-        g_ = (p_ - d_) / abs(p_) if abs(p_) < 1e19 else float("inf")
-        stream.write(f"\r  global: {secs:7.1f} s  incumbent {p_:.6f} s  bound {d_:.6f} s  "
-                     f"gap {100 * g_:8.3f} %  nodes {m.getNNodes()}  ({m.getStatus()})\n")
+        stream.write(f"{_progress_line(m, secs)}({m.getStatus()})\n")
         stream.flush()
     status = m.getStatus()
     outcome = _STATUS.get(status, SolveOutcome.FAILURE)

@@ -136,6 +136,52 @@ def _pad(A: sp.spmatrix, n: int) -> sp.csr_matrix:
     return A
 
 
+def _mccormick(bld: "_Builder", W: sp.spmatrix, X: sp.spmatrix, Y: sp.spmatrix,
+               xl: np.ndarray, xu: np.ndarray, yl: np.ndarray, yu: np.ndarray) -> None:
+    """McCormick envelope of w = x y (rows W, X, Y give w, x, y; boxes [xl, xu] x [yl, yu]):
+    w >= yl x + xl y - xl yl, w >= yu x + xu y - xu yu,
+    w <= yl x + xu y - xu yl, w <= yu x + xl y - xl yu."""
+    D = sp.diags
+    for cx, cy, k0, lower in ((yl, xl, xl * yl, True), (yu, xu, xu * yu, True),
+                              (yl, xu, xu * yl, False), (yu, xl, xl * yu, False)):
+        A = _pad(W, bld.n) - _pad(D(cx) @ X, bld.n) - _pad(D(cy) @ Y, bld.n)
+        if lower:
+            bld.rows(A, -k0, _INF)
+        else:
+            bld.rows(A, -_INF, -k0)
+
+
+def _highs(A: sp.spmatrix, row_lo: np.ndarray, row_hi: np.ndarray, col_lo: np.ndarray,
+           col_hi: np.ndarray, cost: np.ndarray):
+    """A HiGHS instance holding lo <= A x <= hi, with every row scaled to unit largest
+    coefficient (the state rows carry 1/h^3; unscaled, HiGHS's tolerances let a bound on the
+    convex R problem come out 3.8e-6 above its optimum).  Empty rows that hold anyway are
+    left out."""
+    import highspy
+
+    A = sp.csr_matrix(A)
+    scale = np.asarray(abs(A).max(axis=1).todense()).ravel()
+    keep = (scale > 0) | (row_lo > 0) | (row_hi < 0)
+    scale = np.where(scale > 0, scale, 1.0)[keep]
+    A = sp.csr_matrix(sp.diags(1.0 / scale) @ A[keep])
+    with _quiet():
+        h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = A.shape[1], A.shape[0]
+    lp.col_cost_ = np.asarray(cost, float)
+    lp.col_lower_ = np.asarray(col_lo, float)
+    lp.col_upper_ = np.asarray(col_hi, float)
+    lp.row_lower_ = row_lo[keep] / scale
+    lp.row_upper_ = row_hi[keep] / scale
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
+    lp.a_matrix_.start_ = A.indptr.astype(np.int32)
+    lp.a_matrix_.index_ = A.indices.astype(np.int32)
+    lp.a_matrix_.value_ = A.data
+    h.passModel(lp)
+    return h
+
+
 @dataclass
 class Relaxation:
     """The LP relaxation of a lifted program on given boxes, in HiGHS."""
@@ -152,8 +198,6 @@ class Relaxation:
     @classmethod
     def build(cls, prog: LiftedProgram, boxes: Boxes, cutoff: float | None = None,
               tangents: np.ndarray | None = None) -> "Relaxation":
-        import highspy
-
         E, nz = prog.E, prog.n_vars
         M = prog.maps
         lo, hi = boxes.lo, boxes.hi
@@ -188,15 +232,7 @@ class Relaxation:
                     bld.rows(_pad(We, bld.n) - _pad(D(2 * x0) @ Xi, bld.n), -x0 * x0, _INF)
                 bld.rows(_pad(We, bld.n) - _pad(D(xl + xu) @ Xi, bld.n), -_INF, -xl * xu)
             else:
-                # McCormick: w >= yl x + xl y - xl yl, w >= yu x + xu y - xu yu,
-                #            w <= yl x + xu y - xu yl, w <= yu x + xl y - xl yu
-                for (cx, cy, k0, sense) in ((yl, xl, xl * yl, 1), (yu, xu, xu * yu, 1),
-                                            (yl, xu, xu * yl, -1), (yu, xl, xl * yu, -1)):
-                    A = _pad(We, bld.n) - _pad(D(cx) @ Xi + D(cy) @ Xj, bld.n)
-                    if sense > 0:
-                        bld.rows(A, -k0, _INF)
-                    else:
-                        bld.rows(A, -_INF, -k0)
+                _mccormick(bld, We, Xi, Xj, xl, xu, yl, yu)
         # sigma = sqrt(b): secant below, tangents above
         bl, bu = lo[0], hi[0]
         sl, su = np.sqrt(bl), np.where(np.isfinite(bu), np.sqrt(bu), _INF)
@@ -251,17 +287,7 @@ class Relaxation:
                     bld.rows(_pad(V, bld.n), row.lower[:, jnt], row.upper[:, jnt])
                     e = np.flatnonzero(ok)
                     if e.size:
-                        xl, xu, yl, yu = sl[e], su[e], llo[e], lhi[e]
-                        Xs, Yl, Ve = S[e], Lc[e], V[e]
-                        for (cx, cy, k0, sense) in ((yl, xl, xl * yl, 1), (yu, xu, xu * yu, 1),
-                                                    (yl, xu, xu * yl, -1),
-                                                    (yu, xl, xl * yu, -1)):
-                            A = (_pad(Ve, bld.n) - _pad(sp.diags(cx) @ Xs, bld.n)
-                                 - _pad(sp.diags(cy) @ Yl, bld.n))
-                            if sense > 0:
-                                bld.rows(A, -k0, _INF)
-                            else:
-                                bld.rows(A, -_INF, -k0)
+                        _mccormick(bld, V[e], S[e], Lc[e], sl[e], su[e], llo[e], lhi[e])
                     continue
                 A = sp.csr_matrix((E, nz))
                 for k in used:
@@ -289,32 +315,11 @@ class Relaxation:
         if cutoff is not None:
             bld.rows(_pad(sp.csr_matrix(np.concatenate([np.zeros(r0), w])[None, :]), bld.n),
                      -_INF, cutoff)
-        A = bld.matrix()
-        row_lo, row_hi = np.concatenate(bld.lo), np.concatenate(bld.hi)
-        # every row scaled to unit largest coefficient: the state rows carry 1/h^3
-        scale = np.asarray(abs(A).max(axis=1).todense()).ravel()
-        scale = np.where(scale > 0, scale, 1.0)
-        A = sp.diags(1.0 / scale) @ A
-        row_lo, row_hi = row_lo / scale, row_hi / scale
         n = bld.n
         cost = np.zeros(n)
         cost[r0:r0 + G] = w
-        with _quiet():
-            h = highspy.Highs()
-        h.setOptionValue("output_flag", False)
-        lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = n, A.shape[0]
-        lp.col_cost_ = cost
-        lp.col_lower_ = np.concatenate(bld.col_lo)
-        lp.col_upper_ = np.concatenate(bld.col_hi)
-        lp.row_lower_ = row_lo
-        lp.row_upper_ = row_hi
-        A = sp.csr_matrix(A)
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
-        lp.a_matrix_.start_ = A.indptr.astype(np.int32)
-        lp.a_matrix_.index_ = A.indices.astype(np.int32)
-        lp.a_matrix_.value_ = A.data
-        h.passModel(lp)
+        h = _highs(bld.matrix(), np.concatenate(bld.lo), np.concatenate(bld.hi),
+                   np.concatenate(bld.col_lo), np.concatenate(bld.col_hi), cost)
         rel.highs, rel.n_cols = h, n
         return rel
 
@@ -432,24 +437,8 @@ def linear_boxes(prog: LiftedProgram, cutoff: float | None = None,
         Ac, rc = _cutoff_rows(prog, cutoff, c_inc)
         A = sp.vstack([A, Ac]).tocsr()
         lo = np.concatenate([lo, np.full(rc.size, -_INF)]); hi = np.concatenate([hi, rc])
-    scale = np.asarray(abs(A).max(axis=1).todense()).ravel()
-    keep = scale > 0
-    A = sp.csr_matrix(sp.diags(1.0 / scale[keep]) @ A[keep])
-    lo, hi = lo[keep] / scale[keep], hi[keep] / scale[keep]
     n = prog.n_vars
-    with _quiet():
-        h = highspy.Highs()
-    h.setOptionValue("output_flag", False)
-    lp = highspy.HighsLp()
-    lp.num_col_, lp.num_row_ = n, A.shape[0]
-    lp.col_cost_ = np.zeros(n)
-    lp.col_lower_ = np.full(n, -_INF); lp.col_upper_ = np.full(n, _INF)
-    lp.row_lower_ = lo; lp.row_upper_ = hi
-    lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
-    lp.a_matrix_.start_ = A.indptr.astype(np.int32)
-    lp.a_matrix_.index_ = A.indices.astype(np.int32)
-    lp.a_matrix_.value_ = A.data
-    h.passModel(lp)
+    h = _highs(A, lo, hi, np.full(n, -_INF), np.full(n, _INF), np.zeros(n))
     idx = np.arange(n, dtype=np.int32)
     bx = Boxes.unbounded(prog.E)
     OK, UNB = highspy.HighsModelStatus.kOptimal, highspy.HighsModelStatus.kUnbounded
