@@ -107,9 +107,14 @@ class LocalSolver:
         self._n_bfloor = ug.size + E
         p = ca.vertcat(*params) if params else ca.SX.sym("p", 0)
         x = ca.vertcat(z, sig)
+        # MUMPS ordering AMF (2): on R at N = 1500 AMD's fill made one iteration ~6x dearer
+        # (16 s vs 2.4 s a solve); at N = 150 the two are within the machine's noise
+        # (docs/method.md section 7).  acceptable_iter 3: where IPOPT cannot reach tol (R at
+        # N >= 600, primal infeasibility stuck near 3e-8 in round-off) it stops after 3
+        # instead of 15 iterations at acceptable_tol; T unchanged to 9 digits.
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                "ipopt.tol": 1e-9, "ipopt.acceptable_tol": 1e-7,
-                "ipopt.mumps_pivot_order": 0, "ipopt.mumps_permuting_scaling": 0,
+                "ipopt.tol": 1e-9, "ipopt.acceptable_tol": 1e-7, "ipopt.acceptable_iter": 3,
+                "ipopt.mumps_pivot_order": 2, "ipopt.mumps_permuting_scaling": 0,
                 "ipopt.mumps_scaling": 0,
                 "ipopt.max_iter": 1000, "ipopt.mu_strategy": "adaptive",
                 "ipopt.mu_oracle": "probing"}
