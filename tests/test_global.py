@@ -9,6 +9,7 @@ many local starts.
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ import pytest
 import flextopp as ft
 from flextopp.constraints import Bound
 from flextopp.errors import InvalidInputError
-from flextopp.global_solver import solve_global
+from flextopp.global_solver import IPOPT_OPTIONS, solve_global
 from flextopp.lifted import lift, quartic_basis
 from flextopp.planner import transcribe
 from flextopp.relaxation import linear_boxes, lower_bound
@@ -107,9 +108,20 @@ def test_branch_and_bound_escapes_a_poorer_local_minimum(qb_vertical):
     root = lower_bound(prog, boxes)[0]
     # SCIP stops once its incumbent is within 1e-6 of the best local T (``limits/primal``;
     # 7 s here, measured); the time limit leaves room for a slower, loaded machine
+    seen = {}
+
+    def record(m):
+        path = m.getParam("nlpi/ipopt/optfile")
+        with open(path) as fh:
+            seen[path] = fh.read()
+
     g = solve_global(prog, boxes, sol.z, time_limit=120, gap=1e-4,
-                     scip_params={"limits/primal": best * (1 + 1e-6)})
+                     scip_params={"limits/primal": best * (1 + 1e-6)}, on_model=record)
     assert g.start_accepted and g.z is not None
+    # SCIP's own IPOPT gets the options that keep MUMPS off METIS (the heap-corruption
+    # abort at N = 150); the file is removed after the solve
+    (path, text), = seen.items()
+    assert text == IPOPT_OPTIONS and not os.path.exists(path)
     # SCIP's incumbent is feasible to its tolerances (1e-6 on rows scaled to 1): the same
     # point as the best local one to 1e-6
     assert abs(g.objective - best) <= 1e-6 * best

@@ -2,7 +2,7 @@
 
 The model handed to SCIP is the transcription of :mod:`flextopp.transcription` written with
 the state values (b, a1, a2, a3) at every evaluation point as variables of their own (linked
-to the spline coefficients z by linear equalities) and boxed by :func:`flextopp.relaxation.tighten`;
+to the spline coefficients z by linear equalities) and boxed by :func:`flextopp.relaxation.linear_boxes`;
 sigma = sqrt(b) with sigma^2 = b; every constraint row as the quadratic expression of its
 canonical form (SCIP introduces one auxiliary variable per product and builds McCormick
 envelopes on the boxes); the objective through r_g >= b_g^(-1/2) at the Gauss points (convex,
@@ -14,7 +14,9 @@ gap (T - bound) / T, the node count and the time are returned.
 
 from __future__ import annotations
 
+import os
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from typing import Callable, TextIO
@@ -26,7 +28,10 @@ from .quantities import MONOMIALS
 from .relaxation import B_FLOOR, Boxes
 from .solver import SolveOutcome
 
-__all__ = ["GlobalSolution", "solve_global", "solve_global_isolated"]
+__all__ = ["GlobalSolution", "solve_global", "solve_global_isolated", "IPOPT_OPTIONS"]
+
+#: options file for the IPOPT inside SCIP (its NLP heuristics): MUMPS with AMD, not METIS
+IPOPT_OPTIONS = "mumps_pivot_order 0\n"
 
 
 @dataclass(frozen=True)
@@ -236,10 +241,21 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
     if stream is not None or trace is not None:
         m.includeEventhdlr(_progress_handler(stream, every, trace), "flextopp_progress",
                            "live progress line")
+    # SCIP's NLP heuristics call its own IPOPT, whose MUMPS orders with METIS by default;
+    # on the N = 150 models that aborted the process with heap corruption
+    # ("munmap_chunk(): invalid pointer", 11-51 s into the solve), the failure reported
+    # upstream for METIS inside SCIP's NLP heuristics.  AMD ordering avoids that code path.
+    fd, optfile = tempfile.mkstemp(prefix="flextopp_scip_ipopt_", suffix=".opt")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(IPOPT_OPTIONS)
+    m.setParam("nlpi/ipopt/optfile", optfile)
     if on_model is not None:
         on_model(m)
     t0 = time.perf_counter()
-    m.optimize()
+    try:
+        m.optimize()
+    finally:
+        os.unlink(optfile)
     secs = time.perf_counter() - t0
     if stream is not None:
         stream.write(f"{_progress_line(m, secs)}({m.getStatus()})\n")
@@ -277,8 +293,9 @@ def solve_global_isolated(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | No
     """:func:`solve_global` in a child process.
 
     SCIP 10 (PySCIPOpt 6.3) was seen to abort with heap corruption inside ``optimize()`` on
-    the panda-sized and N = 150 models; in a child process such a crash becomes a
-    ``FAILURE`` outcome instead of killing the caller."""
+    the panda-sized and N = 150 models, before its IPOPT was given :data:`IPOPT_OPTIONS`;
+    in a child process any such crash becomes a ``FAILURE`` outcome instead of killing the
+    caller."""
     import multiprocessing as mp
 
     ctx = mp.get_context("fork")
