@@ -106,8 +106,6 @@ def test_branch_and_bound_escapes_a_poorer_local_minimum(qb_vertical):
     boxes = linear_boxes(prog, sol.objective * (1 + 1e-6), prog.coefficients(sol.z))
     assert boxes.contains(prog.states(prog.coefficients(sol.z)))
     root = lower_bound(prog, boxes)[0]
-    # SCIP stops once its incumbent is within 1e-6 of the best local T (``limits/primal``;
-    # 7 s here, measured); the time limit leaves room for a slower, loaded machine
     seen = {}
 
     def record(m):
@@ -115,6 +113,8 @@ def test_branch_and_bound_escapes_a_poorer_local_minimum(qb_vertical):
         with open(path) as fh:
             seen[path] = fh.read()
 
+    # SCIP stops once its incumbent is within 1e-6 of the best local T (``limits/primal``;
+    # 7 s here, measured); the time limit leaves room for a slower, loaded machine
     g = solve_global(prog, boxes, sol.z, time_limit=120, gap=1e-4,
                      scip_params={"limits/primal": best * (1 + 1e-6)}, on_model=record)
     assert g.start_accepted and g.z is not None

@@ -2,8 +2,8 @@
 
 The model handed to SCIP is the transcription of :mod:`flextopp.transcription` written with
 the state values (b, a1, a2, a3) at every evaluation point as variables of their own (linked
-to the spline coefficients z by linear equalities) and boxed by :func:`flextopp.relaxation.linear_boxes`;
-sigma = sqrt(b) with sigma^2 = b; every constraint row as the quadratic expression of its
+to the spline coefficients z by linear equalities) and boxed by
+:func:`flextopp.relaxation.linear_boxes`; sigma = sqrt(b) with sigma^2 = b; every constraint row as the quadratic expression of its
 canonical form (SCIP introduces one auxiliary variable per product and builds McCormick
 envelopes on the boxes); the objective through r_g >= b_g^(-1/2) at the Gauss points (convex,
 recognised by SCIP).  The local plan is the starting incumbent.
@@ -235,24 +235,25 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
     m.setParam("limits/gap", float(gap))
     if node_limit > 0:
         m.setParam("limits/nodes", int(node_limit))
-    for k, v in (scip_params or {}).items():
-        m.setParam(k, v)
-    stream = (progress if hasattr(progress, "write") else sys.stderr) if progress else None
-    if stream is not None or trace is not None:
-        m.includeEventhdlr(_progress_handler(stream, every, trace), "flextopp_progress",
-                           "live progress line")
     # SCIP's NLP heuristics call its own IPOPT, whose MUMPS orders with METIS by default;
     # on the N = 150 models that aborted the process with heap corruption
     # ("munmap_chunk(): invalid pointer", 11-51 s into the solve), the failure reported
     # upstream for METIS inside SCIP's NLP heuristics.  AMD ordering avoids that code path.
+    # Set before ``scip_params``, so that a caller's own options file wins.
     fd, optfile = tempfile.mkstemp(prefix="flextopp_scip_ipopt_", suffix=".opt")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(IPOPT_OPTIONS)
-    m.setParam("nlpi/ipopt/optfile", optfile)
-    if on_model is not None:
-        on_model(m)
-    t0 = time.perf_counter()
     try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(IPOPT_OPTIONS)
+        m.setParam("nlpi/ipopt/optfile", optfile)
+        for k, v in (scip_params or {}).items():
+            m.setParam(k, v)
+        stream = (progress if hasattr(progress, "write") else sys.stderr) if progress else None
+        if stream is not None or trace is not None:
+            m.includeEventhdlr(_progress_handler(stream, every, trace), "flextopp_progress",
+                               "live progress line")
+        if on_model is not None:
+            on_model(m)
+        t0 = time.perf_counter()
         m.optimize()
     finally:
         os.unlink(optfile)
