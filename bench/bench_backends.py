@@ -11,6 +11,7 @@ import casadi as ca
 import numpy as np
 
 from common import first_nlp, write_section
+from flextopp.quantities import MONOMIALS
 from flextopp.solver import B_MIN, LocalSolver, _mask
 
 
@@ -40,6 +41,7 @@ def fatrop_seconds(nlp, repeat: int = 3) -> tuple[float, int, float, float]:
     ug, wg = grid.gauss()
     j_g, tau_g = grid.locate(ug)
     z0 = nlp.constant_guess()
+    scaled = [c.scaled() for c in canon]
     opti = ca.Opti()
     X, U = [], []
     for k in range(N + 1):          # declared in stage order: x0, u0, x1, u1, ...
@@ -53,17 +55,19 @@ def fatrop_seconds(nlp, repeat: int = 3) -> tuple[float, int, float, float]:
         for ii, e in enumerate(np.flatnonzero(j_e == k)):
             b, a1, a2, a3 = _taylor(X[k], U[k][0], tau_e[e])
             sig = U[k][1 + ii]
-            mono = [1, b, a1, a2, a3, b * b, a1 * b, a2 * b, a3 * b, a1 * a1, a1 * a2]
+            named = {"1": 1, "b": b, "a1": a1, "a2": a2, "a3": a3, "b*b": b * b,
+                     "a1*b": a1 * b, "a2*b": a2 * b, "a3*b": a3 * b, "a1*a1": a1 * a1,
+                     "a1*a2": a1 * a2}
+            mono = [named[name] for name in MONOMIALS]
             rows += [sig * sig - b, b, sig]
             lo += [0.0, B_MIN, 0.0]
             hi += [0.0, np.inf, np.inf]
-            for c in canon:
-                half = np.where(np.isfinite(c.upper - c.lower), 0.5 * (c.upper - c.lower), 1.0)
-                for i in range(c.form.coeffs.shape[1]):
-                    co = c.form.coeffs[e, i] / half[e, i]
-                    val = sum(co[m] * mono[m] for m in range(11) if co[m] != 0)
+            for c, (C, clo, chi) in zip(canon, scaled):
+                for i in range(C.shape[1]):
+                    val = sum(C[e, i, m] * mono[m] for m in range(len(MONOMIALS))
+                              if C[e, i, m] != 0)
                     rows.append(sig * val if c.form.sqrt_b else val)
-                    lo.append(c.lower[e, i] / half[e, i]); hi.append(c.upper[e, i] / half[e, i])
+                    lo.append(clo[e, i]); hi.append(chi[e, i])
         for g in np.flatnonzero(j_g == k):
             bg = _taylor(X[k], U[k][0], tau_g[g])[0]
             rows.append(bg); lo.append(B_MIN); hi.append(np.inf)

@@ -194,6 +194,14 @@ class CanonicalConstraint:
     def quantity(self) -> Quantity:
         return self.form.quantity
 
+    def scaled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(coefficients, lower, upper) divided by the bound's half-width where both bounds
+        are finite, so that every row reads -1 <= . <= 1 up to a shift: the rows of all
+        quantities and joints equally scaled for the solvers."""
+        half = np.where(np.isfinite(self.upper - self.lower), 0.5 * (self.upper - self.lower),
+                        1.0)
+        return self.form.coeffs / half[:, :, None], self.lower / half, self.upper / half
+
 
 @dataclass(frozen=True)
 class Constraint:

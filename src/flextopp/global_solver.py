@@ -51,7 +51,9 @@ class GlobalSolution:
 
 #: SCIP 10 (PySCIPOpt 6.3) aborted with heap corruption inside optimize() whenever a start
 #: solution was handed to a model of this size or more (qb-2dof ED at N = 150: ~11 000
-#: variables; never below ~4 000); beyond it only the objective limit carries the incumbent
+#: variables; never below ~4 000); beyond it only the objective limit carries the incumbent.
+#: The abort was later traced to METIS in SCIP's IPOPT (:data:`IPOPT_OPTIONS`); with that
+#: fix one 120 s run at N = 150 with the start did not abort: too little to lift the limit
 MAX_VARS_WITH_START = 6000
 
 _STATUS = {"optimal": SolveOutcome.OPTIMAL, "gaplimit": SolveOutcome.OPTIMAL,

@@ -100,10 +100,8 @@ def lift(grid: Grid, u: np.ndarray, canon: list[CanonicalConstraint]) -> LiftedP
     rows = []
     used: set[str] = set()
     for c in canon:
-        half = np.where(np.isfinite(c.upper - c.lower), 0.5 * (c.upper - c.lower), 1.0)
-        C = c.form.coeffs / half[:, :, None]
-        rows.append(LiftedRow(c.quantity.value, c.form.sqrt_b, C, c.lower / half,
-                              c.upper / half))
+        C, lower, upper = c.scaled()
+        rows.append(LiftedRow(c.quantity.value, c.form.sqrt_b, C, lower, upper))
         for k, name in enumerate(MONOMIALS):
             if name in PRODUCTS and np.any(C[:, :, k] != 0):
                 used.add(name)

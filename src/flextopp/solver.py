@@ -134,14 +134,11 @@ class LocalSolver:
         E = self.eval_u.size
         pvals, lbg, ubg = [], [np.zeros(self._n_eq)], [np.zeros(self._n_eq)]
         for c, (sqrt_b, n, mask) in zip(constraints, self.signature):
-            # each row is divided by its bound's half-width (finite bounds), so that every
-            # inequality reads -1 <= . <= 1 up to a shift: rows of all quantities and joints
-            # are equally scaled for IPOPT
-            half = np.where(np.isfinite(c.upper - c.lower), 0.5 * (c.upper - c.lower), 1.0)
-            coeffs = c.form.coeffs[:, :, list(mask)] / half[:, :, None]
+            coeffs, lower, upper = c.scaled()
+            coeffs = coeffs[:, :, list(mask)]
             pvals.append(coeffs.reshape(E, n * len(mask)).ravel(order="F"))
-            lbg.append((c.lower / half).ravel(order="F"))
-            ubg.append((c.upper / half).ravel(order="F"))
+            lbg.append(lower.ravel(order="F"))
+            ubg.append(upper.ravel(order="F"))
         lbg.append(np.full(self._n_bfloor, B_MIN)); ubg.append(np.full(self._n_bfloor, np.inf))
         b0 = state_maps(self.grid, self.eval_u)[0] @ z0
         x0 = np.concatenate([z0, np.sqrt(np.maximum(b0, B_MIN))])
