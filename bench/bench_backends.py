@@ -11,8 +11,9 @@ import casadi as ca
 import numpy as np
 
 from common import first_nlp, write_section
-from flextopp.quantities import MONOMIALS
-from flextopp.solver import B_MIN, LocalSolver, _mask
+from flextopp.core.quantities import MONOMIALS
+from flextopp.solvers.base import B_MIN
+from flextopp.solvers.ipopt import IpoptSolver as LocalSolver, _mask
 
 
 def ipopt_seconds(nlp, linear_solver: str, repeat: int = 3) -> tuple[float, int, float]:

@@ -13,9 +13,9 @@ import sys
 import numpy as np
 
 from common import first_nlp, write_section
-from flextopp.lifted import lift
-from flextopp.relaxation import Boxes, linear_boxes, lower_bound
-from flextopp.solver import solver_for
+from flextopp.solvers.lifted import lift
+from flextopp.solvers.relaxation import Boxes, linear_boxes, lower_bound
+from flextopp.solvers.ipopt import solver_for
 
 STATES = ("b", "a1", "a2", "a3")
 

@@ -5,7 +5,7 @@ import platform
 import numpy as np
 
 import flextopp as ft
-from flextopp.dynamics import project_dynamics
+from flextopp.core.dynamics import project_dynamics
 from common import median_seconds, write_section
 
 

@@ -13,10 +13,10 @@ import time
 
 import numpy as np
 
-from flextopp.global_solver import solve_global_isolated as solve_global
-from flextopp.lifted import lift
-from flextopp.relaxation import linear_boxes, lower_bound
-from flextopp.solver import solver_for
+from flextopp.solvers.scip import solve_global_isolated as solve_global
+from flextopp.solvers.lifted import lift
+from flextopp.solvers.relaxation import linear_boxes, lower_bound
+from flextopp.solvers.ipopt import solver_for
 from common import first_nlp, write_section
 
 TIME_LIMIT = float(sys.argv[1]) if len(sys.argv) > 1 and __name__ == "__main__" else 120.0

@@ -3,7 +3,8 @@ default feasible constant-speed guess."""
 
 import numpy as np
 
-from flextopp.solver import SolveOutcome, solver_for
+from flextopp.solvers.base import SolveOutcome
+from flextopp.solvers.ipopt import solver_for
 from flextopp.transcription import PiecewiseQuartic
 from common import first_nlp, write_section
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 import flextopp as ft
-from flextopp.solver import solver_for
+from flextopp.solvers.ipopt import solver_for
 from common import first_nlp, median_seconds, write_section
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Callable
 
 import flextopp as ft
-from flextopp.planner import Transcription, transcribe
+from flextopp.transcription import Transcription, transcribe
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 

@@ -4,7 +4,7 @@ joint waypoints, bounds per joint, and the trajectory at 1 kHz for a controller.
 import numpy as np
 
 import flextopp as ft
-from flextopp.robot import example_robot_data_dir
+from flextopp.model.robot import example_robot_data_dir
 
 urdf = example_robot_data_dir() / "asr_twodof_description/urdf/TwoDofs.urdf"
 robot = ft.Robot.from_urdf(urdf, stiffness=[3.7, 2.1], motor_inertia=[0.023, 0.023],

@@ -1,7 +1,7 @@
 """Execute R and ED plans on the simulated elastic robot (the paper's Table II)."""
 
 import flextopp as ft
-from flextopp.simulate import SimulationOptions, simulate
+from flextopp.app.simulate import SimulationOptions, simulate
 
 case = ft.load_case("qb-2dof")
 for method in ("r", "ed"):

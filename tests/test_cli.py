@@ -6,11 +6,11 @@ import sys
 
 import pytest
 
-from flextopp.cli import EXIT_INVALID, load_case_file, main
+from flextopp.app.cli import EXIT_INVALID, load_case_file, main
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "flextopp.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "flextopp", *args], capture_output=True,
                           text=True, timeout=600)
 
 
@@ -48,7 +48,7 @@ def test_case_file_infeasible_exit_code(tmp_path):
 
 
 def test_case_file_urdf_and_waypoints(tmp_path):
-    from flextopp.robot import example_robot_data_dir
+    from flextopp.model.robot import example_robot_data_dir
     urdf = example_robot_data_dir() / "asr_twodof_description/urdf/TwoDofs.urdf"
     f = tmp_path / "case.toml"
     f.write_text(f"""

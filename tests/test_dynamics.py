@@ -8,9 +8,9 @@ import pinocchio as pin
 import pytest
 
 import flextopp as ft
-from flextopp.dynamics import project_dynamics
+from flextopp.core.dynamics import project_dynamics
 from flextopp.path import evaluate_jet
-from flextopp.quantities import Quantity, evaluate_signals
+from flextopp.core.quantities import Quantity, evaluate_signals
 from oracles import closed_form_2r_terms as closed_form_2r
 from oracles import link_motion_in_time
 from tolerances import PROJECTED_REL, SIGNAL_REL, SIGNAL_REL_SECOND

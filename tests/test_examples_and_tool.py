@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from flextopp.cli import EXIT_INVALID, main
+from flextopp.app.cli import EXIT_INVALID, main
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 

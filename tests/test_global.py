@@ -15,14 +15,16 @@ import numpy as np
 import pytest
 
 import flextopp as ft
-from flextopp.constraints import Bound
+from flextopp.core.constraints import Bound
 from flextopp.errors import InvalidInputError
-from flextopp.global_solver import IPOPT_OPTIONS, solve_global
-from flextopp.lifted import lift, quartic_basis
-from flextopp.planner import transcribe
-from flextopp.relaxation import linear_boxes, lower_bound
-from flextopp.solver import SolveOutcome, solver_for
-from flextopp.transcription import Grid, continuity_matrix
+from flextopp.solvers.scip import IPOPT_OPTIONS, solve_global
+from flextopp.solvers.lifted import lift
+from flextopp.transcription.quartic import quartic_basis
+from flextopp.transcription import transcribe
+from flextopp.solvers.relaxation import linear_boxes, lower_bound
+from flextopp.solvers.base import SolveOutcome
+from flextopp.solvers.ipopt import solver_for
+from flextopp.transcription.quartic import Grid, continuity_matrix
 
 #: IPOPT's tol is 1e-9 and HiGHS's feasibility tolerance 1e-7 (relative, rows scaled to
 #: bound half-width 1); Kelley's tangent loop stops when the LP value and the true

@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import quad
 
 import flextopp as ft
-from flextopp.result import normalised
+from flextopp.verify import normalised
 from oracles import elastic_time_domain_ocp, snap_limited_lp, time_domain_signals, toppra_r
 from tolerances import DURATION_REL, PEAK, PEAK_TIME_DOMAIN, T_REL, T_REL_STEP_BOUND
 

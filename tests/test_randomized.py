@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import flextopp as ft
-from flextopp.result import normalised
+from flextopp.verify import normalised
 from oracles import time_domain_signals
 from tolerances import PEAK, PEAK_TIME_DOMAIN
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from flextopp.errors import InvalidInputError
-from flextopp.simulate import SimulationOptions, locked_motor_energy, simulate
+from flextopp.app.simulate import SimulationOptions, locked_motor_energy, simulate
 from tolerances import PEAK
 
 #: perfect model: references are sampled at 1 kHz and interpolated linearly (error

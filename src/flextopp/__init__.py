@@ -1,27 +1,71 @@
 """flextopp: time-optimal motion of flexible-joint (series-elastic) robots along a path.
 
-Pipeline, one module per stage: :mod:`robot` -> :mod:`path` -> :mod:`dynamics` (path-projected
-rigid dynamics) -> :mod:`quantities` (every signal in one canonical form) ->
-:mod:`constraints` (bounds and methods) -> :mod:`transcription` (b(u) on a grid) ->
-:mod:`solver` (CasADi + IPOPT) -> :mod:`result` (plan, verification, export).
-Global optimality: :mod:`lifted` (the lifted bilinear program) -> :mod:`relaxation` (boxes by
-OBBT, convex relaxation, lower bound) -> :mod:`global_solver` (SCIP branch-and-bound).
+The pipeline, one layer per folder, each importing only the layers before it:
+
+* :mod:`flextopp.model` (robot) -> :mod:`flextopp.path` (paths, re-timing) ->
+  :mod:`flextopp.core` (path-projected dynamics, monomials, quantities, constraints) ->
+  :mod:`flextopp.transcription` (b(u) on a grid, the problem data) ->
+  :mod:`flextopp.solvers` (IPOPT; lifted program, relaxation, SCIP) ->
+  :mod:`flextopp.result`, :mod:`flextopp.trajectory`, :mod:`flextopp.verify` ->
+  :mod:`flextopp.planner` (``plan``) -> :mod:`flextopp.io` (exports, plots) ->
+  :mod:`flextopp.app` (command line, case files, reproduction, simulation).
+
+The names below are loaded on first use, so that ``import flextopp`` loads neither
+Pinocchio nor a solver.
 """
 
-from .builtins import BUILTIN_NAMES, load_case, load_robot
-from .constraints import Bound, Bounds, Method
-from .errors import (FlexToppError, IKError, InvalidInputError, PathError, RobotModelError,
-                     SolverError)
-from .path import CartesianPath, EndClusteredPath, Path, SplinePath, StraightPath
-from .planner import PlanOptions, plan
-from .quantities import Quantity
-from .result import Certificate, Plan, Status
-from .robot import Robot
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+from .errors import (FlexToppError, IKError, InvalidInputError, MissingExtraError, PathError,
+                     RobotModelError, SolverError)
 
 __version__ = "0.1.0"
 
-__all__ = ["BUILTIN_NAMES", "load_case", "load_robot", "Bound", "Bounds", "Method",
-           "FlexToppError", "IKError", "InvalidInputError", "PathError", "RobotModelError",
-           "SolverError", "CartesianPath", "EndClusteredPath", "Path", "SplinePath",
-           "StraightPath", "PlanOptions", "plan", "Quantity", "Plan", "Status", "Robot",
-           "Certificate"]
+#: public name -> module that defines it (imported lazily, PEP 562)
+_LAZY = {
+    "BUILTIN_NAMES": "cases", "load_case": "cases", "load_robot": "cases",
+    "BuiltinCase": "cases",
+    "Bound": "core.constraints", "Bounds": "core.constraints", "Method": "core.constraints",
+    "Quantity": "core.quantities",
+    "Path": "path", "SplinePath": "path", "StraightPath": "path", "CartesianPath": "path",
+    "EndClusteredPath": "path",
+    "Robot": "model.robot",
+    "PlanOptions": "options", "plan": "planner",
+    "Plan": "result", "Status": "result", "Certificate": "result",
+    "SampledTrajectory": "result", "Verification": "result", "Infeasibility": "result",
+    "simulate": "app.simulate", "SimulationOptions": "app.simulate",
+    "load_case_file": "app.casefile",
+}
+
+__all__ = sorted(list(_LAZY) + ["FlexToppError", "IKError", "InvalidInputError",
+                                "MissingExtraError", "PathError", "RobotModelError",
+                                "SolverError", "__version__"])
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'flextopp' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__
+
+
+if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
+    from .app.casefile import load_case_file
+    from .app.simulate import SimulationOptions, simulate
+    from .cases import BUILTIN_NAMES, BuiltinCase, load_case, load_robot
+    from .core.constraints import Bound, Bounds, Method
+    from .core.quantities import Quantity
+    from .model.robot import Robot
+    from .options import PlanOptions
+    from .path import CartesianPath, EndClusteredPath, Path, SplinePath, StraightPath
+    from .planner import plan
+    from .result import Certificate, Infeasibility, Plan, SampledTrajectory, Status, Verification

@@ -17,6 +17,7 @@ __all__ = [
     "PathError",
     "IKError",
     "SolverError",
+    "MissingExtraError",
 ]
 
 
@@ -63,3 +64,23 @@ class IKError(PathError):
 
 class SolverError(FlexToppError):
     """The numerical back end itself failed in a way that is not a planning status."""
+
+
+class MissingExtraError(FlexToppError, ImportError):
+    """An optional feature needs a package that is not installed; names the extra to install."""
+
+    def __init__(self, feature: str, extra: str, module: str) -> None:
+        self.feature = feature
+        self.extra = extra
+        self.module = module
+        super().__init__(f"{feature} needs the optional package '{module}': "
+                         f"pip install 'flextopp[{extra}]'")
+
+
+def import_extra(module: str, feature: str, extra: str) -> Any:
+    """Import an optional dependency, or raise :class:`MissingExtraError` naming the extra."""
+    import importlib
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise MissingExtraError(feature, extra, module) from None

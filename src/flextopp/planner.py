@@ -18,94 +18,28 @@ Strategy of the local solve (documented in docs/method.md):
    the previous solution (at most ``refinements`` times).
 """
 
+
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
-from typing import Iterable, Mapping
+from dataclasses import dataclass, replace
+from typing import Iterable
 
 import numpy as np
 
-from .constraints import (METHOD_OPTIONAL, METHOD_QUANTITIES, Bounds, CanonicalConstraint, Constraint,
-                          Method, constraints_for)
-from .dynamics import project_dynamics
-from .errors import InvalidInputError, PathError
-from .path import EndClusteredPath, Path, check_s
-from .quantities import Quantity, evaluate
-from .result import (PEAK_TOLERANCE, Certificate, Infeasibility, Plan, Status,
-                     dense_resampling, normalised)
-from .robot import Robot
-from .solver import SolveOutcome, solver_for
-from .transcription import Grid, PiecewiseQuartic
+from .core.constraints import Bounds, CanonicalConstraint, Method
+from .core.quantities import Quantity, evaluate
+from .model.robot import Robot
+from .options import PlanOptions
+from .path import Path
+from .result import Certificate, Infeasibility, Plan, Status
+from .solvers import local_solver
+from .solvers.base import LocalSolution, SolveOutcome
+from .transcription.problem import Transcription, transcribe
+from .transcription.quartic import PiecewiseQuartic
+from .verify import PEAK_TOLERANCE, dense_resampling, normalised
 
-__all__ = ["PlanOptions", "plan", "transcribe", "Transcription", "TIME_DERIVATIVE_ORDER"]
-
-#: highest time derivative of q each quantity involves; the largest over the bounded ones is
-#: the end contact order p of the re-timed path.  The first p - 1 derivatives of s vanish at
-#: both ends; a quantity of order p may jump there, as the link acceleration does in R (and
-#: the motor velocity when it is bounded without the motor torque): for such a bound set the
-#: infimum of T is only approached with that jump, and formulation.md §4's end conditions
-#: on the higher derivatives cost no time in the limit
-TIME_DERIVATIVE_ORDER = {
-    Quantity.LINK_VELOCITY: 1, Quantity.LINK_ACCELERATION: 2, Quantity.LINK_JERK: 3,
-    Quantity.LINK_SNAP: 4, Quantity.ELASTIC_TORQUE: 2, Quantity.ELASTIC_DEFLECTION: 2,
-    Quantity.MOTOR_ANGLE: 2, Quantity.MOTOR_VELOCITY: 3, Quantity.MOTOR_ACCELERATION: 4,
-    Quantity.MOTOR_TORQUE: 4, Quantity.RIGID_TORQUE: 2,
-}
-
-
-@dataclass(frozen=True)
-class PlanOptions:
-    """Options of :func:`plan` (defaults are the documented ones)."""
-
-    grid: int = 150                 #: N, number of grid intervals
-    end_intervals: int = 5          #: intervals at each end sampled finely
-    end_points: int = 8             #: sub-intervals of each of those
-    refinements: int = 3            #: verification-driven re-solves at most
-    midpoints: bool = True          #: also constrain the interval midpoints
-    ipopt: Mapping[str, object] = field(default_factory=dict)
-    solver: str = "local"           #: "local" (IPOPT) or "global" (IPOPT, then SCIP)
-    bound: bool = False             #: also certify a lower bound on T (convex relaxation)
-    time_limit: float = 60.0        #: s, SCIP's time limit with solver="global"
-    gap: float = 1e-3               #: relative gap at which SCIP stops
-    progress: bool = False          #: live progress line of SCIP on stderr
-
-    def validated(self) -> "PlanOptions":
-        if not isinstance(self.grid, (int, np.integer)) or self.grid < 8:
-            raise InvalidInputError("grid", "number of grid intervals must be an integer "
-                                    ">= 8", value=self.grid)
-        if self.end_intervals < 0:
-            raise InvalidInputError("end_intervals", "must be >= 0", value=self.end_intervals)
-        if self.end_points < 1:
-            raise InvalidInputError("end_points", "must be >= 1", value=self.end_points)
-        if not isinstance(self.refinements, (int, np.integer)) or self.refinements < 0:
-            raise InvalidInputError("refinements", "must be an integer >= 0",
-                                    value=self.refinements)
-        if self.solver not in ("local", "global"):
-            raise InvalidInputError("solver", "use 'local' or 'global'", value=self.solver)
-        if not (isinstance(self.time_limit, (int, float)) and self.time_limit > 0):
-            raise InvalidInputError("time_limit", "must be a positive number of seconds",
-                                    value=self.time_limit)
-        if not (isinstance(self.gap, (int, float)) and 0 <= self.gap < 1):
-            raise InvalidInputError("gap", "relative gap must be in [0, 1)", value=self.gap)
-        return self
-
-
-def _eval_points(grid: Grid, opts: PlanOptions, extra: np.ndarray | None = None) -> np.ndarray:
-    pts = [grid.u] + ([grid.midpoints()] if opts.midpoints else [])
-    K, S = min(opts.end_intervals, grid.N // 4), opts.end_points
-    for j in list(range(K)) + list(range(grid.N - K, grid.N)):
-        pts.append(grid.u[j] + grid.h[j] * np.arange(1, S) / S)
-    if extra is not None:
-        pts.append(extra)
-    return np.unique(np.round(np.concatenate(pts), 14))
-
-
-def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
-               u: np.ndarray) -> list[CanonicalConstraint]:
-    pd = project_dynamics(robot, path, u)
-    s = path.phi(u)              # bounds tabulated in s are read at the original coordinate
-    return [c.canonical(pd, robot, s) for c in cons]
+__all__ = ["PlanOptions", "plan", "transcribe", "Transcription"]
 
 
 def _static_check(canon: list[CanonicalConstraint], u: np.ndarray, s: np.ndarray,
@@ -121,27 +55,6 @@ def _static_check(canon: list[CanonicalConstraint], u: np.ndarray, s: np.ndarray
                                          float(v), float(c.lower[e, i]), float(c.upper[e, i]),
                                          "static value at rest, before solving")
     return None
-
-
-def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
-    """Largest kappa with b = kappa, a = 0 feasible everywhere (0 if none down to 1e-12)."""
-    zero = np.zeros(u.size)
-
-    def feasible(k: float) -> bool:
-        b = np.full(u.size, k)
-        return all(np.all((v := evaluate(c.form, b, zero, zero, zero)) >= c.lower)
-                   and np.all(v <= c.upper) for c in canon)
-
-    k = 1e6
-    while k > 1e-12 and not feasible(k):
-        k /= 4.0
-    if k <= 1e-12:
-        return 0.0
-    lo, hi = k, 4.0 * k
-    for _ in range(20):
-        mid = np.sqrt(lo * hi)
-        lo, hi = (mid, hi) if feasible(mid) else (lo, mid)
-    return lo
 
 
 def _worst_violation(canon: list[CanonicalConstraint], b: PiecewiseQuartic, u: np.ndarray,
@@ -167,74 +80,6 @@ _OUTCOME_STATUS = {
 }
 
 
-@dataclass
-class Transcription:
-    """The NLP data of one planning problem: validated inputs, the re-timed path, the grid,
-    the constraint sampling points u and the canonical constraints there."""
-
-    robot: Robot
-    bounds: Bounds
-    method: Method
-    options: PlanOptions
-    constraints: list[Constraint]
-    path: EndClusteredPath
-    grid: Grid
-    u: np.ndarray
-    canon: list[CanonicalConstraint]
-
-    @property
-    def s(self) -> np.ndarray:
-        return self.path.phi(self.u)
-
-    def resample(self, extra_u: np.ndarray | None) -> "Transcription":
-        """The same problem constrained also at ``extra_u``."""
-        u = _eval_points(self.grid, self.options, extra_u)
-        return replace(self, u=u, canon=_canonical(self.robot, self.path, self.constraints, u))
-
-    def kappa(self) -> float:
-        """The largest constant b(u) with every bound satisfied (:func:`_constant_guess`)."""
-        return _constant_guess(self.canon, self.u)
-
-    def constant_guess(self) -> np.ndarray:
-        """The feasible start: b(u) = 0.9 kappa, a = w = 0."""
-        z = np.zeros(self.grid.n_z)
-        z[: self.grid.N + 1] = max(0.9 * self.kappa(), 1e-6)
-        return z
-
-
-def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
-               extra: Iterable[Quantity | str] = (),
-               options: PlanOptions | None = None) -> Transcription:
-    """Validate the inputs (typed errors) and build the problem's :class:`Transcription`."""
-    opts = (options or PlanOptions()).validated()
-    method = Method.parse(method)
-    if not isinstance(robot, Robot):
-        raise InvalidInputError("robot", "expected a flextopp Robot", value=type(robot).__name__)
-    if not isinstance(path, Path):
-        raise PathError("path", "object does not follow the Path protocol (n, __call__(s, "
-                        "order))", value=type(path).__name__)
-    if path.n != robot.n:
-        raise PathError("path", f"path has {path.n} joints, robot {robot.name} has {robot.n}",
-                        value=path.n)
-    check_s(np.array([0.0, 1.0]))
-    bounds = bounds.validated(robot)
-    try:
-        extra_q = [Quantity(q) for q in extra]
-    except ValueError as exc:
-        raise InvalidInputError("extra", f"unknown quantity; known: "
-                                f"{[q.value for q in Quantity]}", value=list(extra)) from exc
-    optional = tuple(q for q in METHOD_OPTIONAL.get(method, ()) if bounds.get(q) is not None)
-    quantities = tuple(dict.fromkeys(METHOD_QUANTITIES[method] + optional + tuple(extra_q)))
-    cons = constraints_for(quantities, bounds)
-    order = max(TIME_DERIVATIVE_ORDER[c.quantity] for c in cons)
-    rpath = EndClusteredPath(path, order)
-    grid = Grid.uniform(opts.grid)
-    u = _eval_points(grid, opts)
-    return Transcription(robot=robot, bounds=bounds, method=method, options=opts,
-                         constraints=cons, path=rpath, grid=grid, u=u,
-                         canon=_canonical(robot, rpath, cons, u))
-
-
 _GLOBAL_STATUS = {
     SolveOutcome.OPTIMAL: Status.OPTIMAL, SolveOutcome.INFEASIBLE: Status.SOLVER_FAILURE,
     SolveOutcome.ITERATION_LIMIT: Status.ITERATION_LIMIT,
@@ -255,9 +100,9 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
     verification-driven refinement: it has a subset of the constraint points of ``tr``, so
     its bound holds for ``tr`` too, and it leaves out the clusters of added points that
     make the LP badly conditioned."""
-    from .global_solver import solve_global_isolated
-    from .lifted import lift
-    from .relaxation import linear_boxes, lower_bound
+    from .solvers.scip import solve_global_isolated
+    from .solvers.lifted import lift
+    from .solvers.relaxation import linear_boxes, lower_bound
 
     t0 = time.perf_counter()
     cut = objective * (1 + 1e-6)
@@ -298,92 +143,125 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
     return cert, g.z if better else None, status, msg
 
 
-def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
-         extra: Iterable[Quantity | str] = (), options: PlanOptions | None = None) -> Plan:
-    """Time-optimal motion of ``robot`` along ``path`` within ``bounds``, from rest to rest
-    (the first p - 1 time derivatives of s vanish at both ends, p the highest derivative
-    order the bounds involve: 4 for IC and ED, 2 for R; see TIME_DERIVATIVE_ORDER).
+@dataclass
+class _Solved:
+    """The outcome of the local solve with verification-driven refinement."""
 
-    ``method`` selects the constrained quantities (R, IC or ED, formulation.md §4); ``extra``
-    adds more (e.g. ``["link_jerk"]`` with ED).  Invalid input raises a typed error before
-    any solving; an infeasible problem returns a plan with ``status == INFEASIBLE`` and
-    ``infeasibility`` naming the bound, joint and path coordinate.
-    """
-    tr = transcribe(robot, path, bounds, method, extra=extra, options=options)
-    opts, grid, names = tr.options, tr.grid, tr.robot.joint_names
-    constrained = tuple(c.quantity for c in tr.constraints)
+    tr: Transcription                      #: the transcription the last solve ran on
+    base: Transcription                    #: the transcription before refinement
+    sol: LocalSolution                     #: the last solve
+    status: Status
+    seconds: float
+    iterations: int
+    dense: tuple[np.ndarray, dict[str, np.ndarray], np.ndarray] | None
 
-    def result(status: Status, b: PiecewiseQuartic | None, secs: float, iters: int, msg: str,
-               inf: Infeasibility | None = None, obj: float = float("nan"),
-               resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None) -> Plan:
-        p = Plan(method=tr.method, status=status,
-                 duration=float("nan") if b is None else b.duration, robot=tr.robot,
-                 path=tr.path, bounds=tr.bounds, constrained=constrained, b=b,
-                 solve_seconds=secs, iterations=iters, message=msg, infeasibility=inf,
-                 objective=obj)
-        if b is None:
-            return p
-        ver = p.verify(resampled)
-        if not ver.ok:
-            # every status that returns a trajectory says when it exceeds a bound
-            q, r = ver.worst_constrained
-            status = Status.BOUND_EXCEEDED if status is Status.OPTIMAL else status
-            msg = f"{msg}; dense peak of {q} is {r:.4f} > 1 + {PEAK_TOLERANCE}"
-        return replace(p, status=status, message=msg, verification=ver)
 
-    inf = _static_check(tr.canon, tr.u, tr.s, names)
-    if inf is not None:
-        return result(Status.INFEASIBLE, None, 0.0, 0, "infeasible at rest", inf)
-
-    z = tr.constant_guess()
+def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...]) -> _Solved:
+    """Solve from the constant start; while the dense resampling of the solution exceeds a
+    bound by more than PEAK_TOLERANCE / 2, add those points to the constraint sampling and
+    re-solve from the previous solution (at most ``options.refinements`` times)."""
+    opts, grid = tr.options, tr.grid
     base = tr
-    total_secs, total_iter = 0.0, 0
+    z = tr.constant_guess()
+    secs, iters = 0.0, 0
     extra_u: np.ndarray | None = None
-    sol = None
     dense = None
     for it in range(opts.refinements + 1):
-        solver = solver_for(grid, tr.u, tr.canon, dict(opts.ipopt))
-        sol = solver.solve(tr.canon, z)
-        total_secs += sol.seconds
-        total_iter += sol.iterations
+        sol = local_solver("ipopt", grid, tr.u, tr.canon, opts.ipopt).solve(tr.canon, z)
+        secs += sol.seconds
+        iters += sol.iterations
         status = _OUTCOME_STATUS[sol.outcome]
         if status is not Status.OPTIMAL:
             break
         z = sol.z
-        # verification-driven refinement: add dense points that exceed a bound
-        ud, vals, worst = dense = dense_resampling(PiecewiseQuartic(grid, z), tr.robot, tr.path,
-                                                   tr.bounds, constrained)
+        ud, _, worst = dense = dense_resampling(PiecewiseQuartic(grid, z), tr.robot, tr.path,
+                                                tr.bounds, constrained)
         bad = worst > 1.0 + PEAK_TOLERANCE / 2
         if not bad.any() or it == opts.refinements:
             break      # (tr stays the transcription this solution was computed on)
         extra_u = ud[bad] if extra_u is None else np.concatenate([extra_u, ud[bad]])
         tr = tr.resample(extra_u)
-    assert sol is not None
-    bq = PiecewiseQuartic(grid, sol.z)
-    if status is Status.OPTIMAL and (opts.solver == "global" or opts.bound):
-        cert, z_glob, gstatus, gmsg = _certify(tr, base, sol.z, sol.objective, opts)
-        obj, msg = sol.objective, f"{sol.message}; {gmsg}"
-        if z_glob is not None:
-            # SCIP found a better point: polish it with IPOPT in its basin and keep it if
-            # the polished point is optimal and better than the local plan
-            pol = solver_for(grid, tr.u, tr.canon, dict(opts.ipopt)).solve(tr.canon, z_glob)
-            total_secs += pol.seconds
-            total_iter += pol.iterations
-            if pol.outcome is SolveOutcome.OPTIMAL and pol.objective < sol.objective:
-                bq = PiecewiseQuartic(grid, pol.z)
-                obj = pol.objective
-                msg += "; incumbent improved by branch-and-bound"
-                dense = None
-        p = result(gstatus, bq, total_secs, total_iter, msg, obj=obj,
-                   resampled=None if dense is None else dense[:2])
-        if np.isfinite(obj) and obj > 0:
-            cert = replace(cert, gap=max(0.0, (obj - cert.lower_bound) / obj))
-        return replace(p, certificate=cert)
-    if status is Status.OPTIMAL:
+    return _Solved(tr, base, sol, status, secs, iters, dense)
+
+
+def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs: float,
+            iters: int, msg: str, inf: Infeasibility | None = None,
+            obj: float = float("nan"),
+            resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None) -> Plan:
+    """The plan, densely verified when it has a trajectory: every status that returns a
+    trajectory says when it exceeds a bound (OPTIMAL becomes BOUND_EXCEEDED)."""
+    p = Plan(method=tr.method, status=status,
+             duration=float("nan") if b is None else b.duration, robot=tr.robot,
+             path=tr.path, bounds=tr.bounds,
+             constrained=tuple(c.quantity for c in tr.constraints), b=b,
+             solve_seconds=secs, iterations=iters, message=msg, infeasibility=inf,
+             objective=obj)
+    if b is None:
+        return p
+    ver = p.verify(resampled)
+    if not ver.ok:
+        q, r = ver.worst_constrained
+        status = Status.BOUND_EXCEEDED if status is Status.OPTIMAL else status
+        msg = f"{msg}; dense peak of {q} is {r:.4f} > 1 + {PEAK_TOLERANCE}"
+    return replace(p, status=status, message=msg, verification=ver)
+
+
+def _certified(solved: _Solved, opts: PlanOptions) -> Plan:
+    """The optimal local plan with its certificate (lower bound, or SCIP's branch-and-bound,
+    whose better incumbent is polished by the local solver and kept if better)."""
+    tr, sol = solved.tr, solved.sol
+    secs, iters, dense = solved.seconds, solved.iterations, solved.dense
+    bq = PiecewiseQuartic(tr.grid, sol.z)
+    cert, z_glob, gstatus, gmsg = _certify(tr, solved.base, sol.z, sol.objective, opts)
+    obj, msg = sol.objective, f"{sol.message}; {gmsg}"
+    if z_glob is not None:
+        pol = local_solver("ipopt", tr.grid, tr.u, tr.canon, opts.ipopt).solve(tr.canon, z_glob)
+        secs += pol.seconds
+        iters += pol.iterations
+        if pol.outcome is SolveOutcome.OPTIMAL and pol.objective < sol.objective:
+            bq = PiecewiseQuartic(tr.grid, pol.z)
+            obj = pol.objective
+            msg += "; incumbent improved by branch-and-bound"
+            dense = None
+    p = _finish(tr, gstatus, bq, secs, iters, msg, obj=obj,
+                resampled=None if dense is None else dense[:2])
+    if np.isfinite(obj) and obj > 0:
+        cert = replace(cert, gap=max(0.0, (obj - cert.lower_bound) / obj))
+    return replace(p, certificate=cert)
+
+
+def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
+         extra: Iterable[Quantity | str] = (), options: PlanOptions | None = None) -> Plan:
+    """Time-optimal motion of ``robot`` along ``path`` within ``bounds``, from rest to rest
+    (the first p - 1 time derivatives of s vanish at both ends, p the highest derivative
+    order the bounds involve: 4 for IC and ED, 2 for R; see
+    :data:`flextopp.transcription.TIME_DERIVATIVE_ORDER`).
+
+    ``method`` selects the constrained quantities (R, IC or ED, docs/method.md); ``extra``
+    adds more (e.g. ``["link_jerk"]`` with ED).  Invalid input raises a typed error before
+    any solving; an infeasible problem returns a plan with ``status == INFEASIBLE`` and
+    ``infeasibility`` naming the bound, joint and path coordinate.
+
+    Pipeline: transcribe -> static check -> solve with refinement -> (certify) -> verify.
+    """
+    tr = transcribe(robot, path, bounds, method, extra=extra, options=options)
+    inf = _static_check(tr.canon, tr.u, tr.s, tr.robot.joint_names)
+    if inf is not None:
+        return _finish(tr, Status.INFEASIBLE, None, 0.0, 0, "infeasible at rest", inf)
+    constrained = tuple(c.quantity for c in tr.constraints)
+    solved = _solve_refined(tr, constrained)
+    tr, sol = solved.tr, solved.sol
+    if solved.status is Status.OPTIMAL:
+        if tr.options.solver == "global" or tr.options.bound:
+            return _certified(solved, tr.options)
         # an optimal exit always comes right after the dense resampling of this solution
-        return result(status, bq, total_secs, total_iter, sol.message, obj=sol.objective,
-                      resampled=None if dense is None else dense[:2])
-    # every non-optimal status names the most violated bound at IPOPT's last iterate
-    inf = _worst_violation(tr.canon, bq, tr.u, tr.s, names, f"IPOPT: {sol.message}")
-    ok_b = bool(np.all(bq.states(grid.gauss(16)[0])[0] > 0))
-    return result(status, bq if ok_b else None, total_secs, total_iter, sol.message, inf)
+        return _finish(tr, Status.OPTIMAL, PiecewiseQuartic(tr.grid, sol.z), solved.seconds,
+                       solved.iterations, sol.message, obj=sol.objective,
+                       resampled=None if solved.dense is None else solved.dense[:2])
+    # every non-optimal status names the most violated bound at the solver's last iterate
+    bq = PiecewiseQuartic(tr.grid, sol.z)
+    inf = _worst_violation(tr.canon, bq, tr.u, tr.s, tr.robot.joint_names,
+                           f"IPOPT: {sol.message}")
+    ok_b = bool(np.all(bq.states(tr.grid.gauss(16)[0])[0] > 0))
+    return _finish(tr, solved.status, bq if ok_b else None, solved.seconds,
+                   solved.iterations, sol.message, inf)

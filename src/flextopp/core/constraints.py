@@ -15,9 +15,9 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from .dynamics import ProjectedDynamics
-from .errors import InvalidInputError
+from ..errors import InvalidInputError
 from .quantities import LinearForm, Quantity, linear_form
-from .robot import Robot
+from ..model.robot import Robot
 
 __all__ = ["Bound", "Bounds", "Method", "METHOD_QUANTITIES", "METHOD_OPTIONAL", "Constraint",
            "CanonicalConstraint", "constraints_for"]
@@ -36,7 +36,7 @@ class Bound:
     s_table: np.ndarray | None = None
 
     @classmethod
-    def symmetric(cls, value: float | Sequence[float]) -> "Bound":
+    def symmetric(cls, value: float | Sequence[float] | np.ndarray) -> "Bound":
         v = np.asarray(value, dtype=float)
         return cls(lower=-v, upper=v)
 
@@ -121,7 +121,7 @@ class Bounds:
     elastic_torque: Bound | None = None
     rigid_torque: Bound | None = None
 
-    def get(self, quantity: Quantity) -> Bound | None:
+    def get(self, quantity: Quantity | str) -> Bound | None:
         quantity = Quantity(quantity)
         if quantity is Quantity.RIGID_TORQUE and self.rigid_torque is None:
             return self.motor_torque

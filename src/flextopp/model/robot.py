@@ -21,7 +21,7 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import InvalidInputError, RobotModelError
+from ..errors import InvalidInputError, RobotModelError
 
 __all__ = ["Robot", "example_robot_data_dir", "check_joint_vector"]
 

@@ -1,4 +1,4 @@
-"""Stage 5 of the pipeline: transcription of b(u) on a grid.
+"""b(u) on a grid: the C^3 piecewise quartic and its linear maps.
 
 The decision function b(u) = (du/dt)^2 on the end-clustered path (see
 :class:`flextopp.path.EndClusteredPath`) is a C^3 piecewise quartic: node states
@@ -20,8 +20,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.interpolate import BSpline
 
-__all__ = ["Grid", "PiecewiseQuartic", "state_maps", "continuity_matrix", "GAUSS_POINTS"]
+__all__ = ["Grid", "PiecewiseQuartic", "state_maps", "continuity_matrix", "quartic_basis",
+           "GAUSS_POINTS"]
 
 GAUSS_POINTS = 4
 _FACT = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
@@ -98,6 +100,21 @@ def continuity_matrix(grid: Grid) -> sp.csr_matrix:
         blocks.append(sp.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))),
                                     shape=(N, grid.n_z)))
     return sp.vstack(blocks).tocsr()
+
+
+def quartic_basis(grid: Grid) -> sp.csr_matrix:
+    """Z with z = Z c: the C^3 piecewise quartics on ``grid`` are exactly the quartic
+    B-splines (N + 4 coefficients c, knots at the nodes, 5-fold at the ends).  Written in c
+    the continuity equalities hold identically: no free values of a1..a3 where no row
+    constrains them (at the two end nodes of the re-timed path every coefficient of a1..a3
+    vanishes), which keep a branch-and-bound away from degenerate, badly scaled variables."""
+    k = 4
+    t = np.concatenate([[0.0] * k, grid.u, [1.0] * k])
+    n = t.size - k - 1
+    basis = BSpline(t, np.eye(n), k)
+    Z = np.vstack([basis(grid.u, nu=d) for d in range(4)] + [basis(grid.midpoints(), nu=4)])
+    Z[np.abs(Z) < 1e-13 * np.abs(Z).max()] = 0.0
+    return sp.csr_matrix(Z)
 
 
 @dataclass(frozen=True)

@@ -5,15 +5,20 @@ executed signals (the paper's Figs. 4-6)."""
 from __future__ import annotations
 
 from pathlib import Path as FsPath
-from typing import Mapping
+from typing import Any, Mapping
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from ..errors import MissingExtraError
+from ..result import Plan, SampledTrajectory
 
-from .result import Plan, SampledTrajectory  # noqa: E402
+try:
+    # Figure objects with their own Agg canvas: no pyplot, so the caller's backend (a
+    # notebook's, say) is neither read nor changed
+    import matplotlib as _mpl
+    from matplotlib.figure import Figure
+except ImportError:  # pragma: no cover - depends on the installation
+    _mpl = None  # type: ignore[assignment]
 
 __all__ = ["plot_plan", "plot_comparison", "plot_executed"]
 
@@ -22,9 +27,16 @@ PANELS = (("motor_angle", "motor angle θ [rad]"), ("motor_velocity", "motor vel
           ("elastic_deflection", "deflection q − θ [rad]"))
 
 
-def _draw_row(axes, plan: Plan, tr: SampledTrajectory, x: str, title: str | None) -> None:
+def _figure(rows: int, cols: int, figsize: tuple[float, float]) -> tuple[Any, np.ndarray]:
+    if _mpl is None:
+        raise MissingExtraError("figures", "plots", "matplotlib")
+    fig = Figure(figsize=figsize, layout="constrained")
+    return fig, np.atleast_2d(fig.subplots(rows, cols, squeeze=False))
+
+
+def _draw_row(axes: Any, plan: Plan, tr: SampledTrajectory, x: str, title: str | None) -> None:
     xs = tr.s if x == "s" else tr.t
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = _mpl.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, (key, label) in zip(axes, PANELS):
         bound = plan.bounds.get(key)
         for i, name in enumerate(tr.joint_names):
@@ -47,21 +59,18 @@ def _draw_row(axes, plan: Plan, tr: SampledTrajectory, x: str, title: str | None
 def plot_plan(plan: Plan, file: str | FsPath, *, x: str = "s", rate: float = 1000.0) -> None:
     """The paper's Fig. 3 for one plan; bounds dashed, one colour per joint."""
     tr = plan.sample(rate)
-    fig, axes = plt.subplots(1, 4, figsize=(16, 3.6), constrained_layout=True)
-    _draw_row(axes, plan, tr, x, f"{plan.method.name}, T = {plan.duration:.3f} s")
+    fig, axes = _figure(1, 4, (16, 3.6))
+    _draw_row(axes[0], plan, tr, x, f"{plan.method.name}, T = {plan.duration:.3f} s")
     fig.savefig(file, dpi=110)
-    plt.close(fig)
 
 
 def plot_comparison(plans: Mapping[str, Plan], file: str | FsPath, *, x: str = "s",
                     rate: float = 1000.0) -> None:
     """The paper's Fig. 3 a-c: one row per method."""
-    fig, axes = plt.subplots(len(plans), 4, figsize=(16, 3.3 * len(plans)),
-                             constrained_layout=True, squeeze=False)
+    fig, axes = _figure(len(plans), 4, (16, 3.3 * len(plans)))
     for row, (name, p) in zip(axes, plans.items()):
         _draw_row(row, p, p.sample(rate), x, f"{name}, T = {p.duration:.3f} s")
     fig.savefig(file, dpi=100)
-    plt.close(fig)
 
 
 def plot_executed(plan: Plan, executed: Mapping[str, np.ndarray], t_exec: np.ndarray,
@@ -72,21 +81,20 @@ def plot_executed(plan: Plan, executed: Mapping[str, np.ndarray], t_exec: np.nda
     keys = (("motor_angle", "θ [rad]"), ("motor_velocity", "θ̇ [rad/s]"),
             ("motor_torque", "τ_m [N·m]"), ("elastic_torque", "τ_e [N·m]"))
     n = len(tr.joint_names)
-    fig, axes = plt.subplots(n, 4, figsize=(16, 3.0 * n), constrained_layout=True,
-                             squeeze=False)
+    fig, axes = _figure(n, 4, (16, 3.0 * n))
     for i, row in enumerate(axes):
         for ax, (key, label) in zip(row, keys):
             ax.plot(t_exec, executed[key][:, i], lw=1.4, label="executed")
             ax.plot(tr.t, tr.signals[key][:, i], ls="--", lw=1.2, label="planned")
             bound = plan.bounds.get(key)
             if bound is not None:
-                lo, hi = bound.at(np.array([0.0]))
-                for v in (lo[0, i], hi[0, i]):
-                    ax.axhline(v, color="grey", ls=":", lw=0.8)
+                # the bound along the planned motion (tabulated bounds vary with s)
+                lo, hi = bound.at(tr.s)
+                for v in (lo[:, i], hi[:, i]):
+                    ax.plot(tr.t, v, color="grey", ls=":", lw=0.8)
             ax.set_ylabel(f"{tr.joint_names[i]} {label}")
             ax.set_xlabel("t [s]")
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(f"{plan.method.name}: planned vs executed")
     fig.savefig(file, dpi=100)
-    plt.close(fig)

@@ -24,12 +24,14 @@ from __future__ import annotations
 import contextlib
 import os
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-from .lifted import PRODUCTS, LiftedProgram
-from .quantities import MONOMIALS
+from ..core.monomials import INDEX, LINEAR, MONOMIALS, PRODUCTS
+from ..errors import import_extra
+from .lifted import LiftedProgram, LiftedRow
 
 __all__ = ["Boxes", "Relaxation", "linear_boxes", "lower_bound", "B_FLOOR"]
 
@@ -40,7 +42,6 @@ B_FLOOR = 1e-8
 #: and only spoils the LP's conditioning)
 PRODUCT_CAP = 1e6
 _INF = np.inf
-_IDX = {name: i for i, name in enumerate(MONOMIALS)}
 
 
 @dataclass
@@ -157,7 +158,7 @@ def _highs(A: sp.spmatrix, row_lo: np.ndarray, row_hi: np.ndarray, col_lo: np.nd
     coefficient (the state rows carry 1/h^3; unscaled, HiGHS's tolerances let a bound on the
     convex R problem come out 3.8e-6 above its optimum).  Empty rows that hold anyway are
     left out."""
-    import highspy
+    highspy = import_extra("highspy", "lower bounds and global mode", "global")
 
     A = sp.csr_matrix(A)
     scale = np.asarray(abs(A).max(axis=1).todense()).ravel()
@@ -182,6 +183,118 @@ def _highs(A: sp.spmatrix, row_lo: np.ndarray, row_hi: np.ndarray, col_lo: np.nd
     return h
 
 
+def _product_envelopes(bld: _Builder, prog: LiftedProgram, boxes: Boxes) -> dict[str, int]:
+    """A column per product monomial and point with its envelope on the boxes (tangents and
+    secant for squares, McCormick for bilinear products); returns each product's first
+    column."""
+    E, M, lo, hi = prog.E, prog.maps, boxes.lo, boxes.hi
+    fin = np.isfinite(lo) & np.isfinite(hi)
+    pcol: dict[str, int] = {}
+    for name in prog.products:
+        i, j = PRODUCTS[name]
+        plo, phi = _product_box(lo, hi, i, j)
+        # an envelope on a box of size beyond PRODUCT_CAP only ruins the LP's numerics:
+        # such a product stays free (always a valid relaxation)
+        ok = fin[i] & fin[j] & (np.maximum(np.abs(plo), np.abs(phi)) <= PRODUCT_CAP)
+        start = bld.cols(E, np.where(ok, plo, -_INF), np.where(ok, phi, _INF))
+        pcol[name] = start
+        W = bld.col(start, E)
+        e = np.flatnonzero(ok)
+        if e.size == 0:
+            continue
+        Xi, Xj, We = M[i][e], M[j][e], W[e]
+        xl, xu, yl, yu = lo[i, e], hi[i, e], lo[j, e], hi[j, e]
+        D = sp.diags
+        if i == j:
+            # w >= tangents at xl, xu, mid: w - 2 x0 x >= -x0^2; w <= (xl+xu) x - xl xu
+            for x0 in (xl, xu, 0.5 * (xl + xu)):
+                bld.rows(_pad(We, bld.n) - _pad(D(2 * x0) @ Xi, bld.n), -x0 * x0, _INF)
+            bld.rows(_pad(We, bld.n) - _pad(D(xl + xu) @ Xi, bld.n), -_INF, -xl * xu)
+        else:
+            _mccormick(bld, We, Xi, Xj, xl, xu, yl, yu)
+    return pcol
+
+
+def _sqrt_envelope(bld: _Builder, prog: LiftedProgram, boxes: Boxes
+                   ) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
+    """Columns sigma = sqrt(b) per point: secant below, tangents above.  Returns their
+    selection matrix and the box of sigma."""
+    E, M, lo, hi = prog.E, prog.maps, boxes.lo, boxes.hi
+    bl, bu = lo[0], hi[0]
+    sl, su = np.sqrt(bl), np.where(np.isfinite(bu), np.sqrt(bu), _INF)
+    s0 = bld.cols(E, sl, su)
+    S = bld.col(s0, E)
+    e = np.flatnonzero(np.isfinite(bu) & (bu > bl))
+    if e.size:
+        slope = (su[e] - sl[e]) / (bu[e] - bl[e])
+        bld.rows(_pad(S[e], bld.n) - _pad(sp.diags(slope) @ M[0][e], bld.n),
+                 sl[e] - slope * bl[e], _INF)
+    for frac in (0.0, 0.25, 0.5, 1.0):
+        b0 = np.where(np.isfinite(bu), bl + frac * (np.where(np.isfinite(bu), bu, bl) - bl), bl)
+        b0 = np.maximum(b0, B_FLOOR)
+        # sigma <= sqrt(b0) + (b - b0) / (2 sqrt(b0))
+        bld.rows(_pad(S, bld.n) - _pad(sp.diags(0.5 / np.sqrt(b0)) @ M[0], bld.n),
+                 -_INF, np.sqrt(b0) - 0.5 * b0 / np.sqrt(b0))
+    return S, sl, su
+
+
+def _velocity_row(bld: _Builder, prog: LiftedProgram, boxes: Boxes, row: LiftedRow, jnt: int,
+                  c: np.ndarray, S: sp.csr_matrix, sl: np.ndarray, su: np.ndarray) -> None:
+    """A velocity-level row sqrt(b) L(b, a1, a2): sigma c0 directly (and squared, linear in
+    b) when L is constant, else v = sigma * l with l = L and McCormick on their boxes."""
+    E, M, lo, hi = prog.E, prog.maps, boxes.lo, boxes.hi
+    used = np.flatnonzero(np.any(c != 0, axis=0))
+    if set(used) <= {0}:
+        bld.rows(_pad(sp.diags(c[:, 0]) @ S, bld.n), row.lower[:, jnt],
+                 row.upper[:, jnt])
+        # the same bound squared, linear in b: c0^2 b <= max(lo^2, hi^2)
+        top = np.maximum(row.lower[:, jnt] ** 2, row.upper[:, jnt] ** 2)
+        bld.rows(_pad(sp.diags(c[:, 0] ** 2) @ M[0], bld.n), -_INF, top)
+        return
+    # v = sigma * l, l = L(b, a1, a2) affine
+    L = sum(sp.diags(c[:, INDEX[nm]]) @ M[LINEAR[nm]]
+            for nm in ("b", "a1", "a2"))
+    llo = c[:, 0].copy(); lhi = c[:, 0].copy()
+    for nm in ("b", "a1", "a2"):
+        k = INDEX[nm]
+        with np.errstate(invalid="ignore", over="ignore"):
+            t = np.stack([c[:, k] * lo[LINEAR[nm]], c[:, k] * hi[LINEAR[nm]]])
+            t = np.where(c[:, k] == 0, 0.0, t)
+            llo = llo + t.min(axis=0); lhi = lhi + t.max(axis=0)
+    vlo, vhi = _product_box(np.stack([sl, llo]), np.stack([su, lhi]), 0, 1)
+    ok = (np.isfinite(llo) & np.isfinite(lhi) & np.isfinite(su) &
+          (np.maximum(np.abs(vlo), np.abs(vhi)) <= PRODUCT_CAP))
+    llo = np.where(ok, llo, -_INF)
+    lhi = np.where(ok, lhi, _INF)
+    l0 = bld.cols(E, llo, lhi)
+    Lc = bld.col(l0, E)
+    bld.rows(_pad(Lc, bld.n) - _pad(L, bld.n), c[:, 0], c[:, 0])
+    v0 = bld.cols(E, np.where(ok, vlo, -_INF), np.where(ok, vhi, _INF))
+    V = bld.col(v0, E)
+    bld.rows(_pad(V, bld.n), row.lower[:, jnt], row.upper[:, jnt])
+    e = np.flatnonzero(ok)
+    if e.size:
+        _mccormick(bld, V[e], S[e], Lc[e], sl[e], su[e], llo[e], lhi[e])
+
+
+def _plain_row(bld: _Builder, prog: LiftedProgram, row: LiftedRow, jnt: int, c: np.ndarray,
+               pcol: dict[str, int]) -> None:
+    """An acceleration-level row: linear in the states and the product columns."""
+    E, nz, M = prog.E, prog.n_vars, prog.maps
+    used = np.flatnonzero(np.any(c != 0, axis=0))
+    A = sp.csr_matrix((E, nz))
+    for k in used.tolist():
+        nm = MONOMIALS[k]
+        if nm == "1":
+            continue
+        if nm in PRODUCTS:
+            A = _pad(A, bld.n) + _pad(sp.diags(c[:, k]) @ bld.col(pcol[nm], E),
+                                      bld.n)
+        else:
+            A = _pad(A, bld.n) + _pad(sp.diags(c[:, k]) @ M[LINEAR[nm]], bld.n)
+    bld.rows(A, row.lower[:, jnt] - c[:, 0], row.upper[:, jnt] - c[:, 0])
+
+
 @dataclass
 class Relaxation:
     """The LP relaxation of a lifted program on given boxes, in HiGHS."""
@@ -189,7 +302,7 @@ class Relaxation:
     prog: LiftedProgram
     boxes: Boxes
     cutoff: float | None
-    highs: object
+    highs: Any
     n_cols: int
     r_start: int
     b_gauss: sp.csr_matrix
@@ -198,108 +311,26 @@ class Relaxation:
     @classmethod
     def build(cls, prog: LiftedProgram, boxes: Boxes, cutoff: float | None = None,
               tangents: np.ndarray | None = None) -> "Relaxation":
-        E, nz = prog.E, prog.n_vars
-        M = prog.maps
+        """The LP: state boxes and the floor on b, one envelope builder per kind
+        (products, sqrt(b), velocity-level rows, plain rows), the objective's tangent cuts
+        and the cut-off T <= ``cutoff``."""
         lo, hi = boxes.lo, boxes.hi
-        bld = _Builder(nz)
-        # the state boxes and the floor on b at the Gauss points
+        bld = _Builder(prog.n_vars)
+        M = prog.maps
         for d in range(4):
             bld.rows(M[d], np.where(np.abs(lo[d]) <= PRODUCT_CAP ** 1.5, lo[d], -_INF),
                      np.where(np.abs(hi[d]) <= PRODUCT_CAP ** 1.5, hi[d], _INF))
         G = prog.gauss_map.shape[0]
         bld.rows(prog.gauss_map, B_FLOOR, _INF)
-        fin = np.isfinite(lo) & np.isfinite(hi)
-        # products
-        pcol: dict[str, int] = {}
-        for name in prog.products:
-            i, j = PRODUCTS[name]
-            plo, phi = _product_box(lo, hi, i, j)
-            # an envelope on a box of size beyond PRODUCT_CAP only ruins the LP's numerics:
-            # such a product stays free (always a valid relaxation)
-            ok = fin[i] & fin[j] & (np.maximum(np.abs(plo), np.abs(phi)) <= PRODUCT_CAP)
-            start = bld.cols(E, np.where(ok, plo, -_INF), np.where(ok, phi, _INF))
-            pcol[name] = start
-            W = bld.col(start, E)
-            e = np.flatnonzero(ok)
-            if e.size == 0:
-                continue
-            Xi, Xj, We = M[i][e], M[j][e], W[e]
-            xl, xu, yl, yu = lo[i, e], hi[i, e], lo[j, e], hi[j, e]
-            D = sp.diags
-            if i == j:
-                # w >= tangents at xl, xu, mid: w - 2 x0 x >= -x0^2; w <= (xl+xu) x - xl xu
-                for x0 in (xl, xu, 0.5 * (xl + xu)):
-                    bld.rows(_pad(We, bld.n) - _pad(D(2 * x0) @ Xi, bld.n), -x0 * x0, _INF)
-                bld.rows(_pad(We, bld.n) - _pad(D(xl + xu) @ Xi, bld.n), -_INF, -xl * xu)
-            else:
-                _mccormick(bld, We, Xi, Xj, xl, xu, yl, yu)
-        # sigma = sqrt(b): secant below, tangents above
-        bl, bu = lo[0], hi[0]
-        sl, su = np.sqrt(bl), np.where(np.isfinite(bu), np.sqrt(bu), _INF)
-        s0 = bld.cols(E, sl, su)
-        S = bld.col(s0, E)
-        e = np.flatnonzero(np.isfinite(bu) & (bu > bl))
-        if e.size:
-            slope = (su[e] - sl[e]) / (bu[e] - bl[e])
-            bld.rows(_pad(S[e], bld.n) - _pad(sp.diags(slope) @ M[0][e], bld.n),
-                     sl[e] - slope * bl[e], _INF)
-        for frac in (0.0, 0.25, 0.5, 1.0):
-            b0 = np.where(np.isfinite(bu), bl + frac * (np.where(np.isfinite(bu), bu, bl) - bl), bl)
-            b0 = np.maximum(b0, B_FLOOR)
-            # sigma <= sqrt(b0) + (b - b0) / (2 sqrt(b0))
-            bld.rows(_pad(S, bld.n) - _pad(sp.diags(0.5 / np.sqrt(b0)) @ M[0], bld.n),
-                     -_INF, np.sqrt(b0) - 0.5 * b0 / np.sqrt(b0))
-        # the constraint rows, linear in (z, products, sigma, v)
+        pcol = _product_envelopes(bld, prog, boxes)
+        S, sl, su = _sqrt_envelope(bld, prog, boxes)
         for row in prog.rows:
-            C = row.coeffs
-            n = C.shape[1]
-            for jnt in range(n):
-                c = C[:, jnt, :]
-                used = np.flatnonzero(np.any(c != 0, axis=0))
+            for jnt in range(row.coeffs.shape[1]):
+                c = row.coeffs[:, jnt, :]
                 if row.sqrt_b:
-                    if set(used) <= {0}:
-                        bld.rows(_pad(sp.diags(c[:, 0]) @ S, bld.n), row.lower[:, jnt],
-                                 row.upper[:, jnt])
-                        # the same bound squared, linear in b: c0^2 b <= max(lo^2, hi^2)
-                        top = np.maximum(row.lower[:, jnt] ** 2, row.upper[:, jnt] ** 2)
-                        bld.rows(_pad(sp.diags(c[:, 0] ** 2) @ M[0], bld.n), -_INF, top)
-                        continue
-                    # v = sigma * l, l = L(b, a1, a2) affine
-                    L = sum(sp.diags(c[:, _IDX[nm]]) @ M[_IDX[nm] - 1]
-                            for nm in ("b", "a1", "a2"))
-                    llo = c[:, 0].copy(); lhi = c[:, 0].copy()
-                    for nm in ("b", "a1", "a2"):
-                        k = _IDX[nm]
-                        with np.errstate(invalid="ignore", over="ignore"):
-                            t = np.stack([c[:, k] * lo[k - 1], c[:, k] * hi[k - 1]])
-                            t = np.where(c[:, k] == 0, 0.0, t)
-                            llo = llo + t.min(axis=0); lhi = lhi + t.max(axis=0)
-                    vlo, vhi = _product_box(np.stack([sl, llo]), np.stack([su, lhi]), 0, 1)
-                    ok = (np.isfinite(llo) & np.isfinite(lhi) & np.isfinite(su) &
-                          (np.maximum(np.abs(vlo), np.abs(vhi)) <= PRODUCT_CAP))
-                    llo = np.where(ok, llo, -_INF)
-                    lhi = np.where(ok, lhi, _INF)
-                    l0 = bld.cols(E, llo, lhi)
-                    Lc = bld.col(l0, E)
-                    bld.rows(_pad(Lc, bld.n) - _pad(L, bld.n), c[:, 0], c[:, 0])
-                    v0 = bld.cols(E, np.where(ok, vlo, -_INF), np.where(ok, vhi, _INF))
-                    V = bld.col(v0, E)
-                    bld.rows(_pad(V, bld.n), row.lower[:, jnt], row.upper[:, jnt])
-                    e = np.flatnonzero(ok)
-                    if e.size:
-                        _mccormick(bld, V[e], S[e], Lc[e], sl[e], su[e], llo[e], lhi[e])
-                    continue
-                A = sp.csr_matrix((E, nz))
-                for k in used:
-                    nm = MONOMIALS[k]
-                    if nm == "1":
-                        continue
-                    if nm in PRODUCTS:
-                        A = _pad(A, bld.n) + _pad(sp.diags(c[:, k]) @ bld.col(pcol[nm], E),
-                                                  bld.n)
-                    else:
-                        A = _pad(A, bld.n) + _pad(sp.diags(c[:, k]) @ M[_IDX[nm] - 1], bld.n)
-                bld.rows(A, row.lower[:, jnt] - c[:, 0], row.upper[:, jnt] - c[:, 0])
+                    _velocity_row(bld, prog, boxes, row, jnt, c, S, sl, su)
+                else:
+                    _plain_row(bld, prog, row, jnt, c, pcol)
         # objective: r_g >= 1/sqrt(b_g), tangent cuts
         r0 = bld.cols(G, 0.0, _INF)
         R = bld.col(r0, G)
@@ -330,7 +361,7 @@ class Relaxation:
 
     # -- solving -------------------------------------------------------------------------
     def _run(self) -> bool:
-        import highspy
+        highspy = import_extra("highspy", "lower bounds and global mode", "global")
         self.highs.run()
         st = self.highs.getModelStatus()
         self.status = str(st)
@@ -341,7 +372,7 @@ class Relaxation:
         value and the true sum_g w_g / sqrt(b_g) of its iterate agree to ``rtol`` (or the
         LP stops moving).  Returns (lower bound, z of the last LP solution); the bound is
         -inf/+inf if the LP is unbounded/infeasible."""
-        import highspy
+        highspy = import_extra("highspy", "lower bounds and global mode", "global")
         prog, G = self.prog, self.prog.gauss_map.shape[0]
         w = prog.gauss_weights
         h = self.highs
@@ -430,7 +461,7 @@ def linear_boxes(prog: LiftedProgram, cutoff: float | None = None,
     rows linear in c (:func:`_linear_rows`) and the objective cut-off T <= ``cutoff``
     (tangent planes, :func:`_cutoff_rows`).  An LP in the N + 4 spline coefficients per
     bound; HiGHS re-solves warm from the previous basis."""
-    import highspy
+    highspy = import_extra("highspy", "lower bounds and global mode", "global")
 
     A, lo, hi = _linear_rows(prog)
     if cutoff is not None:

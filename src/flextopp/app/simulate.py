@@ -20,13 +20,15 @@ relative stiffness error and a relative motor inertia error.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from .errors import InvalidInputError
-from .quantities import Quantity
-from .result import Plan, normalised
+from ..errors import InvalidInputError
+from ..core.quantities import Quantity
+from ..result import Plan, SampledTrajectory
+from ..verify import normalised
 
 #: rad: the link counts as arrived once it stays this close to the goal
 SETTLE_TOL = 1e-3
@@ -93,64 +95,85 @@ class SimulationResult:
         return "\n".join(lines)
 
 
-def simulate(plan: Plan, options: SimulationOptions | None = None) -> SimulationResult:
-    """Execute ``plan`` on the simulated elastic robot."""
-    opts = (options or SimulationOptions()).validated()
-    if plan.b is None:
-        raise InvalidInputError("plan", "plan has no trajectory", value=plan.status.value)
+@dataclass(frozen=True)
+class _Plant:
+    """The true elastic robot: link dynamics (Pinocchio ABA) driven by the springs, motors
+    with inertia B, friction; state x = (q, q_dot, theta, theta_dot)."""
+
+    model: Any
+    data: Any
+    K: np.ndarray
+    B: np.ndarray
+    opts: SimulationOptions
+
+    def friction(self, thd: np.ndarray) -> np.ndarray:
+        o = self.opts
+        return o.viscous_friction * thd + o.coulomb_friction * np.tanh(thd / 1e-3)
+
+    def rhs(self, x: np.ndarray, tau_m: np.ndarray) -> np.ndarray:
+        n = self.K.size
+        q, qd, th, thd = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+        tau_e = self.K * (th - q)
+        qdd = pin.aba(self.model, self.data, q, qd, tau_e)
+        locked = self.opts.lock_motors
+        thdd = np.zeros(n) if locked else (tau_m - tau_e - self.friction(thd)) / self.B
+        return np.concatenate([qd, qdd, np.zeros(n) if locked else thd, thdd])
+
+
+@dataclass(frozen=True)
+class _Controller:
+    """PD on the motor angles + torque feed-forward; references (theta, theta_dot, tau_ff)
+    linearly interpolated between their samples, the rest state at the goal after the end."""
+
+    t_ref: np.ndarray
+    R: np.ndarray                 #: rows (theta, theta_dot, tau_ff) at t_ref
+    kp: np.ndarray
+    kd: np.ndarray
+    limit: np.ndarray | None
+
+    def __call__(self, tt: float, x: np.ndarray) -> np.ndarray:
+        n = self.kp.size
+        t_ref, R = self.t_ref, self.R
+        j = min(int(np.searchsorted(t_ref, tt, side="right")) - 1, len(t_ref) - 2)
+        w_ = (tt - t_ref[j]) / (t_ref[j + 1] - t_ref[j])
+        r = (1 - w_) * R[j] + w_ * R[j + 1]
+        tau = r[2 * n:] + self.kp * (r[:n] - x[2 * n:3 * n]) + self.kd * (r[n:2 * n] - x[3 * n:])
+        return tau if self.limit is None else np.clip(tau, -self.limit, self.limit)
+
+
+def _controller(plan: Plan, ref: SampledTrajectory, opts: SimulationOptions) -> _Controller:
     robot = plan.robot
     n = robot.n
-    model, data = robot.model, robot.model.createData()
-    K = robot.stiffness * (1 + opts.stiffness_error)
-    B = robot.motor_inertia * (1 + opts.inertia_error)
     w = 2 * np.pi * opts.bandwidth_hz
-    kp = robot.motor_inertia * w**2
-    kd = 2 * opts.damping_ratio * robot.motor_inertia * w
-    lim = None if opts.torque_limit is None else np.broadcast_to(
-        np.asarray(opts.torque_limit, float), (n,))
-
-    ref = plan.sample(opts.control_rate)
-    th_ref = ref.signals[Quantity.MOTOR_ANGLE.value]
-    thd_ref = ref.signals[Quantity.MOTOR_VELOCITY.value]
-    tau_ff = ref.signals[Quantity.MOTOR_TORQUE.value]
-    dt = 1.0 / opts.control_rate
-    steps = int(np.ceil((plan.duration + opts.settle) / dt))
-    h = dt / opts.substeps
-
-    def friction(thd: np.ndarray) -> np.ndarray:
-        return opts.viscous_friction * thd + opts.coulomb_friction * np.tanh(thd / 1e-3)
-
-    def rhs(x: np.ndarray, tau_m: np.ndarray) -> np.ndarray:
-        q, qd, th, thd = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
-        tau_e = K * (th - q)
-        qdd = pin.aba(model, data, q, qd, tau_e)
-        thdd = np.zeros(n) if opts.lock_motors else (tau_m - tau_e - friction(thd)) / B
-        return np.concatenate([qd, qdd, np.zeros(n) if opts.lock_motors else thd, thdd])
-
     # after the planned end the references are the rest state at the goal: motor angle
     # q_end + K^-1 g(q_end), zero velocity, feed-forward the static gravity torque
     tau_rest = robot.static_elastic_torque(ref.q[-1][None, :])[0]
     th_rest = ref.q[-1] + tau_rest / robot.stiffness
     t_ref = np.concatenate([ref.t, [ref.t[-1] + 1e-9, ref.t[-1] + 10 * (plan.duration + 1)]])
-    R = np.concatenate([np.hstack([th_ref, thd_ref, tau_ff]),
+    sig = ref.signals
+    R = np.concatenate([np.hstack([sig[Quantity.MOTOR_ANGLE.value],
+                                   sig[Quantity.MOTOR_VELOCITY.value],
+                                   sig[Quantity.MOTOR_TORQUE.value]]),
                         np.tile(np.concatenate([th_rest, np.zeros(n), tau_rest]), (2, 1))])
+    lim = None if opts.torque_limit is None else np.broadcast_to(
+        np.asarray(opts.torque_limit, float), (n,))
+    return _Controller(t_ref=t_ref, R=R, kp=robot.motor_inertia * w**2,
+                       kd=2 * opts.damping_ratio * robot.motor_inertia * w, limit=lim)
 
-    def control(tt: float, x: np.ndarray) -> np.ndarray:
-        """PD + feed-forward, references linearly interpolated between their samples."""
-        j = min(int(np.searchsorted(t_ref, tt, side="right")) - 1, len(t_ref) - 2)
-        w_ = (tt - t_ref[j]) / (t_ref[j + 1] - t_ref[j])
-        r = (1 - w_) * R[j] + w_ * R[j + 1]
-        tau = r[2 * n:] + kp * (r[:n] - x[2 * n:3 * n]) + kd * (r[n:2 * n] - x[3 * n:])
-        return tau if lim is None else np.clip(tau, -lim, lim)
+
+def _integrate(plant: _Plant, control: _Controller, x: np.ndarray, steps: int,
+               opts: SimulationOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Classical RK4 with ``opts.substeps`` sub-steps per control period; the states and the
+    applied motor torques at the control instants."""
+    dt = 1.0 / opts.control_rate
+    h = dt / opts.substeps
 
     def f(tt: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         tau = control(tt, x)
-        return rhs(x, tau), tau
+        return plant.rhs(x, tau), tau
 
-    q_init = ref.q[0] + np.broadcast_to(np.asarray(opts.initial_link_offset, float), (n,))
-    x = np.concatenate([q_init, np.zeros(n), th_ref[0], np.zeros(n)])
-    X = np.empty((steps + 1, 4 * n))
-    TAU = np.empty((steps + 1, n))
+    X = np.empty((steps + 1, x.size))
+    TAU = np.empty((steps + 1, plant.K.size))
     X[0] = x
     for k in range(steps):
         for m in range(opts.substeps):
@@ -164,6 +187,28 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
             x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         X[k + 1] = x
     TAU[-1] = control(steps * dt, x)
+    return X, TAU
+
+
+def simulate(plan: Plan, options: SimulationOptions | None = None) -> SimulationResult:
+    """Execute ``plan`` on the simulated elastic robot: plant, controller, integration, then
+    the executed signals, settling time, tracking error and peaks."""
+    opts = (options or SimulationOptions()).validated()
+    if plan.b is None:
+        raise InvalidInputError("plan", "plan has no trajectory", value=plan.status.value)
+    robot = plan.robot
+    n = robot.n
+    K = robot.stiffness * (1 + opts.stiffness_error)
+    plant = _Plant(model=robot.model, data=robot.model.createData(), K=K,
+                   B=robot.motor_inertia * (1 + opts.inertia_error), opts=opts)
+    ref = plan.sample(opts.control_rate)
+    control = _controller(plan, ref, opts)
+    dt = 1.0 / opts.control_rate
+    steps = int(np.ceil((plan.duration + opts.settle) / dt))
+    q_init = ref.q[0] + np.broadcast_to(np.asarray(opts.initial_link_offset, float), (n,))
+    th0 = ref.signals[Quantity.MOTOR_ANGLE.value][0]
+    X, TAU = _integrate(plant, control, np.concatenate([q_init, np.zeros(n), th0, np.zeros(n)]),
+                        steps, opts)
     t = np.arange(steps + 1) * dt
     q, qd, th, thd = X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:]
     tau_e = K * (th - q)
@@ -189,7 +234,8 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
         lo, hi = bound.at(s_of_t)
         peaks[key.value] = float(normalised(sig[key.value], lo, hi).max())
     return SimulationResult(t=t, signals=sig, planned_duration=plan.duration,
-                            duration=duration, stiffness=K, settled=settled, peaks=peaks, tracking_error=track)
+                            duration=duration, stiffness=K, settled=settled, peaks=peaks,
+                            tracking_error=track)
 
 
 def locked_motor_energy(plan: Plan, result: SimulationResult) -> np.ndarray:

@@ -7,10 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constraints import Bound, Bounds
+from .core.constraints import Bound, Bounds
 from .errors import RobotModelError
 from .path import Path, StraightPath
-from .robot import Robot
+from .model.robot import Robot
 
 __all__ = ["BuiltinCase", "BUILTIN_NAMES", "load_robot", "load_case"]
 

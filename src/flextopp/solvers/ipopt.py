@@ -1,4 +1,4 @@
-"""Stage 6 of the pipeline: the local NLP solver (CasADi + IPOPT, exact sparse derivatives).
+"""The reference local NLP solver (CasADi + IPOPT, exact sparse derivatives).
 
 The NLP is built once per *structure* (grid, and for each constraint its quantity kind and
 which monomials it uses) and cached; the coefficient arrays of the canonical constraints are
@@ -13,31 +13,19 @@ the paper's beta_7, with sigma^2 = b) so velocity-level bounds keep their sign.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from enum import Enum
+from typing import Any
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from .constraints import CanonicalConstraint
-from .errors import InvalidInputError, SolverError
-from .transcription import Grid, continuity_matrix, state_maps
+from ..core.constraints import CanonicalConstraint
+from ..core.monomials import monomial_values
+from ..errors import InvalidInputError, SolverError
+from ..transcription.quartic import Grid, continuity_matrix, state_maps
+from .base import B_MIN, LocalSolution, SolveOutcome
 
-__all__ = ["SolveOutcome", "LocalSolution", "LocalSolver", "solver_for", "B_MIN"]
-
-#: floor on b = (du/dt)^2 at evaluation and quadrature points (keeps 1/sqrt(b) finite); far
-#: below any b of a real motion (u' >= 1e-4 / s would mean a 10^4 s motion).
-B_MIN = 1e-8
-
-
-class SolveOutcome(str, Enum):
-    OPTIMAL = "optimal"
-    INFEASIBLE = "infeasible"
-    ITERATION_LIMIT = "iteration_limit"
-    TIME_LIMIT = "time_limit"
-    FAILURE = "solver_failure"
-
+__all__ = ["IpoptSolver", "solver_for"]
 
 _IPOPT_MAP = {
     "Solve_Succeeded": SolveOutcome.OPTIMAL,
@@ -47,16 +35,6 @@ _IPOPT_MAP = {
     "Maximum_CpuTime_Exceeded": SolveOutcome.TIME_LIMIT,
     "Maximum_WallTime_Exceeded": SolveOutcome.TIME_LIMIT,
 }
-
-
-@dataclass(frozen=True)
-class LocalSolution:
-    outcome: SolveOutcome
-    z: np.ndarray
-    objective: float
-    iterations: int
-    seconds: float
-    message: str
 
 
 def _to_dm(m: sp.spmatrix) -> ca.DM:
@@ -70,8 +48,10 @@ def _mask(c: CanonicalConstraint) -> tuple[int, ...]:
     return tuple(int(k) for k in np.flatnonzero(used))
 
 
-class LocalSolver:
+class IpoptSolver:
     """An IPOPT solver for one NLP structure; :meth:`solve` takes the numbers."""
+
+    name = "ipopt"
 
     def __init__(self, grid: Grid, eval_u: np.ndarray,
                  signature: tuple[tuple[bool, int, tuple[int, ...]], ...],
@@ -86,7 +66,7 @@ class LocalSolver:
         Eb, E1, E2, E3 = (_to_dm(m) for m in state_maps(grid, eval_u))
         b = ca.mtimes(Eb, z); a1 = ca.mtimes(E1, z); a2 = ca.mtimes(E2, z)
         a3 = ca.mtimes(E3, z)
-        mono = [ca.DM.ones(E), b, a1, a2, a3, b * b, a1 * b, a2 * b, a3 * b, a1 * a1, a1 * a2]
+        mono: list[Any] = monomial_values([b, a1, a2, a3], ca.DM.ones(E))
         ug, wg = grid.gauss()
         Gb = _to_dm(state_maps(grid, ug)[0])
         bg = ca.mtimes(Gb, z)
@@ -99,7 +79,7 @@ class LocalSolver:
             P = ca.SX.sym("P", E, n * len(mask))
             params.append(ca.vec(P))
             for i in range(n):
-                val = 0
+                val: Any = 0
                 for kk, k in enumerate(mask):
                     val = val + P[:, i * len(mask) + kk] * mono[k]
                 g.append(sig * val if sqrt_b else val)
@@ -112,7 +92,7 @@ class LocalSolver:
         # (docs/method.md section 7).  acceptable_iter 3: where IPOPT cannot reach tol (R at
         # N >= 600, primal infeasibility stuck near 3e-8 in round-off) it stops after 3
         # instead of 15 iterations at acceptable_tol; T unchanged to 9 digits.
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+        opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                 "ipopt.tol": 1e-9, "ipopt.acceptable_tol": 1e-7, "ipopt.acceptable_iter": 3,
                 "ipopt.mumps_pivot_order": 2, "ipopt.mumps_permuting_scaling": 0,
                 "ipopt.mumps_scaling": 0,
@@ -159,17 +139,17 @@ class LocalSolver:
                              int(st.get("iter_count", -1)), secs, msg)
 
 
-_CACHE: dict[tuple, LocalSolver] = {}
+_CACHE: dict[tuple, IpoptSolver] = {}
 
 
 def solver_for(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstraint],
-               ipopt_options: dict | None = None) -> LocalSolver:
-    """A cached :class:`LocalSolver` for this structure."""
+               ipopt_options: dict | None = None) -> IpoptSolver:
+    """A cached :class:`IpoptSolver` for this structure."""
     sig = tuple((c.form.sqrt_b, c.form.coeffs.shape[1], _mask(c)) for c in constraints)
     key = (grid.u.tobytes(), eval_u.tobytes(), sig,
            tuple(sorted((ipopt_options or {}).items())))
     if key not in _CACHE:
         if len(_CACHE) > 16:
             _CACHE.clear()
-        _CACHE[key] = LocalSolver(grid, eval_u, sig, ipopt_options)
+        _CACHE[key] = IpoptSolver(grid, eval_u, sig, ipopt_options)
     return _CACHE[key]

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .path import Path, check_s, evaluate_jet
-from .robot import Robot
+from ..path.base import Path, check_s, evaluate_jet
+from ..model.robot import Robot
 
 __all__ = ["ProjectedDynamics", "project_dynamics"]
 
@@ -67,7 +67,7 @@ def project_dynamics(robot: Robot, path: Path, s: np.ndarray) -> ProjectedDynami
     """Evaluate m, c, g and their first two s-derivatives at the points ``s``."""
     s = check_s(s)
     if path.n != robot.n:
-        from .errors import PathError
+        from ..errors import PathError
         raise PathError("path", f"path has {path.n} joints, robot {robot.name} has {robot.n}",
                         value=path.n)
     jet = evaluate_jet(path, s)                     # (5, N, n)

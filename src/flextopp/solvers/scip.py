@@ -20,14 +20,15 @@ import sys
 import tempfile
 import time
 from dataclasses import dataclass
-from typing import Callable, TextIO
+from typing import Any, Callable, TextIO
 
 import numpy as np
 
-from .lifted import PRODUCTS, LiftedProgram
-from .quantities import MONOMIALS
+from ..core.monomials import LINEAR, MONOMIALS, PRODUCTS
+from ..errors import import_extra
+from .base import SolveOutcome
+from .lifted import LiftedProgram
 from .relaxation import B_FLOOR, Boxes
-from .solver import SolveOutcome
 
 __all__ = ["GlobalSolution", "solve_global", "solve_global_isolated", "IPOPT_OPTIONS"]
 
@@ -64,7 +65,7 @@ _STATUS = {"optimal": SolveOutcome.OPTIMAL, "gaplimit": SolveOutcome.OPTIMAL,
 
 
 def _linear(row, cols):
-    from pyscipopt import quicksum
+    quicksum = import_extra("pyscipopt", "global mode", "global").quicksum
     return quicksum(float(v) * cols[int(j)] for j, v in zip(row.indices, row.data))
 
 
@@ -76,9 +77,10 @@ def _progress_line(m, seconds: float) -> str:
 
 
 def _progress_handler(stream: TextIO | None, every: float, trace: list | None):
-    from pyscipopt import SCIP_EVENTTYPE, Eventhdlr
+    _scip = import_extra("pyscipopt", "global mode", "global")
+    SCIP_EVENTTYPE, Eventhdlr = _scip.SCIP_EVENTTYPE, _scip.Eventhdlr
 
-    class Progress(Eventhdlr):
+    class Progress(Eventhdlr):  # type: ignore[misc,valid-type]
         """A live line: elapsed time, incumbent, bound, gap (at most every ``every`` s)."""
 
         def __init__(self) -> None:
@@ -106,74 +108,66 @@ def _progress_handler(stream: TextIO | None, every: float, trace: list | None):
     return Progress()
 
 
-def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
-                 time_limit: float = 60.0, gap: float = 1e-3, node_limit: int = -1,
-                 progress: bool | TextIO = False, every: float = 1.0,
-                 scip_params: dict | None = None,
-                 on_model: Callable | None = None,
-                 trace: list | None = None) -> GlobalSolution:
-    """Branch-and-bound on ``prog`` within ``boxes`` (see the module docstring).
+@dataclass
+class _Model:
+    """SCIP's model of the lifted program and handles to its variables."""
 
-    ``z0`` (the local solution) becomes SCIP's first incumbent; ``gap`` is the relative gap
-    at which SCIP stops; ``node_limit = 1`` stops after the root node.  ``trace`` (a list)
-    receives (seconds, incumbent, bound) at every solved node and new incumbent.
-    """
-    from pyscipopt import Model, quicksum
+    m: Any                        #: pyscipopt.Model
+    z: list[Any]                  #: spline coefficients
+    X: list[list[Any]]            #: scaled states x~ (x = S x~) per state and point
+    sig: list[Any]                #: sigma = sqrt(b) per point
+    bg: list[Any]                 #: b at the Gauss points
+    rg: list[Any]                 #: r_g >= b_g^(-1/2)
+    T: Any                        #: the objective variable
+    S: np.ndarray                 #: (4, E) scale of each state
 
-    E, nz = prog.E, prog.n_vars
-    lo, hi = boxes.lo, boxes.hi
-    m = Model("flextopp_global")
-    m.hideOutput(True)
-    INF = m.infinity()
 
-    def fin(x: float) -> float | None:
-        return float(x) if np.isfinite(x) else None
+def _fin(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
 
-    z = [m.addVar(f"c{i}", lb=None, ub=None) for i in range(nz)]
-    # every state variable scaled by its box (x = S x~, |x~| <= 1): the products of the
-    # end states (a3 ~ 1e4 with coefficients ~ 1e-8) otherwise leave SCIP's LPs so badly
-    # conditioned that it prunes feasible regions (a wrong "optimal" was observed)
-    S = np.where(np.isfinite(lo) & np.isfinite(hi), np.maximum(np.abs(lo), np.abs(hi)), 1.0)
-    S = np.where(S > 0, S, 1.0)
-    X = []
+
+def _add_states(mod: _Model, prog: LiftedProgram, boxes: Boxes) -> None:
+    """The states at every point, scaled by their boxes and linked to the coefficients;
+    sigma with sigma^2 = b."""
+    m, lo, hi, S = mod.m, boxes.lo, boxes.hi, mod.S
     for d in range(4):
         Md = prog.maps[d].tocsr()
         col = []
-        for e in range(E):
+        for e in range(prog.E):
             lb = max(lo[d, e], B_FLOOR) if d == 0 else lo[d, e]
-            v = m.addVar(f"x{d}_{e}", lb=fin(lb / S[d, e]), ub=fin(hi[d, e] / S[d, e]))
-            m.addCons(v == _linear(Md[e] / S[d, e], z), name=f"link{d}_{e}")
+            v = m.addVar(f"x{d}_{e}", lb=_fin(lb / S[d, e]), ub=_fin(hi[d, e] / S[d, e]))
+            m.addCons(v == _linear(Md[e] / S[d, e], mod.z), name=f"link{d}_{e}")
             col.append(v)
-        X.append(col)
-    sig = []
-    for e in range(E):
-        s = m.addVar(f"sigma{e}", lb=float(np.sqrt(max(lo[0, e], B_FLOOR))),
-                     ub=fin(np.sqrt(hi[0, e])) if np.isfinite(hi[0, e]) else None)
-        m.addCons(s * s == float(S[0, e]) * X[0][e], name=f"sqrtb{e}")
-        sig.append(s)
+        mod.X.append(col)
+    for e in range(prog.E):
+        sv = m.addVar(f"sigma{e}", lb=float(np.sqrt(max(lo[0, e], B_FLOOR))),
+                      ub=_fin(np.sqrt(hi[0, e])) if np.isfinite(hi[0, e]) else None)
+        m.addCons(sv * sv == float(S[0, e]) * mod.X[0][e], name=f"sqrtb{e}")
+        mod.sig.append(sv)
 
-    def mono(k: int, e: int):
-        """(scale, expression) of monomial k at point e."""
+
+def _add_rows(mod: _Model, prog: LiftedProgram, quicksum: Callable[..., Any]) -> None:
+    """Every constraint row as the quadratic expression of its canonical form."""
+    m, X, S, sig = mod.m, mod.X, mod.S, mod.sig
+
+    def term(c: np.ndarray, k: int, e: int) -> Any:
+        """c_k times monomial k at point e, in the scaled states."""
         name = MONOMIALS[k]
         if name in PRODUCTS:
             i, j = PRODUCTS[name]
-            return float(S[i, e] * S[j, e]), X[i][e] * X[j][e]
-        d = ("b", "a1", "a2", "a3").index(name)
-        return float(S[d, e]), X[d][e]
-
-    def term(c: np.ndarray, k: int, e: int):
-        sc, ex = mono(k, e)
-        return float(c[k]) * sc * ex
+            return float(c[k]) * float(S[i, e] * S[j, e]) * (X[i][e] * X[j][e])
+        d = LINEAR[name]
+        return float(c[k]) * float(S[d, e]) * X[d][e]
 
     for row in prog.rows:
         C = row.coeffs
-        for e in range(E):
+        for e in range(prog.E):
             for jn in range(C.shape[1]):
                 c = C[e, jn]
-                ks = np.flatnonzero(c != 0)
-                if ks.size == 0:
+                ks = [int(k) for k in np.flatnonzero(c != 0)]
+                if not ks:
                     continue
-                if row.sqrt_b and list(ks) == [0]:
+                if row.sqrt_b and ks == [0]:
                     # sqrt(b) c0 in [lo, hi], and the same squared: linear in b, which
                     # the relaxation of sigma^2 = b alone does not give on a wide box
                     top = max(float(row.lower[e, jn]) ** 2, float(row.upper[e, jn]) ** 2)
@@ -187,53 +181,87 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
                     expr = quicksum(term(c, k, e) for k in ks if k != 0)
                 # the constant goes into the sides (PySCIPOpt drops the constant of a
                 # nonlinear expression in a ranged constraint)
-                c0 = float(c[0]) if (0 in ks and not row.sqrt_b) else 0.0
-                lo_r, hi_r = float(row.lower[e, jn]) - c0, float(row.upper[e, jn]) - c0
+                const = float(c[0]) if (0 in ks and not row.sqrt_b) else 0.0
+                lo_r, hi_r = float(row.lower[e, jn]) - const, float(row.upper[e, jn]) - const
                 if np.isfinite(lo_r) and np.isfinite(hi_r):
                     m.addCons((lo_r <= expr) <= hi_r, name=f"{row.name}_{e}_{jn}")
                 elif np.isfinite(hi_r):
                     m.addCons(expr <= hi_r, name=f"{row.name}_{e}_{jn}")
                 elif np.isfinite(lo_r):
                     m.addCons(expr >= lo_r, name=f"{row.name}_{e}_{jn}")
+
+
+def _add_objective(mod: _Model, prog: LiftedProgram, quicksum: Callable[..., Any]) -> None:
+    """T = sum_g w_g r_g with r_g >= b_g^(-1/2) at the Gauss points (convex)."""
+    m = mod.m
     Gm = prog.gauss_map.tocsr()
     w = prog.gauss_weights
-    bg, rg = [], []
     for g in range(Gm.shape[0]):
         b = m.addVar(f"bg{g}", lb=B_FLOOR, ub=None)
-        m.addCons(b == _linear(Gm[g], z), name=f"gauss{g}")
+        m.addCons(b == _linear(Gm[g], mod.z), name=f"gauss{g}")
         r = m.addVar(f"r{g}", lb=0.0, ub=None)
         m.addCons(r >= b ** (-0.5), name=f"obj{g}")
-        bg.append(b); rg.append(r)
-    T = m.addVar("T", lb=0.0, ub=None)
-    m.addCons(T == quicksum(float(w[g]) * rg[g] for g in range(len(rg))), name="duration")
-    m.setObjective(T, "minimize")
+        mod.bg.append(b)
+        mod.rg.append(r)
+    mod.T = m.addVar("T", lb=0.0, ub=None)
+    m.addCons(mod.T == quicksum(float(w[g]) * mod.rg[g] for g in range(len(mod.rg))),
+              name="duration")
+    m.setObjective(mod.T, "minimize")
 
-    accepted = None
-    if z0 is not None:
-        c0 = prog.coefficients(z0)
-        st = [Md @ c0 for Md in prog.maps]
-        b0 = Gm @ c0
-        T0 = float(np.sum(w / np.sqrt(b0)))
-        # the local optimum's T is an objective limit: SCIP prunes every node whose bound
-        # reaches it, as it would with the incumbent itself
-        m.setObjlimit(T0 * (1 + 1e-9))
-    if z0 is not None and m.getNVars() <= MAX_VARS_WITH_START:
-        sol = m.createSol()
-        for i, v in enumerate(z):
-            m.setSolVal(sol, v, float(c0[i]))
-        for d in range(4):
-            for e in range(E):
-                m.setSolVal(sol, X[d][e], float(st[d][e] / S[d, e]))
-        for e in range(E):
-            m.setSolVal(sol, sig[e], float(np.sqrt(max(st[0][e], 0.0))))
-        for g in range(len(bg)):
-            m.setSolVal(sol, bg[g], float(b0[g]))
-            m.setSolVal(sol, rg[g], float(b0[g] ** -0.5))
-        m.setSolVal(sol, T, T0)
-        # stored as a candidate: SCIP checks it when solving starts and drops it if it is
-        # infeasible to its tolerances
-        accepted = bool(m.addSol(sol, free=True))
 
+def _build_model(prog: LiftedProgram, boxes: Boxes) -> _Model:
+    """SCIP's model of ``prog`` within ``boxes``."""
+    _scip = import_extra("pyscipopt", "global mode", "global")
+    m = _scip.Model("flextopp_global")
+    m.hideOutput(True)
+    lo, hi = boxes.lo, boxes.hi
+    # every state variable scaled by its box (x = S x~, |x~| <= 1): the products of the
+    # end states (a3 ~ 1e4 with coefficients ~ 1e-8) otherwise leave SCIP's LPs so badly
+    # conditioned that it prunes feasible regions (a wrong "optimal" was observed)
+    S = np.where(np.isfinite(lo) & np.isfinite(hi), np.maximum(np.abs(lo), np.abs(hi)), 1.0)
+    S = np.where(S > 0, S, 1.0)
+    z = [m.addVar(f"c{i}", lb=None, ub=None) for i in range(prog.n_vars)]
+    mod = _Model(m=m, z=z, X=[], sig=[], bg=[], rg=[], T=None, S=S)
+    _add_states(mod, prog, boxes)
+    _add_rows(mod, prog, _scip.quicksum)
+    _add_objective(mod, prog, _scip.quicksum)
+    return mod
+
+
+def _set_start(mod: _Model, prog: LiftedProgram, z0: np.ndarray) -> tuple[float, bool | None]:
+    """The local optimum's T as objective limit (SCIP prunes every node whose bound reaches
+    it, as it would with the incumbent itself) and, on models below MAX_VARS_WITH_START,
+    the local optimum as a start solution.  Returns T0 and whether SCIP accepted the start."""
+    m, S = mod.m, mod.S
+    c0 = prog.coefficients(z0)
+    st0 = [Md @ c0 for Md in prog.maps]
+    b0 = prog.gauss_map @ c0
+    T0 = float(np.sum(prog.gauss_weights / np.sqrt(b0)))
+    m.setObjlimit(T0 * (1 + 1e-9))
+    if m.getNVars() > MAX_VARS_WITH_START:
+        return T0, None
+    sol = m.createSol()
+    for i, v in enumerate(mod.z):
+        m.setSolVal(sol, v, float(c0[i]))
+    for d in range(4):
+        for e in range(prog.E):
+            m.setSolVal(sol, mod.X[d][e], float(st0[d][e] / S[d, e]))
+    for e in range(prog.E):
+        m.setSolVal(sol, mod.sig[e], float(np.sqrt(max(st0[0][e], 0.0))))
+    for g in range(len(mod.bg)):
+        m.setSolVal(sol, mod.bg[g], float(b0[g]))
+        m.setSolVal(sol, mod.rg[g], float(b0[g] ** -0.5))
+    m.setSolVal(sol, mod.T, T0)
+    # stored as a candidate: SCIP checks it when solving starts and drops it if it is
+    # infeasible to its tolerances
+    return T0, bool(m.addSol(sol, free=True))
+
+
+def _run(mod: _Model, *, time_limit: float, gap: float, node_limit: int, stream: Any,
+         every: float, scip_params: dict | None, on_model: Callable | None,
+         trace: list | None) -> float:
+    """Set the limits and options, optimise; returns the seconds spent in SCIP."""
+    m = mod.m
     m.setParam("limits/time", float(time_limit))
     m.setParam("limits/gap", float(gap))
     if node_limit > 0:
@@ -250,7 +278,6 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
         m.setParam("nlpi/ipopt/optfile", optfile)
         for k, v in (scip_params or {}).items():
             m.setParam(k, v)
-        stream = (progress if hasattr(progress, "write") else sys.stderr) if progress else None
         if stream is not None or trace is not None:
             m.includeEventhdlr(_progress_handler(stream, every, trace), "flextopp_progress",
                                "live progress line")
@@ -264,9 +291,15 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
     if stream is not None:
         stream.write(f"{_progress_line(m, secs)}({m.getStatus()})\n")
         stream.flush()
+    return secs
+
+
+def _result(mod: _Model, prog: LiftedProgram, secs: float, T0: float | None,
+            accepted: bool | None) -> GlobalSolution:
+    """SCIP's status, incumbent and bounds as a :class:`GlobalSolution`."""
+    m = mod.m
     status = m.getStatus()
-    outcome = _STATUS.get(status, SolveOutcome.FAILURE)
-    if status == "infeasible" and z0 is not None:
+    if status == "infeasible" and T0 is not None:
         # under the objective limit this says: no point better than the local optimum
         return GlobalSolution(outcome=SolveOutcome.OPTIMAL, z=None, objective=T0,
                               lower_bound=T0, gap=0.0, root_bound=float(m.getDualboundRoot()),
@@ -274,13 +307,34 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
                               message="SCIP: no point better than the local optimum",
                               start_accepted=accepted)
     best = m.getBestSol() if m.getNSols() > 0 else None
-    zb = None if best is None else prog.z(np.array([m.getSolVal(best, v) for v in z]))
+    zb = None if best is None else prog.z(np.array([m.getSolVal(best, v) for v in mod.z]))
     p, d = m.getPrimalbound(), m.getDualbound()
-    g = (p - d) / abs(p) if best is not None and abs(p) < INF else float("inf")
-    return GlobalSolution(outcome=outcome, z=zb, objective=float(p), lower_bound=float(d),
-                          gap=float(g), root_bound=float(m.getDualboundRoot()),
-                          nodes=int(m.getNNodes()), seconds=secs, message=f"SCIP: {status}",
-                          start_accepted=accepted)
+    rel_gap = (p - d) / abs(p) if best is not None and abs(p) < m.infinity() else float("inf")
+    return GlobalSolution(outcome=_STATUS.get(status, SolveOutcome.FAILURE), z=zb,
+                          objective=float(p), lower_bound=float(d), gap=float(rel_gap),
+                          root_bound=float(m.getDualboundRoot()), nodes=int(m.getNNodes()),
+                          seconds=secs, message=f"SCIP: {status}", start_accepted=accepted)
+
+
+def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
+                 time_limit: float = 60.0, gap: float = 1e-3, node_limit: int = -1,
+                 progress: bool | TextIO = False, every: float = 1.0,
+                 scip_params: dict | None = None,
+                 on_model: Callable | None = None,
+                 trace: list | None = None) -> GlobalSolution:
+    """Branch-and-bound on ``prog`` within ``boxes`` (see the module docstring).
+
+    ``z0`` (the local solution) becomes SCIP's first incumbent; ``gap`` is the relative gap
+    at which SCIP stops; ``node_limit = 1`` stops after the root node.  ``trace`` (a list)
+    receives (seconds, incumbent, bound) at every solved node and new incumbent.
+    """
+    mod = _build_model(prog, boxes)
+    T0, accepted = _set_start(mod, prog, z0) if z0 is not None else (None, None)
+    stream: Any = (progress if hasattr(progress, "write") else sys.stderr) if progress \
+        else None
+    secs = _run(mod, time_limit=time_limit, gap=gap, node_limit=node_limit, stream=stream,
+                every=every, scip_params=scip_params, on_model=on_model, trace=trace)
+    return _result(mod, prog, secs, T0, accepted)
 
 
 def _child(conn, args, kwargs) -> None:  # pragma: no cover - runs in the child process
@@ -302,7 +356,9 @@ def solve_global_isolated(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | No
     caller."""
     import multiprocessing as mp
 
-    ctx = mp.get_context("fork")
+    # spawn: a fresh interpreter (fork would copy the parent's threads and locks, e.g. of a
+    # BLAS pool or a Dask worker, into the child)
+    ctx = mp.get_context("spawn")
     parent, child = ctx.Pipe(duplex=False)
     t0 = time.perf_counter()
     proc = ctx.Process(target=_child, args=(child, (prog, boxes, z0), kwargs), daemon=True)

@@ -22,18 +22,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.interpolate import BSpline
 
-from .constraints import CanonicalConstraint
-from .quantities import MONOMIALS
-from .transcription import Grid, state_maps
+from ..core.constraints import CanonicalConstraint
+from ..core.monomials import MONOMIALS, PRODUCTS
+from ..transcription.quartic import Grid, quartic_basis, state_maps
 
 __all__ = ["LiftedProgram", "lift", "PRODUCTS"]
 
-#: product monomials and their factors (indices into (b, a1, a2, a3))
-PRODUCTS: dict[str, tuple[int, int]] = {"b*b": (0, 0), "a1*b": (1, 0), "a2*b": (2, 0),
-                                         "a3*b": (3, 0), "a1*a1": (1, 1), "a1*a2": (1, 2)}
-_LINEAR = {"b": 0, "a1": 1, "a2": 2, "a3": 3}
 
 
 @dataclass
@@ -46,21 +41,6 @@ class LiftedRow:
     coeffs: np.ndarray          # (E, n, 11)
     lower: np.ndarray           # (E, n)
     upper: np.ndarray           # (E, n)
-
-
-def quartic_basis(grid: Grid) -> sp.csr_matrix:
-    """Z with z = Z c: the C^3 piecewise quartics on ``grid`` are exactly the quartic
-    B-splines (N + 4 coefficients c, knots at the nodes, 5-fold at the ends).  Written in c
-    the continuity equalities hold identically: no free values of a1..a3 where no row
-    constrains them (at the two end nodes of the re-timed path every coefficient of a1..a3
-    vanishes), which keep a branch-and-bound away from degenerate, badly scaled variables."""
-    k = 4
-    t = np.concatenate([[0.0] * k, grid.u, [1.0] * k])
-    n = t.size - k - 1
-    basis = BSpline(t, np.eye(n), k)
-    Z = np.vstack([basis(grid.u, nu=d) for d in range(4)] + [basis(grid.midpoints(), nu=4)])
-    Z[np.abs(Z) < 1e-13 * np.abs(Z).max()] = 0.0
-    return sp.csr_matrix(Z)
 
 
 @dataclass

@@ -20,14 +20,12 @@ from enum import Enum
 import numpy as np
 
 from .dynamics import ProjectedDynamics
+from .monomials import INDEX as _IDX
+from .monomials import MONOMIALS, monomial_values
 
 __all__ = ["MONOMIALS", "Quantity", "LinearForm", "linear_form", "monomials",
            "evaluate", "evaluate_signals", "Signals"]
 
-#: Monomials in (b, a1, a2, a3); their order is the last axis of every coefficient array.
-MONOMIALS: tuple[str, ...] = ("1", "b", "a1", "a2", "a3", "b*b", "a1*b", "a2*b", "a3*b",
-                              "a1*a1", "a1*a2")
-_IDX = {name: i for i, name in enumerate(MONOMIALS)}
 
 
 class Quantity(str, Enum):
@@ -110,9 +108,7 @@ def linear_form(quantity: Quantity, pd: ProjectedDynamics, stiffness: np.ndarray
 
 def monomials(b: np.ndarray, a1: np.ndarray, a2: np.ndarray, a3: np.ndarray) -> np.ndarray:
     """The monomial values, shape (len(b), 11), in the order of :data:`MONOMIALS`."""
-    one = np.ones_like(b)
-    return np.stack([one, b, a1, a2, a3, b * b, a1 * b, a2 * b, a3 * b, a1 * a1, a1 * a2],
-                    axis=-1)
+    return np.stack(monomial_values([b, a1, a2, a3], np.ones_like(b)), axis=-1)
 
 
 def evaluate(form: LinearForm, b: np.ndarray, a1: np.ndarray, a2: np.ndarray,

@@ -1,0 +1,242 @@
+"""The ``flextopp`` command line: ``plan``, ``simulate``, ``reproduce``, ``robots``.
+
+Exit codes: 0 planned (status optimal), 2 invalid input, 3 infeasible, 4 solver failure or
+limit, 5 planned but a dense peak exceeds a bound.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from typing import Any, Sequence
+
+from ..cases import BUILTIN_NAMES, load_case
+from ..core.constraints import Bounds, Method
+from ..errors import FlexToppError, InvalidInputError, SolverError
+from ..options import PlanOptions
+from ..planner import plan
+from ..result import Plan, Status
+from .casefile import load_case_file
+from .reproduce import reproduce_simulated, reproduce_table
+from .simulate import SimulationOptions, simulate
+
+EXIT = {Status.OPTIMAL: 0, Status.INFEASIBLE: 3, Status.ITERATION_LIMIT: 4,
+        Status.TIME_LIMIT: 4, Status.SOLVER_FAILURE: 4, Status.BOUND_EXCEEDED: 5}
+EXIT_INVALID = 2
+EXIT_SOLVER = 4
+
+
+# ---------------------------------------------------------------------- commands
+def _progress(msg: str) -> None:
+    """One progress line on stderr (stdout stays clean for --json)."""
+    print(f"[flextopp] {msg}", file=sys.stderr, flush=True)
+
+
+def _resolve(args: argparse.Namespace) -> dict[str, Any]:
+    """Robot, path, bounds, method, options and outputs from a case file or --robot."""
+    if getattr(args, "case", None):
+        c = load_case_file(args.case)
+        out = dict(c["output"])
+    else:
+        case = load_case(args.robot)
+        c = {"robot": case.robot, "path": case.path, "bounds": case.bounds,
+             "method": Method.ED, "options": PlanOptions(grid=case.grid), "extra": []}
+        out = {}
+    if getattr(args, "method", None):
+        c["method"] = Method.parse(args.method)
+    if getattr(args, "grid", None):
+        c["options"] = replace(c["options"], grid=args.grid)
+    for key in ("solver", "time_limit", "gap"):
+        if getattr(args, key, None) is not None:
+            c["options"] = replace(c["options"], **{key: getattr(args, key)})
+    if getattr(args, "bound", False):
+        c["options"] = replace(c["options"], bound=True)
+    if c["options"].solver == "global":
+        c["options"] = replace(c["options"], progress=True)
+    for key in ("rate", "csv", "npz", "yaml", "plot"):
+        v = getattr(args, "out" if key == "csv" else key, None)
+        if v is not None:
+            out[key] = v
+    c["output"] = out
+    return c
+
+
+def _write_outputs(p: Plan, out: dict[str, Any]) -> list[str]:
+    written: list[str] = []
+    if p.b is None:
+        return written
+    rate = float(out.get("rate", 1000.0))
+    if any(out.get(k) for k in ("csv", "npz", "yaml")):
+        tr = p.sample(rate)
+        for key, fn in (("csv", tr.to_csv), ("npz", tr.to_npz),
+                        ("yaml", tr.to_joint_trajectory_yaml)):
+            if out.get(key):
+                fn(out[key])
+                written.append(f"{key} at {rate:g} Hz: {out[key]}")
+    if out.get("json"):
+        p.to_json(out["json"])
+        written.append(f"json: {out['json']}")
+    if out.get("plot"):
+        from ..io.plots import plot_plan
+        plot_plan(p, out["plot"])
+        written.append(f"plot: {out['plot']}")
+    return written
+
+
+def _plan_from(c: dict[str, Any]) -> tuple[Plan, float]:
+    _progress(f"planning {c['method'].name} on {c['robot'].name}, N = {c['options'].grid} ...")
+    t0 = time.perf_counter()
+    p = plan(c["robot"], c["path"], c["bounds"], c["method"], extra=c["extra"],
+             options=c["options"])
+    wall = time.perf_counter() - t0
+    _progress(f"done in {wall:.2f} s: {p.status.value}, T = {p.duration:.4f} s")
+    return p, wall
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    c = _resolve(args)
+    p, wall = _plan_from(c)
+    written = _write_outputs(p, c["output"])
+    if args.json:
+        d = p.summary_dict()
+        d["wall_seconds"] = wall
+        print(json.dumps(d, indent=2))
+    else:
+        print(p.summary())
+        for w in written:
+            print(f"  wrote {w}")
+    return EXIT[p.status]
+
+
+def _sim_options(args: argparse.Namespace) -> SimulationOptions:
+    return SimulationOptions(viscous_friction=args.viscous_friction,
+                             coulomb_friction=args.coulomb_friction,
+                             stiffness_error=args.stiffness_error / 100.0,
+                             inertia_error=args.inertia_error / 100.0,
+                             torque_limit=args.torque_limit)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    c = _resolve(args)
+    p, _ = _plan_from(c)
+    print(p.summary())
+    if p.b is None:
+        return EXIT[p.status]
+    _progress("simulating execution on the elastic robot ...")
+    r = simulate(p, _sim_options(args))
+    print(r.summary())
+    if args.plot:
+        from ..io.plots import plot_executed
+        plot_executed(p, r.signals, r.t, args.plot)
+        print(f"  wrote plot: {args.plot}")
+    return EXIT[p.status]
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    text, plans = reproduce_table(args.grid)
+    print(text)
+    if args.simulate:
+        print()
+        print(reproduce_simulated(plans, _sim_options(args)))
+    if args.plot:
+        from ..io.plots import plot_comparison
+        plot_comparison(plans, args.plot)
+        print(f"wrote plot: {args.plot}")
+    return max(EXIT[p.status] for p in plans.values())
+
+
+def cmd_robots(args: argparse.Namespace) -> int:
+    for name in BUILTIN_NAMES:
+        case = load_case(name)
+        print(f"{name}: {case.description}")
+        print(case.robot.summary())
+        b = case.bounds
+        for f in Bounds.__dataclass_fields__:
+            bound = getattr(b, f)
+            if bound is not None:
+                print(f"  default bound {f}: [{', '.join(f'{x:g}' for x in bound.lower)}] .. "
+                      f"[{', '.join(f'{x:g}' for x in bound.upper)}]")
+        print()
+    return 0
+
+
+def _add_sim_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("simulated execution (model mismatch)")
+    g.add_argument("--viscous-friction", type=float, default=0.0, metavar="NMS",
+                   help="viscous motor friction, N*m*s/rad")
+    g.add_argument("--coulomb-friction", type=float, default=0.0, metavar="NM",
+                   help="Coulomb motor friction, N*m")
+    g.add_argument("--stiffness-error", type=float, default=0.0, metavar="PERCENT",
+                   help="true stiffness = planned * (1 + PERCENT/100)")
+    g.add_argument("--inertia-error", type=float, default=0.0, metavar="PERCENT",
+                   help="true motor inertia = planned * (1 + PERCENT/100)")
+    g.add_argument("--torque-limit", type=float, default=None, metavar="NM",
+                   help="saturate the commanded motor torque at this value, N*m")
+
+
+def _add_case_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("case", nargs="?", help="TOML case file (see examples/)")
+    p.add_argument("--robot", default="qb-2dof", choices=BUILTIN_NAMES,
+                   help="built-in robot with its default path and bounds (default qb-2dof)")
+    p.add_argument("--method", choices=["r", "ic", "ed"], help="planning method (default ed)")
+    p.add_argument("--grid", type=int, help="grid intervals N (default 150)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="flextopp", description="Time-optimal motion of flexible-joint robots along a "
+        "path.", epilog="Exit codes: 0 planned; 2 invalid input; 3 infeasible; 4 solver "
+        "failure or limit; 5 planned but a dense peak exceeds a bound.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("plan", help="plan one case (built-in robot or TOML case file)")
+    _add_case_args(p)
+    p.add_argument("--rate", type=float, help="output sampling rate, Hz (default 1000)")
+    p.add_argument("--out", help="write the sampled trajectory as CSV")
+    p.add_argument("--npz", help="write the sampled trajectory as NPZ")
+    p.add_argument("--yaml", help="write the motor references as a JointTrajectory YAML")
+    p.add_argument("--plot", help="write the paper's Fig. 3 for this plan (PNG)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    g = p.add_argument_group("global optimality (SCIP)")
+    g.add_argument("--solver", choices=["local", "global"], help="local: IPOPT (default); "
+                   "global: IPOPT, then SCIP's spatial branch-and-bound from that incumbent")
+    g.add_argument("--bound", action="store_true", help="also certify a lower bound on T "
+                   "by the convex relaxation (no branching) and report the gap")
+    g.add_argument("--time-limit", dest="time_limit", type=float, metavar="S",
+                   help="SCIP's time limit with --solver global (default 60)")
+    g.add_argument("--gap", type=float, help="relative gap at which SCIP stops "
+                   "(default 0.001)")
+    p.set_defaults(func=cmd_plan)
+    sm = sub.add_parser("simulate", help="plan, then execute on the simulated elastic robot")
+    _add_case_args(sm)
+    sm.add_argument("--plot", help="planned vs executed figure (PNG)")
+    _add_sim_args(sm)
+    sm.set_defaults(func=cmd_simulate)
+    r = sub.add_parser("reproduce", help="the paper's Table I (and II) for R, IC, ED on qb-2dof")
+    r.add_argument("--grid", type=int, default=150)
+    r.add_argument("--simulate", action="store_true", help="also Table II, executed on the "
+                   "simulated robot")
+    r.add_argument("--plot", help="the paper's Fig. 3 a-c (PNG)")
+    _add_sim_args(r)
+    r.set_defaults(func=cmd_reproduce)
+    b = sub.add_parser("robots", help="list the built-in robots with their parameters")
+    b.set_defaults(func=cmd_robots)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except SolverError as exc:
+        print(f"flextopp: solver failure: {exc}", file=sys.stderr)
+        return EXIT_SOLVER
+    except FlexToppError as exc:
+        print(f"flextopp: error: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""Outputs of a plan: CSV, NPZ, ROS-style YAML, JSON and the text summary."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+
+from ..core.quantities import Quantity
+from ..result import Plan, SampledTrajectory
+
+__all__ = ["columns", "write_csv", "write_npz", "write_joint_trajectory_yaml", "summary_dict",
+           "write_json", "summary_text", "COLUMN_NAMES"]
+
+COLUMN_NAMES = {
+    Quantity.LINK_VELOCITY.value: "q_dot", Quantity.LINK_ACCELERATION.value: "q_ddot",
+    Quantity.LINK_JERK.value: "q_dddot", Quantity.LINK_SNAP.value: "q_ddddot",
+    Quantity.MOTOR_ANGLE.value: "theta", Quantity.MOTOR_VELOCITY.value: "theta_dot",
+    Quantity.MOTOR_ACCELERATION.value: "theta_ddot", Quantity.MOTOR_TORQUE.value: "tau_m",
+    Quantity.ELASTIC_TORQUE.value: "tau_e", Quantity.ELASTIC_DEFLECTION.value: "delta",
+}
+
+
+def columns(traj: SampledTrajectory) -> dict[str, np.ndarray]:
+    """One column per signal and joint: t, s, s_dot, s_ddot, q_1, q_dot_1, ...,
+    theta_1, theta_dot_1, theta_ddot_1, tau_m_1, tau_e_1, delta_1 (joints from 1)."""
+    cols: dict[str, np.ndarray] = {"t": traj.t, "s": traj.s, "s_dot": traj.s_dot,
+                                   "s_ddot": traj.s_ddot}
+    names = [("q", traj.q)] + [(COLUMN_NAMES[k], v) for k, v in traj.signals.items()
+                               if k in COLUMN_NAMES]
+    for prefix, arr in names:
+        for i in range(arr.shape[1]):
+            cols[f"{prefix}_{i + 1}"] = arr[:, i]
+    return cols
+
+
+
+def write_csv(traj: SampledTrajectory, path: str | FsPath) -> None:
+    cols = columns(traj)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(list(cols))
+        w.writerows(np.column_stack(list(cols.values())).tolist())
+
+
+def write_npz(traj: SampledTrajectory, path: str | FsPath) -> None:
+    arrays: dict[str, Any] = {"joint_names": np.array(traj.joint_names), **columns(traj)}
+    np.savez(path, **arrays)
+
+
+def write_joint_trajectory_yaml(traj: SampledTrajectory, path: str | FsPath, *,
+                                motor: bool = True) -> None:
+    """A ROS-style ``trajectory_msgs/JointTrajectory`` in YAML: positions, velocities,
+    accelerations (and efforts = motor torque feed-forward) of the motor references
+    (``motor=True``) or of the links, with ``time_from_start``."""
+    if motor:
+        pos, vel, acc = (traj.signals[k] for k in ("motor_angle", "motor_velocity",
+                                                   "motor_acceleration"))
+        eff = traj.signals["motor_torque"]
+    else:
+        pos, vel, acc = traj.q, traj.signals["link_velocity"], \
+            traj.signals["link_acceleration"]
+        eff = None
+
+    def row(v: np.ndarray) -> str:
+        return "[" + ", ".join(f"{x:.10g}" for x in v) + "]"
+
+    lines = ["header:", "  frame_id: ''", "joint_names: ["
+             + ", ".join(f"'{j}'" for j in traj.joint_names) + "]", "points:"]
+    for k, t in enumerate(traj.t):
+        secs = int(np.floor(t))
+        nsecs = int(round((t - secs) * 1e9))
+        if nsecs >= 1_000_000_000:
+            secs, nsecs = secs + 1, nsecs - 1_000_000_000
+        lines += [f"  - positions: {row(pos[k])}", f"    velocities: {row(vel[k])}",
+                  f"    accelerations: {row(acc[k])}"]
+        lines.append(f"    effort: {row(eff[k])}" if eff is not None else "    effort: []")
+        lines.append(f"    time_from_start: {{secs: {secs}, nsecs: {nsecs}}}")
+    FsPath(path).write_text("\n".join(lines) + "\n")
+
+
+
+
+def summary_dict(plan: Plan) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "method": plan.method.name, "status": plan.status.value,
+        "duration": plan.duration, "grid": plan.grid,
+        "solve_seconds": plan.solve_seconds, "iterations": plan.iterations,
+        "robot": plan.robot.name, "joints": plan.robot.joint_names,
+        "message": plan.message,
+    }
+    if plan.verification is not None:
+        v = plan.verification
+        out["peaks"] = {k: float(np.max(p)) for k, p in v.peaks.items()}
+        out["peaks_per_joint"] = {k: p.tolist() for k, p in v.peaks.items()}
+        out["constrained"] = list(v.constrained)
+    if plan.certificate is not None:
+        out["lower_bound"] = plan.certificate.lower_bound
+        out["gap"] = plan.certificate.gap
+        out["certificate"] = plan.certificate.as_dict()
+    if plan.infeasibility is not None:
+        inf = plan.infeasibility
+        out["infeasibility"] = {"quantity": inf.quantity, "joint": inf.joint, "s": inf.s,
+                                "value": inf.value, "lower": inf.lower,
+                                "upper": inf.upper, "violated": inf.violated,
+                                "reason": inf.reason}
+    return out
+
+
+
+def write_json(plan: Plan, path: str | FsPath | None = None) -> str:
+    text = json.dumps(summary_dict(plan), indent=2)
+    if path is not None:
+        FsPath(path).write_text(text + "\n")
+    return text
+
+
+def summary_text(plan: Plan) -> str:
+    lines = [f"method {plan.method.name} on {plan.robot.name}: status {plan.status.value}",
+             f"  duration T = {plan.duration:.6g} s (grid N = {plan.grid}, "
+             f"{plan.iterations} IPOPT iterations, {plan.solve_seconds:.3f} s)"]
+    if plan.certificate is not None:
+        c = plan.certificate
+        how = ("SCIP branch-and-bound" if c.solver == "global"
+               else "convex relaxation, no branching")
+        lines.append(f"  lower bound {c.lower_bound:.6g} s, gap {100 * c.gap:.3g} % "
+                     f"({how}: {c.nodes} nodes, {c.seconds:.1f} s, {c.status})")
+    if plan.infeasibility is not None:
+        lines.append(f"  infeasible: {plan.infeasibility}")
+    if plan.verification is not None:
+        v = plan.verification
+        lines.append(f"  dense peaks |x|/bound ({v.points} points; * = bound of the "
+                     f"method):")
+        names = plan.robot.joint_names
+        for k, p in v.peaks.items():
+            star = "*" if k in v.constrained else " "
+            js = ", ".join(f"{x:.3f}" for x in p)
+            lines.append(f"   {star} {k:<20s} max {np.max(p):8.3f}   per joint [{js}]")
+            if k in v.constrained:
+                for i, rng in enumerate(v.active.get(k, [])):
+                    if rng:
+                        txt = ", ".join(f"{a:.3f}-{b:.3f}" if b > a else f"{a:.3f}"
+                                        for a, b in rng[:6])
+                        more = " ..." if len(rng) > 6 else ""
+                        lines.append(f"{'':27s}active on {names[i]} at s = {txt}{more}")
+    return "\n".join(lines)

@@ -1,0 +1,49 @@
+"""Options of :func:`flextopp.plan` as one typed, frozen record (documented defaults)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from .errors import InvalidInputError
+
+__all__ = ["PlanOptions"]
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Options of :func:`plan` (defaults are the documented ones)."""
+
+    grid: int = 150                 #: N, number of grid intervals
+    end_intervals: int = 5          #: intervals at each end sampled finely
+    end_points: int = 8             #: sub-intervals of each of those
+    refinements: int = 3            #: verification-driven re-solves at most
+    midpoints: bool = True          #: also constrain the interval midpoints
+    ipopt: Mapping[str, object] = field(default_factory=dict)
+    solver: str = "local"           #: "local" (IPOPT) or "global" (IPOPT, then SCIP)
+    bound: bool = False             #: also certify a lower bound on T (convex relaxation)
+    time_limit: float = 60.0        #: s, SCIP's time limit with solver="global"
+    gap: float = 1e-3               #: relative gap at which SCIP stops
+    progress: bool = False          #: live progress line of SCIP on stderr
+
+    def validated(self) -> "PlanOptions":
+        if not isinstance(self.grid, (int, np.integer)) or self.grid < 8:
+            raise InvalidInputError("grid", "number of grid intervals must be an integer "
+                                    ">= 8", value=self.grid)
+        if self.end_intervals < 0:
+            raise InvalidInputError("end_intervals", "must be >= 0", value=self.end_intervals)
+        if self.end_points < 1:
+            raise InvalidInputError("end_points", "must be >= 1", value=self.end_points)
+        if not isinstance(self.refinements, (int, np.integer)) or self.refinements < 0:
+            raise InvalidInputError("refinements", "must be an integer >= 0",
+                                    value=self.refinements)
+        if self.solver not in ("local", "global"):
+            raise InvalidInputError("solver", "use 'local' or 'global'", value=self.solver)
+        if not (isinstance(self.time_limit, (int, float)) and self.time_limit > 0):
+            raise InvalidInputError("time_limit", "must be a positive number of seconds",
+                                    value=self.time_limit)
+        if not (isinstance(self.gap, (int, float)) and 0 <= self.gap < 1):
+            raise InvalidInputError("gap", "relative gap must be in [0, 1)", value=self.gap)
+        return self

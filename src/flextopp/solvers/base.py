@@ -1,0 +1,51 @@
+"""What every solver of the local NLP returns: an outcome, mapped onto the plan's status by
+the planner, and the piecewise-quartic state vector z of :mod:`flextopp.transcription`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..core.constraints import CanonicalConstraint
+
+__all__ = ["SolveOutcome", "LocalSolution", "LocalSolver", "B_MIN"]
+
+#: floor on b = (du/dt)^2 at evaluation and quadrature points (keeps 1/sqrt(b) finite); far
+#: below any b of a real motion (u' >= 1e-4 / s would mean a 10^4 s motion).
+B_MIN = 1e-8
+
+
+class SolveOutcome(str, Enum):
+    OPTIMAL = "optimal"
+    INFEASIBLE = "infeasible"
+    ITERATION_LIMIT = "iteration_limit"
+    TIME_LIMIT = "time_limit"
+    FAILURE = "solver_failure"
+
+
+@dataclass(frozen=True)
+class LocalSolution:
+    """A local solve's result: outcome, state vector z (piecewise-quartic layout of
+    :func:`flextopp.transcription.quartic.state_maps`), objective, effort, solver message."""
+
+    outcome: SolveOutcome
+    z: np.ndarray
+    objective: float
+    iterations: int
+    seconds: float
+    message: str
+
+
+class LocalSolver(Protocol):
+    """One local NLP solver for one problem structure (grid, evaluation points, constraint
+    kinds); :meth:`solve` takes the numbers of the canonical constraints and a start z0."""
+
+    name: str
+
+    def solve(self, constraints: list[CanonicalConstraint], z0: np.ndarray
+              ) -> LocalSolution:  # pragma: no cover - protocol
+        ...

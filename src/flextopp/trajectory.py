@@ -1,0 +1,45 @@
+"""The motion of a plan: every signal at any re-timed coordinate, sampling in time."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .core.dynamics import ProjectedDynamics, project_dynamics
+from .core.quantities import Quantity, evaluate, linear_form
+from .errors import InvalidInputError
+from .model.robot import Robot
+from .path import EndClusteredPath
+from .result import Plan, SampledTrajectory
+from .transcription.quartic import PiecewiseQuartic
+
+__all__ = ["signals_at", "sample_plan"]
+
+
+def signals_at(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
+               u: np.ndarray) -> tuple[dict[str, np.ndarray], ProjectedDynamics]:
+    """Every signal at the re-timed coordinates u of the motion b(u), from fresh
+    path-projected dynamics (and those dynamics)."""
+    pd = project_dynamics(robot, path, u)
+    st = b.states(u)
+    return ({q.value: evaluate(linear_form(q, pd, robot.stiffness, robot.motor_inertia), *st)
+             for q in Quantity}, pd)
+
+
+def sample_plan(plan: Plan, rate: float = 1000.0) -> SampledTrajectory:
+    """The trajectory on a uniform time grid at ``rate`` Hz (last sample at T)."""
+    if plan.b is None:
+        raise ValueError(f"plan has no trajectory (status {plan.status.value})")
+    if not np.isfinite(rate) or rate <= 0:
+        raise InvalidInputError("rate", "sampling rate must be positive (Hz)", value=rate)
+    T = plan.duration
+    t = np.arange(0.0, T, 1.0 / rate)
+    t = np.append(t, T) if t[-1] < T - 1e-12 else t
+    u = plan.b.u_of_t(t)
+    vals, pd = signals_at(plan.b, plan.robot, plan.path, u)
+    b, a1 = plan.b.states(u)[:2]
+    f1, f2 = plan.path.phi(u, 1), plan.path.phi(u, 2)
+    s = plan.path.phi(u)
+    s_dot = f1 * np.sqrt(np.maximum(b, 0.0))
+    s_ddot = f2 * b + f1 * a1 / 2
+    return SampledTrajectory(t=t, s=s, s_dot=s_dot, s_ddot=s_ddot, q=pd.q, signals=vals,
+                             joint_names=tuple(plan.robot.joint_names))

@@ -1,0 +1,145 @@
+"""The NLP data of one planning problem: inputs validated, the re-timed path, the grid, the
+constraint sampling points and the canonical constraints there (:class:`Transcription`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Iterable
+
+import numpy as np
+
+from ..core.constraints import (METHOD_OPTIONAL, METHOD_QUANTITIES, Bounds, CanonicalConstraint,
+                                Constraint, Method, constraints_for)
+from ..core.dynamics import project_dynamics
+from ..core.quantities import Quantity, evaluate
+from ..errors import InvalidInputError, PathError
+from ..model.robot import Robot
+from ..options import PlanOptions
+from ..path import EndClusteredPath, Path, check_s
+from .quartic import Grid
+
+__all__ = ["Transcription", "transcribe", "TIME_DERIVATIVE_ORDER", "eval_points"]
+
+
+#: highest time derivative of q each quantity involves; the largest over the bounded ones is
+#: the end contact order p of the re-timed path.  The first p - 1 derivatives of s vanish at
+#: both ends; a quantity of order p may jump there, as the link acceleration does in R (and
+#: the motor velocity when it is bounded without the motor torque): for such a bound set the
+#: infimum of T is only approached with that jump, and formulation.md §4's end conditions
+#: on the higher derivatives cost no time in the limit
+TIME_DERIVATIVE_ORDER = {
+    Quantity.LINK_VELOCITY: 1, Quantity.LINK_ACCELERATION: 2, Quantity.LINK_JERK: 3,
+    Quantity.LINK_SNAP: 4, Quantity.ELASTIC_TORQUE: 2, Quantity.ELASTIC_DEFLECTION: 2,
+    Quantity.MOTOR_ANGLE: 2, Quantity.MOTOR_VELOCITY: 3, Quantity.MOTOR_ACCELERATION: 4,
+    Quantity.MOTOR_TORQUE: 4, Quantity.RIGID_TORQUE: 2,
+}
+
+
+
+def eval_points(grid: Grid, opts: PlanOptions, extra: np.ndarray | None = None) -> np.ndarray:
+    pts = [grid.u] + ([grid.midpoints()] if opts.midpoints else [])
+    K, S = min(opts.end_intervals, grid.N // 4), opts.end_points
+    for j in list(range(K)) + list(range(grid.N - K, grid.N)):
+        pts.append(grid.u[j] + grid.h[j] * np.arange(1, S) / S)
+    if extra is not None:
+        pts.append(extra)
+    return np.unique(np.round(np.concatenate(pts), 14))
+
+
+def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
+               u: np.ndarray) -> list[CanonicalConstraint]:
+    pd = project_dynamics(robot, path, u)
+    s = path.phi(u)              # bounds tabulated in s are read at the original coordinate
+    return [c.canonical(pd, robot, s) for c in cons]
+
+
+
+def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
+    """Largest kappa with b = kappa, a = 0 feasible everywhere (0 if none down to 1e-12)."""
+    zero = np.zeros(u.size)
+
+    def feasible(k: float) -> bool:
+        b = np.full(u.size, k)
+        return all(np.all((v := evaluate(c.form, b, zero, zero, zero)) >= c.lower)
+                   and np.all(v <= c.upper) for c in canon)
+
+    k = 1e6
+    while k > 1e-12 and not feasible(k):
+        k /= 4.0
+    if k <= 1e-12:
+        return 0.0
+    lo, hi = k, 4.0 * k
+    for _ in range(20):
+        mid = np.sqrt(lo * hi)
+        lo, hi = (mid, hi) if feasible(mid) else (lo, mid)
+    return lo
+
+
+
+@dataclass
+class Transcription:
+    """The NLP data of one planning problem: validated inputs, the re-timed path, the grid,
+    the constraint sampling points u and the canonical constraints there."""
+
+    robot: Robot
+    bounds: Bounds
+    method: Method
+    options: PlanOptions
+    constraints: list[Constraint]
+    path: EndClusteredPath
+    grid: Grid
+    u: np.ndarray
+    canon: list[CanonicalConstraint]
+
+    @property
+    def s(self) -> np.ndarray:
+        return self.path.phi(self.u)
+
+    def resample(self, extra_u: np.ndarray | None) -> "Transcription":
+        """The same problem constrained also at ``extra_u``."""
+        u = eval_points(self.grid, self.options, extra_u)
+        return replace(self, u=u, canon=_canonical(self.robot, self.path, self.constraints, u))
+
+    def kappa(self) -> float:
+        """The largest constant b(u) with every bound satisfied (:func:`_constant_guess`)."""
+        return _constant_guess(self.canon, self.u)
+
+    def constant_guess(self) -> np.ndarray:
+        """The feasible start: b(u) = 0.9 kappa, a = w = 0."""
+        z = np.zeros(self.grid.n_z)
+        z[: self.grid.N + 1] = max(0.9 * self.kappa(), 1e-6)
+        return z
+
+
+def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
+               extra: Iterable[Quantity | str] = (),
+               options: PlanOptions | None = None) -> Transcription:
+    """Validate the inputs (typed errors) and build the problem's :class:`Transcription`."""
+    opts = (options or PlanOptions()).validated()
+    method = Method.parse(method)
+    if not isinstance(robot, Robot):
+        raise InvalidInputError("robot", "expected a flextopp Robot", value=type(robot).__name__)
+    if not isinstance(path, Path):
+        raise PathError("path", "object does not follow the Path protocol (n, __call__(s, "
+                        "order))", value=type(path).__name__)
+    if path.n != robot.n:
+        raise PathError("path", f"path has {path.n} joints, robot {robot.name} has {robot.n}",
+                        value=path.n)
+    check_s(np.array([0.0, 1.0]))
+    bounds = bounds.validated(robot)
+    try:
+        extra_q = [Quantity(q) for q in extra]
+    except ValueError as exc:
+        raise InvalidInputError("extra", f"unknown quantity; known: "
+                                f"{[q.value for q in Quantity]}", value=list(extra)) from exc
+    optional = tuple(q for q in METHOD_OPTIONAL.get(method, ()) if bounds.get(q) is not None)
+    quantities = tuple(dict.fromkeys(METHOD_QUANTITIES[method] + optional + tuple(extra_q)))
+    cons = constraints_for(quantities, bounds)
+    order = max(TIME_DERIVATIVE_ORDER[c.quantity] for c in cons)
+    rpath = EndClusteredPath(path, order)
+    grid = Grid.uniform(opts.grid)
+    u = eval_points(grid, opts)
+    return Transcription(robot=robot, bounds=bounds, method=method, options=opts,
+                         constraints=cons, path=rpath, grid=grid, u=u,
+                         canon=_canonical(robot, rpath, cons, u))
+

@@ -1,0 +1,120 @@
+"""Each layer alone: the monomial table, the grid and spline, the solvers' outcome mapping,
+the import layering and what ``import flextopp`` loads."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flextopp.core.monomials import FACTORS, INDEX, LINEAR, MONOMIALS, PRODUCTS, STATES, \
+    monomial_values
+from flextopp.result import Status
+from flextopp.solvers.base import SolveOutcome
+from flextopp.transcription.quartic import Grid, PiecewiseQuartic, quartic_basis, state_maps
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "flextopp"
+
+
+def test_monomial_evaluator_matches_the_names():
+    # independent reference: each name evaluated as a Python expression in the states
+    rng = np.random.default_rng(0)
+    st = rng.normal(size=(4, 7))
+    env = dict(zip(STATES, st))
+    vals = monomial_values(list(st), np.ones(7))
+    assert len(vals) == len(MONOMIALS) == len(FACTORS)
+    for name, v in zip(MONOMIALS, vals):
+        ref = np.ones(7) if name == "1" else eval(name, {}, env)  # noqa: S307 - test only
+        np.testing.assert_array_equal(v, ref)          # the same products: exact
+    assert set(LINEAR) | set(PRODUCTS) | {"1"} == set(MONOMIALS)
+    assert all(MONOMIALS[INDEX[k]] == k for k in MONOMIALS)
+
+
+def test_monomial_evaluator_works_on_casadi_expressions():
+    ca = pytest.importorskip("casadi")
+    x = ca.SX.sym("x", 4)
+    f = ca.Function("f", [x], [ca.vertcat(*monomial_values([x[i] for i in range(4)],
+                                                          ca.SX(1)))])
+    p = np.array([0.3, -1.2, 2.0, 0.7])
+    np.testing.assert_allclose(np.asarray(f(p)).ravel(),
+                               np.stack(monomial_values(list(p), 1.0)), rtol=1e-15)
+
+
+def test_state_maps_reproduce_a_global_quartic_and_its_derivatives():
+    # b(u) = a global quartic is a C^3 piecewise quartic: node states are its derivatives,
+    # w its (constant) fourth derivative; the maps must reproduce it anywhere (round-off)
+    # a non-uniform grid (interval ratios up to ~3; the basis' a3 columns scale like h^-3)
+    g = Grid(np.linspace(0, 1, 11) + np.r_[0, np.random.default_rng(1).uniform(-0.04, 0.04, 9), 0])
+    P = np.polynomial.Polynomial([1.0, -0.5, 2.0, 0.3, -1.1])
+    z = np.concatenate([P.deriv(d)(g.u) if d else P(g.u) for d in range(4)]
+                       + [np.full(g.N, P.deriv(4)(0.0))])
+    u = np.linspace(0, 1, 57)
+    for d, E in enumerate(state_maps(g, u)):
+        np.testing.assert_allclose(E @ z, P.deriv(d)(u) if d else P(u), atol=1e-12)
+    # the B-spline basis spans it: least squares recovers z exactly
+    Z = quartic_basis(g).toarray()
+    c = np.linalg.lstsq(Z, z, rcond=None)[0]
+    np.testing.assert_allclose(Z @ c, z, atol=1e-11)
+    # and the duration of a constant b = k is 1 / sqrt(k) (closed form)
+    zc = np.zeros(g.n_z)
+    zc[: g.N + 1] = 4.0
+    assert PiecewiseQuartic(g, zc).duration == pytest.approx(0.5, rel=1e-14)
+
+
+def test_gauss_rule_integrates_quartics_exactly():
+    g = Grid.uniform(7)
+    u, w = g.gauss()
+    assert np.sum(w * u ** 4) == pytest.approx(1 / 5, rel=1e-14)
+
+
+def test_every_solver_outcome_maps_to_a_plan_status():
+    from flextopp.planner import _OUTCOME_STATUS
+    from flextopp.solvers.ipopt import _IPOPT_MAP
+    assert set(_OUTCOME_STATUS) == set(SolveOutcome)
+    assert set(_OUTCOME_STATUS.values()) <= set(Status)
+    assert _IPOPT_MAP["Infeasible_Problem_Detected"] is SolveOutcome.INFEASIBLE
+    assert _IPOPT_MAP["Maximum_Iterations_Exceeded"] is SolveOutcome.ITERATION_LIMIT
+
+
+#: each layer and the layers it may import (the pipeline order of the README)
+LAYERS = ["errors", "options", "model", "path", "core", "transcription", "solvers", "result",
+          "trajectory", "verify", "planner", "cases", "io", "app"]
+
+
+def _layer(module: str) -> str:
+    return module.split(".")[0]
+
+
+@pytest.mark.parametrize("file", sorted(p for p in SRC.rglob("*.py")
+                                        if p.name not in ("__init__.py", "__main__.py")),
+                         ids=lambda p: str(p.relative_to(SRC)))
+def test_modules_import_only_layers_below(file):
+    rel = file.relative_to(SRC).with_suffix("")
+    me = _layer(".".join(rel.parts))
+    pkg = rel.parts[:-1]
+    tree = ast.parse(file.read_text())
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.ImportFrom) or node.level == 0:
+            continue
+        base = list(pkg[: len(pkg) - (node.level - 1)]) if node.level > 1 else list(pkg)
+        target = ".".join(base + ([node.module] if node.module else []))
+        other = _layer(target) if target else me
+        if other == me:
+            continue
+        # module-level imports must point down; imports inside a function (lazy, for a
+        # convenience method of the data classes) may point up
+        top_level = node in tree.body or any(node in getattr(n, "body", []) for n in tree.body
+                                             if isinstance(n, ast.If))
+        if top_level:
+            assert LAYERS.index(other) < LAYERS.index(me), \
+                f"{rel}: {me} imports {target} ({other} is not below {me})"
+
+
+def test_import_flextopp_loads_no_heavy_dependency():
+    code = ("import sys, flextopp; heavy = [m for m in ('casadi', 'pinocchio', 'matplotlib', "
+            "'pyscipopt', 'highspy', 'numba') if m in sys.modules]; print(heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"
