@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test test-slow bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -17,7 +17,12 @@ demo: $(STAMP)
 	$(VENV)/bin/flextopp reproduce
 
 test: $(STAMP)
+	$(PY) -m mypy
 	$(PY) -m pytest -q
+
+# the few heavy tests (global solves), marked slow; CI runs them after `make test`
+test-slow: $(STAMP)
+	$(PY) -m pytest -q -m slow
 
 bench: $(STAMP)
 	cd bench && ../$(PY) run_all.py

@@ -1,5 +1,8 @@
-"""Run every benchmark; results go to docs/bench/*.md (bench_global alone takes ~25 min)."""
+"""Run every benchmark; results go to docs/bench/*.md (bench_global alone takes ~25 min,
+bench_boxes ~5 min)."""
 
+import bench_backends
+import bench_boxes
 import bench_dynamics
 import bench_global
 import bench_multistart
@@ -8,5 +11,7 @@ import bench_planners
 if __name__ == "__main__":
     bench_dynamics.main()
     bench_planners.main()
+    bench_backends.main()
     bench_multistart.main()
+    bench_boxes.main()
     bench_global.main()

@@ -94,6 +94,7 @@ def _best_local(tr, starts: int, seed: int = 0) -> float:
     return best
 
 
+@pytest.mark.slow      # ~35 s of SCIP branch-and-bound: run by .ci/run, not by make test
 def test_branch_and_bound_escapes_a_poorer_local_minimum(qb_vertical):
     # qb-2dof-vertical ED at N = 10 has two local minima: IPOPT from the default start
     # ends at T = 0.77756, from some random starts at 0.77694 (0.08 % lower).  From the
@@ -143,6 +144,7 @@ def test_global_options_are_validated():
     assert e.value.field == "time_limit"
 
 
+@pytest.mark.slow      # ~40 s: SCIP in a child process, then the local polish
 def test_plan_global_returns_the_better_minimum_verified(qb_vertical):
     # end to end on the two-minimum case: plan(solver="global") starts from IPOPT's poorer
     # minimum, SCIP finds the better point (~7 s), IPOPT polishes it, the plan is verified;

@@ -1,4 +1,4 @@
-"""Built-in robots and cases of reference-robots.md: ``qb-2dof``, ``qb-2dof-vertical``,
+"""Built-in robots and cases of docs/reference-robots.md: ``qb-2dof``, ``qb-2dof-vertical``,
 ``panda-sea``.  Each carries its robot, default path and default bounds."""
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ def _qb_bounds() -> Bounds:
 
 
 def load_case(name: str) -> BuiltinCase:
-    """A built-in case: robot, default path and default bounds of reference-robots.md."""
+    """A built-in case: robot, default path and default bounds of docs/reference-robots.md."""
     robot = load_robot(name)
     if name.startswith("qb-2dof"):
         path = StraightPath(np.full(2, -np.pi / 4), np.full(2, np.pi / 4))

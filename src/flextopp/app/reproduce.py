@@ -42,7 +42,7 @@ def reproduce_table(grid: int = 150) -> tuple[str, dict[str, Plan]]:
                                 v.peak("motor_velocity"), v.peak("motor_torque"),
                                 PAPER_TABLE_I[name], p.status.value))
     lines.append("The paper's link masses are unknown; this uses the example-robot-data 2R "
-                 "model (reference-robots.md).")
+                 "model (docs/reference-robots.md).")
     return "\n".join(lines), plans
 
 

@@ -178,7 +178,7 @@ METHOD_QUANTITIES: dict[Method, tuple[Quantity, ...]] = {
 
 
 #: quantities a method also constrains when the user bounds them: ED bounds the elastic
-#: torque "or" the deflection (formulation.md §4)
+#: torque "or" the deflection (docs/formulation.md §4)
 METHOD_OPTIONAL: dict[Method, tuple[Quantity, ...]] = {Method.ED: (Quantity.ELASTIC_TORQUE,)}
 
 

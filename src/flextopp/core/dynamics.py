@@ -1,4 +1,4 @@
-"""Stage 3 of the pipeline: path-projected rigid dynamics (formulation.md §2).
+"""Stage 3 of the pipeline: path-projected rigid dynamics (docs/formulation.md §2).
 
 For a path q(s) the elastic torque along any motion s(t) is::
 

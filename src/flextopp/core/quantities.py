@@ -1,4 +1,4 @@
-"""Stage 4 of the pipeline: every physical signal in one canonical form (formulation.md §3).
+"""Stage 4 of the pipeline: every physical signal in one canonical form (docs/formulation.md §3).
 
 With b = s'^2, a1 = b', a2 = b'', a3 = b''' every signal x of the flexible-joint robot is,
 per grid point and joint, either
@@ -137,7 +137,7 @@ class Signals:
 def evaluate_signals(pd: ProjectedDynamics, stiffness: np.ndarray, motor_inertia: np.ndarray,
                      b: np.ndarray, a1: np.ndarray, a2: np.ndarray,
                      a3: np.ndarray) -> Signals:
-    """All signals of formulation.md §3 for the motion given by (b, a1, a2, a3) on pd.s."""
+    """All signals of docs/formulation.md §3 for the motion given by (b, a1, a2, a3) on pd.s."""
     vals = {qt: evaluate(linear_form(qt, pd, stiffness, motor_inertia), b, a1, a2, a3)
             for qt in Quantity}
     return Signals(s=pd.s, q=pd.q, values=vals)

@@ -2,7 +2,7 @@
 
 A :class:`Robot` couples a rigid-body Pinocchio model (links) with a diagonal joint stiffness
 ``K`` and a diagonal reflected motor inertia ``B`` (Spong's reduced flexible-joint model,
-formulation.md §1)::
+docs/formulation.md §1)::
 
     M(q) q'' + C(q, q') q' + G(q) + K (q - theta) = 0        (link side)
     B theta'' + K (theta - q) = tau_m                          (motor side)

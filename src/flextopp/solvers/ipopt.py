@@ -13,6 +13,7 @@ the paper's beta_7, with sigma^2 = b) so velocity-level bounds keep their sign.
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from typing import Any
 
 import casadi as ca
@@ -139,7 +140,11 @@ class IpoptSolver:
                              int(st.get("iter_count", -1)), secs, msg)
 
 
-_CACHE: dict[tuple, IpoptSolver] = {}
+#: built NLPs by structure: least recently used first out beyond CACHE_SIZE entries (one
+#: entry costs ~1-10 MB and 0.4-2 s to build; a refinement re-solve or a sweep over bounds
+#: on the same grid reuses it)
+CACHE_SIZE = 16
+_CACHE: OrderedDict[tuple, IpoptSolver] = OrderedDict()
 
 
 def solver_for(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstraint],
@@ -148,8 +153,11 @@ def solver_for(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstr
     sig = tuple((c.form.sqrt_b, c.form.coeffs.shape[1], _mask(c)) for c in constraints)
     key = (grid.u.tobytes(), eval_u.tobytes(), sig,
            tuple(sorted((ipopt_options or {}).items())))
-    if key not in _CACHE:
-        if len(_CACHE) > 16:
-            _CACHE.clear()
-        _CACHE[key] = IpoptSolver(grid, eval_u, sig, ipopt_options)
-    return _CACHE[key]
+    if key in _CACHE:
+        _CACHE.move_to_end(key)
+        return _CACHE[key]
+    solver = IpoptSolver(grid, eval_u, sig, ipopt_options)
+    _CACHE[key] = solver
+    while len(_CACHE) > CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return solver

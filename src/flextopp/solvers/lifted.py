@@ -1,4 +1,4 @@
-"""Stage 6b: the lifted bilinear program and its boxes (formulation.md §3, the paper's beta).
+"""Stage 6b: the lifted bilinear program and its boxes (docs/formulation.md §3, the paper's beta).
 
 Every canonical constraint is affine in the monomials {1, b, a1, a2, a3, b^2, a1 b, a2 b,
 a3 b, a1^2, a1 a2} (velocity-level ones times sqrt(b)).  Lifting each product into a variable

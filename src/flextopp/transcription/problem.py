@@ -25,7 +25,7 @@ __all__ = ["Transcription", "transcribe", "TIME_DERIVATIVE_ORDER", "eval_points"
 #: the end contact order p of the re-timed path.  The first p - 1 derivatives of s vanish at
 #: both ends; a quantity of order p may jump there, as the link acceleration does in R (and
 #: the motor velocity when it is bounded without the motor torque): for such a bound set the
-#: infimum of T is only approached with that jump, and formulation.md §4's end conditions
+#: infimum of T is only approached with that jump, and docs/formulation.md §4's end conditions
 #: on the higher derivatives cost no time in the limit
 TIME_DERIVATIVE_ORDER = {
     Quantity.LINK_VELOCITY: 1, Quantity.LINK_ACCELERATION: 2, Quantity.LINK_JERK: 3,
