@@ -75,7 +75,7 @@ method = "ed"
 grid = 60
 """)
     c = load_case_file(f)
-    assert c["robot"].n == 2 and c["grid"] == 60
+    assert c.robot.n == 2 and c.options.grid == 60
     assert main(["plan", str(f)]) == 0
 
 

@@ -1,279 +1,984 @@
-"""Case files (TOML): robot, path, bounds, plan options and outputs, checked with errors that
-name the key and its line."""
+"""Case files (TOML): robot, path, bounds, plan options and outputs.
+
+A case file is parsed with :mod:`tomllib` and validated by a pydantic schema (every table
+forbids unknown keys; the ``[plan]`` table is generated from :class:`~flextopp.PlanOptions`
+and the ``[bounds]`` table from :class:`~flextopp.Bounds`, so that neither can drift from the
+library).  The result is a typed, frozen :class:`CaseFile`.  Every problem, from an unreadable
+file to a ragged array, is an :class:`~flextopp.errors.InvalidInputError` that names the
+dotted key, the joint where there is one, the value and the line in the file.  The examples
+are in ``examples/*.toml``; the keys are described in the README's "Command line" section.
+
+Tables and keys::
+
+    [robot]   builtin = "qb-2dof"                      (one of the built-in robots), or
+              urdf = "arm.urdf"  (relative to the case file's folder), stiffness, motor_inertia,
+              locked_joints, gravity, name
+    [path]    type = "builtin" (the built-in robot's path; the default)
+              type = "straight":  start, end
+              type = "spline" (or "waypoints"):  waypoints, degree
+              type = "cartesian": frame, points, q_init, axes, degree
+    [bounds]  <quantity> = number | [one per joint] | {lower, upper, s (or s_table)}
+    [plan]    method ("r", "ic", "ed"), extra, and every field of PlanOptions
+    [output]  rate (Hz, > 0), csv, npz, json, yaml, plot
+"""
 
 from __future__ import annotations
 
+import difflib
 import re
 import tomllib
+from contextlib import contextmanager
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path as FsPath
-from typing import Any
+from typing import (TYPE_CHECKING, Annotated, Any, Callable, Iterator, Literal, Mapping,
+                    Sequence, Union, cast, get_type_hints)
 
 import numpy as np
+from pydantic import (AfterValidator, AliasChoices, BaseModel, BeforeValidator, ConfigDict,
+                      Discriminator, Field, PlainValidator, Tag, ValidationError, create_model)
+from pydantic_core import ErrorDetails, PydanticCustomError
 
-from ..cases import BUILTIN_NAMES, load_case
+from ..cases import BUILTIN_NAMES, BuiltinCase, load_case
 from ..core.constraints import Bound, Bounds, Method
+from ..core.quantities import Quantity
 from ..errors import InvalidInputError
 from ..model.robot import Robot
 from ..options import PlanOptions
-from ..path import CartesianPath, SplinePath, StraightPath
+from ..path import CartesianPath, Path, SplinePath, StraightPath
 
-__all__ = ["load_case_file"]
+__all__ = ["CaseFile", "Output", "CaseSpec", "load_case_file", "load_case_text", "parse_spec",
+           "build_case", "key_lines", "PLAN_KEYS", "OUTPUT_KEYS"]
 
-
-_CASE_KEYS = {"robot", "path", "bounds", "plan", "output"}
-_ROBOT_KEYS = {"builtin", "urdf", "stiffness", "motor_inertia", "locked_joints", "gravity",
-               "name"}
-_PATH_KEYS = {"type", "waypoints", "start", "end", "degree", "frame", "points", "q_init",
-              "axes"}
-_PLAN_KEYS = {"method", "grid", "extra", "refinements", "ipopt", "solver", "bound",
-              "time_limit", "gap"}
-_OUTPUT_KEYS = {"rate", "csv", "npz", "json", "yaml", "plot"}
+KeyPath = tuple[Union[str, int], ...]
 
 
-_TEXT: list[str] = []   # lines of the case file being read, for error messages
+# =============================================================================== the result
+@dataclass(frozen=True)
+class Output:
+    """Where the CLI writes a plan (``None``: not written); ``rate`` in Hz for the sampled
+    trajectory (CSV, NPZ, YAML)."""
+
+    rate: float = 1000.0
+    csv: str | None = None
+    npz: str | None = None
+    json: str | None = None
+    yaml: str | None = None
+    plot: str | None = None
+
+    def __post_init__(self) -> None:
+        r = self.rate
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not (np.isfinite(r)
+                                                                           and r > 0):
+            raise InvalidInputError("output.rate", "sampling rate must be a positive number "
+                                    "of Hz", value=r)
 
 
-_HEADER = re.compile(r"^\[\s*([A-Za-z0-9_.\-]+)\s*\]$")
-_KEY = re.compile(r"^([A-Za-z0-9_\-]+|\"[^\"]*\"|'[^']*')\s*=")
+@dataclass(frozen=True, eq=False)
+class CaseFile:
+    """A validated case: everything :func:`flextopp.plan` needs, plus the outputs."""
+
+    robot: Robot
+    path: Path
+    bounds: Bounds
+    method: Method = Method.ED
+    options: PlanOptions = field(default_factory=PlanOptions)
+    extra: tuple[Quantity, ...] = ()
+    output: Output = field(default_factory=Output)
+    source: FsPath | None = None    #: the case file, or None for a built-in case
+
+    @classmethod
+    def from_builtin(cls, name: str) -> "CaseFile":
+        """A built-in robot with its default path and bounds, method ED at its grid."""
+        case = load_case(name)
+        return cls(robot=case.robot, path=case.path, bounds=case.bounds, method=Method.ED,
+                   options=PlanOptions(grid=case.grid))
 
 
-def _code_lines(lines: list[str]) -> list[str]:
-    """The case file's lines with string contents blanked and comments removed, so that
-    brackets, '#' and '=' inside strings or comments do not confuse :func:`_line_of`;
-    multi-line strings become empty lines."""
-    out, quote = [], None            # quote: the open delimiter of a multi-line string
-    for line in lines:
-        buf, i = [], 0
-        while i < len(line):
-            if quote is not None:
-                if line.startswith(quote, i):
-                    buf.append('""')
-                    i += len(quote)
-                    quote = None
-                else:
-                    i += 2 if line[i] == "\\" and quote.startswith('"') else 1
-                continue
-            ch = line[i]
-            if ch == "#":
-                break
-            if line.startswith('"""', i) or line.startswith("'''", i):
-                quote = line[i:i + 3]
-                i += 3
-            elif ch in "\"'":
-                quote = ch
-                i += 1
+# =============================================================================== key lines
+# tomllib gives no positions; this small scanner finds the line where each key (or array
+# element) of the file starts.  It runs only on text tomllib has accepted, and never raises.
+_PUNCT = "[]{},="
+_BARE_STOP = frozenset(" \t\r\n#[]{},=\"'")
+
+
+def _string_end(text: str, i: int) -> int:
+    """Index just past the string literal starting at ``text[i]`` (a quote)."""
+    q, n = text[i], len(text)
+    basic = q == '"'
+    if text.startswith(q * 3, i):
+        j = i + 3
+        while j < n:
+            if basic and text[j] == "\\":
+                j += 2
+            elif text.startswith(q * 3, j):
+                j += 3
+                for _ in range(2):          # up to two quotes of the content may follow
+                    if j < n and text[j] == q:
+                        j += 1
+                return j
             else:
-                buf.append(ch)
-                i += 1
-        if quote in ('"', "'"):       # a basic string cannot span lines (invalid TOML)
-            quote = None
-        out.append("".join(buf).strip())
+                j += 1
+        return n
+    j = i + 1
+    while j < n and text[j] != "\n":
+        if basic and text[j] == "\\":
+            j += 2
+        elif text[j] == q:
+            return j + 1
+        else:
+            j += 1
+    return j
+
+
+def _tokens(text: str) -> list[tuple[str, str, int]]:
+    """(kind, text, line) tokens: punctuation, "str", "bare", "nl" and a final "eof";
+    comments and blanks dropped."""
+    out: list[tuple[str, str, int]] = []
+    i, line, n = 0, 1, len(text)
+    while i < n:
+        c = text[i]
+        if c == "\n":
+            out.append(("nl", "", line))
+            line += 1
+            i += 1
+        elif c in " \t\r":
+            i += 1
+        elif c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+        elif c in _PUNCT:
+            out.append((c, c, line))
+            i += 1
+        elif c in "\"'":
+            j = _string_end(text, i)
+            out.append(("str", text[i:j], line))
+            line += text.count("\n", i, j)
+            i = j
+        else:
+            j = i
+            while j < n and text[j] not in _BARE_STOP:
+                j += 1
+            out.append(("bare", text[i:j], line))
+            i = j
+    out.append(("eof", "", line))
     return out
 
 
-def _line_of(section: str, key: str) -> int | None:
-    """1-based line of ``key`` in table ``section`` (or of table ``key`` at the top level)
-    of the current case file; lines inside multi-line arrays and strings are skipped."""
-    current = "case"
-    depth = 0                                   # bracket depth of an open multi-line value
-    for i, t in enumerate(_code_lines(_TEXT), 1):
-        if depth == 0:
-            m = _HEADER.match(t)
-            if m:
-                current = m.group(1)
-                if section == "case" and current == key:
-                    return i
+def _unquote(raw: str) -> str:
+    if raw.startswith("'"):
+        return raw.strip("'")
+    try:
+        return str(tomllib.loads(f"k = {raw}")["k"])
+    except tomllib.TOMLDecodeError:
+        return raw.strip('"')
+
+
+class _KeyScanner:
+    """Recursive descent over the tokens: headers ``[a.b]`` and ``[[a]]``, dotted keys,
+    inline tables and (multi-line) arrays; records the first line of every key path."""
+
+    def __init__(self, text: str) -> None:
+        self.toks = _tokens(text)
+        self.k = 0
+        self.lines: dict[KeyPath, int] = {}
+        self.aot_index: dict[KeyPath, int] = {}     # current index of each array of tables
+
+    def peek(self) -> str:
+        return self.toks[self.k][0]
+
+    def line(self) -> int:
+        return self.toks[self.k][2]
+
+    def advance(self) -> tuple[str, str, int]:
+        t = self.toks[self.k]
+        if self.k < len(self.toks) - 1:
+            self.k += 1
+        return t
+
+    def record(self, path: KeyPath, line: int, start: int = 1) -> None:
+        for i in range(max(start, 1), len(path) + 1):
+            self.lines.setdefault(path[:i], line)
+
+    def key(self) -> list[str]:
+        parts: list[str] = []
+        while self.peek() in ("bare", "str"):
+            kind, raw, _ = self.advance()
+            if kind == "bare":
+                parts.extend(p for p in raw.split(".") if p)
+            else:
+                parts.append(_unquote(raw))
+        return parts
+
+    def resolve(self, parts: Sequence[str]) -> KeyPath:
+        """Insert the current index after every array-of-tables prefix."""
+        out: list[str | int] = []
+        for p in parts:
+            out.append(p)
+            idx = self.aot_index.get(tuple(out))
+            if idx is not None:
+                out.append(idx)
+        return tuple(out)
+
+    def skip_line(self) -> None:
+        while self.peek() not in ("nl", "eof"):
+            self.advance()
+
+    def skip_newlines(self) -> None:
+        while self.peek() == "nl":
+            self.advance()
+
+    def run(self) -> dict[KeyPath, int]:
+        table: KeyPath = ()
+        while self.peek() != "eof":
+            kind, line = self.peek(), self.line()
+            if kind == "nl":
+                self.advance()
                 continue
-            k = _KEY.match(t)
-            if k and k.group(1).strip("\"'") == key and current == section:
-                return i
-        depth = max(depth + t.count("[") + t.count("{") - t.count("]") - t.count("}"), 0)
+            if kind == "[":
+                self.advance()
+                aot = self.peek() == "["
+                if aot:
+                    self.advance()
+                parts = self.key()
+                if aot and parts:
+                    path = self.resolve(parts[:-1]) + (parts[-1],)
+                    idx = self.aot_index.get(path, -1) + 1
+                    self.aot_index[path] = idx
+                    table = path + (idx,)
+                else:
+                    table = self.resolve(parts)
+                self.record(table, line)
+            else:
+                parts = self.key()
+                if parts and self.peek() == "=":
+                    self.advance()
+                    full = table + tuple(parts)
+                    self.record(full, line, start=len(table) + 1)
+                    self.value(full)
+            self.skip_line()
+        return self.lines
+
+    def value(self, path: KeyPath) -> None:
+        kind = self.peek()
+        if kind == "[":
+            self.advance()
+            idx = 0
+            while True:
+                self.skip_newlines()
+                if self.peek() in ("]", "eof"):
+                    self.advance()
+                    return
+                self.record(path + (idx,), self.line(), start=len(path) + 1)
+                self.value(path + (idx,))
+                self.skip_newlines()
+                if self.peek() == ",":
+                    self.advance()
+                    idx += 1
+                elif self.peek() == "]":
+                    self.advance()
+                    return
+                else:
+                    return
+        if kind == "{":
+            self.advance()
+            while self.peek() not in ("}", "eof"):
+                if self.peek() in (",", "nl"):
+                    self.advance()
+                    continue
+                line = self.line()
+                parts = self.key()
+                if not parts or self.peek() != "=":
+                    return
+                self.advance()
+                full = path + tuple(parts)
+                self.record(full, line, start=len(path) + 1)
+                self.value(full)
+            self.advance()
+            return
+        while self.peek() not in (",", "]", "}", "nl", "eof"):
+            self.advance()
+
+
+def key_lines(text: str) -> dict[KeyPath, int]:
+    """1-based line of every key path of a TOML text: ``("plan", "grid")`` for ``grid``
+    under ``[plan]`` or for ``plan.grid = ...``, ``("path", "waypoints", 2)`` for the third
+    element of an array.  Table headers count as the line of their table.  Returns what it
+    found if the text is not valid TOML."""
+    scanner = _KeyScanner(text)
+    try:
+        return scanner.run()
+    except (IndexError, ValueError, RecursionError):      # pragma: no cover - defensive
+        return scanner.lines
+
+
+def _line_of(lines: Mapping[KeyPath, int], path: KeyPath) -> int | None:
+    """Line of ``path``, else of its longest recorded prefix (e.g. the table of a missing
+    key)."""
+    for i in range(len(path), 0, -1):
+        line = lines.get(path[:i])
+        if line is not None:
+            return line
     return None
 
 
-def _where(section: str, key: str) -> str:
-    line = _line_of(section, key)
-    return f"{section}.{key}" + (f" (line {line})" if line else "")
+class _Abbreviated:
+    """A long value shown by the start of its repr in an error message."""
+
+    def __init__(self, value: object, width: int = 80) -> None:
+        self.value = value
+        self.text = repr(value)[:width - 4] + " ..."
+
+    def __repr__(self) -> str:
+        return self.text
 
 
-def _check_keys(section: str, data: dict[str, Any], allowed: set[str]) -> None:
-    if not isinstance(data, dict):
-        raise InvalidInputError(section, "expected a table", value=type(data).__name__)
-    for k in data:
-        if k not in allowed:
-            raise InvalidInputError(_where(section, k), f"unknown key; allowed: "
-                                    f"{sorted(allowed)}", value=k)
+def _shown(value: object, width: int = 80) -> object:
+    return value if len(repr(value)) <= width else _Abbreviated(value, width)
 
 
-def _typed(section: str, data: dict[str, Any], key: str, types: tuple[type, ...],
-           default: Any = None) -> Any:
-    """data[key] if it has one of ``types`` (bool is not a number here)."""
-    if key not in data:
-        return default
-    v = data[key]
-    if isinstance(v, bool) and bool not in types:
-        ok = False
-    else:
-        ok = isinstance(v, types)
-    if not ok:
-        raise InvalidInputError(_where(section, key), f"expected "
-                                f"{' or '.join(t.__name__ for t in types)}", value=v)
+def _field_at(key: str, line: int | None) -> str:
+    return key + (f" (line {line})" if line is not None else "")
+
+
+# =============================================================================== value types
+def _describe(shape: tuple[int, ...]) -> str:
+    if not shape:
+        return "a number"
+    if len(shape) == 1:
+        return f"{shape[0]} value" + ("" if shape[0] == 1 else "s")
+    return "x".join(str(s) for s in shape) + " array"
+
+
+def _shape(v: object, index: tuple[int, ...]) -> tuple[int, ...]:
+    """Shape of a nested list of numbers; raises for non-numbers and ragged arrays (with the
+    index of the offending element in the error's context)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, list)):
+        raise PydanticCustomError("numbers", "expected numbers", {"index": index, "leaf": True})
+    if not isinstance(v, list):
+        return ()
+    shapes = [_shape(x, index + (i,)) for i, x in enumerate(v)]
+    for i, s in enumerate(shapes[1:], 1):
+        if s != shapes[0]:
+            what = "row" if shapes[0] else "item"
+            raise PydanticCustomError(
+                "ragged_array", f"ragged array: {what} {i} has {_describe(s)}, {what} 0 has "
+                f"{_describe(shapes[0])}", {"index": index + (i,), "leaf": False})
+    return (len(v),) + (shapes[0] if shapes else ())
+
+
+def _numeric(v: object, ndims: tuple[int, ...], what: str) -> np.ndarray:
+    shape = _shape(v, ())
+    if len(shape) not in ndims:
+        raise PydanticCustomError("array_shape", f"expected {what}",
+                                  {"index": (), "leaf": False})
+    arr = np.asarray(v, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+def _per_joint(v: object) -> np.ndarray:
+    return _numeric(v, (0, 1), "a number or a list of numbers (one per joint)")
+
+
+def _vector(v: object) -> np.ndarray:
+    return _numeric(v, (1,), "a list of numbers")
+
+
+def _matrix(v: object) -> np.ndarray:
+    return _numeric(v, (2,), "a list of rows of numbers (points x joints)")
+
+
+def _bound_values(v: object) -> np.ndarray:
+    return _numeric(v, (0, 1, 2), "a number, one number per joint, or one row per s")
+
+
+def _symmetric(v: object) -> np.ndarray:
+    return _numeric(v, (0, 1), "a number, one number per joint, or a table with lower and "
+                    "upper (and s for a bound tabulated in s)")
+
+
+def _ipopt_value(v: object) -> object:
+    if isinstance(v, bool) or not isinstance(v, (str, int, float)):
+        raise PydanticCustomError("ipopt_value", "an IPOPT option must be a number or a string")
     return v
 
 
-def _bound_from(key: str, val: Any) -> Bound:
-    if isinstance(val, bool):
-        raise InvalidInputError(_where("bounds", key), "expected a number, a list or a table",
-                                value=val)
-    if isinstance(val, dict):
-        _check_keys(f"bounds.{key}", val, {"lower", "upper", "s"})
-        if "lower" not in val or "upper" not in val:
-            raise InvalidInputError(_where("bounds", key), "a table bound needs lower and upper")
-        return Bound(lower=_floats("bounds", key, val["lower"]),
-                     upper=_floats("bounds", key, val["upper"]),
-                     s_table=None if "s" not in val else _floats("bounds", key, val["s"]))
-    if isinstance(val, (int, float, list)):
-        return Bound.symmetric(_floats("bounds", key, val))
-    raise InvalidInputError(_where("bounds", key), "expected a number, a list or a table",
-                            value=val)
+def _lower(v: object) -> object:
+    return v.lower() if isinstance(v, str) else v
 
 
-def _floats(section: str, key: str, val: Any) -> np.ndarray:
-    """A numeric array from a case-file value, or a typed error with the key's line."""
-    if isinstance(val, bool) or (isinstance(val, list) and any(isinstance(x, bool)
-                                                                for x in np.ravel(val))):
-        raise InvalidInputError(_where(section, key), "expected numbers", value=val)
+def _builtin_name(v: str) -> str:
+    if v not in BUILTIN_NAMES:
+        raise PydanticCustomError("builtin_robot", f"unknown built-in robot; known: "
+                                  f"{', '.join(BUILTIN_NAMES)}")
+    return v
+
+
+_QUANTITIES = tuple(q.value for q in Quantity)
+
+
+def _quantity_name(v: str) -> str:
+    if v not in _QUANTITIES:
+        near = difflib.get_close_matches(v, _QUANTITIES, n=1)
+        hint = f"did you mean {near[0]!r}? " if near else ""
+        raise PydanticCustomError("quantity", f"unknown quantity; {hint}known: "
+                                  f"{', '.join(_QUANTITIES)}")
+    return v
+
+
+PerJoint = Annotated[np.ndarray, PlainValidator(_per_joint)]
+Vector = Annotated[np.ndarray, PlainValidator(_vector)]
+Matrix = Annotated[np.ndarray, PlainValidator(_matrix)]
+BoundValues = Annotated[np.ndarray, PlainValidator(_bound_values)]
+Symmetric = Annotated[np.ndarray, PlainValidator(_symmetric)]
+IpoptValue = Annotated[object, PlainValidator(_ipopt_value)]
+MethodName = Annotated[Literal["r", "ic", "ed"], BeforeValidator(_lower)]
+SolverName = Annotated[Literal["banded", "ipopt", "local", "global"], BeforeValidator(_lower)]
+BuiltinName = Annotated[str, AfterValidator(_builtin_name)]
+QuantityName = Annotated[str, AfterValidator(_quantity_name)]
+FileName = Annotated[str, Field(min_length=1)]
+
+
+# =============================================================================== the schema
+class _Table(BaseModel):
+    """A TOML table: unknown keys are errors; TOML's own types, no coercion."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+# ---- robot
+class BuiltinRobotSpec(_Table):
+    builtin: BuiltinName
+
+
+class UrdfRobotSpec(_Table):
+    urdf: FileName
+    stiffness: PerJoint
+    motor_inertia: PerJoint
+    locked_joints: list[str] = Field(default_factory=list)
+    gravity: Vector | None = None
+    name: str | None = None
+
+
+def _robot_tag(v: object) -> str | None:
+    if isinstance(v, dict):
+        if "builtin" in v:
+            return "<builtin>"
+        if "urdf" in v:
+            return "<urdf>"
+    return None
+
+
+RobotSpec = Annotated[Union[Annotated[BuiltinRobotSpec, Tag("<builtin>")],
+                            Annotated[UrdfRobotSpec, Tag("<urdf>")]],
+                      Discriminator(_robot_tag)]
+
+
+# ---- path
+class BuiltinPathSpec(_Table):
+    type: Literal["builtin"] = "builtin"
+
+
+class StraightPathSpec(_Table):
+    type: Literal["straight"]
+    start: PerJoint
+    end: PerJoint
+
+
+class SplinePathSpec(_Table):
+    type: Literal["spline", "waypoints"]
+    waypoints: Matrix
+    degree: int = 7
+
+
+class CartesianPathSpec(_Table):
+    type: Literal["cartesian"]
+    frame: str
+    points: Matrix
+    q_init: Vector | None = None
+    axes: list[int] = Field(default_factory=lambda: [0, 1, 2])
+    degree: int = 7
+
+
+_PATH_MODELS: dict[str, type[_Table]] = {
+    "builtin": BuiltinPathSpec, "straight": StraightPathSpec, "spline": SplinePathSpec,
+    "waypoints": SplinePathSpec, "cartesian": CartesianPathSpec}
+PATH_TYPES = tuple(_PATH_MODELS)
+
+
+def _path_tag(v: object) -> str | None:
+    if not isinstance(v, dict):
+        return None
+    kind = v.get("type", "builtin")
+    if isinstance(kind, str) and kind in _PATH_MODELS:
+        return f"<{_PATH_MODELS[kind].__name__}>"
+    return "<unknown>"
+
+
+PathSpec = Annotated[Union[Annotated[BuiltinPathSpec, Tag("<BuiltinPathSpec>")],
+                           Annotated[StraightPathSpec, Tag("<StraightPathSpec>")],
+                           Annotated[SplinePathSpec, Tag("<SplinePathSpec>")],
+                           Annotated[CartesianPathSpec, Tag("<CartesianPathSpec>")]],
+                     Discriminator(_path_tag)]
+
+
+# ---- bounds
+class BoundTableSpec(_Table):
+    lower: BoundValues
+    upper: BoundValues
+    s_table: Vector | None = Field(default=None, validation_alias=AliasChoices("s", "s_table"))
+
+
+def _bound_tag(v: object) -> str:
+    return "<table>" if isinstance(v, dict) else "<symmetric>"
+
+
+BoundSpec = Annotated[Union[Annotated[BoundTableSpec, Tag("<table>")],
+                            Annotated[Symmetric, Tag("<symmetric>")]],
+                      Discriminator(_bound_tag)]
+
+
+# ---- plan
+class _PlanBase(_Table):
+    """``method`` and ``extra`` of :func:`flextopp.plan`; the other keys are generated from
+    :class:`~flextopp.PlanOptions` (see :func:`_plan_option_fields`)."""
+
+    method: MethodName = "ed"
+    extra: list[QuantityName] = Field(default_factory=list)
+
+
+#: case-file types of the PlanOptions fields whose Python annotation is too loose for a file
+_PLAN_TYPES: dict[str, object] = {"solver": SolverName, "ipopt": dict[str, IpoptValue]}
+
+
+def _plan_option_fields() -> dict[str, Any]:
+    """One schema field per :class:`PlanOptions` field, with its type and default."""
+    hints = get_type_hints(PlanOptions)
+    out: dict[str, Any] = {}
+    for f in fields(PlanOptions):
+        tp = _PLAN_TYPES.get(f.name, hints[f.name])
+        if f.default is not MISSING:
+            out[f.name] = (tp, f.default)
+        else:
+            out[f.name] = (tp, Field(default_factory=cast(Callable[[], Any],
+                                                          f.default_factory)))
+    return out
+
+
+class OutputSpec(_Table):
+    rate: float = Field(default=1000.0, gt=0, allow_inf_nan=False)
+    csv: FileName | None = None
+    npz: FileName | None = None
+    json_file: FileName | None = Field(default=None, validation_alias="json")  # BaseModel has .json
+    yaml: FileName | None = None
+    plot: FileName | None = None
+
+
+if TYPE_CHECKING:
+    PlanSpec = _PlanBase
+    BoundsSpec = _Table
+else:
+    PlanSpec = create_model("PlanSpec", __base__=_PlanBase, **_plan_option_fields())
+    BoundsSpec = create_model("BoundsSpec", __base__=_Table,
+                              **{f.name: (Union[BoundSpec, None], None) for f in fields(Bounds)})
+
+
+class CaseSpec(_Table):
+    """The whole case file, validated but not yet built into robot, path and bounds."""
+
+    robot: RobotSpec
+    path: PathSpec = Field(default_factory=BuiltinPathSpec)
+    bounds: BoundsSpec = Field(default_factory=BoundsSpec)
+    plan: PlanSpec = Field(default_factory=PlanSpec)
+    output: OutputSpec = OutputSpec()      # frozen: one shared default is safe
+
+
+def _keys(model: type[BaseModel]) -> list[str]:
+    out: list[str] = []
+    for name, info in model.model_fields.items():
+        alias = info.validation_alias
+        if isinstance(alias, AliasChoices):
+            out.extend(str(c) for c in alias.choices)
+        elif isinstance(alias, str):
+            out.append(alias)
+        else:
+            out.append(name)
+    return out
+
+
+#: keys of the [plan] and [output] tables
+PLAN_KEYS = tuple(_keys(PlanSpec))
+OUTPUT_KEYS = tuple(_keys(OutputSpec))
+
+_TABLES: dict[str, tuple[type[BaseModel], ...]] = {
+    "robot": (BuiltinRobotSpec, UrdfRobotSpec),
+    "path": tuple(dict.fromkeys(_PATH_MODELS.values())),
+    "bounds": (BoundsSpec,), "plan": (PlanSpec,), "output": (OutputSpec,)}
+
+#: keys whose array index is a joint
+_PER_JOINT_KEYS = {("robot", "stiffness"), ("robot", "motor_inertia"), ("path", "start"),
+                   ("path", "end"), ("path", "q_init"), ("path", "waypoints")}
+
+
+# =============================================================================== errors
+_TYPE_WORDS = {"int_type": "int", "int_parsing": "int", "int_from_float": "int",
+               "float_type": "float (a number)", "float_parsing": "float (a number)",
+               "bool_type": "bool (true or false)", "bool_parsing": "bool (true or false)",
+               "string_type": "str", "list_type": "array", "tuple_type": "array",
+               "dict_type": "table", "model_type": "table", "model_attributes_type": "table"}
+
+
+def _data_path(loc: Sequence[str | int], data: object, keep_last: bool) -> tuple[KeyPath,
+                                                                                   object]:
+    """The path of a pydantic error location in the parsed TOML (union tags dropped) and
+    the value there; with ``keep_last`` a final key absent from the data (a missing key) is
+    kept."""
+    node: object = data
+    out: list[str | int] = []
+    for i, e in enumerate(loc):
+        if isinstance(node, dict) and isinstance(e, str) and e in node:
+            node = node[e]
+            out.append(e)
+        elif isinstance(node, list) and isinstance(e, int) and 0 <= e < len(node):
+            node = node[e]
+            out.append(e)
+        elif keep_last and i == len(loc) - 1 and isinstance(e, str):
+            out.append(e)
+            node = None
+    return tuple(out), node
+
+
+def _table_models(table: tuple[str, ...], data: Mapping[str, Any]) -> list[type[BaseModel]]:
+    """The schema model(s) of a table of this file: the one in use first."""
+    if not table:
+        return [CaseSpec]
+    if len(table) == 2 and table[0] == "bounds":
+        return [BoundTableSpec]
+    if len(table) != 1 or table[0] not in _TABLES:
+        return []
+    models = list(_TABLES[table[0]])
+    used: type[BaseModel] | None = None
+    value = data.get(table[0])
+    if table[0] == "robot":
+        used = BuiltinRobotSpec if _robot_tag(value) == "<builtin>" else UrdfRobotSpec
+    elif table[0] == "path" and isinstance(value, dict):
+        kind = value.get("type", "builtin")
+        used = _PATH_MODELS.get(kind) if isinstance(kind, str) else None
+    if used is not None:
+        models.remove(used)
+        models.insert(0, used)
+    return models
+
+
+def _unknown_key(keys: tuple[str, ...], data: Mapping[str, Any]) -> str:
+    key, table = keys[-1], keys[:-1]
+    models = _table_models(table, data)
+    allowed = _keys(models[0]) if models else []
+    if key in allowed:                     # an alias given twice, e.g. s and s_table
+        return "given twice (s and s_table are the same key)"
+    if any(key in _keys(m) for m in models[1:]):
+        if table == ("robot",):
+            return ("not used with robot.builtin (give robot.urdf with stiffness and "
+                    "motor_inertia for a custom robot)")
+        pth = data.get("path", {})
+        kind = pth.get("type", "builtin")
+        return f"not used with path.type = {kind!r}" + ("" if "type" in pth else
+                                                          " (the default; set path.type)")
+    near = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
+    if near:
+        hint = f"did you mean {near[0]!r}? "
+    elif table and key in _TABLES:
+        hint = (f"did you mean the table [{key}] (keys after a [{table[0]}] header belong "
+                f"to {table[0]})? ")
+    else:
+        elsewhere = [t for t, ms in _TABLES.items()
+                     if (t,) != table and any(key in _keys(m) for m in ms)]
+        hint = f"did you mean {elsewhere[0]}.{key}? " if elsewhere else ""
+    return f"unknown key; {hint}allowed: {', '.join(allowed)}"
+
+
+def _tag_message(keys: tuple[str, ...], value: object) -> str:
+    if keys == ("robot",):
+        if isinstance(value, dict):
+            return (f"give robot.builtin (one of {', '.join(BUILTIN_NAMES)}) or robot.urdf "
+                    "with stiffness and motor_inertia")
+        return "expected table (robot.builtin or robot.urdf)"
+    if keys == ("path", "type"):
+        return f"unknown path type; use {', '.join(PATH_TYPES)}"
+    return "expected table"
+
+
+def _message(err: ErrorDetails, keys: tuple[str, ...], value: object,
+             data: Mapping[str, Any]) -> str:
+    typ = err["type"]
+    ctx: Mapping[str, Any] = err.get("ctx") or {}
+    if typ == "extra_forbidden":
+        return _unknown_key(keys, data)
+    if typ == "missing":
+        if keys == ("robot",):
+            return ("required: a [robot] table with builtin = (one of "
+                    f"{', '.join(BUILTIN_NAMES)}) or urdf = ...")
+        if keys[:1] == ("robot",):
+            return "required with robot.urdf"
+        if keys[:1] == ("path",):
+            return f"required with path.type = {data['path'].get('type')!r}"
+        if keys[:1] == ("bounds",):
+            return "a table bound needs lower and upper"
+        return "required"
+    if typ in ("union_tag_invalid", "union_tag_not_found"):
+        return _tag_message(keys, value)
+    if typ == "literal_error":
+        if keys == ("plan", "method"):
+            return f"unknown method; use {', '.join(m.value for m in Method)}"
+        if keys == ("plan", "solver"):
+            return f"unknown solver; use {ctx.get('expected', '')}"
+        return f"expected {ctx.get('expected', 'one of the listed values')}"
+    if typ in _TYPE_WORDS:
+        return f"expected {_TYPE_WORDS[typ]}"
+    if typ == "greater_than":
+        return f"must be > {ctx.get('gt')}"
+    if typ == "finite_number":
+        return "must be a finite number"
+    if typ == "string_too_short":
+        return "must not be empty"
+    return str(err["msg"])
+
+
+def _error_from(err: ErrorDetails, data: Mapping[str, Any],
+                lines: Mapping[KeyPath, int]) -> tuple[int | None, InvalidInputError]:
+    """(line, error) for one pydantic error."""
+    typ = err["type"]
+    ctx: Mapping[str, Any] = err.get("ctx") or {}
+    path, value = _data_path(err["loc"], data, keep_last=typ == "missing")
+    if typ == "union_tag_invalid" and isinstance(value, dict) and "type" in value:
+        path, value = path + ("type",), value["type"]
+    index = tuple(ctx.get("index", ()))
+    for i in index:                             # an element of a numeric array
+        value = value[i] if isinstance(value, list) and 0 <= i < len(value) else value
+    full = path + index
+    keys = tuple(p for p in full if isinstance(p, str))
+    message = _message(err, keys, value, data)
+    joint: str | None = None
+    ints = [p for p in full if isinstance(p, int)]
+    if ints and isinstance(full[-1], int) and ctx.get("leaf", True):
+        if (keys[:1] == ("bounds",) and keys[-1] not in ("s", "s_table")
+                or keys[:2] in _PER_JOINT_KEYS):
+            joint = f"index {ints.pop()}"
+            if ints:
+                message = f"at row {', '.join(str(i) for i in ints)}: {message}"
+        elif ints:
+            message = f"at {''.join(f'[{i}]' for i in ints)}: {message}"
+    line = _line_of(lines, full)
+    shown = None if typ == "missing" else _shown(value)
+    return line, InvalidInputError(_field_at(".".join(keys) or "case", line), message,
+                                   joint=joint, value=shown)
+
+
+def _from_validation(exc: ValidationError, data: Mapping[str, Any],
+                     lines: Mapping[KeyPath, int]) -> InvalidInputError:
+    """The first problem in the file (by line) as a typed error."""
+    found = [_error_from(e, data, lines) for e in exc.errors(include_url=False)]
+    found.sort(key=lambda le: float("inf") if le[0] is None else le[0])
+    return found[0][1]
+
+
+def _relocated(exc: InvalidInputError, key: str, lines: Mapping[KeyPath, int]
+               ) -> InvalidInputError:
+    """``exc`` re-raised under case-file key ``key`` with its line (same error class)."""
+    line = _line_of(lines, tuple(key.split(".")))
     try:
-        return np.asarray(val, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidInputError(_where(section, key), "expected numbers (a number or a "
-                                "rectangular array)", value=val) from None
+        return type(exc)(_field_at(key, line), exc.message, joint=exc.joint, value=exc.value)
+    except TypeError:                                  # pragma: no cover - other signature
+        return InvalidInputError(_field_at(key, line), exc.message, joint=exc.joint,
+                                 value=exc.value)
 
 
-def load_case_file(path: str | FsPath) -> dict[str, Any]:
-    """Parse a TOML case file into robot, path, bounds, method, grid, extra, output."""
-    p = FsPath(path)
+@contextmanager
+def _located(lines: Mapping[KeyPath, int], key_of: Callable[[str], str]) -> Iterator[None]:
+    """Errors raised while building an object get the case-file key and line; ``key_of``
+    maps the library's field name (e.g. ``"q_start"``) to the key (``"path.start"``)."""
     try:
-        text = p.read_text()
-        _TEXT[:] = text.splitlines()
-        data = tomllib.loads(text)
+        yield
+    except InvalidInputError as exc:
+        raise _relocated(exc, key_of(exc.field), lines) from None
+    except ValueError as exc:                 # a numerical library's complaint
+        raise _relocated(InvalidInputError("", str(exc)), key_of(""), lines) from None
+
+
+# =============================================================================== reading
+def _read_text(p: FsPath) -> str:
+    """The file's text, or a typed error for a folder, a missing, unreadable or non-UTF-8
+    file."""
+    if p.is_dir():
+        raise InvalidInputError("case", "is a folder, not a case file", value=str(p))
+    try:
+        raw = p.read_bytes()
     except FileNotFoundError:
         raise InvalidInputError("case", "file not found", value=str(p)) from None
+    except PermissionError:
+        raise InvalidInputError("case", "cannot read the file (permission denied)",
+                                value=str(p)) from None
+    except OSError as exc:
+        raise InvalidInputError("case", f"cannot read the file: {exc.strerror or exc}",
+                                value=str(p)) from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise InvalidInputError(_field_at("case", line), f"not UTF-8 text (byte "
+                                f"0x{raw[exc.start]:02x})", value=str(p)) from None
+
+
+_TOML_POSITION = re.compile(r"\s*\((?:at line (\d+), column \d+|at end of document)\)\s*$")
+
+
+def _toml(text: str, source: str | None) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except RecursionError:
+        raise InvalidInputError("case", "arrays or tables nested too deeply",
+                                value=source) from None
     except tomllib.TOMLDecodeError as exc:
-        raise InvalidInputError("case", f"not valid TOML: {exc}", value=str(p)) from None
-    _check_keys("case", data, _CASE_KEYS)
-    rob = data.get("robot", {})
-    _check_keys("robot", rob, _ROBOT_KEYS)
-    for k, tp in (("builtin", (str,)), ("urdf", (str,)), ("stiffness", (list, int, float)),
-                  ("motor_inertia", (list, int, float)), ("locked_joints", (list,)),
-                  ("gravity", (list,)), ("name", (str,))):
-        _typed("robot", rob, k, tp)
-    case = None
-    if "builtin" in rob:
-        for k in rob:
-            if k != "builtin":
-                raise InvalidInputError(_where("robot", k), "not used with robot.builtin "
-                                        "(give robot.urdf with stiffness and motor_inertia "
-                                        "for a custom robot)", value=k)
-        case = load_case(str(rob["builtin"]))
-        robot: Robot = case.robot
-    elif "urdf" in rob:
-        for k in ("stiffness", "motor_inertia"):
-            if k not in rob:
-                raise InvalidInputError(f"robot.{k}", "required with robot.urdf")
-        urdf = FsPath(rob["urdf"])
-        if not urdf.is_absolute():
-            urdf = p.parent / urdf
-        robot = Robot.from_urdf(urdf, rob["stiffness"], rob["motor_inertia"],
-                                locked_joints=rob.get("locked_joints", ()),
-                                gravity=rob.get("gravity"), name=rob.get("name"))
-    else:
-        raise InvalidInputError("robot", "give robot.builtin or robot.urdf")
-    pth = data.get("path", {"type": "builtin"})
-    _check_keys("path", pth, _PATH_KEYS)
-    kind = _typed("path", pth, "type", (str,), "builtin")
-    applies = {"builtin": {"type"}, "straight": {"type", "start", "end"},
-               "waypoints": {"type", "waypoints", "degree"},
-               "cartesian": {"type", "frame", "points", "q_init", "axes", "degree"}}
-    for k in pth:
-        if kind in applies and k not in applies[kind]:
-            raise InvalidInputError(_where("path", k), f"not used with path.type = {kind!r}",
-                                    value=k)
-    if kind == "builtin":
-        if case is None:
-            raise InvalidInputError("path.type", "a builtin path needs a builtin robot",
-                                    value=kind)
-        path = case.path
-    elif kind == "straight":
-        for k in ("start", "end"):
-            if k not in pth:
-                raise InvalidInputError(f"path.{k}", "required with path.type = 'straight'")
-        path = StraightPath(_floats("path", "start", pth["start"]),
-                            _floats("path", "end", pth["end"]))
-    elif kind == "waypoints":
-        path = SplinePath(_floats("path", "waypoints",
-                                  _typed("path", pth, "waypoints", (list,))),
-                          degree=_typed("path", pth, "degree", (int,), 7))
-    elif kind == "cartesian":
-        q_init = _typed("path", pth, "q_init", (list,))
-        axes = _typed("path", pth, "axes", (list,), [0, 1, 2])
-        if not all(isinstance(a, int) and not isinstance(a, bool) for a in axes):
-            raise InvalidInputError(_where("path", "axes"), "expected integers 0, 1, 2",
-                                    value=axes)
-        path = CartesianPath(robot, _typed("path", pth, "frame", (str,)),
-                             points=_floats("path", "points",
-                                            _typed("path", pth, "points", (list,))),
-                             q_init=None if q_init is None else _floats("path", "q_init", q_init),
-                             axes=tuple(axes), degree=_typed("path", pth, "degree", (int,), 7))
-    else:
-        raise InvalidInputError(_where("path", "type"), "use builtin, straight, waypoints or "
-                                "cartesian", value=kind)
-    bnd = data.get("bounds", {})
-    if not isinstance(bnd, dict):
-        raise InvalidInputError("bounds", "expected a table")
-    if case is not None and not bnd:
-        bounds = case.bounds
-    else:
-        base = {} if case is None else {k: getattr(case.bounds, k)
-                                        for k in Bounds.__dataclass_fields__
-                                        if getattr(case.bounds, k) is not None}
-        for k in bnd:
-            if k not in Bounds.__dataclass_fields__:
-                raise InvalidInputError(_where("bounds", k), "unknown quantity; known: "
-                                        f"{sorted(Bounds.__dataclass_fields__)}", value=k)
-        for k, v in bnd.items():
-            b = _bound_from(k, v)
-            try:                      # shapes, NaN, inf, order: checked here for the line
-                b.validated(f"bounds.{k}", robot.joint_names)
-            except InvalidInputError as exc:
-                line = _line_of("bounds", k)
-                if line is None:
-                    raise
-                raise InvalidInputError(f"{exc.field} (line {line})", exc.message,
-                                        joint=exc.joint, value=exc.value) from None
-            base[k] = b
-        bounds = Bounds.from_mapping(base)
-    pl = data.get("plan", {})
-    _check_keys("plan", pl, _PLAN_KEYS)
-    out = data.get("output", {})
-    _check_keys("output", out, _OUTPUT_KEYS)
-    ipopt = _typed("plan", pl, "ipopt", (dict,), {})
-    for k, v in ipopt.items():
-        if isinstance(v, (list, dict)):
-            raise InvalidInputError(_where("plan", "ipopt"), f"option {k} must be a number "
-                                    "or a string", value=v)
-    options = PlanOptions(grid=_typed("plan", pl, "grid", (int,), 150),
-                          refinements=_typed("plan", pl, "refinements", (int,), 3),
-                          ipopt=ipopt,
-                          solver=_typed("plan", pl, "solver", (str,), "local"),
-                          bound=_typed("plan", pl, "bound", (bool,), False),
-                          time_limit=float(_typed("plan", pl, "time_limit", (int, float),
-                                                  60.0)),
-                          gap=float(_typed("plan", pl, "gap", (int, float), 1e-3)))
-    for k, tp in (("rate", (int, float)), ("csv", (str,)), ("npz", (str,)), ("json", (str,)),
-                  ("yaml", (str,)), ("plot", (str,))):
-        _typed("output", out, k, tp)
-    return {"robot": robot, "path": path, "bounds": bounds,
-            "method": Method.parse(_typed("plan", pl, "method", (str,), "ed")),
-            "grid": options.grid, "options": options,
-            "extra": list(_typed("plan", pl, "extra", (list,), [])), "output": out}
+        msg = str(exc)
+        m = _TOML_POSITION.search(msg)
+        line = None
+        if m:
+            msg = msg[:m.start()]
+            line = int(m.group(1)) if m.group(1) else text.count("\n") + 1
+        raise InvalidInputError(_field_at("case", line), f"not valid TOML: {msg}",
+                                value=source) from None
+
+
+def parse_spec(text: str, *, source: str | None = None) -> CaseSpec:
+    """Parse and validate a case file's text (nothing is built: no robot is loaded)."""
+    data = _toml(text, source)
+    try:
+        return CaseSpec.model_validate(data)
+    except ValidationError as exc:
+        raise _from_validation(exc, data, key_lines(text)) from None
+    except RecursionError:
+        raise InvalidInputError("case", "arrays nested too deeply", value=source) from None
+
+
+# =============================================================================== building
+def _build_robot(spec: BuiltinRobotSpec | UrdfRobotSpec, base_dir: FsPath,
+                 lines: Mapping[KeyPath, int]) -> tuple[Robot, BuiltinCase | None]:
+    if isinstance(spec, BuiltinRobotSpec):
+        with _located(lines, lambda f: "robot.builtin"):
+            case = load_case(spec.builtin)
+        return case.robot, case
+    urdf = FsPath(spec.urdf)
+    if not urdf.is_absolute():
+        urdf = base_dir / urdf
+    with _located(lines, lambda f: "robot" if f in ("robot", "") else f"robot.{f}"):
+        robot = Robot.from_urdf(urdf, spec.stiffness.tolist(), spec.motor_inertia.tolist(),
+                                locked_joints=tuple(spec.locked_joints),
+                                gravity=None if spec.gravity is None else spec.gravity.tolist(),
+                                name=spec.name)
+    return robot, None
+
+
+_PATH_KEYS = {"q_start": "start", "q_end": "end"}
+
+
+def _build_path(spec: _Table, robot: Robot, case: BuiltinCase | None,
+                lines: Mapping[KeyPath, int]) -> Path:
+    def key_of(f: str) -> str:
+        if not f:
+            return "path"
+        name = _PATH_KEYS.get(f, f)
+        if isinstance(spec, CartesianPathSpec) and name == "waypoints":
+            name = "points"              # the IK solutions, splined
+        return f"path.{name}"
+
+    path: Path
+    with _located(lines, key_of):
+        if isinstance(spec, StraightPathSpec):
+            path = StraightPath(spec.start, spec.end)
+            first = "start"
+        elif isinstance(spec, SplinePathSpec):
+            path = SplinePath(spec.waypoints, degree=spec.degree)
+            first = "waypoints"
+        elif isinstance(spec, CartesianPathSpec):
+            return CartesianPath(robot, spec.frame, points=spec.points,
+                                 q_init=None if spec.q_init is None else spec.q_init.tolist(),
+                                 axes=tuple(spec.axes), degree=spec.degree)
+        else:
+            if case is None:
+                raise InvalidInputError("type", "a builtin path needs a builtin robot; give "
+                                        "path.type = 'straight', 'spline' or 'cartesian'",
+                                        value="builtin")
+            return case.path
+    if path.n != robot.n:
+        raise _relocated(InvalidInputError("", f"the path has {path.n} joints, the robot "
+                                           f"{robot.n} ({', '.join(robot.joint_names)})"),
+                         f"path.{first}", lines)
+    return path
+
+
+def _build_bounds(spec: _Table, robot: Robot, case: BuiltinCase | None,
+                  lines: Mapping[KeyPath, int]) -> Bounds:
+    """The file's bounds over the built-in case's defaults (when the robot is built in)."""
+    kw: dict[str, Bound | None] = {} if case is None else {
+        f.name: getattr(case.bounds, f.name) for f in fields(Bounds)}
+    for f in fields(Bounds):
+        if f.name not in spec.model_fields_set:
+            continue
+        v = getattr(spec, f.name)
+        key = f"bounds.{f.name}"
+        if isinstance(v, BoundTableSpec):
+            with _located(lines, lambda k: k or key):
+                kw[f.name] = Bound(lower=v.lower, upper=v.upper,
+                                   s_table=v.s_table).validated(key, robot.joint_names)
+            continue
+        with _located(lines, lambda k: key):     # symmetric: the user wrote one value
+            kw[f.name] = _symmetric_bound(key, v, robot.joint_names)
+    return Bounds(**kw)
+
+
+def _symmetric_bound(key: str, v: np.ndarray, names: Sequence[str]) -> Bound:
+    if v.ndim == 1 and v.shape != (len(names),):
+        raise InvalidInputError(key, f"expected {len(names)} values (one per joint "
+                                f"{', '.join(names)})", value=v.tolist())
+    for j, x in enumerate(np.broadcast_to(v, (len(names),))):
+        if np.isfinite(x) and not x > 0:
+            raise InvalidInputError(key, "a symmetric bound [-x, x] needs x > 0",
+                                    joint=names[j], value=float(x))
+    return Bound.symmetric(v).validated(key, names)
+
+
+def _build_options(spec: _PlanBase, lines: Mapping[KeyPath, int]) -> PlanOptions:
+    options = PlanOptions(**{f.name: getattr(spec, f.name) for f in fields(PlanOptions)})
+    with _located(lines, lambda k: f"plan.{k}" if k else "plan"):
+        return options.validated()
+
+
+def build_case(spec: CaseSpec, *, text: str = "", base_dir: str | FsPath = ".",
+               source: FsPath | None = None) -> CaseFile:
+    """Robot, path, bounds and options from a validated spec; ``text`` (the case file's
+    text) gives the lines of errors found here, ``base_dir`` the folder of a relative URDF.
+    """
+    lines = key_lines(text)
+    robot, case = _build_robot(spec.robot, FsPath(base_dir), lines)
+    path = _build_path(spec.path, robot, case, lines)
+    bounds = _build_bounds(spec.bounds, robot, case, lines)
+    options = _build_options(spec.plan, lines)
+    out = spec.output
+    output = Output(rate=float(out.rate), csv=out.csv, npz=out.npz, json=out.json_file,
+                    yaml=out.yaml, plot=out.plot)
+    return CaseFile(robot=robot, path=path, bounds=bounds, method=Method.parse(spec.plan.method),
+                    options=options, extra=tuple(Quantity(q) for q in spec.plan.extra),
+                    output=output, source=source)
+
+
+def load_case_text(text: str, *, base_dir: str | FsPath = ".",
+                   source: FsPath | None = None) -> CaseFile:
+    """A case from TOML text (a relative URDF is read from ``base_dir``)."""
+    spec = parse_spec(text, source=None if source is None else str(source))
+    return build_case(spec, text=text, base_dir=base_dir, source=source)
+
+
+def load_case_file(path: str | FsPath) -> CaseFile:
+    """Read, validate and build a TOML case file (see ``examples/*.toml``)."""
+    p = FsPath(path)
+    return load_case_text(_read_text(p), base_dir=p.parent, source=p)

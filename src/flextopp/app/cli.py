@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from dataclasses import replace
@@ -16,10 +17,9 @@ from typing import Any, Sequence
 from ..cases import BUILTIN_NAMES, load_case
 from ..core.constraints import Bounds, Method
 from ..errors import FlexToppError, InvalidInputError, SolverError
-from ..options import PlanOptions
 from ..planner import plan
 from ..result import Plan, Status
-from .casefile import load_case_file
+from .casefile import CaseFile, Output, load_case_file
 from .reproduce import reproduce_simulated, reproduce_table
 from .simulate import SimulationOptions, simulate
 
@@ -35,62 +35,56 @@ def _progress(msg: str) -> None:
     print(f"[flextopp] {msg}", file=sys.stderr, flush=True)
 
 
-def _resolve(args: argparse.Namespace) -> dict[str, Any]:
-    """Robot, path, bounds, method, options and outputs from a case file or --robot."""
-    if getattr(args, "case", None):
-        c = load_case_file(args.case)
-        out = dict(c["output"])
-    else:
-        case = load_case(args.robot)
-        c = {"robot": case.robot, "path": case.path, "bounds": case.bounds,
-             "method": Method.ED, "options": PlanOptions(grid=case.grid), "extra": []}
-        out = {}
-    if getattr(args, "method", None):
-        c["method"] = Method.parse(args.method)
-    if getattr(args, "grid", None):
-        c["options"] = replace(c["options"], grid=args.grid)
-    for key in ("solver", "time_limit", "gap"):
-        if getattr(args, key, None) is not None:
-            c["options"] = replace(c["options"], **{key: getattr(args, key)})
+def _resolve(args: argparse.Namespace) -> CaseFile:
+    """Robot, path, bounds, method, options and outputs from a case file or --robot; the
+    command line's options override the file's."""
+    c = (load_case_file(args.case) if getattr(args, "case", None)
+         else CaseFile.from_builtin(args.robot))
+    method = Method.parse(args.method) if getattr(args, "method", None) else c.method
+    opts: dict[str, Any] = {key: getattr(args, key) for key in ("grid", "solver", "time_limit",
+                                                                 "gap")
+                            if getattr(args, key, None) is not None}
     if getattr(args, "bound", False):
-        c["options"] = replace(c["options"], bound=True)
-    if c["options"].solver == "global":
-        c["options"] = replace(c["options"], progress=True)
-    for key in ("rate", "csv", "npz", "yaml", "plot"):
-        v = getattr(args, "out" if key == "csv" else key, None)
-        if v is not None:
-            out[key] = v
-    c["output"] = out
-    return c
+        opts["bound"] = True
+    options = replace(c.options, **opts)
+    if options.solver == "global":
+        options = replace(options, progress=True)
+    rate = getattr(args, "rate", None)
+    if rate is not None and not (math.isfinite(rate) and rate > 0):
+        raise InvalidInputError("--rate", "sampling rate must be a positive number of Hz",
+                                value=rate)
+    out = {key: getattr(args, "out" if key == "csv" else key, None)
+           for key in ("rate", "csv", "npz", "yaml", "plot")}
+    output = replace(c.output, **{k: v for k, v in out.items() if v is not None})
+    return replace(c, method=method, options=options, output=output)
 
 
-def _write_outputs(p: Plan, out: dict[str, Any]) -> list[str]:
+def _write_outputs(p: Plan, out: Output) -> list[str]:
     written: list[str] = []
     if p.b is None:
         return written
-    rate = float(out.get("rate", 1000.0))
-    if any(out.get(k) for k in ("csv", "npz", "yaml")):
+    rate = out.rate
+    if out.csv or out.npz or out.yaml:
         tr = p.sample(rate)
-        for key, fn in (("csv", tr.to_csv), ("npz", tr.to_npz),
-                        ("yaml", tr.to_joint_trajectory_yaml)):
-            if out.get(key):
-                fn(out[key])
-                written.append(f"{key} at {rate:g} Hz: {out[key]}")
-    if out.get("json"):
-        p.to_json(out["json"])
-        written.append(f"json: {out['json']}")
-    if out.get("plot"):
+        for key, fn, fname in (("csv", tr.to_csv, out.csv), ("npz", tr.to_npz, out.npz),
+                               ("yaml", tr.to_joint_trajectory_yaml, out.yaml)):
+            if fname:
+                fn(fname)
+                written.append(f"{key} at {rate:g} Hz: {fname}")
+    if out.json:
+        p.to_json(out.json)
+        written.append(f"json: {out.json}")
+    if out.plot:
         from ..io.plots import plot_plan
-        plot_plan(p, out["plot"])
-        written.append(f"plot: {out['plot']}")
+        plot_plan(p, out.plot)
+        written.append(f"plot: {out.plot}")
     return written
 
 
-def _plan_from(c: dict[str, Any]) -> tuple[Plan, float]:
-    _progress(f"planning {c['method'].name} on {c['robot'].name}, N = {c['options'].grid} ...")
+def _plan_from(c: CaseFile) -> tuple[Plan, float]:
+    _progress(f"planning {c.method.name} on {c.robot.name}, N = {c.options.grid} ...")
     t0 = time.perf_counter()
-    p = plan(c["robot"], c["path"], c["bounds"], c["method"], extra=c["extra"],
-             options=c["options"])
+    p = plan(c.robot, c.path, c.bounds, c.method, extra=c.extra, options=c.options)
     wall = time.perf_counter() - t0
     _progress(f"done in {wall:.2f} s: {p.status.value}, T = {p.duration:.4f} s")
     return p, wall
@@ -99,7 +93,7 @@ def _plan_from(c: dict[str, Any]) -> tuple[Plan, float]:
 def cmd_plan(args: argparse.Namespace) -> int:
     c = _resolve(args)
     p, wall = _plan_from(c)
-    written = _write_outputs(p, c["output"])
+    written = _write_outputs(p, c.output)
     if args.json:
         d = p.summary_dict()
         d["wall_seconds"] = wall
