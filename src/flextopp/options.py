@@ -27,6 +27,7 @@ class PlanOptions:
     time_limit: float = 60.0        #: s, SCIP's time limit with solver="global"
     gap: float = 1e-3               #: relative gap at which SCIP stops
     progress: bool = False          #: live progress line of SCIP on stderr
+    check_joint_limits: bool = True  #: reject a path that leaves the URDF position limits
 
     def validated(self) -> "PlanOptions":
         if not isinstance(self.grid, (int, np.integer)) or self.grid < 8:

@@ -37,6 +37,7 @@ from .solvers import local_solver
 from .solvers.base import LocalSolution, SolveOutcome
 from .transcription.problem import Transcription, transcribe
 from .transcription.quartic import PiecewiseQuartic
+from .transcription.screening import screen
 from .verify import PEAK_TOLERANCE, dense_resampling, normalised
 
 __all__ = ["PlanOptions", "plan", "transcribe", "Transcription"]
@@ -55,6 +56,28 @@ def _static_check(canon: list[CanonicalConstraint], u: np.ndarray, s: np.ndarray
                                          float(v), float(c.lower[e, i]), float(c.upper[e, i]),
                                          "static value at rest, before solving")
     return None
+
+
+def _screened(tr: Transcription) -> Infeasibility | None:
+    """The necessary condition of :func:`flextopp.transcription.screening.screen` at every
+    constraint point, as an infeasibility over the failing range of s."""
+    bad = screen(tr.canon)
+    if bad is None:
+        return None
+    c, j, e, s = bad.constraint, bad.joint, bad.first, tr.s
+    value = 0.0 if c.form.sqrt_b else bad.value
+    return Infeasibility(c.quantity.value, tr.robot.joint_names[j], float(s[e]), value,
+                         float(c.lower[e, j]), float(c.upper[e, j]),
+                         "no state of the motion meets the bounds of link velocity, "
+                         "acceleration and the acceleration-level quantities there (checked "
+                         "before solving)", s_end=float(s[bad.last]))
+
+
+def _user_key(tr: Transcription, q: Quantity) -> str:
+    """The bound's name as the user set it (R's rigid_torque falls back to motor_torque)."""
+    if q is Quantity.RIGID_TORQUE and tr.bounds.rigid_torque is None:
+        return Quantity.MOTOR_TORQUE.value
+    return q.value
 
 
 def _worst_violation(canon: list[CanonicalConstraint], b: PiecewiseQuartic, u: np.ndarray,
@@ -190,6 +213,8 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs:
             resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None) -> Plan:
     """The plan, densely verified when it has a trajectory: every status that returns a
     trajectory says when it exceeds a bound (OPTIMAL becomes BOUND_EXCEEDED)."""
+    if inf is not None:
+        inf = replace(inf, quantity=_user_key(tr, Quantity(inf.quantity)))
     p = Plan(method=tr.method, status=status,
              duration=float("nan") if b is None else b.duration, robot=tr.robot,
              path=tr.path, bounds=tr.bounds,
@@ -245,9 +270,9 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     Pipeline: transcribe -> static check -> solve with refinement -> (certify) -> verify.
     """
     tr = transcribe(robot, path, bounds, method, extra=extra, options=options)
-    inf = _static_check(tr.canon, tr.u, tr.s, tr.robot.joint_names)
+    inf = _static_check(tr.canon, tr.u, tr.s, tr.robot.joint_names) or _screened(tr)
     if inf is not None:
-        return _finish(tr, Status.INFEASIBLE, None, 0.0, 0, "infeasible at rest", inf)
+        return _finish(tr, Status.INFEASIBLE, None, 0.0, 0, "infeasible before solving", inf)
     constrained = tuple(c.quantity for c in tr.constraints)
     solved = _solve_refined(tr, constrained)
     tr, sol = solved.tr, solved.sol

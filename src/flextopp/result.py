@@ -45,12 +45,17 @@ class Infeasibility:
     lower: float
     upper: float
     reason: str
+    s_end: float | None = None          #: end of the range of s where it fails, if a range
 
     @property
     def violated(self) -> bool:
         return not (self.lower <= self.value <= self.upper)
 
     def __str__(self) -> str:
+        if self.s_end is not None:
+            return (f"{self.quantity} of joint {self.joint} cannot stay within "
+                    f"[{self.lower:.6g}, {self.upper:.6g}] for s in [{self.s:.4g}, "
+                    f"{self.s_end:.4g}] ({self.reason})")
         where = "outside" if self.violated else "closest to (no bound violated) its bound"
         return (f"{self.quantity} of joint {self.joint} at s = {self.s:.4g} is "
                 f"{self.value:.6g}, {where} [{self.lower:.6g}, {self.upper:.6g}] "

@@ -17,6 +17,7 @@ from ..model.robot import Robot
 from ..options import PlanOptions
 from ..path import EndClusteredPath, Path, check_s
 from .quartic import Grid
+from .screening import check_path
 
 __all__ = ["Transcription", "transcribe", "TIME_DERIVATIVE_ORDER", "eval_points"]
 
@@ -126,6 +127,7 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
         raise PathError("path", f"path has {path.n} joints, robot {robot.name} has {robot.n}",
                         value=path.n)
     check_s(np.array([0.0, 1.0]))
+    check_path(robot, path, opts.grid, joint_limits=opts.check_joint_limits)
     bounds = bounds.validated(robot)
     try:
         extra_q = [Quantity(q) for q in extra]

@@ -1,0 +1,92 @@
+"""Answers before solving: paths outside the joint limits or singular, and problems that are
+infeasible at some point of the path whatever the motion elsewhere."""
+
+import time
+
+import numpy as np
+import pytest
+
+import flextopp as ft
+from flextopp.transcription import transcribe
+from flextopp.transcription.screening import screen
+
+
+def _mid_motor_angle_case(get_case, half_width_mid: float):
+    """qb-2dof-vertical on a straight path through q = 0 (arm horizontal, largest gravity
+    torque), link acceleration 2 rad/s^2 and a motor-angle bound of joint 1 narrowed to
+    ``half_width_mid`` around s = 0.5."""
+    c = get_case("qb-2dof-vertical")
+    path = ft.StraightPath([-0.5, -0.5], [0.5, 0.5])
+    st = np.array([0.0, 0.4, 0.5, 0.6, 1.0])
+    lo = np.full((5, 2), -1.75)
+    lo[2, 0] = -half_width_mid
+    keep = ("link_velocity", "motor_velocity", "motor_torque", "elastic_deflection")
+    bounds = ft.Bounds(**{k: getattr(c.bounds, k) for k in keep},
+                       link_acceleration=ft.Bound.symmetric([2.0, 2.0]),
+                       motor_angle=ft.Bound(lo, -lo, st))
+    return c.robot, path, bounds
+
+
+def test_pointwise_infeasibility_is_found_before_solving_and_named(get_case):
+    robot, path, bounds = _mid_motor_angle_case(get_case, 0.05)
+    # independent reason it is infeasible at s = 0.5: at rest there the motor angle of J1 is
+    # q + K^-1 g = 0 + g_1(0) / K_1, far outside +-0.05 rad (and the tabulated bound is
+    # interpolated linearly, so it is narrower than the static value on a range around 0.5)
+    static = robot.static_elastic_torque(np.zeros((1, 2)))[0, 0] / robot.stiffness[0]
+    assert static > 0.3
+    t0 = time.perf_counter()
+    p = ft.plan(robot, path, bounds, "ed")
+    assert time.perf_counter() - t0 < 10.0     # no solve: transcription and a scan only
+    assert p.status is ft.Status.INFEASIBLE
+    inf = p.infeasibility
+    assert inf.quantity == "motor_angle" and inf.joint == robot.joint_names[0]
+    assert inf.s_end is not None and inf.s <= 0.5 <= inf.s_end
+    assert "cannot stay within" in str(inf)
+
+
+def test_screen_passes_the_same_case_with_the_bound_widened(get_case):
+    # the same rows with the mid bound wide enough for the static value: nothing to reject
+    robot, path, bounds = _mid_motor_angle_case(get_case, 1.75)
+    assert screen(transcribe(robot, path, bounds, "ed").canon) is None
+
+
+@pytest.mark.parametrize("name, method", [("qb-2dof", "r"), ("qb-2dof", "ic"),
+                                          ("qb-2dof", "ed"), ("qb-2dof-vertical", "ed"),
+                                          ("panda-sea", "ed")])
+def test_screen_accepts_the_reference_cases(get_case, name, method):
+    c = get_case(name)
+    assert screen(transcribe(c.robot, c.path, c.bounds, method).canon) is None
+
+
+def test_path_outside_joint_limits_is_rejected_with_joint_limit_and_s(get_case):
+    c = get_case("qb-2dof")
+    path = ft.StraightPath([0.0, 0.0], [4.5, 4.5])       # URDF limits are +-3.14
+    with pytest.raises(ft.PathError) as e:
+        ft.plan(c.robot, path, c.bounds, "ed")
+    msg = str(e.value)
+    assert e.value.joint == c.robot.joint_names[0]
+    assert "upper position limit 3.14" in msg and "s in [0.69" in msg
+    # the option lets a user plan anyway (the arm's limits are not physical stops, say)
+    tr = transcribe(c.robot, path, c.bounds, "ed",
+                    options=ft.PlanOptions(check_joint_limits=False))
+    assert tr.grid.N == 150
+
+
+def test_panda_path_through_joint_4_limit_is_rejected(get_case):
+    c = get_case("panda-sea")
+    q0 = c.path(np.array([0.0]))[0]
+    q1 = q0.copy()
+    q1[3] = 0.5                                           # joint 4's upper limit is -0.07
+    with pytest.raises(ft.PathError) as e:
+        transcribe(c.robot, ft.StraightPath(q0, q1), c.bounds, "ed")
+    assert e.value.joint == c.robot.joint_names[3]
+
+
+def test_out_and_back_path_is_rejected_as_singular_naming_s(get_case):
+    c = get_case("qb-2dof")
+    out = np.linspace(0.0, 1.0, 5)[:, None] * np.array([[0.6, 0.4]])
+    path = ft.SplinePath(np.vstack([out, out[-2::-1]]))     # 9 waypoints, out and back
+    with pytest.raises(ft.PathError) as e:
+        transcribe(c.robot, path, c.bounds, "r")
+    assert "singular near s = 0.5" in str(e.value)
+    assert abs(e.value.value - 0.5) < 0.02          # the turn of a symmetric spline
