@@ -9,7 +9,13 @@ import numpy as np
 
 from .errors import InvalidInputError
 
-__all__ = ["PlanOptions"]
+__all__ = ["PlanOptions", "MAX_GRID"]
+
+#: the largest grid accepted (T converges at second order: N = 1500 is already ~1e-6)
+MAX_GRID = 20_000
+#: memory of a local solve per grid interval and joint, bytes (order of magnitude of the
+#: constraint Jacobian and its factorisation, ~100 rows per interval and joint)
+BYTES_PER_INTERVAL = 200_000
 
 
 @dataclass(frozen=True)
@@ -30,9 +36,16 @@ class PlanOptions:
     check_joint_limits: bool = True  #: reject a path that leaves the URDF position limits
 
     def validated(self) -> "PlanOptions":
-        if not isinstance(self.grid, (int, np.integer)) or self.grid < 8:
+        if isinstance(self.grid, bool) or not isinstance(self.grid, (int, np.integer)) \
+                or self.grid < 8:
             raise InvalidInputError("grid", "number of grid intervals must be an integer "
                                     ">= 8", value=self.grid)
+        if self.grid > MAX_GRID:
+            raise InvalidInputError("grid", f"at most {MAX_GRID} intervals: the local solve "
+                                    f"holds ~{BYTES_PER_INTERVAL // 1000} kB per interval "
+                                    f"and joint, so N = {self.grid} would need about "
+                                    f"{self.grid * BYTES_PER_INTERVAL / 1e9:,.0f} GB per joint",
+                                    value=self.grid)
         if self.end_intervals < 0:
             raise InvalidInputError("end_intervals", "must be >= 0", value=self.end_intervals)
         if self.end_points < 1:

@@ -1,7 +1,9 @@
 """The ``flextopp`` command line: ``plan``, ``simulate``, ``reproduce``, ``robots``.
 
-Exit codes: 0 planned (status optimal), 2 invalid input, 3 infeasible, 4 solver failure or
-limit, 5 planned but a dense peak exceeds a bound.
+Exit codes: 0 planned (status optimal), 1 internal error, 2 invalid input, 3 infeasible,
+4 solver failure or limit, 5 planned but a dense peak exceeds a bound, 130 interrupted.
+Output files are checked before solving and written atomically, for optimal plans only
+unless --write-failed.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from ..errors import FlexToppError, InvalidInputError, SolverError
 from ..planner import plan
 from ..result import Plan, Status
 from .casefile import CaseFile, Output, load_case_file
+from .outputs import check_outputs, with_out, write_outputs
 from .reproduce import reproduce_simulated, reproduce_table
 from .simulate import SimulationOptions, simulate
 
@@ -27,6 +30,8 @@ EXIT = {Status.OPTIMAL: 0, Status.INFEASIBLE: 3, Status.ITERATION_LIMIT: 4,
         Status.TIME_LIMIT: 4, Status.SOLVER_FAILURE: 4, Status.BOUND_EXCEEDED: 5}
 EXIT_INVALID = 2
 EXIT_SOLVER = 4
+EXIT_INTERNAL = 1
+EXIT_INTERRUPTED = 130
 
 
 # ---------------------------------------------------------------------- commands
@@ -46,39 +51,19 @@ def _resolve(args: argparse.Namespace) -> CaseFile:
                             if getattr(args, key, None) is not None}
     if getattr(args, "bound", False):
         opts["bound"] = True
-    options = replace(c.options, **opts)
+    options = replace(c.options, **opts).validated()
     if options.solver == "global":
         options = replace(options, progress=True)
     rate = getattr(args, "rate", None)
     if rate is not None and not (math.isfinite(rate) and rate > 0):
         raise InvalidInputError("--rate", "sampling rate must be a positive number of Hz",
                                 value=rate)
-    out = {key: getattr(args, "out" if key == "csv" else key, None)
-           for key in ("rate", "csv", "npz", "yaml", "plot")}
+    out = {key: getattr(args, key, None) for key in ("rate", "npz", "yaml", "plot")}
     output = replace(c.output, **{k: v for k, v in out.items() if v is not None})
+    if getattr(args, "out", None) is not None:
+        output = with_out(output, args.out)
+    check_outputs(output)
     return replace(c, method=method, options=options, output=output)
-
-
-def _write_outputs(p: Plan, out: Output) -> list[str]:
-    written: list[str] = []
-    if p.b is None:
-        return written
-    rate = out.rate
-    if out.csv or out.npz or out.yaml:
-        tr = p.sample(rate)
-        for key, fn, fname in (("csv", tr.to_csv, out.csv), ("npz", tr.to_npz, out.npz),
-                               ("yaml", tr.to_joint_trajectory_yaml, out.yaml)):
-            if fname:
-                fn(fname)
-                written.append(f"{key} at {rate:g} Hz: {fname}")
-    if out.json:
-        p.to_json(out.json)
-        written.append(f"json: {out.json}")
-    if out.plot:
-        from ..io.plots import plot_plan
-        plot_plan(p, out.plot)
-        written.append(f"plot: {out.plot}")
-    return written
 
 
 def _plan_from(c: CaseFile) -> tuple[Plan, float]:
@@ -93,7 +78,12 @@ def _plan_from(c: CaseFile) -> tuple[Plan, float]:
 def cmd_plan(args: argparse.Namespace) -> int:
     c = _resolve(args)
     p, wall = _plan_from(c)
-    written = _write_outputs(p, c.output)
+    written: list[str] = []
+    if p.b is not None and (p.status is Status.OPTIMAL or args.write_failed):
+        written = write_outputs(p, c.output)
+    elif any(getattr(c.output, k) for k in ("csv", "npz", "yaml", "json", "plot")):
+        _progress(f"no file written: the plan is {p.status.value} (--write-failed writes it "
+                  f"anyway)")
     if args.json:
         d = p.summary_dict()
         d["wall_seconds"] = wall
@@ -115,6 +105,8 @@ def _sim_options(args: argparse.Namespace) -> SimulationOptions:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     c = _resolve(args)
+    if args.plot:
+        check_outputs(Output(plot=args.plot))
     p, _ = _plan_from(c)
     print(p.summary())
     if p.b is None:
@@ -130,6 +122,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    if args.plot:
+        check_outputs(Output(plot=args.plot))
     text, plans = reproduce_table(args.grid)
     print(text)
     if args.simulate:
@@ -184,15 +178,21 @@ def build_parser() -> argparse.ArgumentParser:
         prog="flextopp", description="Time-optimal motion of flexible-joint robots along a "
         "path.", epilog="Exit codes: 0 planned; 2 invalid input; 3 infeasible; 4 solver "
         "failure or limit; 5 planned but a dense peak exceeds a bound.")
+    ap.add_argument("--debug", action="store_true", help="show the Python traceback of an "
+                    "internal error")
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("plan", help="plan one case (built-in robot or TOML case file)")
     _add_case_args(p)
     p.add_argument("--rate", type=float, help="output sampling rate, Hz (default 1000)")
-    p.add_argument("--out", help="write the sampled trajectory as CSV")
+    p.add_argument("--out", help="write the sampled trajectory; the format is the "
+                   "extension's: .csv, .npz, .json (summary), .yaml (JointTrajectory)")
     p.add_argument("--npz", help="write the sampled trajectory as NPZ")
     p.add_argument("--yaml", help="write the motor references as a JointTrajectory YAML")
     p.add_argument("--plot", help="write the paper's Fig. 3 for this plan (PNG)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--write-failed", action="store_true", help="write the output files "
+                   "also for a plan that is not optimal (by default only optimal plans are "
+                   "written)")
     g = p.add_argument_group("global optimality (SCIP)")
     g.add_argument("--solver", choices=["local", "global"], help="local: IPOPT (default); "
                    "global: IPOPT, then SCIP's spatial branch-and-bound from that incumbent")
@@ -230,6 +230,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FlexToppError as exc:
         print(f"flextopp: error: {exc}", file=sys.stderr)
         return EXIT_INVALID
+    except KeyboardInterrupt:
+        print("flextopp: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except MemoryError:
+        if args.debug:
+            raise
+        print("flextopp: out of memory; use a smaller --grid", file=sys.stderr)
+        return EXIT_INTERNAL
+    except Exception as exc:  # noqa: BLE001 - the last resort: one line, never a traceback
+        if args.debug:
+            raise
+        print(f"flextopp: internal error: {type(exc).__name__}: {exc} (rerun with --debug "
+              f"for the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,0 +1,134 @@
+"""Output files of the command line: checked before anything is solved, written atomically
+(each to a temporary file in its own folder, all renamed into place only once every one of
+them is complete), so that a failure leaves no partial or stale file behind."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, replace
+from pathlib import Path as FsPath
+from typing import Callable
+
+from ..errors import InvalidInputError
+from ..result import Plan
+from .casefile import Output
+
+#: figure formats (matplotlib's Agg, PDF, SVG and PS back ends)
+PLOT_FORMATS = {"png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp"}
+
+__all__ = ["FORMATS", "PLOT_FORMATS", "format_of", "with_out", "check_outputs", "write_outputs"]
+
+#: the formats of ``--out`` by file extension
+FORMATS = {".csv": "csv", ".npz": "npz", ".json": "json", ".yaml": "yaml", ".yml": "yaml"}
+
+
+def format_of(path: str, field: str = "--out") -> str:
+    """The output format named by ``path``'s extension; an unknown one is an input error."""
+    ext = FsPath(path).suffix.lower()
+    if ext not in FORMATS:
+        raise InvalidInputError(field, f"unknown output format {ext or '(no extension)'!r}; "
+                                f"use one of {sorted(FORMATS)}", value=path)
+    return FORMATS[ext]
+
+
+def with_out(output: Output, path: str) -> Output:
+    """``output`` with ``--out path`` in the format of its extension."""
+    fmt = format_of(path)
+    return replace(output, csv=path if fmt == "csv" else output.csv,
+                   npz=path if fmt == "npz" else output.npz,
+                   json=path if fmt == "json" else output.json,
+                   yaml=path if fmt == "yaml" else output.yaml)
+
+
+def _targets(output: Output) -> list[tuple[str, str]]:
+    return [(key, name) for key in ("csv", "npz", "yaml", "json", "plot")
+            if (name := getattr(output, key)) is not None]
+
+
+def check_outputs(output: Output) -> None:
+    """Every output path names a file that can be created or replaced: its folder exists
+    and is writable, it is not a folder itself, and no two outputs share a file."""
+    seen: dict[str, str] = {}
+    for key, name in _targets(output):
+        field = f"output.{key}"
+        p = FsPath(name)
+        if name.endswith(("/", os.sep)) or p.is_dir():
+            raise InvalidInputError(field, "is a folder, expected a file name", value=name)
+        parent = p.parent if str(p.parent) else FsPath(".")
+        if not parent.exists():
+            raise InvalidInputError(field, f"folder {str(parent)!r} does not exist",
+                                    value=name)
+        if not parent.is_dir():
+            raise InvalidInputError(field, f"{str(parent)!r} is a file, not a folder",
+                                    value=name)
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise InvalidInputError(field, f"folder {str(parent)!r} is not writable",
+                                    value=name)
+        if p.exists() and not os.access(p, os.W_OK):
+            raise InvalidInputError(field, "file exists and is not writable", value=name)
+        if key == "plot" and p.suffix.lower().lstrip(".") not in PLOT_FORMATS:
+            raise InvalidInputError(field, f"unknown figure format {p.suffix or '(none)'!r}; "
+                                    f"use one of {sorted(PLOT_FORMATS)}", value=name)
+        real = os.path.realpath(p)
+        if real in seen:
+            raise InvalidInputError(field, f"same file as output.{seen[real]}", value=name)
+        seen[real] = key
+
+
+@dataclass
+class _Pending:
+    key: str
+    target: str
+    temp: str
+
+
+def _temp_beside(target: str) -> str:
+    """An empty temporary file in the target's folder (a rename within one file system is
+    atomic), with the permissions a newly created file would get (mkstemp's are 0600)."""
+    p = FsPath(target)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=p.suffix or ".tmp",
+                               dir=str(p.parent) if str(p.parent) else ".")
+    os.close(fd)
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)
+    return tmp
+
+
+def write_outputs(plan: Plan, output: Output) -> list[str]:
+    """Write every output of ``output`` for ``plan`` (which has a trajectory): all to
+    temporary files first, then renamed into place; on any failure none is left behind.
+    Returns one line per written file."""
+    pending: list[_Pending] = []
+    lines: list[str] = []
+    try:
+        writers: dict[str, Callable[[str], object]] = {}
+        if output.csv or output.npz or output.yaml:
+            traj = plan.sample(output.rate)
+            writers.update(csv=traj.to_csv, npz=traj.to_npz, yaml=traj.to_joint_trajectory_yaml)
+        writers["json"] = plan.to_json
+        if output.plot:
+            from ..io.plots import plot_plan
+            writers["plot"] = lambda f: plot_plan(plan, f)
+        for key, target in _targets(output):
+            tmp = _temp_beside(target)
+            pending.append(_Pending(key, target, tmp))
+            if key == "npz":
+                # numpy appends .npz to a name without it: give it the temporary name as is
+                with open(tmp, "wb") as fh:
+                    writers[key](fh)  # type: ignore[arg-type]
+            else:
+                writers[key](tmp)
+            rate = f" at {output.rate:g} Hz" if key in ("csv", "npz", "yaml") else ""
+            lines.append(f"{key}{rate}: {target}")
+        for p in pending:
+            os.replace(p.temp, p.target)
+        pending.clear()
+        return lines
+    finally:
+        for p in pending:
+            try:
+                os.unlink(p.temp)
+            except OSError:
+                pass
