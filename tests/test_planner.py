@@ -246,10 +246,31 @@ def test_jerk_limited_matches_ruckig(get_case):
     traj = Trajectory(1)
     assert Ruckig(1).calculate(inp, traj) == Result.Working
     b = ft.Bounds(link_velocity=ft.Bound.symmetric(6.0), link_acceleration=ft.Bound.symmetric(50.0),
-                  link_jerk=ft.Bound.symmetric(400.0), motor_torque=ft.Bound.symmetric(1e6))
-    p = ft.plan(c.robot, c.path, b, "r", extra=["link_jerk"])
+                  link_jerk=ft.Bound.symmetric(400.0))
+    p = ft.plan(c.robot, c.path, b, "bounds")        # exactly these three bounds
     assert p.status is ft.Status.OPTIMAL
+    assert p.constrained == (ft.Quantity.LINK_VELOCITY, ft.Quantity.LINK_ACCELERATION,
+                             ft.Quantity.LINK_JERK)
     assert abs(p.duration - traj.duration) <= T_REL * traj.duration, (p.duration, traj.duration)
+
+
+def test_rigid_method_without_torque_bound_is_kinematic(get_case):
+    """R with only link velocity and acceleration bounds on the straight path: the
+    bang-coast-bang double integrator, T = L / v + v / a (closed form), and a torque bound
+    that is not given is not constrained."""
+    c = get_case("qb-2dof")
+    v, a, L = 6.0, 50.0, np.pi / 2
+    b = ft.Bounds(link_velocity=ft.Bound.symmetric(v), link_acceleration=ft.Bound.symmetric(a))
+    p = ft.plan(c.robot, c.path, b, "r")
+    assert p.status is ft.Status.OPTIMAL
+    assert p.constrained == (ft.Quantity.LINK_VELOCITY, ft.Quantity.LINK_ACCELERATION)
+    assert abs(p.duration - (L / v + v / a)) <= T_REL * (L / v + v / a)
+
+
+def test_bounds_method_needs_a_bound(get_case):
+    c = get_case("qb-2dof")
+    with pytest.raises(ft.InvalidInputError, match="at least one bound"):
+        ft.plan(c.robot, c.path, ft.Bounds(), "bounds")
 
 
 def test_grid_solution_is_consistent(get_plan):

@@ -12,7 +12,8 @@ Tables and keys::
 
     [robot]   builtin = "qb-2dof"                      (one of the built-in robots), or
               urdf = "arm.urdf"  (relative to the case file's folder), stiffness, motor_inertia,
-              locked_joints, gravity, name
+              locked_joints, gravity, name; with either: stiffness_scale, motor_inertia_scale
+              (a number or one per joint, > 0, multiplying K and B)
     [path]    type = "builtin" (the built-in robot's path; the default)
               type = "straight":  start, end
               type = "spline" (or "waypoints"):  waypoints, degree
@@ -20,18 +21,21 @@ Tables and keys::
     [bounds]  <quantity> = number | [one per joint] | {lower, upper, s (or s_table)}
     [plan]    method ("r", "ic", "ed"), extra, and every field of PlanOptions
     [output]  rate (Hz, > 0), csv, npz, json, yaml, plot
+    [sweep]   dotted case keys -> lists of values, mode ("product" or "zip"): read by
+              :mod:`flextopp.app.sweep` for ``flextopp batch``; a plain load plans the base case
 """
 
 from __future__ import annotations
 
 import difflib
+import json
 import re
 import tomllib
 from contextlib import contextmanager
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path as FsPath
 from typing import (TYPE_CHECKING, Annotated, Any, Callable, Iterator, Literal, Mapping,
-                    Sequence, Union, cast, get_type_hints)
+                    MutableMapping, Sequence, Union, cast, get_type_hints)
 
 import numpy as np
 from pydantic import (AfterValidator, AliasChoices, BaseModel, BeforeValidator, ConfigDict,
@@ -42,14 +46,18 @@ from ..cases import BUILTIN_NAMES, BuiltinCase, load_case
 from ..core.constraints import Bound, Bounds, Method
 from ..core.quantities import Quantity
 from ..errors import InvalidInputError
-from ..model.robot import Robot
+from ..model.robot import Robot, check_joint_vector
 from ..options import PlanOptions
 from ..path import CartesianPath, Path, SplinePath, StraightPath
 
 __all__ = ["CaseFile", "Output", "CaseSpec", "load_case_file", "load_case_text", "parse_spec",
-           "build_case", "key_lines", "PLAN_KEYS", "OUTPUT_KEYS"]
+           "parse_data", "read_case_data", "build_case", "key_lines", "PLAN_KEYS",
+           "OUTPUT_KEYS", "RobotCache", "robot_key"]
 
 KeyPath = tuple[Union[str, int], ...]
+#: built robots by :func:`robot_key` (with the built-in case they come from); the caller
+#: owns the mapping and its size policy (see :mod:`flextopp.app.batch`)
+RobotCache = MutableMapping[str, tuple[Robot, Union[BuiltinCase, None]]]
 
 
 # =============================================================================== the result
@@ -397,6 +405,15 @@ def _symmetric(v: object) -> np.ndarray:
                     "upper (and s for a bound tabulated in s)")
 
 
+def _scale(v: object) -> np.ndarray:
+    arr = _per_joint(v)
+    for i, x in enumerate(arr.reshape(-1)):
+        if not (np.isfinite(x) and x > 0):
+            raise PydanticCustomError("scale", "a scale must be a finite number > 0",
+                                      {"index": (i,) if arr.ndim else (), "leaf": True})
+    return arr
+
+
 def _ipopt_value(v: object) -> object:
     if isinstance(v, bool) or not isinstance(v, (str, int, float)):
         raise PydanticCustomError("ipopt_value", "an IPOPT option must be a number or a string")
@@ -427,12 +444,13 @@ def _quantity_name(v: str) -> str:
 
 
 PerJoint = Annotated[np.ndarray, PlainValidator(_per_joint)]
+Scale = Annotated[np.ndarray, PlainValidator(_scale)]
 Vector = Annotated[np.ndarray, PlainValidator(_vector)]
 Matrix = Annotated[np.ndarray, PlainValidator(_matrix)]
 BoundValues = Annotated[np.ndarray, PlainValidator(_bound_values)]
 Symmetric = Annotated[np.ndarray, PlainValidator(_symmetric)]
 IpoptValue = Annotated[object, PlainValidator(_ipopt_value)]
-MethodName = Annotated[Literal["r", "ic", "ed"], BeforeValidator(_lower)]
+MethodName = Annotated[Literal["r", "ic", "ed", "bounds"], BeforeValidator(_lower)]
 SolverName = Annotated[Literal["banded", "ipopt", "local", "global"], BeforeValidator(_lower)]
 BuiltinName = Annotated[str, AfterValidator(_builtin_name)]
 QuantityName = Annotated[str, AfterValidator(_quantity_name)]
@@ -449,6 +467,8 @@ class _Table(BaseModel):
 # ---- robot
 class BuiltinRobotSpec(_Table):
     builtin: BuiltinName
+    stiffness_scale: Scale | None = None        #: K of the built-in robot times this
+    motor_inertia_scale: Scale | None = None    #: B of the built-in robot times this
 
 
 class UrdfRobotSpec(_Table):
@@ -458,6 +478,8 @@ class UrdfRobotSpec(_Table):
     locked_joints: list[str] = Field(default_factory=list)
     gravity: Vector | None = None
     name: str | None = None
+    stiffness_scale: Scale | None = None
+    motor_inertia_scale: Scale | None = None
 
 
 def _robot_tag(v: object) -> str | None:
@@ -591,6 +613,8 @@ class CaseSpec(_Table):
     bounds: BoundsSpec = Field(default_factory=BoundsSpec)
     plan: PlanSpec = Field(default_factory=PlanSpec)
     output: OutputSpec = OutputSpec()      # frozen: one shared default is safe
+    #: the sweep of ``flextopp batch`` (validated by :mod:`flextopp.app.sweep`, not here)
+    sweep: dict[str, Any] | None = None
 
 
 def _keys(model: type[BaseModel]) -> list[str]:
@@ -616,7 +640,9 @@ _TABLES: dict[str, tuple[type[BaseModel], ...]] = {
     "bounds": (BoundsSpec,), "plan": (PlanSpec,), "output": (OutputSpec,)}
 
 #: keys whose array index is a joint
-_PER_JOINT_KEYS = {("robot", "stiffness"), ("robot", "motor_inertia"), ("path", "start"),
+_PER_JOINT_KEYS = {("robot", "stiffness"), ("robot", "motor_inertia"),
+                   ("robot", "stiffness_scale"), ("robot", "motor_inertia_scale"),
+                   ("path", "start"),
                    ("path", "end"), ("path", "q_init"), ("path", "waypoints")}
 
 
@@ -678,8 +704,10 @@ def _unknown_key(keys: tuple[str, ...], data: Mapping[str, Any]) -> str:
         return "given twice (s and s_table are the same key)"
     if any(key in _keys(m) for m in models[1:]):
         if table == ("robot",):
-            return ("not used with robot.builtin (give robot.urdf with stiffness and "
-                    "motor_inertia for a custom robot)")
+            scale = (f"scale the built-in robot's with robot.{key}_scale, or "
+                     if key in ("stiffness", "motor_inertia") else "")
+            return (f"not used with robot.builtin ({scale}give robot.urdf with stiffness "
+                    "and motor_inertia for a custom robot)")
         pth = data.get("path", {})
         kind = pth.get("type", "builtin")
         return f"not used with path.type = {kind!r}" + ("" if "type" in pth else
@@ -851,7 +879,13 @@ def _toml(text: str, source: str | None) -> dict[str, Any]:
 
 def parse_spec(text: str, *, source: str | None = None) -> CaseSpec:
     """Parse and validate a case file's text (nothing is built: no robot is loaded)."""
-    data = _toml(text, source)
+    return parse_data(_toml(text, source), text=text, source=source)
+
+
+def parse_data(data: Mapping[str, Any], *, text: str = "",
+               source: str | None = None) -> CaseSpec:
+    """Validate a case file's content (a parsed TOML table; nothing is built); ``text``, the
+    file's text if there is one, gives the lines of errors."""
     try:
         return CaseSpec.model_validate(data)
     except ValidationError as exc:
@@ -860,22 +894,76 @@ def parse_spec(text: str, *, source: str | None = None) -> CaseSpec:
         raise InvalidInputError("case", "arrays nested too deeply", value=source) from None
 
 
+def read_case_data(path: str | FsPath) -> tuple[dict[str, Any], str]:
+    """A case file's parsed content and its text (read and parsed, not validated)."""
+    p = FsPath(path)
+    text = _read_text(p)
+    return _toml(text, str(p)), text
+
+
 # =============================================================================== building
+def _plain(v: object) -> object:
+    """JSON-able form of a spec value (arrays as lists)."""
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
+
+
+def robot_key(spec: BuiltinRobotSpec | UrdfRobotSpec, base_dir: str | FsPath = ".") -> str:
+    """A canonical text of the robot a ``[robot]`` table builds (the URDF resolved against
+    ``base_dir``): equal keys, equal robots."""
+    d = cast(dict[str, Any], _plain(spec.model_dump()))
+    if isinstance(spec, UrdfRobotSpec):
+        urdf = FsPath(spec.urdf)
+        d["urdf"] = str((urdf if urdf.is_absolute() else FsPath(base_dir) / urdf).resolve())
+    return json.dumps(d, sort_keys=True)
+
+
+def _scaled(robot: Robot, spec: BuiltinRobotSpec | UrdfRobotSpec,
+            lines: Mapping[KeyPath, int]) -> Robot:
+    """``robot`` with K and B multiplied by ``robot.stiffness_scale`` and
+    ``robot.motor_inertia_scale`` (a number or one per joint)."""
+    k, b = spec.stiffness_scale, spec.motor_inertia_scale
+    if k is None and b is None:
+        return robot
+    names = robot.joint_names
+    with _located(lines, lambda f: f"robot.{f}"):
+        ks = check_joint_vector("stiffness_scale", 1.0 if k is None else k, names,
+                                positive=True)
+        bs = check_joint_vector("motor_inertia_scale", 1.0 if b is None else b, names,
+                                positive=True)
+    return replace(robot, stiffness=robot.stiffness * ks,
+                   motor_inertia=robot.motor_inertia * bs, _pool_cache={})
+
+
 def _build_robot(spec: BuiltinRobotSpec | UrdfRobotSpec, base_dir: FsPath,
-                 lines: Mapping[KeyPath, int]) -> tuple[Robot, BuiltinCase | None]:
+                 lines: Mapping[KeyPath, int],
+                 robots: RobotCache | None = None) -> tuple[Robot, BuiltinCase | None]:
+    key = robot_key(spec, base_dir) if robots is not None else ""
+    if robots is not None and key in robots:
+        return robots[key]
+    built: tuple[Robot, BuiltinCase | None]
     if isinstance(spec, BuiltinRobotSpec):
         with _located(lines, lambda f: "robot.builtin"):
             case = load_case(spec.builtin)
-        return case.robot, case
-    urdf = FsPath(spec.urdf)
-    if not urdf.is_absolute():
-        urdf = base_dir / urdf
-    with _located(lines, lambda f: "robot" if f in ("robot", "") else f"robot.{f}"):
-        robot = Robot.from_urdf(urdf, spec.stiffness.tolist(), spec.motor_inertia.tolist(),
-                                locked_joints=tuple(spec.locked_joints),
-                                gravity=None if spec.gravity is None else spec.gravity.tolist(),
-                                name=spec.name)
-    return robot, None
+        built = _scaled(case.robot, spec, lines), case
+    else:
+        urdf = FsPath(spec.urdf)
+        if not urdf.is_absolute():
+            urdf = base_dir / urdf
+        with _located(lines, lambda f: "robot" if f in ("robot", "") else f"robot.{f}"):
+            robot = Robot.from_urdf(urdf, spec.stiffness.tolist(), spec.motor_inertia.tolist(),
+                                    locked_joints=tuple(spec.locked_joints),
+                                    gravity=None if spec.gravity is None
+                                    else spec.gravity.tolist(), name=spec.name)
+        built = _scaled(robot, spec, lines), None
+    if robots is not None:
+        robots[key] = built
+    return built
 
 
 _PATH_KEYS = {"q_start": "start", "q_end": "end"}
@@ -954,12 +1042,14 @@ def _build_options(spec: _PlanBase, lines: Mapping[KeyPath, int]) -> PlanOptions
 
 
 def build_case(spec: CaseSpec, *, text: str = "", base_dir: str | FsPath = ".",
-               source: FsPath | None = None) -> CaseFile:
+               source: FsPath | None = None, robots: RobotCache | None = None) -> CaseFile:
     """Robot, path, bounds and options from a validated spec; ``text`` (the case file's
-    text) gives the lines of errors found here, ``base_dir`` the folder of a relative URDF.
+    text) gives the lines of errors found here, ``base_dir`` the folder of a relative URDF;
+    ``robots``, if given, is looked up (by :func:`robot_key`) before a robot is built and
+    receives the robots built here.
     """
     lines = key_lines(text)
-    robot, case = _build_robot(spec.robot, FsPath(base_dir), lines)
+    robot, case = _build_robot(spec.robot, FsPath(base_dir), lines, robots)
     path = _build_path(spec.path, robot, case, lines)
     bounds = _build_bounds(spec.bounds, robot, case, lines)
     options = _build_options(spec.plan, lines)

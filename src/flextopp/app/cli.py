@@ -169,7 +169,8 @@ def _add_case_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("case", nargs="?", help="TOML case file (see examples/)")
     p.add_argument("--robot", default="qb-2dof", choices=BUILTIN_NAMES,
                    help="built-in robot with its default path and bounds (default qb-2dof)")
-    p.add_argument("--method", choices=["r", "ic", "ed"], help="planning method (default ed)")
+    p.add_argument("--method", choices=["r", "ic", "ed", "bounds"], help="planning method "
+                   "(default ed; bounds: exactly the bounds given)")
     p.add_argument("--grid", type=int, help="grid intervals N (default 150)")
 
 

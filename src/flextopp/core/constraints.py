@@ -19,7 +19,8 @@ from ..errors import InvalidInputError
 from .quantities import LinearForm, Quantity, linear_form
 from ..model.robot import Robot
 
-__all__ = ["Bound", "Bounds", "Method", "METHOD_QUANTITIES", "METHOD_OPTIONAL", "Constraint",
+__all__ = ["Bound", "Bounds", "Method", "METHOD_QUANTITIES", "METHOD_OPTIONAL",
+           "method_quantities", "Constraint",
            "CanonicalConstraint", "constraints_for"]
 
 
@@ -151,11 +152,12 @@ class Bounds:
 
 
 class Method(str, Enum):
-    """The paper's three planning methods."""
+    """The paper's three planning methods, and ``bounds``: exactly the bounds given."""
 
-    R = "r"     #: rigid model, torque of (M + B) q'' + C q' + G
+    R = "r"     #: rigid model, torque of (M + B) q'' + C q' + G (kinematic without a torque bound)
     IC = "ic"   #: integrator chain: link velocity, acceleration, jerk, snap
     ED = "ed"   #: elastic dynamics: link vel/acc, motor angle/velocity/torque, deflection
+    BOUNDS = "bounds"   #: every quantity that has a bound, any combination
 
     @classmethod
     def parse(cls, value: "Method | str") -> "Method":
@@ -164,22 +166,38 @@ class Method(str, Enum):
         try:
             return cls(str(value).lower())
         except ValueError:
-            raise InvalidInputError("method", "unknown method; use r, ic or ed",
+            raise InvalidInputError("method", "unknown method; use r, ic, ed or bounds",
                                     value=value) from None
 
 
 METHOD_QUANTITIES: dict[Method, tuple[Quantity, ...]] = {
-    Method.R: (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.RIGID_TORQUE),
+    Method.R: (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION),
     Method.IC: (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.LINK_JERK,
                 Quantity.LINK_SNAP),
     Method.ED: (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.MOTOR_ANGLE,
                 Quantity.MOTOR_VELOCITY, Quantity.MOTOR_TORQUE, Quantity.ELASTIC_DEFLECTION),
+    Method.BOUNDS: (),
 }
 
 
 #: quantities a method also constrains when the user bounds them: ED bounds the elastic
 #: torque "or" the deflection (docs/formulation.md §4)
-METHOD_OPTIONAL: dict[Method, tuple[Quantity, ...]] = {Method.ED: (Quantity.ELASTIC_TORQUE,)}
+METHOD_OPTIONAL: dict[Method, tuple[Quantity, ...]] = {
+    Method.ED: (Quantity.ELASTIC_TORQUE,),
+    Method.R: (Quantity.RIGID_TORQUE,),     # R without a torque bound is kinematic
+}
+
+
+def method_quantities(method: Method, bounds: Bounds) -> tuple[Quantity, ...]:
+    """The quantities ``method`` constrains with these bounds: its own, the optional ones
+    that have a bound, and for ``bounds`` every quantity whose own bound is set."""
+    if method is Method.BOUNDS:
+        given = tuple(q for q in Quantity if getattr(bounds, q.value, None) is not None)
+        if not given:
+            raise InvalidInputError("bounds", "method 'bounds' needs at least one bound")
+        return given
+    optional = tuple(q for q in METHOD_OPTIONAL.get(method, ()) if bounds.get(q) is not None)
+    return tuple(dict.fromkeys(METHOD_QUANTITIES[method] + optional))
 
 
 @dataclass(frozen=True)
@@ -231,6 +249,7 @@ def constraints_for(quantities: Iterable[Quantity | str], bounds: Bounds) -> lis
         b = bounds.get(q)
         if b is None:
             name = "motor_torque (or rigid_torque)" if q is Quantity.RIGID_TORQUE else q.value
-            raise InvalidInputError(f"bounds.{name}", "the method needs this bound")
+            raise InvalidInputError(f"bounds.{name}", "the method needs this bound (method "
+                                    "'bounds' constrains exactly the bounds given)")
         out.append(Constraint(q, b))
     return out

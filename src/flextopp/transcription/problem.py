@@ -8,8 +8,8 @@ from typing import Iterable
 
 import numpy as np
 
-from ..core.constraints import (METHOD_OPTIONAL, METHOD_QUANTITIES, Bounds, CanonicalConstraint,
-                                Constraint, Method, constraints_for)
+from ..core.constraints import (Bounds, CanonicalConstraint, Constraint, Method,
+                                constraints_for, method_quantities)
 from ..core.dynamics import project_dynamics
 from ..core.quantities import Quantity, evaluate
 from ..errors import InvalidInputError, PathError
@@ -134,8 +134,7 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
     except ValueError as exc:
         raise InvalidInputError("extra", f"unknown quantity; known: "
                                 f"{[q.value for q in Quantity]}", value=list(extra)) from exc
-    optional = tuple(q for q in METHOD_OPTIONAL.get(method, ()) if bounds.get(q) is not None)
-    quantities = tuple(dict.fromkeys(METHOD_QUANTITIES[method] + optional + tuple(extra_q)))
+    quantities = tuple(dict.fromkeys(method_quantities(method, bounds) + tuple(extra_q)))
     cons = constraints_for(quantities, bounds)
     order = max(TIME_DERIVATIVE_ORDER[c.quantity] for c in cons)
     rpath = EndClusteredPath(path, order)
