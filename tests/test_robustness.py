@@ -90,3 +90,26 @@ def test_out_and_back_path_is_rejected_as_singular_naming_s(get_case):
         transcribe(c.robot, path, c.bounds, "r")
     assert "singular near s = 0.5" in str(e.value)
     assert abs(e.value.value - 0.5) < 0.02          # the turn of a symmetric spline
+
+
+#: time-derivative order of each bound: under t -> t / c a bound of order p scales by c^p
+_ORDER = {"link_velocity": 1, "link_acceleration": 2, "link_jerk": 3, "link_snap": 4,
+          "motor_torque": 2}
+
+
+@pytest.mark.parametrize("method", ["ic", "r"])
+@pytest.mark.parametrize("c", [1e-6, 1e6])
+def test_time_scaled_bounds_give_exactly_time_scaled_plans(get_case, method, c):
+    # qb-2dof moves in the horizontal plane (g = 0), so the rigid torque (M + B) q'' + C q'^2
+    # scales like an acceleration: bounds of order p times c^p describe the same problem in
+    # a time unit 1/c, whose optimum is T / c.  The solvers see b / kappa with kappa found
+    # scale-covariantly (to 1e-12), so the two solves coincide up to round-off (measured
+    # 4e-16); 1e-9 allows for a different rounding of the iterates
+    case = get_case("qb-2dof")
+    kw = {k: getattr(case.bounds, k) for k in _ORDER if getattr(case.bounds, k) is not None}
+    base = ft.plan(case.robot, case.path, ft.Bounds(**kw), method, options=ft.PlanOptions(grid=60))
+    scaled = ft.Bounds(**{k: ft.Bound(b.lower * c ** _ORDER[k], b.upper * c ** _ORDER[k])
+                          for k, b in kw.items()})
+    p = ft.plan(case.robot, case.path, scaled, method, options=ft.PlanOptions(grid=60))
+    assert base.status is p.status is ft.Status.OPTIMAL
+    assert abs(p.duration * c - base.duration) <= 1e-9 * base.duration

@@ -35,7 +35,7 @@ from .path import Path
 from .result import Certificate, Infeasibility, Plan, Status
 from .solvers import local_solver
 from .solvers.base import LocalSolution, SolveOutcome
-from .transcription.problem import Transcription, transcribe
+from .transcription.problem import Transcription, scaled_constraints, transcribe
 from .transcription.quartic import PiecewiseQuartic
 from .transcription.screening import screen
 from .verify import PEAK_TOLERANCE, dense_resampling, normalised
@@ -185,12 +185,13 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...]) -> _Sol
     re-solve from the previous solution (at most ``options.refinements`` times)."""
     opts, grid = tr.options, tr.grid
     base = tr
+    scale = tr.time_scale()
     z = tr.constant_guess()
     secs, iters = 0.0, 0
     extra_u: np.ndarray | None = None
     dense = None
     for it in range(opts.refinements + 1):
-        sol = local_solver("ipopt", grid, tr.u, tr.canon, opts.ipopt).solve(tr.canon, z)
+        sol = _local_solve(tr, z, scale)
         secs += sol.seconds
         iters += sol.iterations
         status = _OUTCOME_STATUS[sol.outcome]
@@ -205,6 +206,37 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...]) -> _Sol
         extra_u = ud[bad] if extra_u is None else np.concatenate([extra_u, ud[bad]])
         tr = tr.resample(extra_u)
     return _Solved(tr, base, sol, status, secs, iters, dense)
+
+
+def _local_solve(tr: Transcription, z0: np.ndarray, scale: float) -> LocalSolution:
+    """One local solve of ``tr`` from ``z0``, in the scaled state b~ = b / scale (b of order
+    one whatever the units of the bounds: a monomial of degree d scales by scale^d, a
+    velocity-level row by sqrt(scale) more), returned in the original units."""
+    opts = tr.options
+    options = {"max_wall_time": float(opts.time_limit), **dict(opts.ipopt)}
+
+    def solve(k: float) -> LocalSolution:
+        canon = scaled_constraints(tr.canon, k)
+        sol = local_solver("ipopt", tr.grid, tr.u, canon, options).solve(canon, z0 / k)
+        return replace(sol, z=sol.z * k, objective=sol.objective / np.sqrt(k))
+
+    sol = solve(scale)
+    if sol.outcome in _RETRY_UNSCALED and scale != 1.0:
+        # bounds of very different time scales (a velocity bound 1e-3 with an acceleration
+        # bound 50, say) leave b spanning many orders of magnitude over the path; scaling
+        # by kappa then sometimes fails where the unscaled problem does not (and the other
+        # way round): retry in the original units and keep the better outcome
+        alt = solve(1.0)
+        alt = replace(alt, seconds=alt.seconds + sol.seconds,
+                      iterations=alt.iterations + sol.iterations)
+        if alt.outcome is SolveOutcome.OPTIMAL or sol.outcome is not SolveOutcome.OPTIMAL:
+            sol = alt
+    return sol
+
+
+#: outcomes of the scaled solve after which the unscaled one is tried
+_RETRY_UNSCALED = (SolveOutcome.FAILURE, SolveOutcome.ITERATION_LIMIT,
+                   SolveOutcome.INFEASIBLE)
 
 
 def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs: float,
@@ -240,7 +272,7 @@ def _certified(solved: _Solved, opts: PlanOptions) -> Plan:
     cert, z_glob, gstatus, gmsg = _certify(tr, solved.base, sol.z, sol.objective, opts)
     obj, msg = sol.objective, f"{sol.message}; {gmsg}"
     if z_glob is not None:
-        pol = local_solver("ipopt", tr.grid, tr.u, tr.canon, opts.ipopt).solve(tr.canon, z_glob)
+        pol = _local_solve(tr, z_glob, tr.time_scale())
         secs += pol.seconds
         iters += pol.iterations
         if pol.outcome is SolveOutcome.OPTIMAL and pol.objective < sol.objective:

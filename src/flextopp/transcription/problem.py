@@ -4,6 +4,7 @@ constraint sampling points and the canonical constraints there (:class:`Transcri
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Iterable
 
 import numpy as np
@@ -11,6 +12,7 @@ import numpy as np
 from ..core.constraints import (Bounds, CanonicalConstraint, Constraint, Method,
                                 constraints_for, method_quantities)
 from ..core.dynamics import project_dynamics
+from ..core.monomials import FACTORS
 from ..core.quantities import Quantity, evaluate
 from ..errors import InvalidInputError, PathError
 from ..model.robot import Robot
@@ -19,7 +21,8 @@ from ..path import EndClusteredPath, Path, check_s
 from .quartic import Grid
 from .screening import check_path
 
-__all__ = ["Transcription", "transcribe", "TIME_DERIVATIVE_ORDER", "eval_points"]
+__all__ = ["Transcription", "transcribe", "TIME_DERIVATIVE_ORDER", "eval_points",
+           "scaled_constraints"]
 
 
 #: highest time derivative of q each quantity involves; the largest over the bounded ones is
@@ -35,6 +38,10 @@ TIME_DERIVATIVE_ORDER = {
     Quantity.MOTOR_TORQUE: 4, Quantity.RIGID_TORQUE: 2,
 }
 
+
+
+#: the range searched for the constant start b = kappa: u' from 1e-20 to 1e20 per second
+KAPPA_MIN, KAPPA_MAX = 1e-40, 1e40
 
 
 def eval_points(grid: Grid, opts: PlanOptions, extra: np.ndarray | None = None) -> np.ndarray:
@@ -56,7 +63,10 @@ def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
 
 
 def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
-    """Largest kappa with b = kappa, a = 0 feasible everywhere (0 if none down to 1e-12)."""
+    """Largest kappa with b = kappa, a = 0 feasible everywhere (0 if none in
+    [KAPPA_MIN, KAPPA_MAX]).  The search starts at 1 and moves by factors of 4, then bisects
+    geometrically to 1e-12 relative: the result scales exactly with the units of the bounds
+    (bounds of a time-scaled problem give kappa times the square of the scale)."""
     zero = np.zeros(u.size)
 
     def feasible(k: float) -> bool:
@@ -64,17 +74,22 @@ def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
         return all(np.all((v := evaluate(c.form, b, zero, zero, zero)) >= c.lower)
                    and np.all(v <= c.upper) for c in canon)
 
-    k = 1e6
-    while k > 1e-12 and not feasible(k):
-        k /= 4.0
-    if k <= 1e-12:
-        return 0.0
+    k = 1.0
+    if feasible(k):
+        while k < KAPPA_MAX and feasible(4.0 * k):
+            k *= 4.0
+        if k >= KAPPA_MAX:
+            return KAPPA_MAX
+    else:
+        while k > KAPPA_MIN and not feasible(k):
+            k /= 4.0
+        if k <= KAPPA_MIN:
+            return 0.0
     lo, hi = k, 4.0 * k
-    for _ in range(20):
+    for _ in range(40):
         mid = np.sqrt(lo * hi)
         lo, hi = (mid, hi) if feasible(mid) else (lo, mid)
-    return lo
-
+    return float(lo)
 
 
 @dataclass
@@ -101,15 +116,41 @@ class Transcription:
         u = eval_points(self.grid, self.options, extra_u)
         return replace(self, u=u, canon=_canonical(self.robot, self.path, self.constraints, u))
 
+    @cached_property
+    def _kappa(self) -> float:
+        return _constant_guess(self.canon, self.u)
+
     def kappa(self) -> float:
         """The largest constant b(u) with every bound satisfied (:func:`_constant_guess`)."""
-        return _constant_guess(self.canon, self.u)
+        return self._kappa
+
+    def time_scale(self) -> float:
+        """The unit of b in which the solvers see the problem: kappa, so that the scaled
+        b~ = b / kappa is of order one (1 when no constant b is feasible)."""
+        k = self.kappa()
+        return k if k > 0 else 1.0
 
     def constant_guess(self) -> np.ndarray:
         """The feasible start: b(u) = 0.9 kappa, a = w = 0."""
         z = np.zeros(self.grid.n_z)
-        z[: self.grid.N + 1] = max(0.9 * self.kappa(), 1e-6)
+        k = self.kappa()
+        z[: self.grid.N + 1] = 0.9 * k if k > 0 else 1e-6
         return z
+
+
+def scaled_constraints(canon: list[CanonicalConstraint], scale: float
+                       ) -> list[CanonicalConstraint]:
+    """The rows for the state b~ = b / scale (and a~ = a / scale): the coefficient of a
+    monomial of degree d times scale^d, a velocity-level row's times sqrt(scale) more.
+    Their values, and so the bounds, are unchanged."""
+    if scale == 1.0:
+        return canon
+    f = np.array([float(scale) ** len(fac) for fac in FACTORS])
+    out = []
+    for c in canon:
+        C = c.form.coeffs * f * (np.sqrt(scale) if c.form.sqrt_b else 1.0)
+        out.append(replace(c, form=replace(c.form, coeffs=C)))
+    return out
 
 
 def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
