@@ -113,3 +113,33 @@ def test_time_scaled_bounds_give_exactly_time_scaled_plans(get_case, method, c):
     p = ft.plan(case.robot, case.path, scaled, method, options=ft.PlanOptions(grid=60))
     assert base.status is p.status is ft.Status.OPTIMAL
     assert abs(p.duration * c - base.duration) <= 1e-9 * base.duration
+
+
+def test_duration_error_estimate_brackets_the_true_error(get_case):
+    # independent reference: the same problem on a grid 8x finer, whose own error is ~64x
+    # smaller (second-order convergence, docs/bench/planners.md); the Richardson estimate
+    # |T_N - T_N/2| / 3 is then within a small factor of the true error T_N - T_ref
+    # (measured 1.5x above for ED at N = 150: it over- rather than under-states)
+    c = get_case("qb-2dof")
+    p = ft.plan(c.robot, c.path, c.bounds, "ed", options=ft.PlanOptions(grid=100))
+    ref = ft.plan(c.robot, c.path, c.bounds, "ed",
+                  options=ft.PlanOptions(grid=800, accuracy=False))
+    true = p.duration - ref.duration
+    assert p.duration_error is not None and ref.duration_error is None
+    assert 0.5 * true <= p.duration_error <= 3.0 * true, (p.duration_error, true)
+    d = p.summary_dict()
+    assert d["duration_error_rel"] == pytest.approx(p.duration_error / p.duration, rel=1e-12)
+
+
+def test_auto_grid_meets_its_tolerance(get_case):
+    # grid="auto" doubles N from 50 until the estimate is below tolerance * T; the true
+    # error against the 8x refined grid must then be below the tolerance too (the estimate
+    # over-states it, test above)
+    c = get_case("qb-2dof")
+    p = ft.plan(c.robot, c.path, c.bounds, "r", options=ft.PlanOptions(grid="auto",
+                                                                        tolerance=2e-4))
+    ref = ft.plan(c.robot, c.path, c.bounds, "r",
+                  options=ft.PlanOptions(grid=8 * p.grid, accuracy=False))
+    assert p.status is ft.Status.OPTIMAL and p.grid >= 100
+    assert p.duration_error <= 2e-4 * p.duration
+    assert abs(p.duration - ref.duration) <= 2e-4 * ref.duration

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Literal, Mapping
 
 import numpy as np
 
@@ -22,7 +22,7 @@ BYTES_PER_INTERVAL = 200_000
 class PlanOptions:
     """Options of :func:`plan` (defaults are the documented ones)."""
 
-    grid: int = 150                 #: N, number of grid intervals
+    grid: int | Literal["auto"] = 150  #: N, number of grid intervals, or "auto" (see tolerance)
     end_intervals: int = 5          #: intervals at each end sampled finely
     end_points: int = 8             #: sub-intervals of each of those
     refinements: int = 3            #: verification-driven re-solves at most
@@ -34,12 +34,27 @@ class PlanOptions:
     gap: float = 1e-3               #: relative gap at which SCIP stops
     progress: bool = False          #: live progress line of SCIP on stderr
     check_joint_limits: bool = True  #: reject a path that leaves the URDF position limits
+    accuracy: bool = True           #: estimate the error of T by a second solve on N / 2
+    tolerance: float = 1e-3         #: relative error of T at which grid="auto" stops
+
+    @property
+    def intervals(self) -> int:
+        """N as a number (``grid="auto"`` is resolved by :func:`flextopp.plan`)."""
+        if isinstance(self.grid, str):
+            raise InvalidInputError("grid", "a fixed number of intervals is needed here "
+                                    "(grid=\"auto\" is resolved by plan())", value=self.grid)
+        return int(self.grid)
 
     def validated(self) -> "PlanOptions":
+        if not (isinstance(self.tolerance, (int, float)) and 0 < self.tolerance < 1):
+            raise InvalidInputError("tolerance", "relative tolerance must be in (0, 1)",
+                                    value=self.tolerance)
+        if self.grid == "auto":
+            return self
         if isinstance(self.grid, bool) or not isinstance(self.grid, (int, np.integer)) \
                 or self.grid < 8:
             raise InvalidInputError("grid", "number of grid intervals must be an integer "
-                                    ">= 8", value=self.grid)
+                                    ">= 8 or \"auto\"", value=self.grid)
         if self.grid > MAX_GRID:
             raise InvalidInputError("grid", f"at most {MAX_GRID} intervals: the local solve "
                                     f"holds ~{BYTES_PER_INTERVAL // 1000} kB per interval "

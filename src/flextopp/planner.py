@@ -294,13 +294,66 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     order the bounds involve: 4 for IC and ED, 2 for R; see
     :data:`flextopp.transcription.TIME_DERIVATIVE_ORDER`).
 
-    ``method`` selects the constrained quantities (R, IC or ED, docs/method.md); ``extra``
-    adds more (e.g. ``["link_jerk"]`` with ED).  Invalid input raises a typed error before
-    any solving; an infeasible problem returns a plan with ``status == INFEASIBLE`` and
-    ``infeasibility`` naming the bound, joint and path coordinate.
+    ``method`` selects the constrained quantities (R, IC, ED or exactly the bounds given,
+    docs/method.md); ``extra`` adds more (e.g. ``["link_jerk"]`` with ED).  Invalid input
+    raises a typed error before any solving; an infeasible problem returns a plan with
+    ``status == INFEASIBLE`` and ``infeasibility`` naming the bound, joint and path
+    coordinate.  ``plan.duration_error`` estimates the discretisation error of T from a
+    second solve on half the grid (T converges at second order in N); with
+    ``options.grid == "auto"`` the grid is doubled from AUTO_START until that estimate is
+    below ``options.tolerance`` relative.
 
-    Pipeline: transcribe -> static check -> solve with refinement -> (certify) -> verify.
+    Pipeline: transcribe -> checks -> solve with refinement -> (certify) -> verify
+    (-> second grid for the accuracy estimate).
     """
+    opts = (options or PlanOptions()).validated()
+    if opts.grid == "auto":
+        return _plan_auto(robot, path, bounds, method, extra, opts)
+    p = _plan_grid(robot, path, bounds, method, extra, opts)
+    if not opts.accuracy or p.status is not Status.OPTIMAL:
+        return p
+    coarse = _plan_grid(robot, path, bounds, method, extra,
+                        replace(opts, grid=max(8, opts.intervals // 2), bound=False,
+                                solver="local" if opts.solver == "global" else opts.solver))
+    return _with_error(p, coarse)
+
+
+#: first grid of grid="auto", and the largest it goes to
+AUTO_START, AUTO_MAX = 50, 3200
+
+
+def _with_error(p: Plan, coarse: Plan) -> Plan:
+    """``p`` with the Richardson estimate |T_N - T_N/2| / (2^2 - 1) of its error, if the
+    coarse plan is optimal too."""
+    if coarse.status is not Status.OPTIMAL:
+        return p
+    return replace(p, duration_error=abs(p.duration - coarse.duration) / 3.0,
+                   solve_seconds=p.solve_seconds + coarse.solve_seconds,
+                   iterations=p.iterations + coarse.iterations)
+
+
+def _plan_auto(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
+               extra: Iterable[Quantity | str], opts: PlanOptions) -> Plan:
+    """Double the grid from AUTO_START until the error estimate is below the tolerance."""
+    extra = tuple(extra)
+    N = AUTO_START
+    prev = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N))
+    while True:
+        if prev.status is not Status.OPTIMAL:
+            return prev
+        N *= 2
+        cur = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N))
+        cur = _with_error(cur, prev)
+        done = (cur.duration_error is not None
+                and cur.duration_error <= opts.tolerance * cur.duration)
+        if cur.status is not Status.OPTIMAL or done or N >= AUTO_MAX:
+            return cur
+        prev = cur
+
+
+def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
+               extra: Iterable[Quantity | str], options: PlanOptions) -> Plan:
+    """One plan on the grid ``options.grid``."""
     tr = transcribe(robot, path, bounds, method, extra=extra, options=options)
     inf = _static_check(tr.canon, tr.u, tr.s, tr.robot.joint_names) or _screened(tr)
     if inf is not None:

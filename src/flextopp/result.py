@@ -160,6 +160,8 @@ class Plan:
     verification: Verification | None = field(default=None, repr=False)
     objective: float = float("nan")       #: the NLP objective (quadrature of T)
     certificate: Certificate | None = None  #: lower bound and gap (global / --bound)
+    #: s, estimated discretisation error of ``duration`` (second grid), None if not estimated
+    duration_error: float | None = None
 
     @property
     def lower_bound(self) -> float | None:

@@ -91,6 +91,9 @@ def summary_dict(plan: Plan) -> dict[str, Any]:
         "solve_seconds": plan.solve_seconds, "iterations": plan.iterations,
         "robot": plan.robot.name, "joints": plan.robot.joint_names,
         "message": plan.message,
+        "duration_error": plan.duration_error,
+        "duration_error_rel": (None if plan.duration_error is None
+                               else plan.duration_error / plan.duration),
     }
     if plan.verification is not None:
         v = plan.verification
@@ -118,9 +121,16 @@ def write_json(plan: Plan, path: str | FsPath | None = None) -> str:
     return text
 
 
+def _error_text(plan: Plan) -> str:
+    if plan.duration_error is None:
+        return ""
+    return (f" ± {plan.duration_error:.2g} s ({100 * plan.duration_error / plan.duration:.2g} % "
+            f"estimated from a second grid)")
+
+
 def summary_text(plan: Plan) -> str:
     lines = [f"method {plan.method.name} on {plan.robot.name}: status {plan.status.value}",
-             f"  duration T = {plan.duration:.6g} s (grid N = {plan.grid}, "
+             f"  duration T = {plan.duration:.6g} s{_error_text(plan)} (grid N = {plan.grid}, "
              f"{plan.iterations} IPOPT iterations, {plan.solve_seconds:.3f} s)"]
     if plan.certificate is not None:
         c = plan.certificate

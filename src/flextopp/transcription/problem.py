@@ -168,7 +168,7 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
         raise PathError("path", f"path has {path.n} joints, robot {robot.name} has {robot.n}",
                         value=path.n)
     check_s(np.array([0.0, 1.0]))
-    check_path(robot, path, opts.grid, joint_limits=opts.check_joint_limits)
+    check_path(robot, path, opts.intervals, joint_limits=opts.check_joint_limits)
     bounds = bounds.validated(robot)
     try:
         extra_q = [Quantity(q) for q in extra]
@@ -179,7 +179,7 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
     cons = constraints_for(quantities, bounds)
     order = max(TIME_DERIVATIVE_ORDER[c.quantity] for c in cons)
     rpath = EndClusteredPath(path, order)
-    grid = Grid.uniform(opts.grid)
+    grid = Grid.uniform(opts.intervals)
     u = eval_points(grid, opts)
     return Transcription(robot=robot, bounds=bounds, method=method, options=opts,
                          constraints=cons, path=rpath, grid=grid, u=u,
