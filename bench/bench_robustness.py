@@ -1,0 +1,126 @@
+"""Randomized robustness benchmark: seeded random C^4 paths over the three built-in robots,
+every method, grids 50/100/150, each bound's half-width scaled by a random factor in
+[0.3, 3].  Reports outcome counts (target: every case optimal, infeasible or rejected as
+invalid input, none at a limit or failure), the worst dense peak of the optimal plans
+(<= 1.005), T against a converged reference (a grid 8x finer) on every REF_EVERY-th
+optimal case, and the plan times.  Writes docs/bench/robustness.md.
+
+    python bench/bench_robustness.py [CASES]     (default 300)
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+from collections import Counter
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+import flextopp as ft
+from common import write_section
+
+SEED = 2026
+REF_EVERY = 10
+METHODS = {"qb-2dof": ("r", "ic", "ed", "bounds"), "qb-2dof-vertical": ("r", "ic", "ed"),
+           "panda-sea": ("r", "ed")}
+AMPLITUDE = {"qb-2dof": 0.3, "qb-2dof-vertical": 0.3, "panda-sea": 0.1}
+
+
+def random_case(rng: np.random.Generator, cases: dict[str, ft.BuiltinCase]):
+    name = str(rng.choice(list(METHODS)))
+    c = cases[name]
+    method = str(rng.choice(METHODS[name]))
+    n = c.robot.n
+    u = np.linspace(0, 1, 9)
+    q0, q1 = c.path(np.array([0.0, 1.0]))
+    wp = (q0[None] + u[:, None] * (q1 - q0)[None]
+          + AMPLITUDE[name] * rng.normal(size=(9, n)) * np.sin(np.pi * u)[:, None])
+    kw = {}
+    factors = {}
+    for key in ("link_velocity", "link_acceleration", "link_jerk", "link_snap", "motor_angle",
+                "motor_velocity", "motor_torque", "elastic_deflection"):
+        b = getattr(c.bounds, key)
+        if b is None:
+            continue
+        f = float(np.exp(rng.uniform(np.log(0.3), np.log(3.0))))
+        factors[key] = f
+        mid, half = 0.5 * (b.lower + b.upper), 0.5 * (b.upper - b.lower)
+        kw[key] = ft.Bound(mid - f * half, mid + f * half)
+    grid = int(rng.choice([50, 100, 150]))
+    return name, method, grid, ft.SplinePath(wp), ft.Bounds(**kw), factors
+
+
+def main(count: int = 300) -> None:
+    rng = np.random.default_rng(SEED)
+    cases = {name: ft.load_case(name) for name in METHODS}
+    outcomes: Counter[str] = Counter()
+    solvers: Counter[str] = Counter()
+    times: list[float] = []
+    peaks: list[float] = []
+    ref_err: list[tuple[float, float | None]] = []
+    bad_cases: list[str] = []
+    for k in range(count):
+        name, method, grid, path, bounds, _ = random_case(rng, cases)
+        c = cases[name]
+        t0 = time.perf_counter()
+        try:
+            with threadpool_limits(1):
+                p = ft.plan(c.robot, path, bounds, method, options=ft.PlanOptions(grid=grid))
+        except ft.InvalidInputError as exc:
+            outcomes["invalid input"] += 1
+            times.append(time.perf_counter() - t0)
+            if k < 5:
+                print(f"case {k}: invalid input: {exc}")
+            continue
+        times.append(time.perf_counter() - t0)
+        outcomes[p.status.value] += 1
+        solvers[str(getattr(p, "solver", "ipopt"))] += 1
+        if p.status is ft.Status.OPTIMAL and p.verification is not None:
+            peaks.append(p.verification.worst_constrained[1])
+            if len(peaks) % REF_EVERY == 1:
+                with threadpool_limits(1):
+                    ref = ft.plan(c.robot, path, bounds, method,
+                                  options=ft.PlanOptions(grid=8 * grid, accuracy=False))
+                if ref.status is ft.Status.OPTIMAL:
+                    ref_err.append(((p.duration - ref.duration) / ref.duration,
+                                    None if p.duration_error is None
+                                    else p.duration_error / p.duration))
+        elif p.status not in (ft.Status.INFEASIBLE,):
+            bad_cases.append(f"case {k}: {name} {method} N = {grid}: {p.status.value} "
+                             f"({p.message[:80]})")
+        print(f"{k:4d} {name:17s} {method:6s} N={grid:3d} {outcomes.most_common(1)} "
+              f"{times[-1]:.2f} s", flush=True)
+    q = statistics.quantiles(times, n=10, method="inclusive")
+    lines = ["# Randomized robustness benchmark", "",
+             f"`python bench/bench_robustness.py {count}` (seed {SEED}): random C^4 paths on the "
+             "three built-in robots, every method, N in {50, 100, 150}, each bound's "
+             "half-width scaled by a random factor in [0.3, 3]; BLAS threads pinned to 1.", "",
+             "| outcome | cases |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in sorted(outcomes.items())]
+    lines += ["", "| solver of the returned plan | cases |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in sorted(solvers.items())]
+    lines += ["", f"Cases ending neither optimal, infeasible nor rejected: {len(bad_cases)} "
+              "(target 0)."]
+    lines += [f"- {b}" for b in bad_cases[:20]]
+    if peaks:
+        lines += ["", f"Worst dense peak of an optimal plan: {max(peaks):.4f} (contract "
+                  "<= 1.005)."]
+    if ref_err:
+        errs = np.array([e for e, _ in ref_err])
+        est = [(e, d) for e, d in ref_err if d is not None]
+        lines += ["", f"T against a grid 8x finer on {len(ref_err)} optimal cases: median "
+                  f"{np.median(errs):+.2e}, max |.| {np.max(np.abs(errs)):.2e} relative."]
+        if est:
+            ratio = np.array([d / e for e, d in est if e > 0])
+            if ratio.size:
+                lines += [f"duration_error / true error: median {np.median(ratio):.2f}, "
+                          f"min {ratio.min():.2f}, max {ratio.max():.2f} ({ratio.size} cases)."]
+    lines += ["", f"plan() wall time: median {statistics.median(times):.3f} s, p90 {q[-1]:.3f} s, "
+              f"max {max(times):.3f} s."]
+    write_section("robustness", lines)
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 300)
