@@ -118,3 +118,46 @@ def test_import_flextopp_loads_no_heavy_dependency():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_mccormick_rows_hold_for_the_product_and_are_tight_at_the_corners():
+    # the envelope of w = x y on a box (relaxation builder alone, no LP): every (x, y, x y)
+    # of the box satisfies its rows (validity), and at a corner the two lower (or upper)
+    # rows meet the product exactly (McCormick's envelopes are exact at the corners)
+    import scipy.sparse as sp
+    from flextopp.solvers.relaxation import _Builder, _mccormick
+    rng = np.random.default_rng(3)
+    k = 5
+    xl, yl = rng.uniform(-2, 0, k), rng.uniform(-1, 1, k)
+    xu, yu = xl + rng.uniform(0.1, 2, k), yl + rng.uniform(0.1, 2, k)
+    bld = _Builder(3 * k)                     # columns: x (k), y (k), w (k)
+    I = sp.identity(k, format="csr")
+    Z = sp.csr_matrix((k, k))
+    X, Y, W = (sp.hstack(b).tocsr() for b in ([I, Z, Z], [Z, I, Z], [Z, Z, I]))
+    _mccormick(bld, W, X, Y, xl, xu, yl, yu)
+    A, lo, hi = bld.matrix(), np.concatenate(bld.lo), np.concatenate(bld.hi)
+    for _ in range(50):
+        x, y = rng.uniform(xl, xu), rng.uniform(yl, yu)
+        r = A @ np.concatenate([x, y, x * y])
+        assert np.all(r >= lo - 1e-12) and np.all(r <= hi + 1e-12)   # round-off only
+    for x, y in ((xl, yl), (xu, yu), (xl, yu), (xu, yl)):
+        r = A @ np.concatenate([x, y, x * y])
+        tight = np.isclose(r, lo, atol=1e-12) | np.isclose(r, hi, atol=1e-12)
+        assert tight.reshape(4, k).sum(axis=0).min() >= 2
+    # a w below the lower envelope at an interior point violates a row
+    x, y = 0.5 * (xl + xu), 0.5 * (yl + yu)
+    lower = np.maximum(yl * x + xl * y - xl * yl, yu * x + xu * y - xu * yu)
+    r = A @ np.concatenate([x, y, lower - 1e-3])
+    assert np.any(r < lo - 1e-6)
+
+
+def test_product_box_is_the_interval_product():
+    from flextopp.solvers.relaxation import _product_box
+    lo = np.array([[-2.0, 1.0], [-3.0, -1.0]])
+    hi = np.array([[1.0, 2.0], [4.0, 5.0]])
+    plo, phi = _product_box(lo, hi, 0, 1)          # [-2,1]x[-3,4] and [1,2]x[-1,5]
+    np.testing.assert_array_equal(plo, [-8.0, -2.0])
+    np.testing.assert_array_equal(phi, [6.0, 10.0])
+    slo, shi = _product_box(lo, hi, 0, 0)          # squares of [-2,1] and [1,2]
+    np.testing.assert_array_equal(slo, [0.0, 1.0])
+    np.testing.assert_array_equal(shi, [4.0, 4.0])
