@@ -2,6 +2,7 @@
 bench_boxes ~5 min)."""
 
 import bench_backends
+import bench_banded
 import bench_boxes
 import bench_dynamics
 import bench_global
@@ -11,6 +12,7 @@ import bench_planners
 if __name__ == "__main__":
     bench_dynamics.main()
     bench_planners.main()
+    bench_banded.main()
     bench_backends.main()
     bench_multistart.main()
     bench_boxes.main()

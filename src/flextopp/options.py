@@ -9,7 +9,10 @@ import numpy as np
 
 from .errors import InvalidInputError
 
-__all__ = ["PlanOptions", "MAX_GRID"]
+__all__ = ["PlanOptions", "MAX_GRID", "SOLVERS"]
+
+#: accepted values of PlanOptions.solver ("local" is the old name of "ipopt")
+SOLVERS = ("banded", "ipopt", "local", "global")
 
 #: the largest grid accepted (T converges at second order: N = 1500 is already ~1e-6)
 MAX_GRID = 20_000
@@ -28,7 +31,9 @@ class PlanOptions:
     refinements: int = 3            #: verification-driven re-solves at most
     midpoints: bool = True          #: also constrain the interval midpoints
     ipopt: Mapping[str, object] = field(default_factory=dict)
-    solver: str = "local"           #: "local" (IPOPT) or "global" (IPOPT, then SCIP)
+    #: "banded" (flextopp's banded interior-point solver, IPOPT as automatic fallback),
+    #: "ipopt" (IPOPT alone; "local" is an alias) or "global" (IPOPT, then SCIP)
+    solver: str = "banded"
     bound: bool = False             #: also certify a lower bound on T (convex relaxation)
     time_limit: float = 60.0        #: s, SCIP's time limit with solver="global"
     gap: float = 1e-3               #: relative gap at which SCIP stops
@@ -68,8 +73,9 @@ class PlanOptions:
         if not isinstance(self.refinements, (int, np.integer)) or self.refinements < 0:
             raise InvalidInputError("refinements", "must be an integer >= 0",
                                     value=self.refinements)
-        if self.solver not in ("local", "global"):
-            raise InvalidInputError("solver", "use 'local' or 'global'", value=self.solver)
+        if self.solver not in SOLVERS:
+            raise InvalidInputError("solver", "use 'banded', 'ipopt' (alias 'local') or "
+                                    "'global'", value=self.solver)
         if not (isinstance(self.time_limit, (int, float)) and self.time_limit > 0):
             raise InvalidInputError("time_limit", "must be a positive number of seconds",
                                     value=self.time_limit)

@@ -10,9 +10,10 @@ Strategy of the local solve (documented in docs/method.md):
    naming the bound, joint and s;
 3. the initial guess is feasible: the constant b(u) = kappa (a smooth rest-to-rest motion
    with u' constant), with kappa the largest value for which every bound holds;
-4. IPOPT solves the NLP with constraints at the nodes, the interval midpoints and (because
-   the coefficients of the higher derivatives of b vanish at the ends of the re-timed path)
-   on a finer sampling of the first and last intervals;
+4. the banded interior-point solver (:mod:`flextopp.solvers.banded`; IPOPT when it gives
+   up, or with ``solver="ipopt"``) solves the NLP with constraints at the nodes, the
+   interval midpoints and (because the coefficients of the higher derivatives of b vanish
+   at the ends of the re-timed path) on a finer sampling of the first and last intervals;
 5. the plan is verified on a dense resampling; points where a bound is exceeded by more than
    ``PEAK_TOLERANCE`` are added to the constraint sampling and the NLP is re-solved from
    the previous solution (at most ``refinements`` times).
@@ -213,15 +214,29 @@ def _local_solve(tr: Transcription, z0: np.ndarray, scale: float) -> LocalSoluti
     one whatever the units of the bounds: a monomial of degree d scales by scale^d, a
     velocity-level row by sqrt(scale) more), returned in the original units."""
     opts = tr.options
-    options = {"max_wall_time": float(opts.time_limit), **dict(opts.ipopt)}
+    wall = {"max_wall_time": float(opts.time_limit)}
+
+    def run(k: float, name: str) -> LocalSolution:
+        canon = scaled_constraints(tr.canon, k)
+        options = {**wall, **dict(opts.ipopt)} if name == "ipopt" else wall
+        sol = local_solver(name, tr.grid, tr.u, canon, options).solve(canon, z0 / k)
+        return replace(sol, z=sol.z * k, objective=sol.objective / np.sqrt(k), solver=name)
 
     def solve(k: float) -> LocalSolution:
-        canon = scaled_constraints(tr.canon, k)
-        sol = local_solver("ipopt", tr.grid, tr.u, canon, options).solve(canon, z0 / k)
-        return replace(sol, z=sol.z * k, objective=sol.objective / np.sqrt(k))
+        if opts.solver != "banded":
+            return run(k, "ipopt")
+        sol = run(k, "banded")
+        if sol.outcome not in _FALLBACK:
+            return sol
+        # the banded solver gave up (not: proved infeasibility): IPOPT from the same start
+        alt = run(k, "ipopt")
+        return replace(alt, seconds=alt.seconds + sol.seconds,
+                       iterations=alt.iterations + sol.iterations,
+                       message=f"{alt.message} (IPOPT after the banded solver's "
+                       f"{sol.outcome.value}: {sol.message})")
 
     sol = solve(scale)
-    if sol.outcome in _RETRY_UNSCALED and scale != 1.0:
+    if sol.outcome in _RETRY_UNSCALED and scale != 1.0 and sol.solver == "ipopt":
         # bounds of very different time scales (a velocity bound 1e-3 with an acceleration
         # bound 50, say) leave b spanning many orders of magnitude over the path; scaling
         # by kappa then sometimes fails where the unscaled problem does not (and the other
@@ -238,13 +253,22 @@ def _local_solve(tr: Transcription, z0: np.ndarray, scale: float) -> LocalSoluti
 _RETRY_UNSCALED = (SolveOutcome.FAILURE, SolveOutcome.ITERATION_LIMIT,
                    SolveOutcome.INFEASIBLE)
 
+#: outcomes of the banded solver after which IPOPT solves the same problem (INFEASIBLE is a
+#: phase-1 verdict and TIME_LIMIT leaves no time: neither falls back)
+_FALLBACK = (SolveOutcome.FAILURE, SolveOutcome.ITERATION_LIMIT)
+
+#: how a plan's message names the local solver
+_SOLVER_NAMES = {"banded": "banded solver", "ipopt": "IPOPT"}
+
 
 def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs: float,
             iters: int, msg: str, inf: Infeasibility | None = None,
             obj: float = float("nan"),
-            resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None) -> Plan:
+            resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None,
+            solver: str = "none") -> Plan:
     """The plan, densely verified when it has a trajectory: every status that returns a
-    trajectory says when it exceeds a bound (OPTIMAL becomes BOUND_EXCEEDED)."""
+    trajectory says when it exceeds a bound (OPTIMAL becomes BOUND_EXCEEDED).  ``solver``:
+    the local solver that produced ``b``."""
     if inf is not None:
         inf = replace(inf, quantity=_user_key(tr, Quantity(inf.quantity)))
     p = Plan(method=tr.method, status=status,
@@ -252,7 +276,7 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs:
              path=tr.path, bounds=tr.bounds,
              constrained=tuple(c.quantity for c in tr.constraints), b=b,
              solve_seconds=secs, iterations=iters, message=msg, infeasibility=inf,
-             objective=obj)
+             objective=obj, solver=solver)
     if b is None:
         return p
     ver = p.verify(resampled)
@@ -271,6 +295,7 @@ def _certified(solved: _Solved, opts: PlanOptions) -> Plan:
     bq = PiecewiseQuartic(tr.grid, sol.z)
     cert, z_glob, gstatus, gmsg = _certify(tr, solved.base, sol.z, sol.objective, opts)
     obj, msg = sol.objective, f"{sol.message}; {gmsg}"
+    solver = sol.solver
     if z_glob is not None:
         pol = _local_solve(tr, z_glob, tr.time_scale())
         secs += pol.seconds
@@ -280,8 +305,9 @@ def _certified(solved: _Solved, opts: PlanOptions) -> Plan:
             obj = pol.objective
             msg += "; incumbent improved by branch-and-bound"
             dense = None
+            solver = pol.solver
     p = _finish(tr, gstatus, bq, secs, iters, msg, obj=obj,
-                resampled=None if dense is None else dense[:2])
+                resampled=None if dense is None else dense[:2], solver=solver)
     if np.isfinite(obj) and obj > 0:
         cert = replace(cert, gap=max(0.0, (obj - cert.lower_bound) / obj))
     return replace(p, certificate=cert)
@@ -307,29 +333,42 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     (-> second grid for the accuracy estimate).
     """
     opts = (options or PlanOptions()).validated()
+    if opts.ipopt:
+        from .solvers.ipopt import check_options
+        check_options(dict(opts.ipopt))
     if opts.grid == "auto":
         return _plan_auto(robot, path, bounds, method, extra, opts)
     p = _plan_grid(robot, path, bounds, method, extra, opts)
     if not opts.accuracy or p.status is not Status.OPTIMAL:
         return p
-    coarse = _plan_grid(robot, path, bounds, method, extra,
-                        replace(opts, grid=max(8, opts.intervals // 2), bound=False,
-                                solver="local" if opts.solver == "global" else opts.solver))
-    return _with_error(p, coarse)
+    return _with_error(p, *_coarse_duration(robot, path, bounds, method, extra, opts))
 
 
 #: first grid of grid="auto", and the largest it goes to
 AUTO_START, AUTO_MAX = 50, 3200
 
 
-def _with_error(p: Plan, coarse: Plan) -> Plan:
-    """``p`` with the Richardson estimate |T_N - T_N/2| / (2^2 - 1) of its error, if the
-    coarse plan is optimal too."""
-    if coarse.status is not Status.OPTIMAL:
+def _with_error(p: Plan, coarse: float | None, secs: float = 0.0, iters: int = 0) -> Plan:
+    """``p`` with the Richardson estimate |T_N - T_N/2| / (2^2 - 1) of its error, given the
+    coarse grid's T (None: not optimal there, no estimate)."""
+    p = replace(p, solve_seconds=p.solve_seconds + secs, iterations=p.iterations + iters)
+    if coarse is None:
         return p
-    return replace(p, duration_error=abs(p.duration - coarse.duration) / 3.0,
-                   solve_seconds=p.solve_seconds + coarse.solve_seconds,
-                   iterations=p.iterations + coarse.iterations)
+    return replace(p, duration_error=abs(p.duration - coarse) / 3.0)
+
+
+def _coarse_duration(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
+                     extra: Iterable[Quantity | str], opts: PlanOptions
+                     ) -> tuple[float | None, float, int]:
+    """T on half the grid (one local solve, no refinement or verification: only T is
+    needed), the seconds and iterations it took."""
+    o = replace(opts, grid=max(8, opts.intervals // 2), bound=False,
+                solver="local" if opts.solver == "global" else opts.solver)
+    tr = transcribe(robot, path, bounds, method, extra=extra, options=o)
+    sol = _local_solve(tr, tr.constant_guess(), tr.time_scale())
+    if sol.outcome is not SolveOutcome.OPTIMAL:
+        return None, sol.seconds, sol.iterations
+    return PiecewiseQuartic(tr.grid, sol.z).duration, sol.seconds, sol.iterations
 
 
 def _plan_auto(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
@@ -343,7 +382,7 @@ def _plan_auto(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
             return prev
         N *= 2
         cur = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N))
-        cur = _with_error(cur, prev)
+        cur = _with_error(cur, prev.duration)
         done = (cur.duration_error is not None
                 and cur.duration_error <= opts.tolerance * cur.duration)
         if cur.status is not Status.OPTIMAL or done or N >= AUTO_MAX:
@@ -367,11 +406,12 @@ def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
         # an optimal exit always comes right after the dense resampling of this solution
         return _finish(tr, Status.OPTIMAL, PiecewiseQuartic(tr.grid, sol.z), solved.seconds,
                        solved.iterations, sol.message, obj=sol.objective,
-                       resampled=None if solved.dense is None else solved.dense[:2])
+                       resampled=None if solved.dense is None else solved.dense[:2],
+                       solver=sol.solver)
     # every non-optimal status names the most violated bound at the solver's last iterate
     bq = PiecewiseQuartic(tr.grid, sol.z)
     inf = _worst_violation(tr.canon, bq, tr.u, tr.s, tr.robot.joint_names,
-                           f"IPOPT: {sol.message}")
+                           f"{_SOLVER_NAMES.get(sol.solver, sol.solver)}: {sol.message}")
     ok_b = bool(np.all(bq.states(tr.grid.gauss(16)[0])[0] > 0))
     return _finish(tr, solved.status, bq if ok_b else None, solved.seconds,
-                   solved.iterations, sol.message, inf)
+                   solved.iterations, sol.message, inf, solver=sol.solver)

@@ -162,6 +162,9 @@ class Plan:
     certificate: Certificate | None = None  #: lower bound and gap (global / --bound)
     #: s, estimated discretisation error of ``duration`` (second grid), None if not estimated
     duration_error: float | None = None
+    #: the local solver that produced ``b``: "banded" or "ipopt" (also when IPOPT was the
+    #: banded solver's fallback); "none" when no solve ran (infeasible before solving)
+    solver: str = "none"
 
     @property
     def lower_bound(self) -> float | None:

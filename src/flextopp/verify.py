@@ -83,9 +83,14 @@ def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
     if near.any():
         fine = np.concatenate([np.linspace(g.u[k], g.u[k + 1], FINE_POINTS + 1)
                                for k in np.flatnonzero(near)])
-        u = np.unique(np.concatenate([u, fine]))
-        vals = signals_at(b, robot, path, u)[0]
-        r = worst(u, vals)
+        new = np.setdiff1d(np.round(fine, 15), np.round(u, 15))
+        if new.size:
+            vals_new = signals_at(b, robot, path, new)[0]
+            u_all = np.concatenate([u, new])
+            order = np.argsort(u_all, kind="stable")
+            u = u_all[order]
+            vals = {k: np.concatenate([v, vals_new[k]])[order] for k, v in vals.items()}
+            r = np.concatenate([r, worst(new, vals_new)])[order]
     return u, vals, r
 
 

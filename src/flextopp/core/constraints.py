@@ -216,8 +216,9 @@ class CanonicalConstraint:
         """(coefficients, lower, upper) divided by the bound's half-width where both bounds
         are finite, so that every row reads -1 <= . <= 1 up to a shift: the rows of all
         quantities and joints equally scaled for the solvers."""
-        half = np.where(np.isfinite(self.upper - self.lower), 0.5 * (self.upper - self.lower),
-                        1.0)
+        width = self.upper - self.lower
+        # equal bounds (an equality row) keep their own scale
+        half = np.where(np.isfinite(width) & (width > 0), 0.5 * width, 1.0)
         return self.form.coeffs / half[:, :, None], self.lower / half, self.upper / half
 
 

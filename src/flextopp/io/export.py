@@ -89,6 +89,7 @@ def summary_dict(plan: Plan) -> dict[str, Any]:
         "method": plan.method.name, "status": plan.status.value,
         "duration": plan.duration, "grid": plan.grid,
         "solve_seconds": plan.solve_seconds, "iterations": plan.iterations,
+        "solver": plan.solver,
         "robot": plan.robot.name, "joints": plan.robot.joint_names,
         "message": plan.message,
         "duration_error": plan.duration_error,
@@ -128,10 +129,15 @@ def _error_text(plan: Plan) -> str:
             f"estimated from a second grid)")
 
 
+#: how the text summary names the iterations of each local solver
+_ITERATIONS_OF = {"banded": "banded", "ipopt": "IPOPT"}
+
+
 def summary_text(plan: Plan) -> str:
     lines = [f"method {plan.method.name} on {plan.robot.name}: status {plan.status.value}",
              f"  duration T = {plan.duration:.6g} s{_error_text(plan)} (grid N = {plan.grid}, "
-             f"{plan.iterations} IPOPT iterations, {plan.solve_seconds:.3f} s)"]
+             f"{plan.iterations} {_ITERATIONS_OF.get(plan.solver, 'solver')} iterations, "
+             f"{plan.solve_seconds:.3f} s)"]
     if plan.certificate is not None:
         c = plan.certificate
         how = ("SCIP branch-and-bound" if c.solver == "global"

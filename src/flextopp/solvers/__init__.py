@@ -1,8 +1,9 @@
 """Stage 6 of the pipeline: the solvers, side by side behind one interface (:mod:`.base`).
 
-Local NLP: :mod:`.ipopt` (CasADi + IPOPT).  Bounds and global optimality: :mod:`.lifted`
-(the lifted bilinear program) -> :mod:`.relaxation` (boxes by OBBT, convex relaxation, lower
-bound) -> :mod:`.scip` (SCIP branch-and-bound).  Each consumes the canonical constraints of
+Local NLP: :mod:`.banded` (flextopp's banded interior-point method, the default) and
+:mod:`.ipopt` (CasADi + IPOPT, the reference and fallback).  Bounds and global optimality:
+:mod:`.lifted` (the lifted bilinear program) -> :mod:`.relaxation` (boxes by OBBT, convex
+relaxation, lower bound) -> :mod:`.scip` (SCIP branch-and-bound).  Each consumes the canonical constraints of
 :mod:`flextopp.core.constraints`; none is imported by the core.
 """
 
@@ -22,7 +23,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["LOCAL_SOLVERS", "local_solver"]
 
 #: the local NLP solvers by name; each module is imported only when its solver is used
-LOCAL_SOLVERS: tuple[str, ...] = ("ipopt",)
+LOCAL_SOLVERS: tuple[str, ...] = ("banded", "ipopt")
 
 
 def local_solver(name: str, grid: Grid, eval_u: np.ndarray,
@@ -32,5 +33,8 @@ def local_solver(name: str, grid: Grid, eval_u: np.ndarray,
     if name == "ipopt":
         from .ipopt import solver_for
         return solver_for(grid, eval_u, constraints, dict(options or {}))
+    if name == "banded":
+        from .banded import banded_solver_for
+        return banded_solver_for(grid, eval_u, constraints, dict(options or {}))
     raise InvalidInputError("solver", f"unknown local solver; use one of {LOCAL_SOLVERS}",
                             value=name)

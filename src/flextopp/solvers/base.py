@@ -30,7 +30,8 @@ class SolveOutcome(str, Enum):
 @dataclass(frozen=True)
 class LocalSolution:
     """A local solve's result: outcome, state vector z (piecewise-quartic layout of
-    :func:`flextopp.transcription.quartic.state_maps`), objective, effort, solver message."""
+    :func:`flextopp.transcription.quartic.state_maps`), objective, effort, solver message
+    and the name of the solver that produced it ("banded", "ipopt"; "" when unknown)."""
 
     outcome: SolveOutcome
     z: np.ndarray
@@ -38,6 +39,7 @@ class LocalSolution:
     iterations: int
     seconds: float
     message: str
+    solver: str = ""
 
 
 class LocalSolver(Protocol):

@@ -26,7 +26,7 @@ from ..errors import InvalidInputError, SolverError
 from ..transcription.quartic import Grid, continuity_matrix, state_maps
 from .base import B_MIN, LocalSolution, SolveOutcome
 
-__all__ = ["IpoptSolver", "solver_for"]
+__all__ = ["IpoptSolver", "solver_for", "check_options"]
 
 _IPOPT_MAP = {
     "Solve_Succeeded": SolveOutcome.OPTIMAL,
@@ -145,6 +145,24 @@ class IpoptSolver:
 #: on the same grid reuses it)
 CACHE_SIZE = 16
 _CACHE: OrderedDict[tuple, IpoptSolver] = OrderedDict()
+
+
+def check_options(ipopt_options: dict) -> None:
+    """Raise InvalidInputError (``plan.ipopt``) if IPOPT rejects an option: checked on a
+    one-variable NLP (~10 ms), so that options given for a possible fallback are checked
+    before any solve."""
+    if not ipopt_options:
+        return
+    x = ca.SX.sym("x")
+    opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
+    opts.update({k if k.startswith("ipopt.") else f"ipopt.{k}": v
+                 for k, v in ipopt_options.items()})
+    try:
+        ca.nlpsol("flextopp_check", "ipopt", {"x": x, "f": x * x}, opts)
+    except RuntimeError as exc:
+        raise InvalidInputError("plan.ipopt", f"IPOPT rejected the options: "
+                                f"{str(exc).strip().splitlines()[-1]}",
+                                value=dict(ipopt_options)) from None
 
 
 def solver_for(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstraint],

@@ -12,7 +12,7 @@ import numpy as np
 from ..core.constraints import (Bounds, CanonicalConstraint, Constraint, Method,
                                 constraints_for, method_quantities)
 from ..core.dynamics import project_dynamics
-from ..core.monomials import FACTORS
+from ..core.monomials import FACTORS, INDEX
 from ..core.quantities import Quantity, evaluate
 from ..errors import InvalidInputError, PathError
 from ..model.robot import Robot
@@ -67,12 +67,20 @@ def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
     [KAPPA_MIN, KAPPA_MAX]).  The search starts at 1 and moves by factors of 4, then bisects
     geometrically to 1e-12 relative: the result scales exactly with the units of the bounds
     (bounds of a time-scaled problem give kappa times the square of the scale)."""
-    zero = np.zeros(u.size)
+    # with b = k constant and a = 0 a row is C_1 + C_b k + C_bb k^2 (times sqrt(k) for a
+    # velocity-level row): the three coefficient arrays are all the search needs
+    rows = [(c.form.coeffs[:, :, INDEX["1"]], c.form.coeffs[:, :, INDEX["b"]],
+             c.form.coeffs[:, :, INDEX["b*b"]], c.form.sqrt_b, c.lower, c.upper)
+            for c in canon]
 
     def feasible(k: float) -> bool:
-        b = np.full(u.size, k)
-        return all(np.all((v := evaluate(c.form, b, zero, zero, zero)) >= c.lower)
-                   and np.all(v <= c.upper) for c in canon)
+        for c0, c1, c2, sq, lo, hi in rows:
+            v = c0 + k * (c1 + k * c2)
+            if sq:
+                v = v * np.sqrt(k)
+            if not (np.all(v >= lo) and np.all(v <= hi)):
+                return False
+        return True
 
     k = 1.0
     if feasible(k):

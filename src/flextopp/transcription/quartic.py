@@ -113,7 +113,10 @@ def quartic_basis(grid: Grid) -> sp.csr_matrix:
     n = t.size - k - 1
     basis = BSpline(t, np.eye(n), k)
     Z = np.vstack([basis(grid.u, nu=d) for d in range(4)] + [basis(grid.midpoints(), nu=4)])
-    Z[np.abs(Z) < 1e-13 * np.abs(Z).max()] = 0.0
+    # round-off below 1e-13 of each row's largest entry is dropped (per row: the rows of
+    # a3 and w scale like h^-3 and h^-4, so one threshold for all would drop real entries
+    # of b on a non-uniform grid)
+    Z[np.abs(Z) < 1e-13 * np.abs(Z).max(axis=1, keepdims=True)] = 0.0
     return sp.csr_matrix(Z)
 
 

@@ -1,0 +1,507 @@
+"""Compiled per-point kernels of :mod:`flextopp.solvers.banded`.
+
+Every kernel loops over the evaluation points e (each with its 4 x 5 block SE[e] mapping
+the 5 coefficients c[colE[e]:colE[e] + 5] to x = (b, a1, a2, a3)) and over the row
+families f (constraint, joint) with coefficients C[e, f, :] on the monomials
+mu = (1, b, a1, a2, a3, b*b, a1*b, a2*b, a3*b, a1*a1, a1*a2) of core/quantities.py; rows
+with ``sq[f]`` carry the factor sqrt(b).  Row order everywhere: point-major (E * R, row
+e * R + f, so that the inner loops run over contiguous memory), then
+the E rows b(u_e) >= B_MIN, then the G rows b(u_g) >= B_MIN at the Gauss points.
+
+Why numba: a vectorised NumPy version of the same kernels took 4.5 ms an iteration on
+qb-2dof ED at N = 150, these ~0.45 ms; each batched NumPy operation over the ~360 points'
+4 x 4 blocks costs tens of microseconds whatever its arithmetic (docs/method.md, section 9).
+The kernels are compiled once into numba's on-disk cache (``cache=True``), so a new
+process loads them (~0.25 s once) instead of compiling them (~6 s).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from typing import Any, Iterator
+
+import numpy as np
+from numba import njit
+
+__all__ = ["blas_single_thread", "point_states", "gauss_b", "family_values", "family_grads",
+           "objective_derivs", "jt_vec", "j_vec", "assemble", "band_gauss", "scatter_gauss"]
+
+
+class _Controller:
+    """One lazily created :class:`threadpoolctl.ThreadpoolController` (creating one scans
+    the loaded libraries, ~1 ms; limiting through it costs ~20 us).  A cache of size one:
+    it is created on the first solve and never replaced."""
+
+    instance: Any = None
+
+    @classmethod
+    def get(cls) -> Any:
+        if cls.instance is None:
+            from threadpoolctl import ThreadpoolController
+            cls.instance = ThreadpoolController()
+        return cls.instance
+
+
+@contextlib.contextmanager
+def blas_single_thread() -> Iterator[None]:
+    """BLAS limited to one thread inside the block, the caller's setting restored after
+    (on 2 busy cores OpenBLAS's threads made a banded solve ~100x slower)."""
+    with _Controller.get().limit(limits=1, user_api="blas"):
+        yield
+
+
+@njit(cache=True)
+def point_states(colE, SE, c):  # pragma: no cover - compiled
+    """(E, 4): (b, a1, a2, a3) at the evaluation points."""
+    E = colE.size
+    X = np.zeros((E, 4))
+    for e in range(E):
+        j = colE[e]
+        for d in range(4):
+            acc = 0.0
+            for k in range(5):
+                acc += SE[e, d, k] * c[j + k]
+            X[e, d] = acc
+    return X
+
+
+@njit(cache=True)
+def gauss_b(colG, SG, c):  # pragma: no cover - compiled
+    """(G,): b at the Gauss points."""
+    G = colG.size
+    out = np.zeros(G)
+    for g in range(G):
+        j = colG[g]
+        acc = 0.0
+        for k in range(5):
+            acc += SG[g, k] * c[j + k]
+        out[g] = acc
+    return out
+
+
+@njit(cache=True, inline="always")
+def _poly(Cf, b, a1, a2, a3):  # pragma: no cover - compiled
+    return (Cf[0] + Cf[1] * b + Cf[2] * a1 + Cf[3] * a2 + Cf[4] * a3 + Cf[5] * b * b
+            + Cf[6] * a1 * b + Cf[7] * a2 * b + Cf[8] * a3 * b + Cf[9] * a1 * a1
+            + Cf[10] * a1 * a2)
+
+
+@njit(cache=True)
+def family_values(C, sq, X, out):  # pragma: no cover - compiled
+    """Values of the R * E constraint rows into out[:R * E]."""
+    E, R = C.shape[0], C.shape[1]
+    for e in range(E):
+        b, a1, a2, a3 = X[e, 0], X[e, 1], X[e, 2], X[e, 3]
+        sb = math.sqrt(b)
+        for f in range(R):
+            p = _poly(C[e, f], b, a1, a2, a3)
+            out[e * R + f] = p * sb if sq[f] else p
+
+
+@njit(cache=True, inline="always")
+def _grad(Cf, b, a1, a2, a3, g):  # pragma: no cover - compiled
+    g[0] = Cf[1] + 2 * Cf[5] * b + Cf[6] * a1 + Cf[7] * a2 + Cf[8] * a3
+    g[1] = Cf[2] + Cf[6] * b + 2 * Cf[9] * a1 + Cf[10] * a2
+    g[2] = Cf[3] + Cf[7] * b + Cf[10] * a1
+    g[3] = Cf[4] + Cf[8] * b
+
+
+@njit(cache=True)
+def family_grads(C, sq, X):  # pragma: no cover - compiled
+    """(E, R, 4): gradients of the constraint rows with respect to (b, a1, a2, a3)."""
+    E, R = C.shape[0], C.shape[1]
+    gr = np.zeros((E, R, 4))
+    g = np.zeros(4)
+    for e in range(E):
+        b, a1, a2, a3 = X[e, 0], X[e, 1], X[e, 2], X[e, 3]
+        sb = math.sqrt(b)
+        for f in range(R):
+            Cf = C[e, f]
+            _grad(Cf, b, a1, a2, a3, g)
+            if sq[f]:
+                p = _poly(Cf, b, a1, a2, a3)
+                gr[e, f, 0] = sb * g[0] + p / (2 * sb)
+                for d in range(1, 4):
+                    gr[e, f, d] = sb * g[d]
+            else:
+                for d in range(4):
+                    gr[e, f, d] = g[d]
+    return gr
+
+
+@njit(cache=True)
+def objective_derivs(colG, SG, wG, bg, n):  # pragma: no cover - compiled
+    """Gradient (n,) of T = sum w / sqrt(b_g) and the second derivatives 3/4 w b^-5/2
+    (G,) of its terms."""
+    grad = np.zeros(n)
+    h = np.zeros(colG.size)
+    for g in range(colG.size):
+        ib = 1.0 / bg[g]
+        t = wG[g] / math.sqrt(bg[g])
+        d1 = -0.5 * t * ib
+        h[g] = 0.75 * t * ib * ib
+        j = colG[g]
+        for k in range(5):
+            grad[j + k] += SG[g, k] * d1
+    return grad, h
+
+
+@njit(cache=True)
+def jt_vec(colE, SE, colG, SG, gr, v, E, n):  # pragma: no cover - compiled
+    """J' v for a vector v over all rows."""
+    R = gr.shape[1]
+    out = np.zeros(n)
+    q = np.zeros(4)
+    for e in range(E):
+        for d in range(4):
+            q[d] = 0.0
+        for f in range(R):
+            vf = v[e * R + f]
+            for d in range(4):
+                q[d] += vf * gr[e, f, d]
+        q[0] += v[R * E + e]
+        j = colE[e]
+        for k in range(5):
+            acc = 0.0
+            for d in range(4):
+                acc += SE[e, d, k] * q[d]
+            out[j + k] += acc
+    base = R * E + E
+    for g in range(colG.size):
+        j = colG[g]
+        for k in range(5):
+            out[j + k] += SG[g, k] * v[base + g]
+    return out
+
+
+@njit(cache=True)
+def j_vec(colE, SE, colG, SG, gr, dc, E):  # pragma: no cover - compiled
+    """J dc over all rows."""
+    R = gr.shape[1]
+    G = colG.size
+    out = np.zeros(R * E + E + G)
+    dx = np.zeros(4)
+    for e in range(E):
+        j = colE[e]
+        for d in range(4):
+            acc = 0.0
+            for k in range(5):
+                acc += SE[e, d, k] * dc[j + k]
+            dx[d] = acc
+        for f in range(R):
+            out[e * R + f] = (gr[e, f, 0] * dx[0] + gr[e, f, 1] * dx[1]
+                              + gr[e, f, 2] * dx[2] + gr[e, f, 3] * dx[3])
+        out[R * E + e] = dx[0]
+    base = R * E + E
+    for g in range(G):
+        j = colG[g]
+        acc = 0.0
+        for k in range(5):
+            acc += SG[g, k] * dc[j + k]
+        out[base + g] = acc
+    return out
+
+
+@njit(cache=True)
+def assemble(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gauss_h, n):  # pragma: no cover
+    """Lower band (5, n) of sum_rows (y_i Hess(row_i) + sig_i grad(row_i) grad(row_i)')
+    + sum_g gauss_h[g] grad(b_g) grad(b_g)': the Newton matrix W + J' Sigma J.  r: the row
+    values (a sqrt row is sqrt(b) P, so P = r / sqrt(b) and grad P follows from grad r)."""
+    E, R = C.shape[0], C.shape[1]
+    ab = np.zeros((5, n))
+    A = np.zeros((4, 4))
+    T = np.zeros((4, 5))
+    h = np.zeros(6)
+    q = np.zeros(4)
+    for e in range(E):
+        b = X[e, 0]
+        sb = math.sqrt(b)
+        for k in range(6):
+            h[k] = 0.0
+        for d in range(4):
+            q[d] = 0.0
+        yp = 0.0
+        a00 = 0.0; a10 = 0.0; a11 = 0.0; a20 = 0.0; a21 = 0.0; a22 = 0.0
+        a30 = 0.0; a31 = 0.0; a32 = 0.0; a33 = 0.0
+        for f in range(R):
+            i = e * R + f
+            yi = y[i]
+            g0 = gr[e, f, 0]; g1 = gr[e, f, 1]; g2 = gr[e, f, 2]; g3 = gr[e, f, 3]
+            if sq[f]:
+                # row = sqrt(b) P: Hess = sqrt(b) Hess P + (e_b gP' + gP e_b') / (2 sqrt b)
+                #                          - P / (4 b sqrt b) e_b e_b'
+                p = r[i] / sb
+                w = yi * sb
+                c2 = yi / (2 * b)            # y / (2 sqrt b) times gP = g / sqrt b
+                q[0] += c2 * (g0 - p / (2 * sb))
+                q[1] += c2 * g1
+                q[2] += c2 * g2
+                q[3] += c2 * g3
+                yp += yi * p
+            else:
+                w = yi
+            Cf = C[e, f]
+            h[0] += w * Cf[5]; h[1] += w * Cf[6]; h[2] += w * Cf[7]
+            h[3] += w * Cf[8]; h[4] += w * Cf[9]; h[5] += w * Cf[10]
+            si = sig[i]
+            a00 += si * g0 * g0
+            a10 += si * g1 * g0; a11 += si * g1 * g1
+            a20 += si * g2 * g0; a21 += si * g2 * g1; a22 += si * g2 * g2
+            a30 += si * g3 * g0; a31 += si * g3 * g1; a32 += si * g3 * g2
+            a33 += si * g3 * g3
+        A[0, 0] = a00 + 2 * h[0] + 2 * q[0] - yp / (4 * b * sb) + sig[R * E + e]
+        A[1, 0] = a10 + h[1] + q[1]
+        A[2, 0] = a20 + h[2] + q[2]
+        A[3, 0] = a30 + h[3] + q[3]
+        A[1, 1] = a11 + 2 * h[4]
+        A[2, 1] = a21 + h[5]
+        A[2, 2] = a22
+        A[3, 1] = a31
+        A[3, 2] = a32
+        A[3, 3] = a33
+        for x in range(4):
+            for yy in range(x + 1, 4):
+                A[x, yy] = A[yy, x]
+        S = SE[e]
+        j = colE[e]
+        for x in range(4):
+            for bb in range(5):
+                acc = 0.0
+                for yy in range(4):
+                    acc += A[x, yy] * S[yy, bb]
+                T[x, bb] = acc
+        for aa in range(5):
+            for bb in range(aa + 1):
+                acc = 0.0
+                for x in range(4):
+                    acc += S[x, aa] * T[x, bb]
+                ab[aa - bb, j + bb] += acc
+    base = R * E + E
+    for gg in range(colG.size):
+        cg = gauss_h[gg] + sig[base + gg]
+        j = colG[gg]
+        for aa in range(5):
+            sa = cg * SG[gg, aa]
+            for bb in range(aa + 1):
+                ab[aa - bb, j + bb] += sa * SG[gg, bb]
+    return ab
+
+
+@njit(cache=True)
+def band_gauss(colG, SG, coef, n):  # pragma: no cover - compiled
+    """Lower band (5, n) of sum_g coef[g] SG[g] SG[g]'."""
+    ab = np.zeros((5, n))
+    for gg in range(colG.size):
+        j = colG[gg]
+        for aa in range(5):
+            for bb in range(aa + 1):
+                ab[aa - bb, j + bb] += coef[gg] * SG[gg, aa] * SG[gg, bb]
+    return ab
+
+
+@njit(cache=True)
+def scatter_gauss(colG, SG, v, n):  # pragma: no cover - compiled
+    """sum_g v[g] SG[g] scattered to the coefficients (n,)."""
+    out = np.zeros(n)
+    for gg in range(colG.size):
+        j = colG[gg]
+        for k in range(5):
+            out[j + k] += SG[gg, k] * v[gg]
+    return out
+
+
+# ----------------------------------------------------------------------------- rows
+# Per-row vectors of the primal-dual method: slack s, gaps sl = s - lo and su = hi - s
+# (meaningful where hasl / hasu), bound multipliers zl, zu (zero where the bound is absent),
+# constraint multipliers y.  Damping of slacks with one finite bound: kd * mu * (+1 lower
+# only, -1 upper only), IPOPT's kappa_d term of the barrier function.
+
+@njit(cache=True)
+def row_stats(y, zl, zu, sl, su, r, s, hasl, hasu, mu):  # pragma: no cover - compiled
+    """(sum |y|, sum z, max |-y - zl + zu|, max |r - s|, sum |r - s|, max compl,
+    sum compl, max |compl - mu|, number of bounds)."""
+    sy = 0.0; sz = 0.0; mrs = 0.0; mrp = 0.0; th = 0.0; mc = 0.0; scm = 0.0; mcm = 0.0
+    nb = 0
+    for i in range(y.size):
+        sy += abs(y[i])
+        sz += zl[i] + zu[i]
+        rs = abs(-y[i] - zl[i] + zu[i])
+        if rs > mrs:
+            mrs = rs
+        rp = abs(r[i] - s[i])
+        th += rp
+        if rp > mrp:
+            mrp = rp
+        if hasl[i]:
+            cc = sl[i] * zl[i]
+            nb += 1
+            scm += cc
+            if cc > mc:
+                mc = cc
+            if abs(cc - mu) > mcm:
+                mcm = abs(cc - mu)
+        if hasu[i]:
+            cc = su[i] * zu[i]
+            nb += 1
+            scm += cc
+            if cc > mc:
+                mc = cc
+            if abs(cc - mu) > mcm:
+                mcm = abs(cc - mu)
+    return sy, sz, mrs, mrp, th, mc, scm, mcm, nb
+
+
+@njit(cache=True)
+def row_sigma(zl, zu, sl, su, hasl, hasu):  # pragma: no cover - compiled
+    """Sigma = zl / sl + zu / su and the inverse gaps 1 / sl, 1 / su (0 where absent)."""
+    m = zl.size
+    sig = np.zeros(m); il = np.zeros(m); iu = np.zeros(m)
+    for i in range(m):
+        v = 0.0
+        if hasl[i]:
+            il[i] = 1.0 / sl[i]
+            v += zl[i] * il[i]
+        if hasu[i]:
+            iu[i] = 1.0 / su[i]
+            v += zu[i] * iu[i]
+        sig[i] = v
+    return sig, il, iu
+
+
+@njit(cache=True)
+def row_rhs(sig, rp, il, iu, onlyl, onlyu, mu, kd):  # pragma: no cover - compiled
+    """v = Sigma (r - s) - mu / sl + mu / su + damping: the Newton right-hand side is
+    -grad f - J' v."""
+    m = sig.size
+    out = np.zeros(m)
+    for i in range(m):
+        v = sig[i] * rp[i] + mu * (iu[i] - il[i])
+        if onlyl[i]:
+            v += kd * mu
+        elif onlyu[i]:
+            v -= kd * mu
+        out[i] = v
+    return out
+
+
+@njit(cache=True)
+def row_recover(jdc, rp, sig, y, sl, su, il, iu, zl, zu, hasl, hasu, onlyl, onlyu, mu, kd,
+                tau):  # pragma: no cover - compiled
+    """Slack and multiplier steps from dc (via jdc = J dc), the fraction-to-the-boundary
+    step lengths (primal, dual) and the directional derivative of the barrier terms."""
+    m = jdc.size
+    ds = np.zeros(m); dy = np.zeros(m); dzl = np.zeros(m); dzu = np.zeros(m)
+    ap = 1.0; ad = 1.0; gphi = 0.0
+    for i in range(m):
+        d = jdc[i] + rp[i]
+        ds[i] = d
+        gb = mu * (iu[i] - il[i])
+        if onlyl[i]:
+            gb += kd * mu
+        elif onlyu[i]:
+            gb -= kd * mu
+        if hasl[i]:
+            dz = mu * il[i] - zl[i] - zl[i] * il[i] * d
+            dzl[i] = dz
+            if d < 0 and -tau * sl[i] > ap * d:
+                ap = -tau * sl[i] / d
+            if dz < 0 and -tau * zl[i] > ad * dz:
+                ad = -tau * zl[i] / dz
+        if hasu[i]:
+            dz = mu * iu[i] - zu[i] + zu[i] * iu[i] * d
+            dzu[i] = dz
+            if d > 0 and tau * su[i] < ap * d:
+                ap = tau * su[i] / d
+            if dz < 0 and -tau * zu[i] > ad * dz:
+                ad = -tau * zu[i] / dz
+        # g_s = y + mu / sl - mu / su - damping = y - gb
+        dy[i] = sig[i] * d - y[i] + gb
+        gphi += gb * d
+    return ds, dy, dzl, dzu, ap, ad, gphi
+
+
+@njit(cache=True)
+def row_trial(rt, s, ds, alpha, sl, su, hasl, hasu, onlyl, onlyu):  # pragma: no cover
+    """(ok, theta, sum log(gaps), damping sum) at the trial slacks s + alpha ds: ok is
+    False where a gap is not positive; theta = sum |r - s|; the barrier terms are
+    -mu * logsum + kd * mu * dampsum.  The gaps are updated as gaps (sl + alpha ds,
+    su - alpha ds), not recomputed from s, so that a gap of 1e-20 next to bounds of order
+    one survives the step.  log of a running product with its exponent split off
+    (frexp): one log per call instead of one per gap."""
+    th = 0.0
+    damp = 0.0
+    prod = 1.0
+    expo = 0
+    for i in range(s.size):
+        st = s[i] + alpha * ds[i]
+        th += abs(rt[i] - st)
+        if hasl[i]:
+            g = sl[i] + alpha * ds[i]
+            if not g > 0:
+                return False, th, 0.0, 0.0
+            prod *= g
+        if hasu[i]:
+            g = su[i] - alpha * ds[i]
+            if not g > 0:
+                return False, th, 0.0, 0.0
+            prod *= g
+        if onlyl[i]:
+            damp += st
+        elif onlyu[i]:
+            damp -= st
+        mant, e = math.frexp(prod)      # (two gaps of >= 1e-150 each cannot underflow)
+        prod = mant
+        expo += e
+    return True, th, math.log(prod) + expo * math.log(2.0), damp
+
+
+@njit(cache=True)
+def row_accept(s, ds, alpha, y, dy, zl, dzl, zu, dzu, az, hasl, hasu, mu, ksig, sl,
+               su):  # pragma: no cover - compiled
+    """The step, in place: s and the gaps with alpha, y with alpha, z with az; z kept
+    within [mu / (ksig gap), ksig mu / gap] (IPOPT's kappa_Sigma safeguard)."""
+    for i in range(s.size):
+        s[i] += alpha * ds[i]
+        y[i] += alpha * dy[i]
+        if hasl[i]:
+            sl[i] += alpha * ds[i]
+            z = zl[i] + az * dzl[i]
+            zl[i] = min(max(z, mu / (ksig * sl[i])), ksig * mu / sl[i])
+        if hasu[i]:
+            su[i] -= alpha * ds[i]
+            z = zu[i] + az * dzu[i]
+            zu[i] = min(max(z, mu / (ksig * su[i])), ksig * mu / su[i])
+
+
+@njit(cache=True)
+def affine_mu(jdc, rp, sl, su, il, iu, zl, zu, hasl, hasu):  # pragma: no cover - compiled
+    """Mehrotra's probe: the average complementarity after the affine-scaling step (the
+    Newton step for mu = 0 with jdc = J dc, taken to the boundary, tau = 1)."""
+    m = jdc.size
+    ap = 1.0; ad = 1.0
+    for i in range(m):
+        d = jdc[i] + rp[i]
+        if hasl[i]:
+            dz = -zl[i] - zl[i] * il[i] * d
+            if d < 0 and -sl[i] > ap * d:
+                ap = -sl[i] / d
+            if dz < 0 and -zl[i] > ad * dz:
+                ad = -zl[i] / dz
+        if hasu[i]:
+            dz = -zu[i] + zu[i] * iu[i] * d
+            if d > 0 and su[i] < ap * d:
+                ap = su[i] / d
+            if dz < 0 and -zu[i] > ad * dz:
+                ad = -zu[i] / dz
+    acc = 0.0
+    nb = 0
+    for i in range(m):
+        d = jdc[i] + rp[i]
+        if hasl[i]:
+            acc += (sl[i] + ap * d) * (zl[i] + ad * (-zl[i] - zl[i] * il[i] * d))
+            nb += 1
+        if hasu[i]:
+            acc += (su[i] - ap * d) * (zu[i] + ad * (-zu[i] + zu[i] * iu[i] * d))
+            nb += 1
+    return acc / max(nb, 1)

@@ -1,0 +1,199 @@
+"""The banded interior-point solver (flextopp.solvers.banded) against IPOPT on the same NLP.
+
+IPOPT (CasADi, exact Hessians, tol 1e-9) is the independent reference: a different
+formulation of the same problem (piecewise-quartic node states with continuity equalities
+and the lifted sigma = sqrt(b), against B-spline coefficients and sqrt(b) directly), a
+different code and a different linear algebra.  Row violations are recomputed here from the
+returned z with flextopp's signal evaluator, not taken from the solver.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from threadpoolctl import threadpool_info
+
+import flextopp as ft
+from flextopp.core.constraints import Bound, CanonicalConstraint
+from flextopp.core.quantities import Quantity, evaluate
+from flextopp.errors import InvalidInputError
+from flextopp.solvers.banded import BandedSolver
+from flextopp.solvers.base import SolveOutcome
+from flextopp.solvers.ipopt import solver_for
+from flextopp.transcription import Grid, PiecewiseQuartic, continuity_matrix, transcribe
+from flextopp.verify import normalised
+
+REFERENCE = [("qb-2dof", "r"), ("qb-2dof", "ic"), ("qb-2dof", "ed"),
+             ("qb-2dof-vertical", "ed"), ("panda-sea", "ed")]
+
+#: T of banded vs IPOPT.  Both stop at a scaled KKT error of 1e-9, and the barrier leaves a
+#: bias in T of the order of the final complementarity (~1e-9 per active row): measured
+#: <= 4e-11 on the reference cases.  1e-6 is the contract of issue 11; a solver that stops
+#: early or at another point is off by >= 1e-5 (tol 1e-7 gives ~1e-6 already).
+T_REL = 1e-6
+
+#: largest normalised row violation of the returned plan at the evaluation points.  Both
+#: solvers relax every row by 1e-8 * max(1, |bound|) (IPOPT's bound_relax_factor) and stop
+#: with primal infeasibility <= 1e-9; rows are scaled to half-width 1, so the violation is
+#: <= ~1e-8 (measured <= 9.8e-9, IPOPT's own solutions the same).  1e-7 leaves a factor 10.
+VIOLATION = 1e-7
+
+
+def _problem(name, method, N=150):
+    c = ft.load_case(name)
+    tr = transcribe(c.robot, c.path, c.bounds, method, options=ft.PlanOptions(grid=N))
+    return tr, tr.constant_guess()
+
+
+def _max_violation(grid, u, canon, z):
+    st = PiecewiseQuartic(grid, z).states(u)
+    assert np.all(st[0] > 0)
+    return max(float(np.max(normalised(evaluate(c.form, *st), c.lower, c.upper) - 1.0))
+               for c in canon)
+
+
+@pytest.fixture(scope="module")
+def solved():
+    """Every reference case solved by IPOPT and by the banded solver (once per module)."""
+    out = {}
+    for name, method in REFERENCE:
+        tr, z0 = _problem(name, method)
+        ip = solver_for(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
+        bd = BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
+        out[name, method] = (tr, ip, bd)
+    return out
+
+
+@pytest.mark.parametrize("name,method", REFERENCE)
+def test_matches_ipopt_on_reference_cases(solved, name, method):
+    tr, ip, bd = solved[name, method]
+    assert ip.outcome is SolveOutcome.OPTIMAL
+    assert bd.outcome is SolveOutcome.OPTIMAL, bd.message
+    assert abs(bd.objective - ip.objective) <= T_REL * ip.objective, \
+        (bd.objective, ip.objective)
+    assert _max_violation(tr.grid, tr.u, tr.canon, bd.z) <= VIOLATION
+    # the reported objective is the 4-point Gauss T of the returned z (round-off only)
+    ug, wg = tr.grid.gauss()
+    b = PiecewiseQuartic(tr.grid, bd.z).states(ug)[0]
+    assert float(np.sum(wg / np.sqrt(b))) == pytest.approx(bd.objective, rel=1e-12)
+
+
+def test_solution_is_a_c3_piecewise_quartic(solved):
+    # z is in IPOPT's layout and satisfies its continuity equalities: the node states are
+    # ~1, ~1e2, ~1e5, ~1e8 (u-derivatives on h = 1/150), so 1e-9 of the largest is
+    # round-off of the B-spline evaluation, while a wrong map is off by O(1)
+    tr, _, bd = solved["qb-2dof", "ed"]
+    assert bd.z.shape == (tr.grid.n_z,)
+    res = continuity_matrix(tr.grid) @ bd.z
+    assert float(np.max(np.abs(res))) <= 1e-9 * float(np.max(np.abs(bd.z)))
+
+
+def test_fewer_iterations_than_a_limit_of_ipopts(solved):
+    # the banded method follows IPOPT's algorithm; measured 20-38 iterations where IPOPT
+    # takes 17-40.  Twice IPOPT's count catches a broken globalisation or mu rule.
+    for _, ip, bd in solved.values():
+        assert bd.iterations <= 2 * ip.iterations + 10
+
+
+def test_infeasible_velocity_floor():
+    # joint 1 of qb-2dof moves pi/2 along the straight path and its acceleration is bounded
+    # by 50 rad/s^2; a link-velocity *lower* bound of 5 rad/s from s = 0.05 on needs
+    # 5^2 / (2 * 50) = 0.25 rad of run-up, but only 0.05 * pi/2 = 0.079 rad are available:
+    # no motion exists (IPOPT also reports Infeasible_Problem_Detected, after ~1000
+    # iterations, too slow for this file).
+    c = ft.load_case("qb-2dof")
+    st = np.array([0, 0.04, 0.05, 0.95, 0.96, 1.0])
+    lo = -6.0 * np.ones((6, 2))
+    hi = 6.0 * np.ones((6, 2))
+    lo[2:4, 0] = 5.0
+    bounds = replace(c.bounds, link_velocity=Bound(lower=lo, upper=hi, s_table=st))
+    tr = transcribe(c.robot, c.path, bounds, "ed", options=ft.PlanOptions(grid=150))
+    sol = BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, tr.constant_guess())
+    assert sol.outcome is SolveOutcome.INFEASIBLE, sol.message
+    # the last point is finite and has b > 0, so the planner can name the worst bound
+    assert np.all(np.isfinite(sol.z))
+    assert np.all(PiecewiseQuartic(tr.grid, sol.z).states(tr.u)[0] > 0)
+
+
+def test_iteration_and_time_limits():
+    tr, z0 = _problem("qb-2dof", "ed", N=40)
+    it = BandedSolver(tr.grid, tr.u, tr.canon, {"max_iter": 3}).solve(tr.canon, z0)
+    assert it.outcome is SolveOutcome.ITERATION_LIMIT
+    assert it.iterations <= 4 and np.all(np.isfinite(it.z))
+    tl = BandedSolver(tr.grid, tr.u, tr.canon, {"max_wall_time": 0.0}).solve(tr.canon, z0)
+    assert tl.outcome is SolveOutcome.TIME_LIMIT
+
+
+def test_unknown_option_is_an_input_error():
+    tr, _ = _problem("qb-2dof", "r", N=20)
+    with pytest.raises(InvalidInputError):
+        BandedSolver(tr.grid, tr.u, tr.canon, {"max_iterations": 3})
+
+
+def test_equal_bounds(solved):
+    # rows with lower == upper (which CanonicalConstraint.scaled() cannot scale): the link
+    # velocity of joint 1 pinned at 4 points to 0.9 of its value at the IPOPT optimum.
+    # Reference: IPOPT with the same rows as intervals of width 2e-7 (measured T 4e-8
+    # apart, the width of the interval); the pinned values hold to the 1e-8 relative
+    # relaxation of every row (measured 3e-8 rad/s on values of ~5 rad/s).
+    tr, ip, _ = solved["qb-2dof", "ed"]
+    lv = next(c for c in tr.canon if c.quantity is Quantity.LINK_VELOCITY)
+    idx = [60, 120, 180, 240]
+    val = evaluate(lv.form, *PiecewiseQuartic(tr.grid, ip.z).states(tr.u))
+    target = 0.9 * val[idx, 0]
+    lo = np.full(val.shape, -np.inf)
+    hi = np.full(val.shape, np.inf)
+    lo[idx, 0] = hi[idx, 0] = target
+    canon = tr.canon + [CanonicalConstraint(lv.form, lo, hi)]
+    z0 = tr.constant_guess()
+    bd = BandedSolver(tr.grid, tr.u, canon).solve(canon, z0)
+    assert bd.outcome is SolveOutcome.OPTIMAL, bd.message
+    got = evaluate(lv.form, *PiecewiseQuartic(tr.grid, bd.z).states(tr.u))[idx, 0]
+    assert np.max(np.abs(got - target)) <= 1e-7 * np.max(np.abs(target))
+    w = 1e-7
+    narrow = tr.canon + [CanonicalConstraint(lv.form, np.where(np.isfinite(lo), lo - w, lo),
+                                             np.where(np.isfinite(hi), hi + w, hi))]
+    ref = solver_for(tr.grid, tr.u, narrow).solve(narrow, z0)
+    assert ref.outcome is SolveOutcome.OPTIMAL
+    assert abs(bd.objective - ref.objective) <= T_REL * ref.objective
+
+
+def test_non_uniform_grid():
+    # nodes clustered towards both ends (cosine spacing, h from 6.9e-4 to 2.6e-2 at
+    # N = 60): the B-spline maps of the banded solver are built on the actual knots
+    c = ft.load_case("qb-2dof")
+    tr = transcribe(c.robot, c.path, c.bounds, "ed", options=ft.PlanOptions(grid=60))
+    g = Grid(0.5 - 0.5 * np.cos(np.linspace(0.0, np.pi, 61)))
+    tr = replace(tr, grid=g).resample(None)
+    z0 = tr.constant_guess()
+    ip = solver_for(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
+    bd = BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
+    assert ip.outcome is SolveOutcome.OPTIMAL and bd.outcome is SolveOutcome.OPTIMAL
+    assert abs(bd.objective - ip.objective) <= T_REL * ip.objective
+    assert _max_violation(tr.grid, tr.u, tr.canon, bd.z) <= VIOLATION
+
+
+def test_blas_threads_restored():
+    # the solve pins BLAS to one thread (threadpoolctl) and leaves the caller's setting
+    before = {(i["filepath"], i["num_threads"]) for i in threadpool_info()}
+    tr, z0 = _problem("qb-2dof", "r", N=20)
+    BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
+    assert {(i["filepath"], i["num_threads"]) for i in threadpool_info()} == before
+
+
+def test_planner_uses_banded_and_falls_back_to_ipopt(monkeypatch):
+    c = ft.load_case("qb-2dof")
+    opts = ft.PlanOptions(grid=20, refinements=0, accuracy=False)
+    p = ft.plan(c.robot, c.path, c.bounds, "ed", options=opts)
+    assert p.status is ft.Status.OPTIMAL and p.solver == "banded"
+    assert p.summary_dict()["solver"] == "banded" and "banded iterations" in p.summary()
+    ref = ft.plan(c.robot, c.path, c.bounds, "ed", options=replace(opts, solver="local"))
+    assert ref.solver == "ipopt" and "IPOPT iterations" in ref.summary()
+    assert abs(p.objective - ref.objective) <= T_REL * ref.objective
+    # a banded solve that gives up (here: its iteration limit) hands over to IPOPT
+    from flextopp.solvers import banded
+    monkeypatch.setitem(banded.DEFAULT_OPTIONS, "max_iter", 2)
+    fb = ft.plan(c.robot, c.path, c.bounds, "ed", options=opts)
+    assert fb.status is ft.Status.OPTIMAL and fb.solver == "ipopt"
+    assert "banded solver's iteration_limit" in fb.message
+    assert abs(fb.objective - ref.objective) <= T_REL * ref.objective
