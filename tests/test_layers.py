@@ -161,3 +161,19 @@ def test_product_box_is_the_interval_product():
     slo, shi = _product_box(lo, hi, 0, 0)          # squares of [-2,1] and [1,2]
     np.testing.assert_array_equal(slo, [0.0, 1.0])
     np.testing.assert_array_equal(shi, [4.0, 4.0])
+
+
+@pytest.mark.parametrize("name", ["qb-2dof-vertical", "panda-sea"])
+def test_check_stencil_agrees_with_the_fine_one(get_case, name):
+    # the dense check's 3-point stencil against the 7-point one (itself checked against
+    # analytic Pinocchio derivatives in test_dynamics): truncation h^2 f(3)/6 with a motion
+    # of 2e-3 rad is ~1e-6 relative (measured <= 6e-6 on panda-sea); 2e-5 is still 250x
+    # below the check's tolerance of 5e-3
+    from flextopp.core.dynamics import project_dynamics
+    c = get_case(name)
+    s = np.linspace(0, 1, 301)
+    fine, check = project_dynamics(c.robot, c.path, s), project_dynamics(c.robot, c.path, s,
+                                                                           stencil=3)
+    for k in ("m", "m1", "m2", "c", "c1", "c2", "g", "g1", "g2"):
+        x, y = getattr(fine, k), getattr(check, k)
+        assert np.abs(x - y).max() <= 2e-5 * (np.abs(x).max() + 1e-12), k

@@ -16,10 +16,12 @@ __all__ = ["signals_at", "sample_plan"]
 
 
 def signals_at(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
-               u: np.ndarray) -> tuple[dict[str, np.ndarray], ProjectedDynamics]:
+               u: np.ndarray, *, stencil: int = 7
+               ) -> tuple[dict[str, np.ndarray], ProjectedDynamics]:
     """Every signal at the re-timed coordinates u of the motion b(u), from fresh
-    path-projected dynamics (and those dynamics)."""
-    pd = project_dynamics(robot, path, u)
+    path-projected dynamics (and those dynamics; ``stencil`` of their derivatives: 7 points
+    for ~1e-10, 3 for ~1e-6 relative, :data:`flextopp.core.dynamics.STENCILS`)."""
+    pd = project_dynamics(robot, path, u, stencil=stencil)
     st = b.states(u)
     return ({q.value: evaluate(linear_form(q, pd, robot.stiffness, robot.motor_inertia), *st)
              for q in Quantity}, pd)

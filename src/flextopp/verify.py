@@ -25,6 +25,10 @@ REPORTED = (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.LINK_JE
 #: a bound counts as active where |x|/bound >= ACTIVE
 ACTIVE = 0.995
 
+#: the dense check's projected dynamics: a 3-point stencil, ~1e-6 relative (its tolerance
+#: is PEAK_TOLERANCE = 5e-3) at less than half the cost of the 7-point one
+CHECK_STENCIL = 3
+
 
 def _ranges(s: np.ndarray, mask: np.ndarray, gap: float = 0.01) -> list[tuple[float, float]]:
     """Runs of ``mask`` as (s_start, s_end) pairs; runs closer than ``gap`` in s merge."""
@@ -73,7 +77,7 @@ def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
 
     u = np.unique(np.concatenate([np.linspace(g.u[j], g.u[j + 1], DENSE_POINTS + 1)
                                   for j in range(g.N)]))
-    vals = signals_at(b, robot, path, u)[0]
+    vals = signals_at(b, robot, path, u, stencil=CHECK_STENCIL)[0]
     r = worst(u, vals)
     j, _ = g.locate(u)
     near = np.zeros(g.N, dtype=bool)
@@ -85,7 +89,7 @@ def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
                                for k in np.flatnonzero(near)])
         new = np.setdiff1d(np.round(fine, 15), np.round(u, 15))
         if new.size:
-            vals_new = signals_at(b, robot, path, new)[0]
+            vals_new = signals_at(b, robot, path, new, stencil=CHECK_STENCIL)[0]
             u_all = np.concatenate([u, new])
             order = np.argsort(u_all, kind="stable")
             u = u_all[order]

@@ -37,6 +37,18 @@ _W1 = np.array([-1.0, 9.0, -45.0, 0.0, 45.0, -9.0, 1.0]) / 60.0
 _W2 = np.array([2.0, -27.0, 270.0, -490.0, 270.0, -27.0, 2.0]) / 180.0
 _STENCIL_MOTION = 0.05  # rad: configuration change across the stencil (round-off vs truncation)
 
+#: the stencils: offsets, weights of the first and second derivative, and the motion from the
+#: centre to the outermost point (rad).  7 points: truncation O(h^6), ~1e-10 relative (the
+#: transcription, sampling).  3 points: truncation h^2 f(3)/6 and h^2 f(4)/12 with a
+#: motion of 2e-3 rad, ~1e-6 relative and
+#: round-off ~1e-11, at 9 RNEA evaluations a point instead of 21: the dense verification,
+#: whose tolerance is 0.5 %
+STENCILS = {
+    7: (_OFFSETS, _W1, _W2, _STENCIL_MOTION),
+    3: (np.array([-1.0, 0.0, 1.0]), np.array([-0.5, 0.0, 0.5]), np.array([1.0, -2.0, 1.0]),
+        2e-3),
+}
+
 
 @dataclass(frozen=True)
 class ProjectedDynamics:
@@ -63,8 +75,13 @@ class ProjectedDynamics:
         return int(self.q.shape[1])
 
 
-def project_dynamics(robot: Robot, path: Path, s: np.ndarray) -> ProjectedDynamics:
-    """Evaluate m, c, g and their first two s-derivatives at the points ``s``."""
+def project_dynamics(robot: Robot, path: Path, s: np.ndarray, *,
+                     stencil: int = 7) -> ProjectedDynamics:
+    """Evaluate m, c, g and their first two s-derivatives at the points ``s`` (``stencil``:
+    7 or 3 points, see :data:`STENCILS`)."""
+    offsets, w1, w2, motion = STENCILS[stencil]
+    P = offsets.size
+    mid = P // 2
     s = check_s(s)
     if path.n != robot.n:
         from ..errors import PathError
@@ -75,30 +92,30 @@ def project_dynamics(robot: Robot, path: Path, s: np.ndarray) -> ProjectedDynami
     # step per point: the stencil moves Q by about _STENCIL_MOTION rad
     scale = np.max(np.stack([np.abs(jet[k]).max(axis=1) ** (1.0 / k) for k in range(1, 5)]),
                    axis=0)
-    h = _STENCIL_MOTION / (3.0 * np.maximum(scale, 1e-3))          # (N,)
-    e = h[:, None] * _OFFSETS[None, :]                              # (N, 7)
-    # Taylor polynomial Q(e) and its first two derivatives, shape (N, 7, n)
+    h = motion / (offsets[-1] * np.maximum(scale, 1e-3))            # (N,)
+    e = h[:, None] * offsets[None, :]                               # (N, P)
+    # Taylor polynomial Q(e) and its first two derivatives, shape (N, P, n)
     fact = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
     Q = sum(jet[k][:, None, :] * (e[:, :, None] ** k) / fact[k] for k in range(5))
     Q1 = sum(jet[k][:, None, :] * (e[:, :, None] ** (k - 1)) / fact[k - 1] for k in range(1, 5))
     Q2 = sum(jet[k][:, None, :] * (e[:, :, None] ** (k - 2)) / fact[k - 2] for k in range(2, 5))
-    Qf, Q1f, Q2f = (x.reshape(N * 7, n) for x in (Q, Q1, Q2))
+    Qf, Q1f, Q2f = (x.reshape(N * P, n) for x in (Q, Q1, Q2))
     zero = np.zeros_like(Qf)
     # one batched RNEA call for the three functions at every stencil point
     tau = robot.rnea_batch(np.concatenate([Qf, Qf, Qf]), np.concatenate([zero, zero, Q1f]),
-                           np.concatenate([zero, Q1f, Q2f])).reshape(3, N, 7, n)
+                           np.concatenate([zero, Q1f, Q2f])).reshape(3, N, P, n)
     g_st = tau[0]
     m_st = tau[1] - g_st
     c_st = tau[2] - g_st
 
     def d1(f: np.ndarray) -> np.ndarray:
-        return np.einsum("k,jki->ji", _W1, f) / h[:, None]
+        return np.einsum("k,jki->ji", w1, f) / h[:, None]
 
     def d2(f: np.ndarray) -> np.ndarray:
-        return np.einsum("k,jki->ji", _W2, f) / h[:, None] ** 2
+        return np.einsum("k,jki->ji", w2, f) / h[:, None] ** 2
 
     return ProjectedDynamics(
         s=s, q=jet[0], q1=jet[1], q2=jet[2], q3=jet[3], q4=jet[4],
-        m=m_st[:, 3], m1=d1(m_st), m2=d2(m_st),
-        c=c_st[:, 3], c1=d1(c_st), c2=d2(c_st),
-        g=g_st[:, 3], g1=d1(g_st), g2=d2(g_st))
+        m=m_st[:, mid], m1=d1(m_st), m2=d2(m_st),
+        c=c_st[:, mid], c1=d1(c_st), c2=d2(c_st),
+        g=g_st[:, mid], g1=d1(g_st), g2=d2(g_st))
