@@ -143,3 +143,28 @@ def test_auto_grid_meets_its_tolerance(get_case):
     assert p.status is ft.Status.OPTIMAL and p.grid >= 100
     assert p.duration_error <= 2e-4 * p.duration
     assert abs(p.duration - ref.duration) <= 2e-4 * ref.duration
+
+
+def test_hard_feasible_ed_case_plans_optimal(get_case):
+    # a randomized case on which IPOPT from the constant start ran into its iteration limit
+    # (1,704 iterations, 48 s, then bound_exceeded); the banded solver plans it.  Checked:
+    # optimal means the dense check of every bound passed (<= 1 + 0.5 %) on fresh dynamics
+    c = get_case("qb-2dof-vertical")
+    wp = [[-0.1042, -0.5404], [-0.082, -0.3159], [0.0485, -0.0434], [0.1629, 0.1655],
+          [0.139, 0.2017], [-0.0473, 0.0647], [-0.2792, -0.0897], [-0.429, -0.0935],
+          [-0.3693, 0.2209]]
+    f = dict(link_velocity=2.654, link_acceleration=0.3861, motor_angle=1.7387,
+             motor_velocity=0.6404, motor_torque=0.5419, elastic_deflection=1.5636)
+    b = ft.Bounds(**{k: ft.Bound(getattr(c.bounds, k).lower * v, getattr(c.bounds, k).upper * v)
+                     for k, v in f.items()})
+    p = ft.plan(c.robot, ft.SplinePath(np.array(wp)), b, "ed", options=ft.PlanOptions(grid=150))
+    assert p.status is ft.Status.OPTIMAL, p.message
+    assert p.verification.worst_constrained[1] <= 1.005
+    # its own accuracy estimate (from N = 75) agrees with a second one from N = 100: at
+    # second order T_100 - T_150 = (150^2 / 100^2 - 1) error_150 = 1.25 error_150; the two
+    # estimates agree within a factor 3 (a hard case: active sets change between grids)
+    p100 = ft.plan(c.robot, ft.SplinePath(np.array(wp)), b, "ed",
+                   options=ft.PlanOptions(grid=100, accuracy=False))
+    assert p100.status is ft.Status.OPTIMAL
+    other = (p100.duration - p.duration) / 1.25
+    assert other / 3 <= p.duration_error <= 3 * other, (p.duration_error, other)
