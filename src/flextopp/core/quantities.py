@@ -24,7 +24,7 @@ from .monomials import INDEX as _IDX
 from .monomials import MONOMIALS, monomial_values
 
 __all__ = ["MONOMIALS", "Quantity", "LinearForm", "linear_form", "monomials",
-           "evaluate", "evaluate_signals", "Signals"]
+           "evaluate", "evaluate_signals"]
 
 
 
@@ -122,22 +122,12 @@ def evaluate(form: LinearForm, b: np.ndarray, a1: np.ndarray, a2: np.ndarray,
     return val
 
 
-@dataclass(frozen=True)
-class Signals:
-    """Every physical signal on a grid, arrays of shape (len(s), n), SI units."""
-
-    s: np.ndarray
-    q: np.ndarray
-    values: dict[Quantity, np.ndarray]
-
-    def __getitem__(self, key: Quantity | str) -> np.ndarray:
-        return self.values[Quantity(key)]
-
-
 def evaluate_signals(pd: ProjectedDynamics, stiffness: np.ndarray, motor_inertia: np.ndarray,
                      b: np.ndarray, a1: np.ndarray, a2: np.ndarray,
-                     a3: np.ndarray) -> Signals:
-    """All signals of docs/formulation.md §3 for the motion given by (b, a1, a2, a3) on pd.s."""
-    vals = {qt: evaluate(linear_form(qt, pd, stiffness, motor_inertia), b, a1, a2, a3)
+                     a3: np.ndarray) -> dict[str, np.ndarray]:
+    """Every signal of docs/formulation.md §3 for the motion given by (b, a1, a2, a3) on
+    pd.s, keyed by the quantity's name (a :class:`Quantity` works as a key too), arrays of
+    shape (len(s), n), SI units.  The one signal evaluator: the verification, the sampled
+    trajectory and the tests all use it."""
+    return {qt.value: evaluate(linear_form(qt, pd, stiffness, motor_inertia), b, a1, a2, a3)
             for qt in Quantity}
-    return Signals(s=pd.s, q=pd.q, values=vals)
