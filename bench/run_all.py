@@ -2,6 +2,7 @@
 bench_boxes ~5 min)."""
 
 import bench_backends
+import bench_batch
 import bench_banded
 import bench_boxes
 import bench_dynamics
@@ -14,6 +15,7 @@ if __name__ == "__main__":
     bench_planners.main()
     bench_banded.main()
     bench_backends.main()
+    bench_batch.main()
     bench_multistart.main()
     bench_boxes.main()
     bench_global.main()

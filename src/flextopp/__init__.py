@@ -38,6 +38,8 @@ _LAZY = {
     "SampledTrajectory": "result", "Verification": "result", "Infeasibility": "result",
     "simulate": "app.simulate", "SimulationOptions": "app.simulate",
     "load_case_file": "app.casefile",
+    "plan_many": "app.batch", "read_results": "app.batch",
+    "Sweep": "app.sweep", "expand_sweep": "app.sweep",
 }
 
 __all__ = sorted(list(_LAZY) + ["FlexToppError", "IKError", "InvalidInputError",
@@ -59,8 +61,10 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
+    from .app.batch import plan_many, read_results
     from .app.casefile import load_case_file
     from .app.simulate import SimulationOptions, simulate
+    from .app.sweep import Sweep, expand_sweep
     from .cases import BUILTIN_NAMES, BuiltinCase, load_case, load_robot
     from .core.constraints import Bound, Bounds, Method
     from .core.quantities import Quantity

@@ -1,7 +1,8 @@
-"""The ``flextopp`` command line: ``plan``, ``simulate``, ``reproduce``, ``robots``.
+"""The ``flextopp`` command line: ``plan``, ``simulate``, ``reproduce``, ``robots``, ``batch``.
 
 Exit codes: 0 planned (status optimal), 1 internal error, 2 invalid input, 3 infeasible,
-4 solver failure or limit, 5 planned but a dense peak exceeds a bound, 130 interrupted.
+4 solver failure or limit, 5 planned but a dense peak exceeds a bound, 130 interrupted;
+``batch``: 0 every case optimal, 6 the batch ran but some cases are not (docs/batch.md).
 Output files are checked before solving and written atomically, for optimal plans only
 unless --write-failed.
 """
@@ -178,7 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="flextopp", description="Time-optimal motion of flexible-joint robots along a "
         "path.", epilog="Exit codes: 0 planned; 2 invalid input; 3 infeasible; 4 solver "
-        "failure or limit; 5 planned but a dense peak exceeds a bound.")
+        "failure or limit; 5 planned but a dense peak exceeds a bound; 6 (batch) some cases "
+        "not optimal; 130 interrupted.")
     ap.add_argument("--debug", action="store_true", help="show the Python traceback of an "
                     "internal error")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -194,13 +196,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--write-failed", action="store_true", help="write the output files "
                    "also for a plan that is not optimal (by default only optimal plans are "
                    "written)")
-    g = p.add_argument_group("global optimality (SCIP)")
-    g.add_argument("--solver", choices=["local", "global"], help="local: IPOPT (default); "
-                   "global: IPOPT, then SCIP's spatial branch-and-bound from that incumbent")
+    g = p.add_argument_group("solver and global optimality (SCIP)")
+    g.add_argument("--solver", choices=["banded", "ipopt", "local", "global"],
+                   metavar="{banded,ipopt,global}", help="banded: flextopp's banded "
+                   "interior-point solver, IPOPT if it gives up (default); ipopt: IPOPT alone "
+                   "('local' is an alias); global: IPOPT, then SCIP's spatial "
+                   "branch-and-bound from that incumbent")
     g.add_argument("--bound", action="store_true", help="also certify a lower bound on T "
                    "by the convex relaxation (no branching) and report the gap")
     g.add_argument("--time-limit", dest="time_limit", type=float, metavar="S",
-                   help="SCIP's time limit with --solver global (default 60)")
+                   help="time limit of every solver, s (default 60)")
     g.add_argument("--gap", type=float, help="relative gap at which SCIP stops "
                    "(default 0.001)")
     p.set_defaults(func=cmd_plan)
@@ -218,7 +223,44 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_reproduce)
     b = sub.add_parser("robots", help="list the built-in robots with their parameters")
     b.set_defaults(func=cmd_robots)
+    _add_batch_parser(sub)
     return ap
+
+
+def cmd_batch(args: argparse.Namespace) -> int:
+    from .batch import main_batch
+    return main_batch(args)
+
+
+def _add_batch_parser(sub: Any) -> None:
+    bt = sub.add_parser("batch", help="plan many cases (case files, sweeps) on a Dask "
+                        "cluster, local or remote, into a Parquet table (docs/batch.md)",
+                        epilog="Exit codes: 0 every case optimal; 2 invalid input (nothing "
+                        "ran); 6 the batch ran, some cases are not optimal (see the status "
+                        "column); 130 interrupted (the finished rows are written; the same "
+                        "command resumes).")
+    bt.add_argument("cases", nargs="*", metavar="CASES", help="TOML case files; a [sweep] "
+                    "table in one expands it into many cases")
+    bt.add_argument("--sweep", metavar="SWEEP.toml", help="a [sweep] table applied to every "
+                    "CASES, or, without CASES, a sweep file with its own base case")
+    bt.add_argument("--out", default="results.parquet", help="the results table (default "
+                    "results.parquet); its rows of this batch are kept and not run again")
+    bt.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. "
+                    "tcp://host:8786 (default: a local cluster)")
+    bt.add_argument("--workers", type=int, metavar="N", help="local cluster of N worker "
+                    "processes (default: one per CPU); 0: in this process, without Dask")
+    bt.add_argument("--trajectories", metavar="DIR", help="write each planned case's "
+                    "trajectory as DIR/<id>.npz (a folder the workers can reach)")
+    bt.add_argument("--time-limit", dest="time_limit", type=float, metavar="S",
+                    help="per-case wall-time limit; a case past it is a time_limit row")
+    bt.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    bt.add_argument("--flush-seconds", dest="flush_seconds", type=float, metavar="S",
+                    help="rewrite the output every S seconds while the batch runs (default "
+                    "2; what a crash can lose)")
+    bt.add_argument("--plot", metavar="FIG.png", help="T and the peak motor torque and "
+                    "velocity against the swept stiffness scale (or the first numeric "
+                    "swept key), one line per method")
+    bt.set_defaults(func=cmd_batch)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,11 +1,12 @@
 """Figures: the paper's Fig. 3 for any plan (motor angle, velocity, torque and elastic
-deflection with their bounds dashed), a side-by-side comparison of methods, and planned vs
-executed signals (the paper's Figs. 4-6)."""
+deflection with their bounds dashed), a side-by-side comparison of methods, planned vs
+executed signals (the paper's Figs. 4-6), and a batch's T and peaks against a swept value
+(docs/batch.md)."""
 
 from __future__ import annotations
 
 from pathlib import Path as FsPath
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -20,7 +21,7 @@ try:
 except ImportError:  # pragma: no cover - depends on the installation
     _mpl = None  # type: ignore[assignment]
 
-__all__ = ["plot_plan", "plot_comparison", "plot_executed"]
+__all__ = ["plot_plan", "plot_comparison", "plot_executed", "plot_sweep"]
 
 PANELS = (("motor_angle", "motor angle θ [rad]"), ("motor_velocity", "motor velocity θ̇ [rad/s]"),
           ("motor_torque", "motor torque τ_m [N·m]"),
@@ -98,3 +99,71 @@ def plot_executed(plan: Plan, executed: Mapping[str, np.ndarray], t_exec: np.nda
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(f"{plan.method.name}: planned vs executed")
     fig.savefig(file, dpi=100)
+
+
+SWEEP_PANELS = (("T", "duration T [s]"),
+                ("peak_motor_torque", "peak motor torque |τ_m| / bound"),
+                ("peak_motor_velocity", "peak motor velocity |θ̇| / bound"))
+
+
+def plot_sweep(results: Any, file: str | FsPath, *, x: str = "robot.stiffness_scale",
+               by: str | Sequence[str] = "method", title: str | None = None) -> None:
+    """T, peak motor torque and peak motor velocity (dense |x|/bound) of a batch against the
+    swept value ``x``, one line per group of ``by`` (columns of the results table, e.g.
+    ``"method"``).  Optimal cases are filled markers, planned cases over a bound hollow
+    ones; cases without a plan (infeasible, failed) are crosses at the foot of each panel.
+    ``results``: a DataFrame of :func:`flextopp.plan_many` / :func:`flextopp.read_results`.
+    """
+    keys = [by] if isinstance(by, str) else list(by)
+    missing = [c for c in [x, *keys, "status", *(k for k, _ in SWEEP_PANELS)]
+               if c not in results.columns]
+    if missing:
+        raise ValueError(f"results have no column {missing[0]!r}")
+    fig, axes = _figure(1, len(SWEEP_PANELS), (5.2 * len(SWEEP_PANELS), 4.0))
+    colors = _mpl.rcParams["axes.prop_cycle"].by_key()["color"]
+    groups: dict[tuple[Any, ...], Any] = {}
+    for g, sub in results.groupby(keys, sort=False, dropna=False):
+        groups[g if isinstance(g, tuple) else (g,)] = sub
+    xs = np.asarray(results[x], dtype=float)
+    log_x = bool(np.all(xs[np.isfinite(xs)] > 0)) and np.nanmax(xs) >= 8 * np.nanmin(xs)
+    for gi, (g, sub) in enumerate(groups.items()):
+        sub = sub.sort_values(x)
+        col = colors[gi % len(colors)]
+        label = ", ".join(str(v) if k == "method" else f"{k} = {v}"
+                          for k, v in zip(keys, g))
+        status = sub["status"].to_numpy()
+        planned = np.isin(status, ("optimal", "bound_exceeded"))
+        optimal = status == "optimal"
+        sx = np.asarray(sub[x], dtype=float)
+        for ax, (key, _) in zip(axes[0], SWEEP_PANELS):
+            y = np.asarray(sub[key], dtype=float)
+            ax.plot(sx[planned], y[planned], color=col, lw=1.2,
+                    label=label if key == "T" else None)
+            ax.plot(sx[optimal], y[optimal], "o", color=col, ms=5)
+            over = planned & ~optimal
+            ax.plot(sx[over], y[over], "o", color=col, ms=5, mfc="none")
+            if (~planned).any():
+                ax.plot(sx[~planned], np.full((~planned).sum(), 0.03), "x", color=col, ms=7,
+                        transform=ax.get_xaxis_transform(), clip_on=False)
+    ticks = np.unique(xs[np.isfinite(xs)])
+    for ax, (key, ylabel) in zip(axes[0], SWEEP_PANELS):
+        if log_x:
+            ax.set_xscale("log")
+            from matplotlib.ticker import FuncFormatter, LogLocator
+            if ticks.size <= 6:         # the swept values themselves, as plain numbers
+                ax.set_xticks(ticks, [f"{v:g}" for v in ticks])
+            else:                       # scale factors: 0.25, 0.5, 1, 2, 4 ...
+                ax.xaxis.set_major_locator(LogLocator(base=2))
+                ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            ax.minorticks_off()
+        ax.set_xlabel(x)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3, which="both")
+        if key != "T":
+            ax.set_yscale("log")
+            ax.axhline(1.0, color="k", ls="--", lw=0.8, label="bound")
+            ax.legend(fontsize=8, loc="best")
+    axes[0, 0].legend(fontsize=8, loc="best")
+    if title:
+        fig.suptitle(title)
+    fig.savefig(file, dpi=110)

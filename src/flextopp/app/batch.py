@@ -1,0 +1,1101 @@
+"""Many plans at once: :func:`plan_many` on a Dask cluster (local or remote) or in-process,
+one row per case in a Parquet table (:func:`read_results`); ``flextopp batch`` on the
+command line.  The format, the statuses and the failure semantics are in docs/batch.md.
+
+How a batch runs:
+
+* every case is validated (the case-file schema; sweeps expanded by
+  :mod:`flextopp.app.sweep`) before anything is submitted; its id is a hash of its content
+  (robot, path, bounds and plan tables), so the same command resumes a batch by skipping the
+  ids already in the output;
+* a task carries the case's description (its case-file table, a few hundred bytes), not the
+  robot: the worker builds it, keeping the last :data:`ROBOT_CACHE_SIZE` robots per process;
+* a task never raises: an invalid case, an exception, an infeasible or failed plan all
+  become rows; with a per-case time limit the case runs in a child process of the worker
+  that is stopped at the limit; a worker that dies is replaced by the scheduler and its case
+  re-run (once on the local cluster, ``distributed.scheduler.allowed-failures`` times on a
+  remote one), and then recorded as ``worker_lost``;
+* finished rows are written every :data:`FLUSH_SECONDS` s (sooner when :data:`FLUSH_ROWS` are
+  waiting), the whole table each time, to a temporary file renamed over the output: after
+  Ctrl-C or a crash the output is a valid Parquet of what had finished.
+"""
+
+from __future__ import annotations
+
+import argparse
+import atexit
+import hashlib
+import json
+import logging
+import math
+import os
+import pickle
+import select
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections import OrderedDict
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path as FsPath
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Mapping, MutableMapping, Sequence
+
+import numpy as np
+
+from ..core.constraints import Bounds, Method
+from ..core.quantities import Quantity
+from ..errors import InvalidInputError, SolverError, import_extra
+from .casefile import (BuiltinRobotSpec, CaseFile, CaseSpec, build_case, parse_data,
+                       read_case_data)
+from .sweep import Sweep
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas
+    from ..model.robot import Robot
+    from ..cases import BuiltinCase
+    from ..result import Plan
+
+__all__ = ["plan_many", "read_results", "prepare", "run_batch", "run_case", "execute", "echo",
+           "main_batch", "Batch", "CaseTask", "BatchInterrupted", "STATUSES", "COLUMNS",
+           "ROBOT_CACHE_SIZE", "FLUSH_SECONDS", "FLUSH_ROWS", "EXIT_NOT_ALL_OPTIMAL",
+           "EXIT_INTERRUPTED"]
+
+#: statuses of a row: a plan's (:class:`flextopp.Status`) and the batch's own
+STATUSES = ("optimal", "bound_exceeded", "infeasible", "iteration_limit", "time_limit",
+            "solver_failure", "invalid_input", "error", "worker_lost")
+#: robots kept per process (least recently used dropped first); a sweep over K or B builds
+#: one robot per value
+ROBOT_CACHE_SIZE = 16
+#: the output is rewritten when this many seconds or rows have passed since the last write
+FLUSH_SECONDS = 2.0
+FLUSH_ROWS = 50
+#: exit codes of ``flextopp batch`` besides 0 (all optimal) and 2 (invalid input)
+EXIT_NOT_ALL_OPTIMAL = 6
+EXIT_INTERRUPTED = 130
+
+_PEAKS = tuple(f"peak_{q.value}" for q in Quantity)
+#: the columns before the swept values, and after (each case's swept values in between)
+_HEAD = (("index", "int64"), ("id", "string"), ("source", "string"))
+_TAIL = ((("robot", "string"), ("method", "string"), ("grid", "int64"), ("solver", "string"),
+          ("status", "string"), ("T", "float64"), ("solve_seconds", "float64"),
+          ("wall_seconds", "float64"), ("iterations", "int64"))
+         + tuple((p, "float64") for p in _PEAKS)
+         + (("worker", "string"), ("trajectory", "string"), ("error_type", "string"),
+            ("error_message", "string")))
+#: every fixed column (name, Arrow type)
+COLUMNS = _HEAD + _TAIL
+#: the columns a worker fills (the others come from the case, on the client)
+_WORKER_COLUMNS = ("solver", "status", "T", "solve_seconds", "wall_seconds", "iterations",
+                   *_PEAKS, "worker", "trajectory", "error_type", "error_message")
+_MESSAGE_CHARS = 2000
+
+
+class BatchInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM in ``flextopp batch``) during a batch: the rows finished so far
+    are in the output; the same call resumes."""
+
+    def __init__(self, done: int, total: int, out: FsPath | None) -> None:
+        self.done, self.total, self.out = done, total, out
+        where = f" in {out}" if out is not None else ""
+        super().__init__(f"interrupted: {done} of {total} cases{where}")
+
+
+# =============================================================================== tasks
+@dataclass(frozen=True)
+class CaseTask:
+    """What a worker receives for one case: its case-file table (built on the worker) or a
+    built :class:`CaseFile`, and the batch's per-case settings."""
+
+    id: str
+    data: dict[str, Any] | None = None
+    base_dir: str = "."
+    case: CaseFile | None = field(default=None, repr=False)
+    time_limit: float | None = None          #: s of wall time, None: no limit
+    trajectories: str | None = None          #: folder of the NPZ trajectories, or None
+
+
+class _LRU(MutableMapping[str, "tuple[Robot, BuiltinCase | None]"]):
+    """A bounded mapping: the least recently used entry goes when ``maxsize`` is exceeded;
+    a lock makes it safe for a worker with several threads."""
+
+    def __init__(self, maxsize: int) -> None:
+        self.maxsize = maxsize
+        self._data: OrderedDict[str, tuple[Robot, BuiltinCase | None]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def __getitem__(self, key: str) -> "tuple[Robot, BuiltinCase | None]":
+        with self._lock:
+            value = self._data[key]
+            self._data.move_to_end(key)
+            return value
+
+    def __setitem__(self, key: str, value: "tuple[Robot, BuiltinCase | None]") -> None:
+        with self._lock:
+            self._data[key] = value
+            self._data.move_to_end(key)
+            while len(self._data) > self.maxsize:
+                self._data.popitem(last=False)
+
+    def __delitem__(self, key: str) -> None:
+        with self._lock:
+            del self._data[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(list(self._data))
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+
+#: robots built in this process (policy: :data:`ROBOT_CACHE_SIZE`, least recently used out)
+_ROBOTS = _LRU(ROBOT_CACHE_SIZE)
+
+
+def _message(exc: BaseException) -> str:
+    text = str(exc) or repr(exc)
+    return text if len(text) <= _MESSAGE_CHARS else text[:_MESSAGE_CHARS - 4] + " ..."
+
+
+def _failure(status: str, exc: BaseException) -> dict[str, Any]:
+    return {"status": status, "error_type": type(exc).__name__, "error_message": _message(exc)}
+
+
+def _plan_fields(p: "Plan") -> dict[str, Any]:
+    row: dict[str, Any] = {"status": p.status.value, "T": float(p.duration),
+                           "solve_seconds": float(p.solve_seconds),
+                           "iterations": int(p.iterations),
+                           "solver": str(getattr(p, "solver", "ipopt"))}
+    if p.verification is not None:
+        for k, v in p.verification.peaks.items():
+            row[f"peak_{k}"] = float(np.max(v))
+    if p.status.value != "optimal":
+        row["error_message"] = (str(p.infeasibility) if p.infeasibility is not None
+                                else p.message)
+    return row
+
+
+def _write_trajectory(p: "Plan", folder: str, case_id: str, rate: float) -> str:
+    name = f"{case_id}.npz"
+    tmp = FsPath(folder) / f".{case_id}.{os.getpid()}.tmp.npz"
+    p.sample(rate).to_npz(tmp)
+    os.replace(tmp, FsPath(folder) / name)
+    return name
+
+
+def run_case(task: CaseTask) -> dict[str, Any]:
+    """Plan one case here: the worker's columns of its row (never raises an ``Exception``:
+    an invalid case, a failed solve or any error is a row)."""
+    from ..planner import plan
+
+    t0 = time.perf_counter()
+    row: dict[str, Any]
+    try:
+        case = task.case
+        if case is None:
+            assert task.data is not None
+            case = build_case(parse_data(task.data), base_dir=task.base_dir, robots=_ROBOTS)
+        p = plan(case.robot, case.path, case.bounds, case.method, extra=case.extra,
+                 options=case.options)
+        row = _plan_fields(p)
+        if task.trajectories is not None and p.b is not None:
+            try:
+                row["trajectory"] = _write_trajectory(p, task.trajectories, task.id,
+                                                      case.output.rate)
+            except OSError as exc:
+                row.update(error_type=type(exc).__name__,
+                           error_message=f"trajectory not written: {_message(exc)}")
+    except InvalidInputError as exc:
+        row = _failure("invalid_input", exc)
+    except SolverError as exc:
+        row = _failure("solver_failure", exc)
+    except Exception as exc:  # a batch survives its cases: any error is the case's row
+        row = _failure("error", exc)
+    row["wall_seconds"] = time.perf_counter() - t0
+    return row
+
+
+# ------------------------------------------------------------- time-limited cases: a child
+_FRAME = struct.Struct(">Q")
+_READY_SECONDS = 300.0          # a child's start (imports); generous on a busy machine
+
+
+def _send(fd: int, obj: object) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    view = memoryview(_FRAME.pack(len(data)) + data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _read_exact(fd: int, n: int, deadline: float | None) -> bytes | None:
+    """``n`` bytes from ``fd``; None at end of file; TimeoutError past ``deadline``."""
+    buf = bytearray()
+    while len(buf) < n:
+        wait = None if deadline is None else deadline - time.monotonic()
+        if wait is not None and wait <= 0:
+            raise TimeoutError
+        ready, _, _ = select.select([fd], [], [], wait)
+        if not ready:
+            raise TimeoutError
+        chunk = os.read(fd, min(n - len(buf), 1 << 20))
+        if not chunk:
+            return None
+        buf += chunk
+    return bytes(buf)
+
+
+def _recv(fd: int, deadline: float | None = None) -> Any:
+    head = _read_exact(fd, _FRAME.size, deadline)
+    if head is None:
+        raise EOFError
+    body = _read_exact(fd, _FRAME.unpack(head)[0], deadline)
+    if body is None:
+        raise EOFError
+    return pickle.loads(body)
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGKILL this process when the thread that started it ends."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)            # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):           # pragma: no cover - other systems
+        pass
+
+
+def _child_main() -> None:
+    """The loop of a planning child: cases in, rows out, until its input closes."""
+    rfd, wfd = int(sys.argv[1]), int(sys.argv[2])
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)      # the parent handles Ctrl-C
+    from .. import planner  # noqa: F401  (imported before the clock of the first case)
+    _send(wfd, "ready")
+    while True:
+        try:
+            task = _recv(rfd)
+        except EOFError:
+            return
+        _send(wfd, run_case(task))
+
+
+class _Child:
+    """A child process that plans cases, so that one past its time limit can be stopped
+    (with the processes it started: it leads its own process group)."""
+
+    def __init__(self) -> None:
+        c_in, p_out = os.pipe()
+        p_in, c_out = os.pipe()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", "from flextopp.app.batch import _child_main; _child_main()",
+             str(c_in), str(c_out)], pass_fds=(c_in, c_out), stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL, start_new_session=True)   # its own process group
+        os.close(c_in)
+        os.close(c_out)
+        self.fd_out, self.fd_in = p_out, p_in
+        try:
+            if _recv(self.fd_in, time.monotonic() + _READY_SECONDS) != "ready":
+                raise EOFError
+        except (EOFError, TimeoutError):
+            self.close()
+            raise ChildProcessError("the planning process did not start") from None
+
+    def run(self, task: CaseTask, limit: float) -> dict[str, Any]:
+        t0 = time.perf_counter()
+        try:
+            _send(self.fd_out, task)
+            row: dict[str, Any] = _recv(self.fd_in, time.monotonic() + limit)
+            return row
+        except TimeoutError:
+            self.close()
+            return {"status": "time_limit", "error_type": "TimeoutError",
+                    "error_message": f"no result within the per-case time limit of "
+                    f"{limit:g} s (its planning process was stopped)",
+                    "wall_seconds": time.perf_counter() - t0}
+        except (EOFError, BrokenPipeError, OSError):
+            self.close()
+            rc = self.proc.returncode
+            how = f"signal {-rc}" if rc is not None and rc < 0 else f"exit code {rc}"
+            return {"status": "error", "error_type": "ChildProcessError",
+                    "error_message": f"the planning process died ({how})",
+                    "wall_seconds": time.perf_counter() - t0}
+
+    def close(self) -> None:
+        for fd in (self.fd_out, self.fd_in):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        if self.proc.poll() is None:
+            try:        # the group: also a child of the case's own (SCIP runs in one)
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                self.proc.kill()
+        self.proc.wait()
+
+
+#: planning children of this process, one per thread that ran a time-limited case; a child
+#: is dropped after a time-out or a crash (the next case starts a new one), all are stopped
+#: at exit
+_CHILDREN: dict[tuple[int, int], _Child] = {}
+_CHILDREN_LOCK = threading.Lock()
+
+
+def _close_children() -> None:
+    with _CHILDREN_LOCK:
+        mine = [k for k in _CHILDREN if k[0] == os.getpid()]
+        children = [_CHILDREN.pop(k) for k in mine]
+    for c in children:
+        c.close()
+
+
+atexit.register(_close_children)
+
+
+def _run_limited(task: CaseTask, limit: float) -> dict[str, Any]:
+    key = (os.getpid(), threading.get_ident())
+    with _CHILDREN_LOCK:
+        child = _CHILDREN.get(key)
+    if child is None or child.proc.poll() is not None:
+        try:
+            child = _Child()
+        except ChildProcessError as exc:
+            return _failure("error", exc)
+        with _CHILDREN_LOCK:
+            _CHILDREN[key] = child
+    row = child.run(task, limit)
+    if child.proc.poll() is not None:
+        with _CHILDREN_LOCK:
+            _CHILDREN.pop(key, None)
+    return row
+
+
+def _worker_address() -> str:
+    try:
+        from distributed import get_worker
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return "in-process"
+
+
+def execute(task: CaseTask) -> dict[str, Any]:
+    """The task of a batch: :func:`run_case`, in a child process under the time limit if
+    there is one, and the worker's address."""
+    row = run_case(task) if task.time_limit is None else _run_limited(task, task.time_limit)
+    row["worker"] = _worker_address()
+    return row
+
+
+def echo(task: CaseTask) -> dict[str, Any]:
+    """A task that returns at once (the benchmark of the engine's overhead)."""
+    return {"status": "optimal", "T": 0.0, "worker": _worker_address(), "wall_seconds": 0.0}
+
+
+# =============================================================================== the cases
+@dataclass(frozen=True)
+class _Item:
+    """One case of a batch, on the client: its row's case columns and its task."""
+
+    index: int
+    id: str
+    source: str
+    swept: Mapping[str, Any]
+    robot: str
+    method: str
+    grid: int
+    solver: str
+    task: CaseTask
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Validated cases ready to run (:func:`prepare`): their ids, swept values and tasks."""
+
+    items: tuple[_Item, ...]
+    sweep_keys: tuple[str, ...]          #: swept case keys (one column each), in order
+    kinds: Mapping[str, str]             #: Arrow type of each swept column ("json": text)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        return tuple(it.id for it in self.items)
+
+
+def _digest(obj: object) -> str:
+    text = json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _content(data: Mapping[str, Any], base_dir: FsPath) -> dict[str, Any]:
+    """What a case's id depends on: robot, path, bounds and plan (not the outputs), with a
+    relative URDF resolved."""
+    d = {k: v for k, v in data.items() if k not in ("output", "sweep")}
+    robot = d.get("robot")
+    if isinstance(robot, dict) and isinstance(robot.get("urdf"), str):
+        urdf = FsPath(robot["urdf"])
+        if not urdf.is_absolute():
+            d["robot"] = {**robot, "urdf": str((base_dir / urdf).resolve())}
+    return d
+
+
+def _fingerprint(c: CaseFile) -> dict[str, Any]:
+    """The content of a built case (robot, path sampled at 33 points, bounds, method,
+    options) for its id."""
+    s = np.linspace(0.0, 1.0, 33)
+    r = c.robot
+
+    def bound(b: Any) -> Any:
+        return None if b is None else [np.asarray(b.lower).tolist(),
+                                       np.asarray(b.upper).tolist(),
+                                       None if b.s_table is None
+                                       else np.asarray(b.s_table).tolist()]
+
+    opts = asdict(c.options)
+    opts["ipopt"] = dict(sorted((str(k), v) for k, v in dict(c.options.ipopt).items()))
+    return {"robot": [r.name, r.source, r.joint_names, r.stiffness.tolist(),
+                      r.motor_inertia.tolist(), r.gravity.tolist()],
+            "path": [type(c.path).__name__, np.asarray(c.path(s, 0)).tolist(),
+                     np.asarray(c.path(s, 1)).tolist()],
+            "bounds": {f.name: bound(getattr(c.bounds, f.name)) for f in fields(Bounds)},
+            "method": c.method.value, "extra": [q.value for q in c.extra], "options": opts}
+
+
+def _solver_label(requested: str) -> str:
+    """The back end a row names before there is a plan: "local" and "global" start with
+    IPOPT."""
+    return "ipopt" if requested in ("local", "global") else requested
+
+
+def _robot_label(spec: CaseSpec) -> str:
+    r = spec.robot
+    if isinstance(r, BuiltinRobotSpec):
+        return r.builtin
+    return r.name or FsPath(r.urdf).stem
+
+
+@dataclass
+class _Raw:
+    """A case before its id: content for the id and the row's case columns."""
+
+    content: Any
+    source: str
+    swept: dict[str, Any]
+    robot: str
+    method: str
+    grid: int
+    solver: str
+    data: dict[str, Any] | None = None
+    base_dir: FsPath = FsPath(".")
+    case: CaseFile | None = None
+
+
+def _from_spec(spec: CaseSpec, data: dict[str, Any], base_dir: FsPath, source: str,
+               swept: dict[str, Any]) -> _Raw:
+    return _Raw(_content(data, base_dir), source, swept, _robot_label(spec),
+                Method.parse(spec.plan.method).name, int(getattr(spec.plan, "grid")),
+                _solver_label(str(getattr(spec.plan, "solver"))), data=data,
+                base_dir=base_dir)
+
+
+def _from_sweep(sw: Sweep) -> list[_Raw]:
+    base_dir = FsPath(sw.base_dir).resolve()
+    return [_from_spec(c.spec, c.data, base_dir, sw.source or "", c.swept)
+            for c in sw.expand()]
+
+
+def _from_data(data: Mapping[str, Any], base_dir: FsPath, source: str,
+               text: str = "") -> list[_Raw]:
+    if "sweep" in data:
+        return _from_sweep(Sweep.from_data(data, base_dir=base_dir, source=source or None,
+                                           text=text))
+    plain = json.loads(json.dumps(dict(data), default=_not_json))
+    spec = parse_data(plain, text=text, source=source or None)
+    return [_from_spec(spec, plain, base_dir.resolve(), source, {})]
+
+
+def _not_json(v: object) -> object:
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    raise InvalidInputError("case", f"a value of type {type(v).__name__} cannot be written "
+                            "in a case file", value=repr(v)[:80])
+
+
+def _from_case(c: CaseFile) -> _Raw:
+    robot = replace(c.robot, _pool_cache={})      # no Pinocchio pools in the task
+    case = replace(c, robot=robot)
+    return _Raw(_fingerprint(c), "" if c.source is None else str(c.source), {}, c.robot.name,
+                c.method.name, int(c.options.grid), _solver_label(c.options.solver),
+                case=case)
+
+
+def _kind(values: Sequence[Any]) -> str:
+    """The Arrow type of a swept column ("json": any other value, as JSON text)."""
+    vals = [v for v in values if v is not None]
+    if vals and all(isinstance(v, bool) for v in vals):
+        return "bool"
+    if vals and all(isinstance(v, int) and not isinstance(v, bool) for v in vals):
+        return "int64"
+    if vals and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+        return "float64"
+    if vals and all(isinstance(v, str) for v in vals):
+        return "string"
+    return "json"
+
+
+def _stored(value: Any, kind: str) -> Any:
+    if value is None:
+        return None
+    if kind == "json":
+        return json.dumps(value, sort_keys=True)
+    if kind == "float64":
+        return float(value)
+    return value
+
+
+def prepare(cases: Any, *, time_limit: float | None = None,
+            trajectories: str | os.PathLike[str] | None = None) -> Batch:
+    """Validate and expand ``cases`` (see :func:`plan_many`) into a :class:`Batch`; raises
+    :class:`~flextopp.errors.InvalidInputError` before anything runs."""
+    if time_limit is not None and not (isinstance(time_limit, (int, float))
+                                       and not isinstance(time_limit, bool)
+                                       and math.isfinite(time_limit) and time_limit > 0):
+        raise InvalidInputError("time_limit", "must be a positive number of seconds",
+                                value=time_limit)
+    if isinstance(cases, (Sweep, CaseFile, Mapping, str, os.PathLike)):
+        cases = [cases]
+    try:
+        given = list(cases)
+    except TypeError:
+        raise InvalidInputError("cases", "expected case files, case-file tables, CaseFile "
+                                "objects or a Sweep", value=type(cases).__name__) from None
+    raws: list[_Raw] = []
+    for i, c in enumerate(given):
+        if isinstance(c, Sweep):
+            raws += _from_sweep(c)
+        elif isinstance(c, CaseFile):
+            raws.append(_from_case(c))
+        elif isinstance(c, Mapping):
+            raws += _from_data(c, FsPath.cwd(), "")
+        elif isinstance(c, (str, os.PathLike)):
+            data, text = read_case_data(FsPath(c))
+            raws += _from_data(data, FsPath(c).parent, str(c), text)
+        else:
+            raise InvalidInputError(f"cases[{i}]", "expected a case file, a case-file table "
+                                    "(dict), a CaseFile or a Sweep", value=type(c).__name__)
+    if not raws:
+        raise InvalidInputError("cases", "no cases given")
+    folder = None if trajectories is None else str(FsPath(trajectories).resolve())
+    keys = tuple(dict.fromkeys(k for r in raws for k in r.swept))
+    kinds = {k: _kind([r.swept.get(k) for r in raws]) for k in keys}
+    seen: dict[str, int] = {}
+    items = []
+    for i, r in enumerate(raws):
+        h = _digest(r.content)
+        n = seen[h] = seen.get(h, 0) + 1
+        cid = h if n == 1 else f"{h}-{n}"
+        task = CaseTask(cid, r.data, str(r.base_dir), r.case, time_limit, folder)
+        items.append(_Item(i, cid, r.source, {k: _stored(r.swept.get(k), kinds[k])
+                                              for k in keys},
+                           r.robot, r.method, r.grid, r.solver, task))
+    return Batch(tuple(items), keys, kinds)
+
+
+# =============================================================================== results
+def _arrow_schema(batch: Batch) -> Any:
+    pa = import_extra("pyarrow", "batch results", "batch")
+    types = {"int64": pa.int64(), "float64": pa.float64(), "string": pa.string(),
+             "bool": pa.bool_(), "json": pa.string()}
+    cols = ([(n, types[t]) for n, t in _HEAD] + [(k, types[batch.kinds[k]])
+                                                 for k in batch.sweep_keys]
+            + [(n, types[t]) for n, t in _TAIL])
+    meta = {"flextopp": json.dumps({"sweep_keys": list(batch.sweep_keys),
+                                    "json_columns": [k for k in batch.sweep_keys
+                                                     if batch.kinds[k] == "json"],
+                                    "statuses": list(STATUSES)})}
+    return pa.schema(cols, metadata=meta)
+
+
+def _case_columns(it: _Item) -> dict[str, Any]:
+    return {"index": it.index, "id": it.id, "source": it.source, **it.swept,
+            "robot": it.robot, "method": it.method, "grid": it.grid, "solver": it.solver}
+
+
+def _empty_worker_columns() -> dict[str, Any]:
+    row: dict[str, Any] = {k: None for k in _WORKER_COLUMNS}
+    row.update(T=math.nan, solve_seconds=math.nan, wall_seconds=math.nan, iterations=0)
+    row.update({p: math.nan for p in _PEAKS})
+    return row
+
+
+class _Results:
+    """The batch's rows, flushed to ``out`` (whole table, temporary file renamed over it)."""
+
+    def __init__(self, batch: Batch, out: FsPath | None, flush_seconds: float) -> None:
+        self.batch, self.out, self.flush_seconds = batch, out, flush_seconds
+        self.schema = _arrow_schema(batch)
+        self.rows: dict[str, dict[str, Any]] = {}
+        self.pending = 0
+        self.last = time.monotonic()
+        self.write_seconds = 0.0
+
+    def resume(self) -> int:
+        """Rows of this batch already in ``out`` (they are not run again)."""
+        if self.out is None or not self.out.exists():
+            return 0
+        if self.out.is_dir():
+            raise InvalidInputError("out", "must be a file", value=str(self.out))
+        pq = import_extra("pyarrow.parquet", "batch results", "batch")
+        try:
+            old = pq.read_table(self.out).to_pylist()
+        except Exception as exc:
+            raise InvalidInputError("out", f"exists but is not a Parquet file ({exc}); give "
+                                    "another output or delete it", value=str(self.out)
+                                    ) from None
+        if old and "id" not in old[0]:
+            raise InvalidInputError("out", "exists but is not a flextopp results table (no "
+                                    "id column); give another output or delete it",
+                                    value=str(self.out))
+        by_id = {it.id: it for it in self.batch.items}
+        foreign = [r["id"] for r in old if r.get("id") not in by_id]
+        if foreign:
+            raise InvalidInputError("out", f"holds {len(foreign)} rows that are not cases "
+                                    "of this batch (another batch?); give another output or "
+                                    "delete it", value=str(self.out))
+        names = set(self.schema.names)
+        for r in old:
+            it = by_id[r["id"]]
+            row = _empty_worker_columns()
+            row.update({k: v for k, v in r.items() if k in names})
+            row.update(_case_columns(it))
+            self.rows[it.id] = row
+        return len(self.rows)
+
+    def add(self, it: _Item, worker_row: Mapping[str, Any]) -> dict[str, Any]:
+        row = _empty_worker_columns()
+        row.update({k: v for k, v in worker_row.items() if k in _WORKER_COLUMNS})
+        row.update(_case_columns(it))
+        if not row.get("solver"):
+            row["solver"] = it.solver
+        self.rows[it.id] = row
+        self.pending += 1
+        return row
+
+    def table(self) -> Any:
+        pa = import_extra("pyarrow", "batch results", "batch")
+        rows = sorted(self.rows.values(), key=lambda r: r["index"])
+        return pa.Table.from_pylist(rows, schema=self.schema)
+
+    def maybe_flush(self) -> None:
+        """Write if ``flush_seconds`` have passed, or :data:`FLUSH_ROWS` rows are waiting and
+        a tenth of that; never sooner than 10 times the last write took (the table is
+        rewritten whole: writing stays below ~10 % of the client's time, however long)."""
+        since = time.monotonic() - self.last
+        floor = 10 * self.write_seconds
+        if self.pending and (since >= max(self.flush_seconds, floor)
+                             or self.pending >= FLUSH_ROWS
+                             and since >= max(self.flush_seconds / 10, floor)):
+            self.flush()
+
+    def flush(self) -> None:
+        self.last = time.monotonic()
+        self.pending = 0
+        if self.out is None:
+            return
+        pq = import_extra("pyarrow.parquet", "batch results", "batch")
+        tmp = self.out.with_name(f".{self.out.name}.{os.getpid()}.tmp")
+        t0 = time.perf_counter()
+        try:
+            pq.write_table(self.table(), tmp)
+            os.replace(tmp, self.out)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+        self.write_seconds = time.perf_counter() - t0
+
+
+def read_results(path: str | os.PathLike[str]) -> "pandas.DataFrame":
+    """A results table written by :func:`plan_many` / ``flextopp batch`` as a pandas
+    DataFrame, one row per case in the batch's order (columns: docs/batch.md)."""
+    pq = import_extra("pyarrow.parquet", "batch results", "batch")
+    import_extra("pandas", "batch results", "batch")
+    p = FsPath(path)
+    if not p.is_file():
+        raise InvalidInputError("results", "file not found", value=str(p))
+    try:
+        table = pq.read_table(p)
+    except Exception as exc:
+        raise InvalidInputError("results", f"not a Parquet file ({exc})", value=str(p)
+                                ) from None
+    df = table.to_pandas()
+    if "index" in df.columns:
+        df = df.sort_values("index", kind="stable").reset_index(drop=True)
+    return df
+
+
+# =============================================================================== progress
+class _Progress:
+    """One line on stderr, rewritten in place: done/total, failed, rate and ETA."""
+
+    def __init__(self, total: int, done: int, failed: int, enabled: bool) -> None:
+        self.total, self.done, self.failed = total, done, failed
+        self.enabled = enabled and sys.stderr.isatty()
+        self.start, self.first, self.shown = time.monotonic(), done, 0.0
+        self._draw(force=True)
+
+    def update(self, status: str | None) -> None:
+        self.done += 1
+        self.failed += status != "optimal"
+        self._draw()
+
+    def _draw(self, force: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if not force and now - self.shown < 0.2 and self.done < self.total:
+            return
+        self.shown = now
+        ran, dt = self.done - self.first, now - self.start
+        rate = ran / dt if dt > 0 else 0.0
+        eta = ""
+        if rate > 0 and self.done < self.total:
+            s = int(round((self.total - self.done) / rate))
+            eta = f", ETA {s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+        line = (f"[flextopp] batch: {self.done}/{self.total} done, {self.failed} not optimal"
+                + (f", {rate:.2f} cases/s" if ran else "") + eta)
+        sys.stderr.write("\r" + line.ljust(78))
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self._draw(force=True)
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+# =============================================================================== running
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+@contextmanager
+def _client(client: Any, workers: int | None) -> Iterator[Any]:
+    """The given client, or one on a local cluster of ``workers`` processes (default: one
+    per CPU) with one thread each, closed afterwards."""
+    if client is not None:
+        yield client
+        return
+    distributed = import_extra("distributed", "batch planning", "batch")
+    import dask
+    # a worker that dies re-runs its case once, then the case is recorded (docs/batch.md)
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        cluster = distributed.LocalCluster(n_workers=workers or _cpus(), threads_per_worker=1,
+                                           processes=True, dashboard_address=None,
+                                           silence_logs=logging.ERROR)
+    try:
+        own = distributed.Client(cluster)
+        try:
+            yield own
+        finally:
+            own.close()
+    finally:
+        cluster.close()
+
+
+def _lost(fut: Any) -> dict[str, Any]:
+    """The row of a task that returned no row (its worker died, it was cancelled ...)."""
+    try:
+        exc = fut.exception()
+    except BaseException as e:  # CancelledError is a BaseException
+        exc = e
+    if exc is None:  # pragma: no cover - finished between two looks
+        exc = RuntimeError(f"task ended with status {fut.status}")
+    name = type(exc).__name__
+    if name == "KilledWorker":
+        last = getattr(getattr(exc, "last_worker", None), "address", "")
+        return {"status": "worker_lost", "error_type": name, "worker": str(last or ""),
+                "error_message": "the worker planning this case died, and so did the one "
+                "that re-ran it (the scheduler gives up after "
+                "distributed.scheduler.allowed-failures deaths)"}
+    return _failure("error", exc)
+
+
+def _check_picklable(items: Sequence[_Item]) -> None:
+    for it in items:
+        if it.task.case is not None:
+            try:
+                pickle.dumps(it.task)
+            except Exception as exc:
+                raise InvalidInputError(f"cases[{it.index}]", f"this CaseFile cannot be sent "
+                                        f"to a worker ({exc}); give the case as a case-file "
+                                        "table or file instead") from None
+
+
+class _Interrupt:
+    """Ctrl-C during a batch, recorded: CasADi turns a KeyboardInterrupt raised inside
+    IPOPT into a stopped solve (and a plan with a failed status), so the handler also sets
+    ``hit``, and a row that arrives after it is dropped, not recorded.  Installed only over
+    Python's default handler, in the main thread."""
+
+    def __init__(self) -> None:
+        self.hit = False
+        self.previous: Any = None
+
+    def __enter__(self) -> "_Interrupt":
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+            self.previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.hit = True
+        raise KeyboardInterrupt
+
+    def __exit__(self, *exc: object) -> None:
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+
+    def check(self) -> None:
+        if self.hit:
+            raise KeyboardInterrupt
+
+
+def _run_dask(client: Any, items: Sequence[_Item], results: _Results, prog: _Progress,
+              task: Callable[[CaseTask], dict[str, Any]], stop: _Interrupt) -> None:
+    from distributed import as_completed
+
+    _check_picklable(items)
+    token = uuid.uuid4().hex[:8]
+    keys = [f"flextopp-case-{it.id}-{token}" for it in items]
+    futures = client.map(task, [it.task for it in items], key=keys, retries=1, pure=False)
+    pending = {f.key: (f, it) for f, it in zip(futures, items)}
+    del futures                   # a future's result is released once its row is taken
+    try:
+        # results are fetched by the client's event loop as tasks finish (no round trip
+        # per case from this thread), and taken here in batches
+        done = as_completed([f for f, _ in pending.values()], with_results=True,
+                            raise_errors=False)
+        for group in done.batches():
+            for fut, result in group:
+                _, it = pending.pop(fut.key)
+                row = result if fut.status == "finished" and isinstance(result, dict) \
+                    else _lost(fut)
+                stop.check()
+                prog.update(results.add(it, row)["status"])
+                fut.release()
+            results.maybe_flush()
+    finally:
+        if pending:
+            try:
+                client.cancel([f for f, _ in pending.values()])
+            except Exception:  # pragma: no cover - the scheduler may be gone already
+                pass
+
+
+def _run_serial(items: Sequence[_Item], results: _Results, prog: _Progress,
+                task: Callable[[CaseTask], dict[str, Any]], stop: _Interrupt) -> None:
+    try:
+        for it in items:
+            row = task(it.task)
+            stop.check()
+            prog.update(results.add(it, row)["status"])
+            results.maybe_flush()
+    finally:
+        _close_children()
+
+
+def run_batch(batch: Batch, *, client: Any = None, workers: int | None = None,
+              out: str | os.PathLike[str] | None = None, progress: bool = False,
+              flush_seconds: float = FLUSH_SECONDS,
+              task: Callable[[CaseTask], dict[str, Any]] = execute) -> "pandas.DataFrame":
+    """Run a prepared batch (see :func:`plan_many`); ``task`` is what each case runs
+    (:func:`execute`; the benchmark passes :func:`echo`)."""
+    if client is not None and workers is not None:
+        raise InvalidInputError("workers", "give a client or a number of workers, not both",
+                                value=workers)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 0):
+        raise InvalidInputError("workers", "must be an integer >= 0 (0: in this process, "
+                                "without Dask)", value=workers)
+    import_extra("pandas", "batch results", "batch")
+    path = None if out is None else FsPath(out)
+    folder = batch.items[0].task.trajectories
+    for key, p, what in (("out", path, "a file"), ("trajectories", folder, "a folder")):
+        if p is not None and (FsPath(p).is_dir() if what == "a file"
+                              else FsPath(p).exists() and not FsPath(p).is_dir()):
+            raise InvalidInputError(key, f"must be {what}", value=str(p))
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    results = _Results(batch, path, flush_seconds)
+    resumed = results.resume()
+    todo = [it for it in batch.items if it.id not in results.rows]
+    if folder is not None:
+        FsPath(folder).mkdir(parents=True, exist_ok=True)
+    failed = sum(r["status"] != "optimal" for r in results.rows.values())
+    results.flush()
+    prog = _Progress(len(batch), resumed, failed, progress)
+    try:
+        with _Interrupt() as stop:
+            if todo and workers == 0 and client is None:
+                _run_serial(todo, results, prog, task, stop)
+            elif todo:
+                with _client(client, workers) as c:
+                    _run_dask(c, todo, results, prog, task, stop)
+    except KeyboardInterrupt:
+        results.flush()
+        prog.close()
+        raise BatchInterrupted(len(results.rows), len(batch), path) from None
+    results.flush()
+    prog.close()
+    return results.table().to_pandas()
+
+
+def plan_many(cases: Any, *, client: Any = None, workers: int | None = None,
+              time_limit: float | None = None,
+              trajectories: str | os.PathLike[str] | None = None,
+              out: str | os.PathLike[str] | None = None, progress: bool = False,
+              flush_seconds: float = FLUSH_SECONDS) -> "pandas.DataFrame":
+    """Plan many cases; one row per case, in the input order (columns: docs/batch.md).
+
+    ``cases``: :class:`~flextopp.app.casefile.CaseFile` objects, case-file tables (dicts, a
+    ``[sweep]`` table expanded), case files (paths), a :class:`~flextopp.app.sweep.Sweep`,
+    or a list of any of these.  All are validated before anything runs (an invalid one
+    raises :class:`~flextopp.errors.InvalidInputError`).
+
+    Where: ``client`` (a ``distributed.Client``) runs the cases on its cluster; else
+    ``workers`` = N > 0 starts a local cluster of N processes with one thread each (default:
+    one per CPU); ``workers=0`` plans in this process, without Dask.  The rows are the same
+    (times and worker aside) either way.
+
+    ``time_limit``: s of wall time per case (its row then has status ``time_limit``);
+    ``trajectories``: a folder (reachable by the workers) for one NPZ per planned case,
+    ``<id>.npz``; ``out``: the Parquet file, written every ``flush_seconds`` while the batch
+    runs; if it exists, its rows of this batch are kept and not run again.  ``progress``:
+    a progress line on stderr (only if stderr is a terminal).  Ctrl-C raises
+    :class:`BatchInterrupted` after writing the finished rows.
+    """
+    batch = prepare(cases, time_limit=time_limit, trajectories=trajectories)
+    return run_batch(batch, client=client, workers=workers, out=out, progress=progress,
+                     flush_seconds=flush_seconds)
+
+
+# =============================================================================== the CLI
+def _cli_cases(args: argparse.Namespace) -> list[Any]:
+    files = [FsPath(c) for c in args.cases]
+    if args.sweep is None:
+        if not files:
+            raise InvalidInputError("CASES", "give case files, or --sweep SWEEP.toml")
+        return [str(f) for f in files]
+    sw = Sweep.from_file(args.sweep)
+    if not files:
+        if not sw.has_base:
+            raise InvalidInputError("--sweep", "the sweep file has no base case (no [robot] "
+                                    "table); give CASES to sweep", value=args.sweep)
+        return [sw]
+    if sw.has_base:
+        raise InvalidInputError("--sweep", "the sweep file has a base case of its own; give "
+                                "no CASES, or keep only its [sweep] table", value=args.sweep)
+    out: list[Any] = []
+    for f in files:
+        data, text = read_case_data(f)
+        if "sweep" in data:
+            raise InvalidInputError(f"{f}", "has a [sweep] table and --sweep is given; give "
+                                    "the sweep in one place")
+        out.append(sw.with_base(data, base_dir=f.parent, source=str(f), text=text))
+    return out
+
+
+def _plot_axis(batch: Batch) -> str:
+    numeric = [k for k in batch.sweep_keys if batch.kinds[k] in ("int64", "float64")]
+    if not numeric:
+        raise InvalidInputError("--plot", "needs a sweep with a numeric key (e.g. "
+                                "robot.stiffness_scale) to put on the x axis")
+    return "robot.stiffness_scale" if "robot.stiffness_scale" in numeric else numeric[0]
+
+
+def _summary(df: Any, batch: Batch, resumed: int, out: FsPath) -> list[str]:
+    counts = df["status"].value_counts()
+    parts = [f"{int(counts[s])} {s}" for s in STATUSES if s in counts]
+    lines = [f"{len(df)} cases ({len(df) - resumed} planned now, {resumed} from {out}): "
+             + ", ".join(parts)]
+    if len(df) <= 40:
+        cols = ["id", *batch.sweep_keys, "method", "status", "T", "peak_motor_torque",
+                "peak_motor_velocity"]
+        show = df[cols].copy()
+        lines += ["  " + ln for ln in show.to_string(index=False, float_format=lambda x:
+                                                    f"{x:.5g}").splitlines()]
+    return lines
+
+
+def main_batch(args: argparse.Namespace) -> int:
+    """``flextopp batch`` (see :func:`flextopp.app.cli.build_parser`)."""
+    if args.scheduler is not None and args.workers is not None:
+        raise InvalidInputError("--workers", "give --scheduler or --workers, not both",
+                                value=args.workers)
+    for key, v in (("--time-limit", args.time_limit), ("--flush-seconds", args.flush_seconds)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise InvalidInputError(key, "must be a positive number of seconds", value=v)
+    flush = FLUSH_SECONDS if args.flush_seconds is None else args.flush_seconds
+    batch = prepare(_cli_cases(args), time_limit=args.time_limit,
+                    trajectories=args.trajectories)
+    x = None
+    if args.plot:
+        x = _plot_axis(batch)
+        import_extra("matplotlib", "figures", "plots")
+    out = FsPath(args.out)
+    resumed = _resumable(batch, out)        # (an output of another batch: exit 2 here)
+    client = None
+    if args.scheduler is not None:
+        distributed = import_extra("distributed", "batch planning", "batch")
+        try:
+            client = distributed.Client(args.scheduler, timeout=15)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise InvalidInputError("--scheduler", f"cannot connect ({exc})",
+                                    value=args.scheduler) from None
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        df = run_batch(batch, client=client, workers=args.workers, out=out,
+                       progress=not args.quiet, flush_seconds=flush)
+    except BatchInterrupted as exc:
+        print(f"flextopp: {exc}; run the same command to resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if client is not None:
+            client.close()
+    for line in _summary(df, batch, resumed, out):
+        print(line)
+    print(f"wrote {out}")
+    if args.plot:
+        from ..io.plots import plot_sweep
+        assert x is not None
+        others = [k for k in batch.sweep_keys if k != x and k != "plan.method"]
+        robots = ", ".join(dict.fromkeys(df["robot"]))
+        plot_sweep(df, args.plot, x=x, by=["method", *others],
+                   title=f"{robots}: T and dense peaks against {x} ({len(df)} cases; "
+                   "filled: optimal, hollow: over a bound, x: no plan)")
+        print(f"wrote plot: {args.plot}")
+    return 0 if bool((df["status"] == "optimal").all()) else EXIT_NOT_ALL_OPTIMAL
+
+
+def _resumable(batch: Batch, out: FsPath) -> int:
+    """How many cases of ``batch`` ``out`` holds already (raises if it holds others)."""
+    return _Results(batch, out, FLUSH_SECONDS).resume()
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    """SIGTERM: as Ctrl-C (through the batch's SIGINT handler, see :class:`_Interrupt`)."""
+    handler = signal.getsignal(signal.SIGINT)
+    if callable(handler):
+        handler(signal.SIGINT, frame)
+    raise KeyboardInterrupt
+
