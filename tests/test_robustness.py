@@ -117,16 +117,16 @@ def test_time_scaled_bounds_give_exactly_time_scaled_plans(get_case, method, c):
 
 def test_duration_error_estimate_brackets_the_true_error(get_case):
     # independent reference: the same problem on a grid 8x finer, whose own error is ~64x
-    # smaller (second-order convergence, docs/bench/planners.md); the Richardson estimate
-    # |T_N - T_N/2| / 3 is then within a small factor of the true error T_N - T_ref
-    # (measured 1.5x above for ED at N = 150: it over- rather than under-states)
+    # smaller (second-order convergence, docs/bench/planners.md); at second order the
+    # estimate |T_N - T_N/2| is 3x the true error T_N - T_ref (measured 4.4x here: it is
+    # meant to over- rather than under-state, see planner._with_error)
     c = get_case("qb-2dof")
     p = ft.plan(c.robot, c.path, c.bounds, "ed", options=ft.PlanOptions(grid=100))
     ref = ft.plan(c.robot, c.path, c.bounds, "ed",
                   options=ft.PlanOptions(grid=800, accuracy=False))
     true = p.duration - ref.duration
     assert p.duration_error is not None and ref.duration_error is None
-    assert 0.5 * true <= p.duration_error <= 3.0 * true, (p.duration_error, true)
+    assert 1.0 * true <= p.duration_error <= 6.0 * true, (p.duration_error, true)
     d = p.summary_dict()
     assert d["duration_error_rel"] == pytest.approx(p.duration_error / p.duration, rel=1e-12)
 
@@ -160,11 +160,22 @@ def test_hard_feasible_ed_case_plans_optimal(get_case):
     p = ft.plan(c.robot, ft.SplinePath(np.array(wp)), b, "ed", options=ft.PlanOptions(grid=150))
     assert p.status is ft.Status.OPTIMAL, p.message
     assert p.verification.worst_constrained[1] <= 1.005
-    # its own accuracy estimate (from N = 75) agrees with a second one from N = 100: at
-    # second order T_100 - T_150 = (150^2 / 100^2 - 1) error_150 = 1.25 error_150; the two
-    # estimates agree within a factor 3 (a hard case: active sets change between grids)
+    # its own accuracy estimate (|T_150 - T_75|) agrees with a second one from N = 100: at
+    # second order T_100 - T_150 = 1.25 error_150 and |T_150 - T_75| = 3 error_150; the two
+    # agree within a factor 3 (a hard case: active sets change between grids)
     p100 = ft.plan(c.robot, ft.SplinePath(np.array(wp)), b, "ed",
                    options=ft.PlanOptions(grid=100, accuracy=False))
     assert p100.status is ft.Status.OPTIMAL
-    other = (p100.duration - p.duration) / 1.25
+    other = 3 * (p100.duration - p.duration) / 1.25
     assert other / 3 <= p.duration_error <= 3 * other, (p.duration_error, other)
+
+
+def test_time_limit_applies_to_the_whole_plan(get_case):
+    # a limit far below what panda-sea ED needs (~0.3 s here): the status says so, no
+    # fallback or retry starts after it, and a returned trajectory says it exceeds a bound
+    c = get_case("panda-sea")
+    p = ft.plan(c.robot, c.path, c.bounds, "ed", options=ft.PlanOptions(time_limit=0.05))
+    assert p.status is ft.Status.TIME_LIMIT
+    assert "IPOPT" not in p.message                  # no fallback after the deadline
+    if p.b is not None:
+        assert p.verification is not None

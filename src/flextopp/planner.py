@@ -214,9 +214,17 @@ def _local_solve(tr: Transcription, z0: np.ndarray, scale: float) -> LocalSoluti
     one whatever the units of the bounds: a monomial of degree d scales by scale^d, a
     velocity-level row by sqrt(scale) more), returned in the original units."""
     opts = tr.options
-    wall = {"max_wall_time": float(opts.time_limit)}
 
     def run(k: float, name: str) -> LocalSolution:
+        left = tr.deadline - time.perf_counter()
+        if left <= 0:
+            return LocalSolution(SolveOutcome.TIME_LIMIT, z0, float("nan"), 0, 0.0,
+                                 f"time limit of {opts.time_limit:g} s reached before the "
+                                 f"{_SOLVER_NAMES[name]} ran", solver=name)
+        # the time left, rounded up to a power of two seconds (a solver is built per set of
+        # options: this keeps their number small) and at most the plan's time limit
+        wall = {"max_wall_time": float(min(opts.time_limit, 2.0 ** np.ceil(np.log2(
+            max(left, 1.0)))))}
         canon = scaled_constraints(tr.canon, k)
         options = {**wall, **dict(opts.ipopt)} if name == "ipopt" else wall
         sol = local_solver(name, tr.grid, tr.u, canon, options).solve(canon, z0 / k)
@@ -226,7 +234,7 @@ def _local_solve(tr: Transcription, z0: np.ndarray, scale: float) -> LocalSoluti
         if opts.solver != "banded":
             return run(k, "ipopt")
         sol = run(k, "banded")
-        if sol.outcome not in _FALLBACK:
+        if sol.outcome not in _FALLBACK or time.perf_counter() >= tr.deadline:
             return sol
         # the banded solver gave up (not: proved infeasibility): IPOPT from the same start
         alt = run(k, "ipopt")
@@ -236,7 +244,8 @@ def _local_solve(tr: Transcription, z0: np.ndarray, scale: float) -> LocalSoluti
                        f"{sol.outcome.value}: {sol.message})")
 
     sol = solve(scale)
-    if sol.outcome in _RETRY_UNSCALED and scale != 1.0 and sol.solver == "ipopt":
+    if (sol.outcome in _RETRY_UNSCALED and scale != 1.0 and sol.solver == "ipopt"
+            and time.perf_counter() < tr.deadline):
         # bounds of very different time scales (a velocity bound 1e-3 with an acceleration
         # bound 50, say) leave b spanning many orders of magnitude over the path; scaling
         # by kappa then sometimes fails where the unscaled problem does not (and the other
@@ -325,7 +334,7 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     raises a typed error before any solving; an infeasible problem returns a plan with
     ``status == INFEASIBLE`` and ``infeasibility`` naming the bound, joint and path
     coordinate.  ``plan.duration_error`` estimates the discretisation error of T from a
-    second solve on half the grid (T converges at second order in N); with
+    second solve on half the grid (|T_N - T_N/2|, see :func:`_with_error`); with
     ``options.grid == "auto"`` the grid is doubled from AUTO_START until that estimate is
     below ``options.tolerance`` relative.
 
@@ -338,10 +347,12 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         check_options(dict(opts.ipopt))
     if opts.grid == "auto":
         return _plan_auto(robot, path, bounds, method, extra, opts)
+    t0 = time.perf_counter()
     p = _plan_grid(robot, path, bounds, method, extra, opts)
     if not opts.accuracy or p.status is not Status.OPTIMAL:
         return p
-    return _with_error(p, *_coarse_duration(robot, path, bounds, method, extra, opts))
+    return _with_error(p, *_coarse_duration(robot, path, bounds, method, extra, opts,
+                                            t0 + opts.time_limit))
 
 
 #: first grid of grid="auto", and the largest it goes to
@@ -349,22 +360,26 @@ AUTO_START, AUTO_MAX = 50, 3200
 
 
 def _with_error(p: Plan, coarse: float | None, secs: float = 0.0, iters: int = 0) -> Plan:
-    """``p`` with the Richardson estimate |T_N - T_N/2| / (2^2 - 1) of its error, given the
-    coarse grid's T (None: not optimal there, no estimate)."""
+    """``p`` with the estimate |T_N - T_N/2| of its error, given the coarse grid's T (None:
+    not optimal there, no estimate).  At second order the error is a third of that
+    difference (the reference cases), but on harder paths, where active sets change between
+    grids, convergence is slower: on the randomized benchmark the true error reached twice
+    |T_N - T_N/2| / 3, so the undivided difference is the estimate (docs/bench/robustness.md)."""
     p = replace(p, solve_seconds=p.solve_seconds + secs, iterations=p.iterations + iters)
     if coarse is None:
         return p
-    return replace(p, duration_error=abs(p.duration - coarse) / 3.0)
+    return replace(p, duration_error=abs(p.duration - coarse))
 
 
 def _coarse_duration(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
-                     extra: Iterable[Quantity | str], opts: PlanOptions
+                     extra: Iterable[Quantity | str], opts: PlanOptions, deadline: float
                      ) -> tuple[float | None, float, int]:
     """T on half the grid (one local solve, no refinement or verification: only T is
     needed), the seconds and iterations it took."""
     o = replace(opts, grid=max(8, opts.intervals // 2), bound=False,
                 solver="local" if opts.solver == "global" else opts.solver)
-    tr = transcribe(robot, path, bounds, method, extra=extra, options=o)
+    tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=o),
+                 deadline=deadline)
     sol = _local_solve(tr, tr.constant_guess(), tr.time_scale())
     if sol.outcome is not SolveOutcome.OPTIMAL:
         return None, sol.seconds, sol.iterations

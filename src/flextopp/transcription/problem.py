@@ -3,6 +3,7 @@ constraint sampling points and the canonical constraints there (:class:`Transcri
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Iterable
@@ -114,6 +115,9 @@ class Transcription:
     grid: Grid
     u: np.ndarray
     canon: list[CanonicalConstraint]
+    #: time.perf_counter() by which every solve of this problem must end (options.time_limit
+    #: after transcription)
+    deadline: float = float("inf")
 
     @property
     def s(self) -> np.ndarray:
@@ -165,6 +169,7 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
                extra: Iterable[Quantity | str] = (),
                options: PlanOptions | None = None) -> Transcription:
     """Validate the inputs (typed errors) and build the problem's :class:`Transcription`."""
+    t0 = time.perf_counter()
     opts = (options or PlanOptions()).validated()
     method = Method.parse(method)
     if not isinstance(robot, Robot):
@@ -191,5 +196,6 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
     u = eval_points(grid, opts)
     return Transcription(robot=robot, bounds=bounds, method=method, options=opts,
                          constraints=cons, path=rpath, grid=grid, u=u,
-                         canon=_canonical(robot, rpath, cons, u))
+                         canon=_canonical(robot, rpath, cons, u),
+                         deadline=t0 + opts.time_limit)
 
