@@ -177,3 +177,11 @@ def test_check_stencil_agrees_with_the_fine_one(get_case, name):
     for k in ("m", "m1", "m2", "c", "c1", "c2", "g", "g1", "g2"):
         x, y = getattr(fine, k), getattr(check, k)
         assert np.abs(x - y).max() <= 2e-5 * (np.abs(x).max() + 1e-12), k
+
+
+def test_a_missing_extra_names_the_extra_to_install():
+    from flextopp.errors import MissingExtraError, import_extra
+    with pytest.raises(MissingExtraError, match=r"pip install 'flextopp\[global\]'") as e:
+        import_extra("flextopp_no_such_module", "global mode", "global")
+    assert isinstance(e.value, ImportError) and e.value.extra == "global"
+    assert import_extra("math", "x", "y").sqrt(4.0) == 2.0
