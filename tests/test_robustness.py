@@ -179,3 +179,25 @@ def test_time_limit_applies_to_the_whole_plan(get_case):
     assert "IPOPT" not in p.message                  # no fallback after the deadline
     if p.b is not None:
         assert p.verification is not None
+
+
+def test_refinement_brings_a_narrow_peak_within_its_bound(get_case):
+    # case 165 of the randomized benchmark: after 3 verification-driven re-solves the dense
+    # peak of the motor velocity was still 1.0060; with the default of up to 8 the dense
+    # check passes (each re-solve adds the points where it failed)
+    c = get_case("qb-2dof")
+    wp = np.round(np.array([
+        [-0.7853981633974483, -0.7853981633974483], [-0.6653845076073304, -0.7030407605833735],
+        [0.033289220819536114, -0.12198990269909787], [0.22995347221017443, -0.08360532102754845],
+        [-0.14578164305519212, 0.24414072526051717], [-0.07146307565944082, 0.15526081262080418],
+        [0.53284647453701, 0.4627528089706226], [0.5084317630786347, 0.6638809573569813],
+        [0.7853981633974483, 0.7853981633974483]]), 6)
+    f = {"link_velocity": 1.772179, "link_acceleration": 2.26756, "motor_angle": 2.202355,
+         "motor_velocity": 0.651421, "motor_torque": 2.498696, "elastic_deflection": 0.476967}
+    b = ft.Bounds(**{k: ft.Bound(getattr(c.bounds, k).lower * v, getattr(c.bounds, k).upper * v)
+                     for k, v in f.items()})
+    few = ft.plan(c.robot, ft.SplinePath(wp), b, "ed",
+                  options=ft.PlanOptions(grid=100, refinements=3, accuracy=False))
+    assert few.status is ft.Status.BOUND_EXCEEDED          # the dense check says so
+    p = ft.plan(c.robot, ft.SplinePath(wp), b, "ed", options=ft.PlanOptions(grid=100))
+    assert p.status is ft.Status.OPTIMAL and p.verification.worst_constrained[1] <= 1.005

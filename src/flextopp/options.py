@@ -28,7 +28,7 @@ class PlanOptions:
     grid: int | Literal["auto"] = 150  #: N, number of grid intervals, or "auto" (see tolerance)
     end_intervals: int = 5          #: intervals at each end sampled finely
     end_points: int = 8             #: sub-intervals of each of those
-    refinements: int = 3            #: verification-driven re-solves at most
+    refinements: int = 8            #: verification-driven re-solves at most
     midpoints: bool = True          #: also constrain the interval midpoints
     ipopt: Mapping[str, object] = field(default_factory=dict)
     #: "banded" (flextopp's banded interior-point solver, IPOPT as automatic fallback),

@@ -221,10 +221,10 @@ def _local_solve(tr: Transcription, z0: np.ndarray, scale: float) -> LocalSoluti
             return LocalSolution(SolveOutcome.TIME_LIMIT, z0, float("nan"), 0, 0.0,
                                  f"time limit of {opts.time_limit:g} s reached before the "
                                  f"{_SOLVER_NAMES[name]} ran", solver=name)
-        # the time left, rounded up to a power of two seconds (a solver is built per set of
-        # options: this keeps their number small) and at most the plan's time limit
-        wall = {"max_wall_time": float(min(opts.time_limit, 2.0 ** np.ceil(np.log2(
-            max(left, 1.0)))))}
+        # the time left, rounded down to a power of two seconds (a solver is built per set
+        # of options: this keeps their number small), at most the plan's time limit
+        budget = 2.0 ** np.floor(np.log2(left)) if left >= 1.0 else left
+        wall = {"max_wall_time": float(min(opts.time_limit, budget))}
         canon = scaled_constraints(tr.canon, k)
         options = {**wall, **dict(opts.ipopt)} if name == "ipopt" else wall
         sol = local_solver(name, tr.grid, tr.u, canon, options).solve(canon, z0 / k)
