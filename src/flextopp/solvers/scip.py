@@ -16,6 +16,8 @@ gap (T - bound) / T, the node count and the time are returned.
 from __future__ import annotations
 
 import os
+import pickle
+import subprocess
 import sys
 import tempfile
 import time
@@ -337,39 +339,43 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
     return _result(mod, prog, secs, T0, accepted)
 
 
-def _child(conn, args, kwargs) -> None:  # pragma: no cover - runs in the child process
+def _child_main(inp: str, out: str) -> None:  # pragma: no cover - runs in the child
+    """Entry of the child process: read (args, kwargs) from ``inp``, write the solution or
+    the exception to ``out``."""
+    with open(inp, "rb") as fh:
+        args, kwargs = pickle.load(fh)
     try:
-        conn.send(solve_global(*args, **kwargs))
+        result: object = solve_global(*args, **kwargs)
     except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent
-        conn.send(exc)
-    finally:
-        conn.close()
+        result = exc
+    with open(out, "wb") as fh:
+        pickle.dump(result, fh)
 
 
 def solve_global_isolated(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None,
-                          **kwargs) -> GlobalSolution:
+                          **kwargs: Any) -> GlobalSolution:
     """:func:`solve_global` in a child process.
 
     SCIP 10 (PySCIPOpt 6.3) was seen to abort with heap corruption inside ``optimize()`` on
     the panda-sized and N = 150 models, before its IPOPT was given :data:`IPOPT_OPTIONS`;
     in a child process any such crash becomes a ``FAILURE`` outcome instead of killing the
-    caller."""
-    import multiprocessing as mp
-
-    # spawn: a fresh interpreter (fork would copy the parent's threads and locks, e.g. of a
-    # BLAS pool or a Dask worker, into the child)
-    ctx = mp.get_context("spawn")
-    parent, child = ctx.Pipe(duplex=False)
+    caller.  The child is a fresh interpreter started on this module alone (not fork, which
+    would copy the parent's threads and locks, e.g. of a BLAS pool or a Dask worker; not
+    multiprocessing's spawn, which re-imports the caller's main script and so fails in a
+    script without a ``__main__`` guard); arguments and result go through temporary files,
+    the child's stderr (the progress line) is the caller's."""
     t0 = time.perf_counter()
-    proc = ctx.Process(target=_child, args=(child, (prog, boxes, z0), kwargs), daemon=True)
-    proc.start()
-    child.close()
-    result = None
-    try:
-        result = parent.recv()
-    except EOFError:
-        pass
-    proc.join()
+    with tempfile.TemporaryDirectory(prefix="flextopp_scip_") as d:
+        inp, out = os.path.join(d, "in.pkl"), os.path.join(d, "out.pkl")
+        with open(inp, "wb") as fh:
+            pickle.dump(((prog, boxes, z0), kwargs), fh)
+        code = f"from flextopp.solvers.scip import _child_main; _child_main({inp!r}, {out!r})"
+        proc = subprocess.run([sys.executable, "-c", code], stdin=subprocess.DEVNULL,
+                              stdout=subprocess.DEVNULL, check=False)
+        result = None
+        if os.path.exists(out):
+            with open(out, "rb") as fh:
+                result = pickle.load(fh)
     if isinstance(result, GlobalSolution):
         return result
     if isinstance(result, BaseException):
@@ -379,4 +385,4 @@ def solve_global_isolated(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | No
                           root_bound=float("-inf"), nodes=0,
                           seconds=time.perf_counter() - t0,
                           message=f"SCIP process ended without a result (exit code "
-                                  f"{proc.exitcode})")
+                                  f"{proc.returncode})")
