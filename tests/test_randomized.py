@@ -53,3 +53,54 @@ def test_kinematic_time_scaling(get_case, seed):
     T1 = ft.plan(c.robot, path, b, "ic", options=opts).duration
     T2 = ft.plan(c.robot, path, scaled, "ic", options=opts).duration
     assert T2 * lam == pytest.approx(T1, rel=1e-8)
+
+
+def _random_bounds(case, rng):
+    kw = {}
+    for key in ("link_velocity", "link_acceleration", "link_jerk", "link_snap", "motor_angle",
+                "motor_velocity", "motor_torque", "elastic_deflection"):
+        b = getattr(case.bounds, key)
+        if b is not None:
+            f = float(np.exp(rng.uniform(np.log(0.3), np.log(3.0))))
+            mid, half = 0.5 * (b.lower + b.upper), 0.5 * (b.upper - b.lower)
+            kw[key] = ft.Bound(mid - f * half, mid + f * half)
+    return ft.Bounds(**kw)
+
+
+_ROBOTS = {"qb-2dof": ("r", "ic", "ed", "bounds"), "qb-2dof-vertical": ("r", "ic", "ed"),
+           "panda-sea": ("r", "ed")}
+
+
+@pytest.mark.parametrize("seed", range(100, 124))
+def test_random_cases_end_optimal_infeasible_or_rejected(get_case, seed):
+    # 24 seeded cases of the randomized benchmark's kind (random path, every bound's
+    # half-width scaled by a factor in [0.3, 3], random robot, method and grid): every one
+    # is rejected as invalid input before solving, or infeasible with the bound, joint and s
+    # named, or optimal with its peaks confirmed by a time-domain recomputation that uses
+    # none of flextopp's signal formulas (tolerance as in the test above)
+    rng = np.random.default_rng(seed)
+    name = str(rng.choice(list(_ROBOTS)))
+    c = get_case(name)
+    method = str(rng.choice(_ROBOTS[name]))
+    grid = int(rng.choice([50, 100]))
+    u = np.linspace(0, 1, 9)
+    q0, q1 = c.path(np.array([0.0, 1.0]))
+    amp = 0.1 if name == "panda-sea" else 0.3
+    wp = (q0[None] + u[:, None] * (q1 - q0)[None]
+          + amp * rng.normal(size=(9, c.robot.n)) * np.sin(np.pi * u)[:, None])
+    bounds = _random_bounds(c, rng)
+    try:
+        p = ft.plan(c.robot, ft.SplinePath(wp), bounds, method,
+                    options=ft.PlanOptions(grid=grid))
+    except ft.InvalidInputError as exc:
+        assert exc.field and str(exc)                    # a typed error, field named
+        return
+    assert p.status in (ft.Status.OPTIMAL, ft.Status.INFEASIBLE), (p.status, p.message)
+    if p.status is ft.Status.INFEASIBLE:
+        inf = p.infeasibility
+        assert inf is not None and inf.joint in c.robot.joint_names and 0 <= inf.s <= 1
+        return
+    td = time_domain_signals(p)
+    for q in p.verification.constrained:
+        lo, hi = p.bounds.get(q).at(td["s"])
+        assert float(normalised(td[q], lo, hi).max()) <= PEAK + PEAK_TIME_DOMAIN, q
