@@ -112,3 +112,15 @@ def test_last_resort_handler_prints_one_line_and_debug_shows_the_traceback(monke
     assert "Traceback" not in err
     with pytest.raises(RuntimeError, match="injected"):
         cli.main(["--debug", "plan", "--robot", "qb-2dof", "--grid", "12"])
+
+
+def test_grid_auto_from_the_command_line():
+    import json
+    r = run("plan", "--robot", "qb-2dof", "--method", "r", "--grid", "auto", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    # grid="auto" doubles N from 50 until |T_N - T_N/2| <= 0.1 % of T (the default tolerance)
+    assert d["grid"] >= 100 and d["duration_error"] <= 1e-3 * d["duration"]
+    bad = run("plan", "--robot", "qb-2dof", "--grid", "x")       # argparse's usage error
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert "expected a number of intervals or 'auto'" in bad.stderr

@@ -166,13 +166,25 @@ def _add_sim_args(p: argparse.ArgumentParser) -> None:
                    help="saturate the commanded motor torque at this value, N*m")
 
 
+def _grid_arg(text: str) -> int | str:
+    """``--grid``: a number of intervals or ``auto``."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of intervals or 'auto', got "
+                                         f"{text!r}") from None
+
+
 def _add_case_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("case", nargs="?", help="TOML case file (see examples/)")
     p.add_argument("--robot", default="qb-2dof", choices=BUILTIN_NAMES,
                    help="built-in robot with its default path and bounds (default qb-2dof)")
     p.add_argument("--method", choices=["r", "ic", "ed", "bounds"], help="planning method "
                    "(default ed; bounds: exactly the bounds given)")
-    p.add_argument("--grid", type=int, help="grid intervals N (default 150)")
+    p.add_argument("--grid", type=_grid_arg, help="grid intervals N (default 150), or "
+                   "auto: doubled from 50 until the accuracy estimate is below 0.1 %%")
 
 
 def build_parser() -> argparse.ArgumentParser:
