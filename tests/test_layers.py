@@ -56,16 +56,19 @@ def test_state_maps_reproduce_a_global_quartic_and_its_derivatives():
     # the B-spline basis spans it: least squares recovers z exactly
     Z = quartic_basis(g).toarray()
     c = np.linalg.lstsq(Z, z, rcond=None)[0]
+    # round-off of a least-squares solve whose rows (a3, w) carry h^-3, h^-4 ~ 1e4 here
     np.testing.assert_allclose(Z @ c, z, atol=1e-11)
     # and the duration of a constant b = k is 1 / sqrt(k) (closed form)
     zc = np.zeros(g.n_z)
     zc[: g.N + 1] = 4.0
+    # (a 16-point Gauss rule integrates the constant 1/sqrt(4) exactly: round-off only)
     assert PiecewiseQuartic(g, zc).duration == pytest.approx(0.5, rel=1e-14)
 
 
 def test_gauss_rule_integrates_quartics_exactly():
     g = Grid.uniform(7)
     u, w = g.gauss()
+    # 4 points are exact up to degree 7: round-off of 28 terms only
     assert np.sum(w * u ** 4) == pytest.approx(1 / 5, rel=1e-14)
 
 

@@ -1,7 +1,6 @@
 """Answers before solving: paths outside the joint limits or singular, and problems that are
 infeasible at some point of the path whatever the motion elsewhere."""
 
-import time
 
 import numpy as np
 import pytest
@@ -34,9 +33,9 @@ def test_pointwise_infeasibility_is_found_before_solving_and_named(get_case):
     # interpolated linearly, so it is narrower than the static value on a range around 0.5)
     static = robot.static_elastic_torque(np.zeros((1, 2)))[0, 0] / robot.stiffness[0]
     assert static > 0.3
-    t0 = time.perf_counter()
     p = ft.plan(robot, path, bounds, "ed")
-    assert time.perf_counter() - t0 < 10.0     # no solve: transcription and a scan only
+    # found before any solve: no solver ran, no iteration was spent
+    assert p.solver == "none" and p.iterations == 0
     assert p.status is ft.Status.INFEASIBLE
     inf = p.infeasibility
     assert inf.quantity == "motor_angle" and inf.joint == robot.joint_names[0]
@@ -127,7 +126,7 @@ def test_duration_error_estimate_brackets_the_true_error(get_case):
     true = p.duration - ref.duration
     assert p.duration_error is not None and ref.duration_error is None
     assert 1.0 * true <= p.duration_error <= 6.0 * true, (p.duration_error, true)
-    d = p.summary_dict()
+    d = p.summary_dict()          # the JSON carries it, also relative to T (arithmetic only)
     assert d["duration_error_rel"] == pytest.approx(p.duration_error / p.duration, rel=1e-12)
 
 

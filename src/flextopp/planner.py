@@ -117,9 +117,9 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
     problem whose local optimum is ``z``.  Returns the certificate, a better z if SCIP found
     one, the status of the plan and a message.
 
-    Boxes: :func:`flextopp.relaxation.linear_boxes` with the cut-off T <= objective
+    Boxes: :func:`flextopp.solvers.relaxation.linear_boxes` with the cut-off T <= objective
     (1 + 1e-6).  Bound: the convex relaxation on those boxes
-    (:func:`flextopp.relaxation.lower_bound`), and with solver="global" the larger of it and
+    (:func:`flextopp.solvers.relaxation.lower_bound`), and with solver="global" the larger of it and
     SCIP's dual bound.  The relaxation is built on ``base``, the transcription before
     verification-driven refinement: it has a subset of the constraint points of ``tr``, so
     its bound holds for ``tr`` too, and it leaves out the clusters of added points that

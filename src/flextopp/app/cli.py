@@ -23,8 +23,8 @@ from ..errors import FlexToppError, InvalidInputError, SolverError
 from ..planner import plan
 from ..result import Plan, Status
 from .casefile import CaseFile, Output, load_case_file
-from .outputs import check_outputs, with_out, write_outputs
-from .reproduce import reproduce_simulated, reproduce_table
+from .outputs import check_outputs, targets, with_out, write_outputs
+from .reproduce import progress, reproduce_simulated, reproduce_table
 from .simulate import SimulationOptions, simulate
 
 EXIT = {Status.OPTIMAL: 0, Status.INFEASIBLE: 3, Status.ITERATION_LIMIT: 4,
@@ -36,10 +36,6 @@ EXIT_INTERRUPTED = 130
 
 
 # ---------------------------------------------------------------------- commands
-def _progress(msg: str) -> None:
-    """One progress line on stderr (stdout stays clean for --json)."""
-    print(f"[flextopp] {msg}", file=sys.stderr, flush=True)
-
 
 def _resolve(args: argparse.Namespace) -> CaseFile:
     """Robot, path, bounds, method, options and outputs from a case file or --robot; the
@@ -68,11 +64,11 @@ def _resolve(args: argparse.Namespace) -> CaseFile:
 
 
 def _plan_from(c: CaseFile) -> tuple[Plan, float]:
-    _progress(f"planning {c.method.name} on {c.robot.name}, N = {c.options.grid} ...")
+    progress(f"planning {c.method.name} on {c.robot.name}, N = {c.options.grid} ...")
     t0 = time.perf_counter()
     p = plan(c.robot, c.path, c.bounds, c.method, extra=c.extra, options=c.options)
     wall = time.perf_counter() - t0
-    _progress(f"done in {wall:.2f} s: {p.status.value}, T = {p.duration:.4f} s")
+    progress(f"done in {wall:.2f} s: {p.status.value}, T = {p.duration:.4f} s")
     return p, wall
 
 
@@ -82,8 +78,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     written: list[str] = []
     if p.b is not None and (p.status is Status.OPTIMAL or args.write_failed):
         written = write_outputs(p, c.output)
-    elif any(getattr(c.output, k) for k in ("csv", "npz", "yaml", "json", "plot")):
-        _progress(f"no file written: the plan is {p.status.value} (--write-failed writes it "
+    elif targets(c.output):
+        progress(f"no file written: the plan is {p.status.value} (--write-failed writes it "
                   f"anyway)")
     if args.json:
         d = p.summary_dict()
@@ -112,7 +108,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     print(p.summary())
     if p.b is None:
         return EXIT[p.status]
-    _progress("simulating execution on the elastic robot ...")
+    progress("simulating execution on the elastic robot ...")
     r = simulate(p, _sim_options(args))
     print(r.summary())
     if args.plot:

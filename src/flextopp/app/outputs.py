@@ -17,7 +17,8 @@ from .casefile import Output
 #: figure formats (matplotlib's Agg, PDF, SVG and PS back ends)
 PLOT_FORMATS = {"png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp"}
 
-__all__ = ["FORMATS", "PLOT_FORMATS", "format_of", "with_out", "check_outputs", "write_outputs"]
+__all__ = ["FORMATS", "PLOT_FORMATS", "format_of", "with_out", "targets", "check_outputs",
+           "write_outputs"]
 
 #: the formats of ``--out`` by file extension
 FORMATS = {".csv": "csv", ".npz": "npz", ".json": "json", ".yaml": "yaml", ".yml": "yaml"}
@@ -41,7 +42,8 @@ def with_out(output: Output, path: str) -> Output:
                    yaml=path if fmt == "yaml" else output.yaml)
 
 
-def _targets(output: Output) -> list[tuple[str, str]]:
+def targets(output: Output) -> list[tuple[str, str]]:
+    """(key, file name) of every output that is set."""
     return [(key, name) for key in ("csv", "npz", "yaml", "json", "plot")
             if (name := getattr(output, key)) is not None]
 
@@ -50,7 +52,7 @@ def check_outputs(output: Output) -> None:
     """Every output path names a file that can be created or replaced: its folder exists
     and is writable, it is not a folder itself, and no two outputs share a file."""
     seen: dict[str, str] = {}
-    for key, name in _targets(output):
+    for key, name in targets(output):
         field = f"output.{key}"
         p = FsPath(name)
         if name.endswith(("/", os.sep)) or p.is_dir():
@@ -78,7 +80,6 @@ def check_outputs(output: Output) -> None:
 
 @dataclass
 class _Pending:
-    key: str
     target: str
     temp: str
 
@@ -111,9 +112,9 @@ def write_outputs(plan: Plan, output: Output) -> list[str]:
         if output.plot:
             from ..io.plots import plot_plan
             writers["plot"] = lambda f: plot_plan(plan, f)
-        for key, target in _targets(output):
+        for key, target in targets(output):
             tmp = _temp_beside(target)
-            pending.append(_Pending(key, target, tmp))
+            pending.append(_Pending(target, tmp))
             if key == "npz":
                 # numpy appends .npz to a name without it: give it the temporary name as is
                 with open(tmp, "wb") as fh:

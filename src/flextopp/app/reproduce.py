@@ -11,11 +11,13 @@ from ..planner import plan
 from ..result import Plan
 from .simulate import SimulationOptions, simulate
 
-__all__ = ["reproduce_table", "reproduce_simulated", "PAPER_TABLE_I", "PAPER_TABLE_II"]
+__all__ = ["reproduce_table", "reproduce_simulated", "progress", "PAPER_TABLE_I",
+           "PAPER_TABLE_II"]
 
 
-def _progress(msg: str) -> None:
-    """One progress line on stderr (stdout stays clean for --json)."""
+def progress(msg: str) -> None:
+    """One progress line on stderr (stdout stays clean for --json); the command line's
+    too."""
     print(f"[flextopp] {msg}", file=sys.stderr, flush=True)
 
 
@@ -28,7 +30,7 @@ def reproduce_table(grid: int = 150) -> tuple[str, dict[str, Plan]]:
     case = load_case("qb-2dof")
     plans = {}
     for m in (Method.R, Method.IC, Method.ED):
-        _progress(f"Table I: planning {m.name} ...")
+        progress(f"Table I: planning {m.name} ...")
         plans[m.name] = plan(case.robot, case.path, case.bounds, m,
                              options=PlanOptions(grid=grid))
     lines = ["Table I on qb-2dof (planned; peaks of |x|/bound on a dense resampling)",
@@ -69,7 +71,7 @@ def reproduce_simulated(plans: dict[str, Plan], opts: SimulationOptions) -> str:
     for name, p in plans.items():
         if p.b is None:
             continue
-        _progress(f"Table II: simulating {name} ...")
+        progress(f"Table II: simulating {name} ...")
         r = simulate(p, opts)
         lines.append(_table_row(name, r.duration if r.settled else -r.t[-1],
                                 r.peaks["motor_angle"],

@@ -1,6 +1,6 @@
 """Stage 4b: bounds, constraints and methods, in the canonical form solvers consume.
 
-A :class:`Constraint` is a :class:`~flextopp.quantities.Quantity` with a :class:`Bound`; on a
+A :class:`Constraint` is a :class:`~flextopp.core.quantities.Quantity` with a :class:`Bound`; on a
 grid it yields a :class:`CanonicalConstraint` (the quantity's :class:`LinearForm` plus lower
 and upper bound arrays).  Constraints know nothing about solvers.  A :class:`Method` (R, IC,
 ED) is just a set of quantities.

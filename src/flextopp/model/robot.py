@@ -75,7 +75,7 @@ class Robot:
     """Rigid links from Pinocchio plus series-elastic joints.
 
     Build with :meth:`from_urdf`, :meth:`from_example_robot_data` or
-    :func:`flextopp.builtins.load_robot`.  Only revolute/prismatic 1-DoF joints are supported
+    :func:`flextopp.cases.load_robot`.  Only revolute/prismatic 1-DoF joints are supported
     (``nq == nv``).
     """
 

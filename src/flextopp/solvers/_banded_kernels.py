@@ -333,22 +333,14 @@ def row_stats(y, zl, zu, sl, su, r, s, hasl, hasu, mu):  # pragma: no cover - co
         th += rp
         if rp > mrp:
             mrp = rp
-        if hasl[i]:
-            cc = sl[i] * zl[i]
-            nb += 1
-            scm += cc
-            if cc > mc:
-                mc = cc
-            if abs(cc - mu) > mcm:
-                mcm = abs(cc - mu)
-        if hasu[i]:
-            cc = su[i] * zu[i]
-            nb += 1
-            scm += cc
-            if cc > mc:
-                mc = cc
-            if abs(cc - mu) > mcm:
-                mcm = abs(cc - mu)
+        # the complementarity products of the lower and the upper bound
+        for has, gap, z in ((hasl[i], sl[i], zl[i]), (hasu[i], su[i], zu[i])):
+            if has:
+                cc = gap * z
+                nb += 1
+                scm += cc
+                mc = max(mc, cc)
+                mcm = max(mcm, abs(cc - mu))
     return sy, sz, mrs, mrp, th, mc, scm, mcm, nb
 
 

@@ -145,13 +145,18 @@ class IpoptSolver:
 #: on the same grid reuses it)
 CACHE_SIZE = 16
 _CACHE: OrderedDict[tuple, IpoptSolver] = OrderedDict()
+#: option sets IPOPT accepted (cleared beyond CACHE_SIZE: a set costs ~10 ms to re-check)
+_CHECKED: set[tuple] = set()
 
 
 def check_options(ipopt_options: dict) -> None:
     """Raise InvalidInputError (``plan.ipopt``) if IPOPT rejects an option: checked on a
     one-variable NLP (~10 ms), so that options given for a possible fallback are checked
-    before any solve."""
+    before any solve; once per set of options (a bounded cache of accepted sets)."""
     if not ipopt_options:
+        return
+    key = tuple(sorted((k, repr(v)) for k, v in ipopt_options.items()))
+    if key in _CHECKED:
         return
     x = ca.SX.sym("x")
     opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
@@ -163,6 +168,9 @@ def check_options(ipopt_options: dict) -> None:
         raise InvalidInputError("plan.ipopt", f"IPOPT rejected the options: "
                                 f"{str(exc).strip().splitlines()[-1]}",
                                 value=dict(ipopt_options)) from None
+    if len(_CHECKED) >= CACHE_SIZE:
+        _CHECKED.clear()
+    _CHECKED.add(key)
 
 
 def solver_for(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstraint],

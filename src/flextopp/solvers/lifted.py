@@ -10,10 +10,10 @@ of its own makes every constraint *linear*; the non-convexity is then only in
   sqrt(b) L with L affine but not constant, v = sigma * l with l = L (one product a row),
 
 while the objective T = sum_g w_g / sqrt(b_g) over the Gauss points is convex.  This module
-builds that program once, as plain arrays that the relaxation (:mod:`flextopp.relaxation`) and
-the SCIP model (:mod:`flextopp.global_solver`) both consume, in the B-spline coefficients of
+builds that program once, as plain arrays that the relaxation (:mod:`flextopp.solvers.relaxation`) and
+the SCIP model (:mod:`flextopp.solvers.scip`) both consume, in the B-spline coefficients of
 b(u) (:func:`quartic_basis`).  The boxes on which envelopes are built come from
-:func:`flextopp.relaxation.linear_boxes`.
+:func:`flextopp.solvers.relaxation.linear_boxes`.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 certified lower bound on T.
 
 On boxes for (b, a1, a2, a3) at every evaluation point, each product of
-:mod:`flextopp.lifted` is replaced by its McCormick envelope (bilinear terms) or by tangents
+:mod:`flextopp.solvers.lifted` is replaced by its McCormick envelope (bilinear terms) or by tangents
 and a secant (squares, sigma = sqrt(b)); the convex objective sum_g w_g / sqrt(b_g) is replaced
 by tangent cuts, refined at the LP solution until the bound stops moving (Kelley).  Every cut
 is a valid under-estimator, so the LP optimum is a lower bound on T for *every* point of the

@@ -3,7 +3,7 @@
 The model handed to SCIP is the transcription of :mod:`flextopp.transcription` written with
 the state values (b, a1, a2, a3) at every evaluation point as variables of their own (linked
 to the spline coefficients z by linear equalities) and boxed by
-:func:`flextopp.relaxation.linear_boxes`; sigma = sqrt(b) with sigma^2 = b; every
+:func:`flextopp.solvers.relaxation.linear_boxes`; sigma = sqrt(b) with sigma^2 = b; every
 constraint row as the quadratic expression of its canonical form (SCIP introduces one
 auxiliary variable per product and builds McCormick envelopes on the boxes); the objective
 through r_g >= b_g^(-1/2) at the Gauss points (convex, recognised by SCIP).  The local plan

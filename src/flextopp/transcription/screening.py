@@ -15,6 +15,8 @@ every constraint point.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..core.constraints import CanonicalConstraint
@@ -81,16 +83,16 @@ def check_path(robot: Robot, path: Path, N: int, *, joint_limits: bool = True) -
                         value=float(s[k]))
 
 
+@dataclass(frozen=True)
 class Screened:
-    """Where the screen failed: the row, joint and the range of points."""
+    """Where the screen failed: the row, joint, the range of points and the row's value at
+    rest there."""
 
-    def __init__(self, constraint: CanonicalConstraint, joint: int, first: int, last: int,
-                 value: float) -> None:
-        self.constraint = constraint
-        self.joint = joint
-        self.first = first
-        self.last = last
-        self.value = value
+    constraint: CanonicalConstraint
+    joint: int
+    first: int
+    last: int
+    value: float
 
 
 def _rows(canon: list[CanonicalConstraint]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
@@ -112,8 +114,7 @@ def _rows(canon: list[CanonicalConstraint]) -> tuple[np.ndarray, np.ndarray, np.
                 coef = np.zeros((C.shape[0], 3))
                 coef[:, 1] = c0 ** 2
                 # rescaled so the row reads b c0^2 / top <= 1
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    sc = np.where(np.isfinite(top) & (top > 0), top, 1.0)
+                sc = np.where(np.isfinite(top) & (top > 0), top, 1.0)
                 cs.append(coef / sc[:, None])
                 los.append(np.full(C.shape[0], -np.inf))
                 his.append(np.where(np.isfinite(top), top / sc, np.inf))
