@@ -182,6 +182,54 @@ def test_check_stencil_agrees_with_the_fine_one(get_case, name):
         assert np.abs(x - y).max() <= 2e-5 * (np.abs(x).max() + 1e-12), k
 
 
+@pytest.mark.parametrize("name", ["qb-2dof-vertical", "panda-sea"])
+def test_sampled_dynamics_agree_with_the_fine_stencil(get_case, name):
+    # derivatives from 5-point differences of neighbouring samples (spacing 1/1200 in the
+    # re-timed coordinate: truncation delta^4 f(6)/90 ~ 1e-9, round-off ~1e-10) against the
+    # 7-point stencil; the two points at each end take the 3-point stencil (~1e-6, see
+    # above); measured <= 6.4e-6, so 2e-5 as for the 3-point stencil
+    from flextopp.core.dynamics import project_dynamics, project_dynamics_sampled
+    from flextopp.path import EndClusteredPath
+    c = get_case(name)
+    for order in (2, 4):
+        rp = EndClusteredPath(c.path, order)
+        u = np.linspace(0, 1, 1201)
+        fine, sampled = project_dynamics(c.robot, rp, u), project_dynamics_sampled(c.robot, rp, u)
+        for k in ("m", "m1", "m2", "c", "c1", "c2", "g", "g1", "g2"):
+            x, y = getattr(fine, k), getattr(sampled, k)
+            assert np.abs(x - y).max() <= 2e-5 * (np.abs(x).max() + 1e-12), (order, k)
+
+
+@pytest.mark.parametrize("name,method", [("qb-2dof", "ed"), ("qb-2dof", "r"),
+                                         ("qb-2dof-vertical", "ed")])
+def test_dense_check_finds_the_peaks_of_a_refined_sampling(get_case, name, method):
+    # the dense check (8 points an interval and the parabola vertices of the sampled maxima)
+    # against 200 points an interval with the 7-point stencil: the peak of every bounded
+    # quantity agrees to 5e-4, 10x below the check's tolerance PEAK_TOLERANCE = 5e-3
+    # (measured <= 5e-5 on these cases); a sampled maximum alone at 8 points an interval
+    # misses narrow peaks by up to ~1e-3
+    import flextopp as ft
+    from flextopp.core.quantities import Quantity
+    from flextopp.trajectory import signals_at
+    from flextopp.verify import REPORTED, dense_resampling, normalised
+    c = get_case(name)
+    p = ft.plan(c.robot, c.path, c.bounds, method, options=ft.PlanOptions(grid=100,
+                                                                          accuracy=False))
+    u, vals, _ = dense_resampling(p.b, p.robot, p.path, p.bounds, p.constrained)
+    uf = np.linspace(0, 1, 100 * 200 + 1)
+    ref = signals_at(p.b, p.robot, p.path, uf)[0]
+    checked = 0
+    for q in REPORTED + (Quantity.RIGID_TORQUE,):
+        bd = p.bounds.get(q)
+        if bd is None:
+            continue
+        rf = normalised(ref[q.value], *bd.at(p.path.phi(uf))).max(axis=0)
+        r = normalised(vals[q.value], *bd.at(p.path.phi(u))).max(axis=0)
+        np.testing.assert_allclose(r, rf, rtol=5e-4, atol=0, err_msg=q.value)
+        checked += 1
+    assert checked >= 3 and u.size < 100 * 12
+
+
 def test_a_missing_extra_names_the_extra_to_install():
     from flextopp.errors import MissingExtraError, import_extra
     with pytest.raises(MissingExtraError, match=r"pip install 'flextopp\[global\]'") as e:

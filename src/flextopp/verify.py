@@ -10,6 +10,8 @@ from .core.quantities import Quantity
 from .model.robot import Robot
 from .path import EndClusteredPath
 from .result import PEAK_TOLERANCE, Plan, Verification
+from .core.dynamics import project_dynamics_sampled
+from .core.quantities import evaluate_signals
 from .trajectory import signals_at
 from .transcription.quartic import PiecewiseQuartic
 
@@ -49,53 +51,80 @@ def normalised(value: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.nd
     return np.abs(value - mid) / half
 
 
-#: dense resampling: points per grid interval everywhere, then FINE points per interval in
-#: the intervals where a constrained quantity comes within NEAR of its bound (a narrow peak
-#: between two coarse points is found there)
-DENSE_POINTS = 10
-FINE_POINTS = 40
+#: dense resampling: DENSE_POINTS equally spaced points per grid interval, where the
+#: projected dynamics come from differences of the neighbouring points
+#: (:func:`flextopp.core.dynamics.project_dynamics_sampled`); then, at every sampled local
+#: maximum of a bounded quantity above NEAR, the vertex of the parabola through it and its
+#: two neighbours, evaluated afresh where the parabola rises more than PEAK_GAIN above the
+#: sampled maximum.  A smooth peak between two points is then found to O(delta^3) (a
+#: sampled maximum alone misses it by up to delta^2 |f''| / 8), and the peaks at the kinks
+#: of the C^3 quartic (its nodes) are sample points.
+DENSE_POINTS = 8
 NEAR = 0.98
+PEAK_GAIN = 1e-5
+
+
+def _vertices(u: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Vertices of the parabolas through the sampled local maxima of the columns of ``r``
+    (points x columns) above NEAR and their neighbours, where the parabola's peak exceeds
+    the sampled value by more than PEAK_GAIN."""
+    if u.size < 3:
+        return np.empty(0)
+    f0, f1, f2 = r[:-2], r[1:-1], r[2:]
+    h0, h1 = np.diff(u)[:-1, None], np.diff(u)[1:, None]
+    peak = (f1 >= f0) & (f1 >= f2) & (f1 > NEAR)
+    # divided differences of the parabola through (u_{i-1}, u_i, u_{i+1})
+    d0, d1 = (f1 - f0) / h0, (f2 - f1) / h1
+    curv = (d1 - d0) / (h0 + h1)                                # < 0 at a strict maximum
+    ok = peak & (curv < 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # f(x) = f1 + g (x - u_i) + curv (x - u_i)^2 with g the slope at u_i
+        g = d0 + curv * h0
+        x = -g / (2 * curv)
+        gain = -g * g / (4 * curv)
+    ok &= gain > PEAK_GAIN
+    mid = np.broadcast_to(u[1:-1, None], r[1:-1].shape)
+    return np.unique(np.clip(mid[ok] + x[ok], u[0], u[-1]))
 
 
 def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
                      bounds: Bounds, constrained: tuple[Quantity, ...]
                      ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
     """Points u, every signal there, and per point the largest normalised value of the
-    constrained quantities: DENSE_POINTS per interval, refined to FINE_POINTS in the
-    intervals where a constrained quantity is near its bound."""
+    constrained quantities: DENSE_POINTS per interval, plus the peaks between them
+    (:func:`_vertices`), every signal recomputed from fresh projected dynamics."""
     g = b.grid
+    bounded = [q for q in dict.fromkeys(REPORTED + (Quantity.RIGID_TORQUE,) + constrained)
+               if bounds.get(q) is not None]
 
-    def worst(u: np.ndarray, vals: dict[str, np.ndarray]) -> np.ndarray:
+    def usage(u: np.ndarray, vals: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Per point the worst constrained quantity, and every bounded column."""
         s = path.phi(u)
-        r = np.zeros(u.size)
-        for q in constrained:
+        cols, worst = [], np.zeros(u.size)
+        for q in bounded:
             bound = bounds.get(q)
-            if bound is not None:
-                lo, hi = bound.at(s)
-                r = np.maximum(r, normalised(vals[q.value], lo, hi).max(axis=1))
-        return r
+            assert bound is not None
+            lo, hi = bound.at(s)
+            r = normalised(vals[q.value], lo, hi)
+            cols.append(r)
+            if q in constrained:
+                worst = np.maximum(worst, r.max(axis=1))
+        return worst, (np.concatenate(cols, axis=1) if cols else np.zeros((u.size, 0)))
 
-    u = np.unique(np.concatenate([np.linspace(g.u[j], g.u[j + 1], DENSE_POINTS + 1)
-                                  for j in range(g.N)]))
-    vals = signals_at(b, robot, path, u, stencil=CHECK_STENCIL)[0]
-    r = worst(u, vals)
-    j, _ = g.locate(u)
-    near = np.zeros(g.N, dtype=bool)
-    hot = r > NEAR
-    near[j[hot]] = True
-    near[np.clip(j[hot] - 1, 0, g.N - 1)] = True          # nodes belong to both intervals
-    if near.any():
-        fine = np.concatenate([np.linspace(g.u[k], g.u[k + 1], FINE_POINTS + 1)
-                               for k in np.flatnonzero(near)])
-        new = np.setdiff1d(np.round(fine, 15), np.round(u, 15))
-        if new.size:
-            vals_new = signals_at(b, robot, path, new, stencil=CHECK_STENCIL)[0]
-            u_all = np.concatenate([u, new])
-            order = np.argsort(u_all, kind="stable")
-            u = u_all[order]
-            vals = {k: np.concatenate([v, vals_new[k]])[order] for k, v in vals.items()}
-            r = np.concatenate([r, worst(new, vals_new)])[order]
-    return u, vals, r
+    t = np.linspace(0.0, 1.0, DENSE_POINTS + 1)[:-1]
+    u = np.append((g.u[:-1, None] + g.h[:, None] * t[None, :]).ravel(), g.u[-1])
+    pd = project_dynamics_sampled(robot, path, u)
+    vals = evaluate_signals(pd, robot.stiffness, robot.motor_inertia, *b.states(u))
+    worst, cols = usage(u, vals)
+    new = np.setdiff1d(_vertices(u, cols), u)
+    if new.size:
+        vals_new = signals_at(b, robot, path, new, stencil=CHECK_STENCIL)[0]
+        u_all = np.concatenate([u, new])
+        order = np.argsort(u_all, kind="stable")
+        u = u_all[order]
+        vals = {k: np.concatenate([v, vals_new[k]])[order] for k, v in vals.items()}
+        worst = np.concatenate([worst, usage(new, vals_new)[0]])[order]
+    return u, vals, worst
 
 
 def verify_plan(plan: Plan, resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None

@@ -28,7 +28,7 @@ import numpy as np
 from ..path.base import Path, check_s, evaluate_jet
 from ..model.robot import Robot
 
-__all__ = ["ProjectedDynamics", "project_dynamics"]
+__all__ = ["ProjectedDynamics", "project_dynamics", "project_dynamics_sampled"]
 
 # 7-point central-difference weights (offsets -3..3) for the first and second derivative,
 # both exact for polynomials of degree <= 6 (truncation O(h^6)).
@@ -119,3 +119,55 @@ def project_dynamics(robot: Robot, path: Path, s: np.ndarray, *,
         m=m_st[:, mid], m1=d1(m_st), m2=d2(m_st),
         c=c_st[:, mid], c1=d1(c_st), c2=d2(c_st),
         g=g_st[:, mid], g1=d1(g_st), g2=d2(g_st))
+
+
+# 5-point central differences (offsets -2..2) of the first and second derivative: exact for
+# polynomials of degree <= 4, truncation h^4 f(5)/30 and h^4 f(6)/90
+_W1_5 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0
+_W2_5 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0
+
+
+def project_dynamics_sampled(robot: Robot, path: Path, s: np.ndarray) -> ProjectedDynamics:
+    """m, c, g and their first two derivatives at the increasing points ``s``, the
+    derivatives from 5-point differences of the values at the neighbouring points themselves
+    (3 RNEA evaluations a point instead of the stencil's 9).  Points whose four neighbours are
+    not equally spaced (the two at each end, where the spacing changes) take the 3-point
+    stencil of :func:`project_dynamics`.  With a spacing delta the truncation is
+    delta^4 f(6)/90: at delta <= 1e-3 in the re-timed coordinate ~1e-9 relative, round-off
+    ~1e-16 / delta^2 ~ 1e-10 (checked against the 7-point stencil in tests/test_layers.py)."""
+    s = check_s(s)
+    if path.n != robot.n:
+        from ..errors import PathError
+        raise PathError("path", f"path has {path.n} joints, robot {robot.name} has {robot.n}",
+                        value=path.n)
+    N, n = s.size, robot.n
+    d = np.diff(s)
+    if N and np.any(d <= 0):
+        raise ValueError("points must be strictly increasing")
+    ok = np.zeros(N, dtype=bool)
+    if N >= 5:
+        win = np.stack([d[k:N - 4 + k] for k in range(4)])            # spacings of a window
+        ok[2:N - 2] = np.ptp(win, axis=0) <= 1e-9 * win.mean(axis=0)
+    jet = evaluate_jet(path, s)
+    zero = np.zeros((N, n))
+    tau = robot.rnea_batch(np.concatenate([jet[0]] * 3), np.concatenate([zero, zero, jet[1]]),
+                           np.concatenate([zero, jet[1], jet[2]])).reshape(3, N, n)
+    g, m, c = tau[0], tau[1] - tau[0], tau[2] - tau[0]
+    out = {}
+    idx = np.flatnonzero(ok)
+    h = np.zeros(N)
+    h[idx] = d[idx]
+    for name, f in (("m", m), ("c", c), ("g", g)):
+        d1, d2 = np.zeros_like(f), np.zeros_like(f)
+        if idx.size:
+            win = np.stack([f[idx + k] for k in range(-2, 3)])           # (5, points, n)
+            d1[idx] = np.einsum("k,kji->ji", _W1_5, win) / h[idx, None]
+            d2[idx] = np.einsum("k,kji->ji", _W2_5, win) / h[idx, None] ** 2
+        out[name], out[name + "1"], out[name + "2"] = f, d1, d2
+    rest = np.flatnonzero(~ok)
+    if rest.size:
+        st = project_dynamics(robot, path, s[rest], stencil=3)
+        for k in ("m1", "m2", "c1", "c2", "g1", "g2"):
+            out[k][rest] = getattr(st, k)
+    return ProjectedDynamics(s=s, q=jet[0], q1=jet[1], q2=jet[2], q3=jet[3], q4=jet[4],
+                             **out)
