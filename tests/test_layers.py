@@ -53,6 +53,9 @@ def test_state_maps_reproduce_a_global_quartic_and_its_derivatives():
     u = np.linspace(0, 1, 57)
     for d, E in enumerate(state_maps(g, u)):
         np.testing.assert_allclose(E @ z, P.deriv(d)(u) if d else P(u), atol=1e-12)
+    # the direct evaluation of a PiecewiseQuartic (no matrix) too
+    for d, v in enumerate(PiecewiseQuartic(g, z).states(u)):
+        np.testing.assert_allclose(v, P.deriv(d)(u) if d else P(u), atol=1e-12)
     # the B-spline basis spans it: least squares recovers z exactly
     Z = quartic_basis(g).toarray()
     c = np.linalg.lstsq(Z, z, rcond=None)[0]

@@ -129,10 +129,23 @@ class PiecewiseQuartic:
     _node_times: dict = field(default_factory=dict, repr=False, compare=False)
 
     def states(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        u = np.asarray(u, dtype=float)
-        mats = state_maps(self.grid, u)
-        b, a1, a2, a3 = (m @ self.z for m in mats)
+        """(b, a1, a2, a3) at the points u: the Taylor polynomial of the interval of each
+        point about its left node (the rows of :func:`state_maps`, without the matrix)."""
+        b, a1, a2, a3 = self._derivatives(np.asarray(u, dtype=float), 4)
         return b, a1, a2, a3
+
+    def _derivatives(self, u: np.ndarray, count: int) -> list[np.ndarray]:
+        N = self.grid.N
+        j, tau = self.grid.locate(u)
+        coef = [self.z[k * (N + 1): (k + 1) * (N + 1)][j] for k in range(4)]
+        coef.append(self.z[4 * (N + 1):][j])
+        out = []
+        for d in range(count):
+            v = coef[4] * tau ** (4 - d) / _FACT[4 - d]
+            for k in range(3, d - 1, -1):
+                v = v + coef[k] * tau ** (k - d) / _FACT[k - d]
+            out.append(v)
+        return out
 
     def time_at_nodes(self, points: int = 16) -> np.ndarray:
         """t(u_j): cumulative int du / sqrt(b) with a ``points``-point Gauss rule per
@@ -141,7 +154,7 @@ class PiecewiseQuartic:
         if points in self._node_times:
             return self._node_times[points]
         ug, wg = self.grid.gauss(points)
-        b = state_maps(self.grid, ug)[0] @ self.z
+        b = self._derivatives(ug, 1)[0]
         if np.any(b <= 0):
             raise ValueError("b(u) is not positive on the grid")
         per = (wg / np.sqrt(b)).reshape(self.grid.N, points).sum(axis=1)
@@ -161,7 +174,7 @@ class PiecewiseQuartic:
         j, tau = self.grid.locate(u)
         x, w = np.polynomial.legendre.leggauss(points)
         ug = self.grid.u[j][:, None] + tau[:, None] * (x[None, :] + 1) / 2
-        b = (state_maps(self.grid, ug.ravel())[0] @ self.z).reshape(ug.shape)
+        b = self._derivatives(ug.ravel(), 1)[0].reshape(ug.shape)
         return tn[j] + (tau[:, None] * w[None, :] / 2 / np.sqrt(b)).sum(axis=1)
 
     def u_of_t(self, t: np.ndarray) -> np.ndarray:
