@@ -104,3 +104,65 @@ def test_random_cases_end_optimal_infeasible_or_rejected(get_case, seed):
     for q in p.verification.constrained:
         lo, hi = p.bounds.get(q).at(td["s"])
         assert float(normalised(td[q], lo, hi).max()) <= PEAK + PEAK_TIME_DOMAIN, q
+
+
+#: IPOPT options that keep a start: no push into the interior, monotone mu from 1e-9 (a
+#: point that is a local minimum stays put, in a few iterations)
+_KEEP_START = dict(mu_init=1e-9, mu_strategy="monotone", bound_push=1e-12, bound_frac=1e-12,
+                   slack_bound_push=1e-12, slack_bound_frac=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(100, 124))
+def test_banded_matches_ipopt_on_random_cases(get_case, seed):
+    # the randomized cases above, first NLP of plan(), solved by the banded solver and by
+    # IPOPT (another formulation, code and linear algebra) from the same constant start in
+    # the same scaled state.  Both stop at a KKT error of 1e-9: at one local minimum T
+    # agrees to 1e-6 (issue 11's contract; measured <= 1e-9 on the reference cases).
+    # Random paths can have several local minima within 1e-3 of each other (seed 110:
+    # 0.41963 and 0.42036); where the two solvers end in different ones, each end point
+    # must be a local minimum of the same NLP to IPOPT's own test: IPOPT started there
+    # without moving into the interior stays within 1e-6 in T (measured 2.3e-8; and IPOPT's
+    # own point, when it stopped at its acceptable level, is polished the same way first)
+    from flextopp.solvers.banded import BandedSolver
+    from flextopp.solvers.base import SolveOutcome
+    from flextopp.solvers.ipopt import solver_for
+    from flextopp.transcription import transcribe
+    from flextopp.transcription.problem import scaled_constraints
+    rng = np.random.default_rng(seed)
+    name = str(rng.choice(list(_ROBOTS)))
+    c = get_case(name)
+    method = str(rng.choice(_ROBOTS[name]))
+    grid = int(rng.choice([50, 100]))
+    u = np.linspace(0, 1, 9)
+    q0, q1 = c.path(np.array([0.0, 1.0]))
+    amp = 0.1 if name == "panda-sea" else 0.3
+    wp = (q0[None] + u[:, None] * (q1 - q0)[None]
+          + amp * rng.normal(size=(9, c.robot.n)) * np.sin(np.pi * u)[:, None])
+    bounds = _random_bounds(c, rng)
+    try:
+        tr = transcribe(c.robot, ft.SplinePath(wp), bounds, method,
+                        options=ft.PlanOptions(grid=grid))
+    except ft.InvalidInputError:
+        pytest.skip("rejected as invalid input before solving (the test above checks it)")
+    if tr.kappa() <= 0:
+        pytest.skip("no constant start: infeasible before solving (the test above)")
+    k = tr.time_scale()
+    canon = scaled_constraints(tr.canon, k)
+    z0 = tr.constant_guess() / k
+    bd = BandedSolver(tr.grid, tr.u, canon).solve(canon, z0)
+    ip = solver_for(tr.grid, tr.u, canon).solve(canon, z0)
+    if ip.outcome is not SolveOutcome.OPTIMAL:
+        pytest.skip(f"IPOPT ends {ip.outcome.value}: no reference")
+    assert bd.outcome is SolveOutcome.OPTIMAL, bd.message
+    if abs(bd.objective - ip.objective) <= 1e-6 * ip.objective:
+        return
+    keep = solver_for(tr.grid, tr.u, canon, ipopt_options=_KEEP_START)
+    # IPOPT may stop at its acceptable level (tol 1e-7): its own point polished first
+    ref = keep.solve(canon, ip.z)
+    assert ref.outcome is SolveOutcome.OPTIMAL
+    if abs(bd.objective - ref.objective) <= 1e-6 * ref.objective:
+        return
+    again = keep.solve(canon, bd.z)
+    assert again.outcome is SolveOutcome.OPTIMAL
+    assert abs(again.objective - bd.objective) <= 1e-6 * bd.objective, \
+        (bd.objective, ref.objective, again.objective)
