@@ -230,7 +230,28 @@ def test_dense_check_finds_the_peaks_of_a_refined_sampling(get_case, name, metho
         r = normalised(vals[q.value], *bd.at(p.path.phi(u))).max(axis=0)
         np.testing.assert_allclose(r, rf, rtol=5e-4, atol=0, err_msg=q.value)
         checked += 1
-    assert checked >= 3 and u.size < 100 * 12
+    assert checked >= 3 and u.size < 100 * 16
+
+
+def test_kinematic_check_needs_no_dynamics_and_agrees_with_the_full_one(get_case):
+    # bounds on link quantities only: the dense check evaluates the path's jet without RNEA
+    # (path_jet, dynamics NaN); its signals equal those from the full projected dynamics at
+    # the same points (the link forms use the path's derivatives alone: round-off only)
+    import flextopp as ft
+    from flextopp.core.dynamics import path_jet
+    from flextopp.trajectory import signals_at
+    from flextopp.verify import dense_resampling
+    c = get_case("qb-2dof-vertical")
+    kin = ft.Bounds(link_velocity=c.bounds.link_velocity,
+                    link_acceleration=c.bounds.link_acceleration)
+    p = ft.plan(c.robot, c.path, kin, "r", options=ft.PlanOptions(grid=60, accuracy=False))
+    assert p.status is ft.Status.OPTIMAL
+    u, vals, _ = dense_resampling(p.b, p.robot, p.path, p.bounds, p.constrained)
+    assert set(vals) == {"link_velocity", "link_acceleration"}
+    full = signals_at(p.b, p.robot, p.path, u)[0]
+    for k, v in vals.items():
+        np.testing.assert_allclose(v, full[k], rtol=1e-12, atol=1e-12)
+    assert np.isnan(path_jet(c.robot, p.path, u[:3]).m).all()
 
 
 def test_a_missing_extra_names_the_extra_to_install():

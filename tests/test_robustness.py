@@ -181,9 +181,20 @@ def test_time_limit_applies_to_the_whole_plan(get_case):
 
 
 def test_refinement_brings_a_narrow_peak_within_its_bound(get_case):
-    # case 165 of the randomized benchmark: after 3 verification-driven re-solves the dense
-    # peak of the motor velocity was still 1.0060; with the default of up to 8 the dense
-    # check passes (each re-solve adds the points where it failed)
+    # case 165 of the randomized benchmark: the first solve's motor velocity peaks at 1.054
+    # between the constraint points; each verification-driven re-solve adds the points where
+    # the dense check failed (its located peaks), and within the default of up to 8 the
+    # check passes.  Both verdicts agree with 400 points an interval (to 1e-5 measured;
+    # 1e-3 is 5x below the check's tolerance)
+    from flextopp.trajectory import signals_at
+    from flextopp.verify import normalised
+
+    def worst(p):
+        uf = np.linspace(0, 1, 100 * 400 + 1)
+        vf, sf = signals_at(p.b, p.robot, p.path, uf)[0], p.path.phi(uf)
+        return max(float(normalised(vf[q.value], *p.bounds.get(q).at(sf)).max())
+                   for q in p.constrained)
+
     c = get_case("qb-2dof")
     wp = np.round(np.array([
         [-0.7853981633974483, -0.7853981633974483], [-0.6653845076073304, -0.7030407605833735],
@@ -196,7 +207,10 @@ def test_refinement_brings_a_narrow_peak_within_its_bound(get_case):
     b = ft.Bounds(**{k: ft.Bound(getattr(c.bounds, k).lower * v, getattr(c.bounds, k).upper * v)
                      for k, v in f.items()})
     few = ft.plan(c.robot, ft.SplinePath(wp), b, "ed",
-                  options=ft.PlanOptions(grid=100, refinements=3, accuracy=False))
+                  options=ft.PlanOptions(grid=100, refinements=0, accuracy=False))
     assert few.status is ft.Status.BOUND_EXCEEDED          # the dense check says so
+    assert few.verification.worst_constrained[1] == pytest.approx(worst(few), abs=1e-3)
+    assert worst(few) > 1.04
     p = ft.plan(c.robot, ft.SplinePath(wp), b, "ed", options=ft.PlanOptions(grid=100))
     assert p.status is ft.Status.OPTIMAL and p.verification.worst_constrained[1] <= 1.005
+    assert worst(p) <= 1.005 + 1e-3

@@ -3,6 +3,8 @@ continuous b(u) and fresh path-projected dynamics on a dense resampling."""
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from .core.constraints import Bounds
@@ -10,10 +12,10 @@ from .core.quantities import Quantity
 from .model.robot import Robot
 from .path import EndClusteredPath
 from .result import PEAK_TOLERANCE, Plan, Verification
-from .core.dynamics import project_dynamics_sampled
-from .core.quantities import evaluate_signals
-from .trajectory import signals_at
-from .transcription.quartic import PiecewiseQuartic
+from .core.dynamics import (ProjectedDynamics, path_jet, project_dynamics,
+                            project_dynamics_sampled)
+from .core.quantities import evaluate_signals, needs_dynamics
+from .transcription.quartic import Grid, PiecewiseQuartic
 
 __all__ = ["normalised", "dense_resampling", "verify_plan", "PEAK_TOLERANCE", "REPORTED",
            "ACTIVE"]
@@ -54,76 +56,114 @@ def normalised(value: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.nd
 #: dense resampling: DENSE_POINTS equally spaced points per grid interval, where the
 #: projected dynamics come from differences of the neighbouring points
 #: (:func:`flextopp.core.dynamics.project_dynamics_sampled`); then, at every sampled local
-#: maximum of a bounded quantity above NEAR, the vertex of the parabola through it and its
-#: two neighbours, evaluated afresh where the parabola rises more than PEAK_GAIN above the
-#: sampled maximum.  A smooth peak between two points is then found to O(delta^3) (a
+#: maximum of a bounded quantity above NEAR (the end samples included), the vertex of the
+#: parabola through it and its two neighbours, evaluated afresh where the parabola rises
+#: more than PEAK_GAIN above the sampled maximum.  A smooth peak between two points is then found to O(delta^3) (a
 #: sampled maximum alone misses it by up to delta^2 |f''| / 8), and the peaks at the kinks
 #: of the C^3 quartic (its nodes) are sample points.
 DENSE_POINTS = 8
+#: the first and last END_INTERVALS intervals, where a motion from rest changes fastest in
+#: the re-timed coordinate (the transcription samples them finely too), get END_POINTS
+END_INTERVALS, END_POINTS = 5, 40
 NEAR = 0.98
 PEAK_GAIN = 1e-5
 
 
 def _vertices(u: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Vertices of the parabolas through the sampled local maxima of the columns of ``r``
-    (points x columns) above NEAR and their neighbours, where the parabola's peak exceeds
-    the sampled value by more than PEAK_GAIN."""
-    if u.size < 3:
+    """Vertices of the parabolas through each sampled local maximum of the columns of ``r``
+    (points x columns) above NEAR and its two neighbours (at an end sample: the first or
+    last three samples), where the vertex lies within a sample of the maximum and the
+    parabola's peak exceeds the sampled value by more than PEAK_GAIN."""
+    n = u.size
+    if n < 3:
         return np.empty(0)
     f0, f1, f2 = r[:-2], r[1:-1], r[2:]
     h0, h1 = np.diff(u)[:-1, None], np.diff(u)[1:, None]
-    peak = (f1 >= f0) & (f1 >= f2) & (f1 > NEAR)
-    # divided differences of the parabola through (u_{i-1}, u_i, u_{i+1})
+    # the parabola about each interior sample c: f_c + g (x - u_c) + curv (x - u_c)^2
     d0, d1 = (f1 - f0) / h0, (f2 - f1) / h1
     curv = (d1 - d0) / (h0 + h1)                                # < 0 at a strict maximum
-    ok = peak & (curv < 0)
+    g = d0 + curv * h0
+    peak = np.zeros(r.shape, dtype=bool)
+    peak[1:-1] = (f1 >= f0) & (f1 >= f2)
+    peak[0], peak[-1] = r[0] >= r[1], r[-1] >= r[-2]
+    peak &= r > NEAR
+    i, col = np.nonzero(peak)
+    c = np.clip(i, 1, n - 2) - 1                                # row of the parabola
+    cv, gv = curv[c, col], g[c, col]
+    ok = cv < 0
     with np.errstate(divide="ignore", invalid="ignore"):
-        # f(x) = f1 + g (x - u_i) + curv (x - u_i)^2 with g the slope at u_i
-        g = d0 + curv * h0
-        x = -g / (2 * curv)
-        gain = -g * g / (4 * curv)
-    ok &= gain > PEAK_GAIN
-    mid = np.broadcast_to(u[1:-1, None], r[1:-1].shape)
-    return np.unique(np.clip(mid[ok] + x[ok], u[0], u[-1]))
+        x = u[c + 1] - gv / (2 * cv)
+        top = r[c + 1, col] - gv * gv / (4 * cv)
+    lo, hi = u[np.maximum(i - 1, 0)], u[np.minimum(i + 1, n - 1)]
+    ok &= (x >= lo) & (x <= hi) & (top > r[i, col] + PEAK_GAIN)
+    return np.unique(x[ok])
+
+
+def _sampling(g: Grid) -> np.ndarray:
+    """DENSE_POINTS equally spaced points per interval, END_POINTS in the END_INTERVALS
+    first and last ones."""
+    per = np.full(g.N, DENSE_POINTS)
+    K = min(END_INTERVALS, g.N // 4)
+    per[:K] = END_POINTS
+    per[g.N - K:] = END_POINTS
+    pts = [g.u[j] + g.h[j] * np.arange(per[j]) / per[j] for j in range(g.N)]
+    return np.append(np.concatenate(pts), g.u[-1])
 
 
 def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
                      bounds: Bounds, constrained: tuple[Quantity, ...]
                      ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
     """Points u, every signal there, and per point the largest normalised value of the
-    constrained quantities: DENSE_POINTS per interval, plus the peaks between them
+    constrained quantities (0 at the points that locate only the peak of a quantity that is
+    reported, not constrained): :func:`_sampling`, plus the peaks between its points
     (:func:`_vertices`), every signal recomputed from fresh projected dynamics."""
     g = b.grid
     bounded = [q for q in dict.fromkeys(REPORTED + (Quantity.RIGID_TORQUE,) + constrained)
                if bounds.get(q) is not None]
 
-    def usage(u: np.ndarray, vals: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """Per point the worst constrained quantity, and every bounded column."""
+    def usage(u: np.ndarray, vals: dict[str, np.ndarray]
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per point the worst constrained quantity; every bounded column, and which of
+        them are constrained."""
         s = path.phi(u)
-        cols, worst = [], np.zeros(u.size)
+        cols, mask, worst = [], [], np.zeros(u.size)
         for q in bounded:
             bound = bounds.get(q)
             assert bound is not None
             lo, hi = bound.at(s)
             r = normalised(vals[q.value], lo, hi)
             cols.append(r)
+            mask += [q in constrained] * r.shape[1]
             if q in constrained:
                 worst = np.maximum(worst, r.max(axis=1))
-        return worst, (np.concatenate(cols, axis=1) if cols else np.zeros((u.size, 0)))
+        return (worst, np.concatenate(cols, axis=1) if cols else np.zeros((u.size, 0)),
+                np.array(mask, dtype=bool))
 
-    t = np.linspace(0.0, 1.0, DENSE_POINTS + 1)[:-1]
-    u = np.append((g.u[:-1, None] + g.h[:, None] * t[None, :]).ravel(), g.u[-1])
-    pd = project_dynamics_sampled(robot, path, u)
-    vals = evaluate_signals(pd, robot.stiffness, robot.motor_inertia, *b.states(u))
-    worst, cols = usage(u, vals)
-    new = np.setdiff1d(_vertices(u, cols), u)
+    # a plan whose bounds are all kinematic needs no dynamics: only those signals
+    kinematic = not needs_dynamics(bounded)
+
+    def signals(x: np.ndarray, pd_of: Callable[[], ProjectedDynamics]) -> dict[str, np.ndarray]:
+        pd = path_jet(robot, path, x) if kinematic else pd_of()
+        return evaluate_signals(pd, robot.stiffness, robot.motor_inertia, *b.states(x),
+                                quantities=bounded if kinematic else None)
+
+    u = _sampling(g)
+    vals = signals(u, lambda: project_dynamics_sampled(robot, path, u))
+    worst, cols, mask = usage(u, vals)
+    # the peaks of the constrained quantities are checked; those of the others only
+    # reported: their points carry no worst value (0), so the refinement, which adds the
+    # points above a bound, depends on the constrained quantities alone
+    checked = _vertices(u, cols[:, mask])
+    new = np.setdiff1d(np.union1d(checked, _vertices(u, cols[:, ~mask])), u)
     if new.size:
-        vals_new = signals_at(b, robot, path, new, stencil=CHECK_STENCIL)[0]
+        vals_new = signals(new, lambda: project_dynamics(robot, path, new,
+                                                         stencil=CHECK_STENCIL))
         u_all = np.concatenate([u, new])
         order = np.argsort(u_all, kind="stable")
         u = u_all[order]
         vals = {k: np.concatenate([v, vals_new[k]])[order] for k, v in vals.items()}
-        worst = np.concatenate([worst, usage(new, vals_new)[0]])[order]
+        worst_new = np.where(np.isin(new, checked), usage(new, vals_new)[0], 0.0)
+        worst = np.concatenate([worst, worst_new])[order]
     return u, vals, worst
 
 

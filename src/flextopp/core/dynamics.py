@@ -28,7 +28,7 @@ import numpy as np
 from ..path.base import Path, check_s, evaluate_jet
 from ..model.robot import Robot
 
-__all__ = ["ProjectedDynamics", "project_dynamics", "project_dynamics_sampled"]
+__all__ = ["ProjectedDynamics", "project_dynamics", "project_dynamics_sampled", "path_jet"]
 
 # 7-point central-difference weights (offsets -3..3) for the first and second derivative,
 # both exact for polynomials of degree <= 6 (truncation O(h^6)).
@@ -75,6 +75,28 @@ class ProjectedDynamics:
         return int(self.q.shape[1])
 
 
+def _check(robot: Robot, path: Path, s: np.ndarray) -> np.ndarray:
+    s = check_s(s)
+    if path.n != robot.n:
+        from ..errors import PathError
+        raise PathError("path", f"path has {path.n} joints, robot {robot.name} has {robot.n}",
+                        value=path.n)
+    return s
+
+
+def path_jet(robot: Robot, path: Path, s: np.ndarray) -> ProjectedDynamics:
+    """The path's jet q, q', ..., q(4) at ``s`` without dynamics (m, c, g and their
+    derivatives are NaN): all that the kinematic quantities
+    (:data:`flextopp.core.quantities.KINEMATIC`) need, at no RNEA evaluation."""
+    s = _check(robot, path, s)
+    jet = evaluate_jet(path, s)
+    nan = np.full(jet[0].shape, np.nan)
+    nan.setflags(write=False)
+    return ProjectedDynamics(s=s, q=jet[0], q1=jet[1], q2=jet[2], q3=jet[3], q4=jet[4],
+                             m=nan, m1=nan, m2=nan, c=nan, c1=nan, c2=nan,
+                             g=nan, g1=nan, g2=nan)
+
+
 def project_dynamics(robot: Robot, path: Path, s: np.ndarray, *,
                      stencil: int = 7) -> ProjectedDynamics:
     """Evaluate m, c, g and their first two s-derivatives at the points ``s`` (``stencil``:
@@ -82,11 +104,7 @@ def project_dynamics(robot: Robot, path: Path, s: np.ndarray, *,
     offsets, w1, w2, motion = STENCILS[stencil]
     P = offsets.size
     mid = P // 2
-    s = check_s(s)
-    if path.n != robot.n:
-        from ..errors import PathError
-        raise PathError("path", f"path has {path.n} joints, robot {robot.name} has {robot.n}",
-                        value=path.n)
+    s = _check(robot, path, s)
     jet = evaluate_jet(path, s)                     # (5, N, n)
     N, n = s.size, robot.n
     # step per point: the stencil moves Q by about _STENCIL_MOTION rad
@@ -135,11 +153,7 @@ def project_dynamics_sampled(robot: Robot, path: Path, s: np.ndarray) -> Project
     stencil of :func:`project_dynamics`.  With a spacing delta the truncation is
     delta^4 f(6)/90: at delta <= 1e-3 in the re-timed coordinate ~1e-9 relative, round-off
     ~1e-16 / delta^2 ~ 1e-10 (checked against the 7-point stencil in tests/test_layers.py)."""
-    s = check_s(s)
-    if path.n != robot.n:
-        from ..errors import PathError
-        raise PathError("path", f"path has {path.n} joints, robot {robot.name} has {robot.n}",
-                        value=path.n)
+    s = _check(robot, path, s)
     N, n = s.size, robot.n
     d = np.diff(s)
     if N and np.any(d <= 0):

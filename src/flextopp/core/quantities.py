@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
+from typing import Iterable
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from .monomials import INDEX as _IDX
 from .monomials import MONOMIALS, monomial_values
 
 __all__ = ["MONOMIALS", "Quantity", "LinearForm", "linear_form", "monomials",
-           "evaluate", "evaluate_signals"]
+           "evaluate", "evaluate_signals", "KINEMATIC", "needs_dynamics"]
 
 
 
@@ -45,6 +46,15 @@ class Quantity(str, Enum):
 
 
 _SQRT_B = {Quantity.LINK_VELOCITY, Quantity.LINK_JERK, Quantity.MOTOR_VELOCITY}
+
+#: the quantities of the path alone: their forms use the path's derivatives, no dynamics
+KINEMATIC = frozenset({Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.LINK_JERK,
+                       Quantity.LINK_SNAP})
+
+
+def needs_dynamics(quantities: Iterable[Quantity | str]) -> bool:
+    """Whether any of ``quantities`` involves the robot's dynamics (m, c, g)."""
+    return any(Quantity(q) not in KINEMATIC for q in quantities)
 
 
 @dataclass(frozen=True)
@@ -124,10 +134,12 @@ def evaluate(form: LinearForm, b: np.ndarray, a1: np.ndarray, a2: np.ndarray,
 
 def evaluate_signals(pd: ProjectedDynamics, stiffness: np.ndarray, motor_inertia: np.ndarray,
                      b: np.ndarray, a1: np.ndarray, a2: np.ndarray,
-                     a3: np.ndarray) -> dict[str, np.ndarray]:
+                     a3: np.ndarray, quantities: Iterable[Quantity] | None = None
+                     ) -> dict[str, np.ndarray]:
     """Every signal of docs/formulation.md §3 for the motion given by (b, a1, a2, a3) on
     pd.s, keyed by the quantity's name (a :class:`Quantity` works as a key too), arrays of
     shape (len(s), n), SI units.  The one signal evaluator: the verification, the sampled
-    trajectory and the tests all use it."""
+    trajectory and the tests all use it.  ``quantities`` restricts it to those (default:
+    every one)."""
     return {qt.value: evaluate(linear_form(qt, pd, stiffness, motor_inertia), b, a1, a2, a3)
-            for qt in Quantity}
+            for qt in (Quantity if quantities is None else quantities)}
