@@ -50,8 +50,11 @@ def check_s(s: np.ndarray | Sequence[float] | float, order: int = 0) -> np.ndarr
 
 
 def evaluate_jet(path: Path, s: np.ndarray) -> np.ndarray:
-    """q and its first four s-derivatives, shape (5, len(s), n)."""
-    out = np.stack([np.asarray(path(s, k), dtype=float) for k in range(MAX_ORDER + 1)])
+    """q and its first four s-derivatives, shape (5, len(s), n) (from the path's own
+    ``jet(s)`` when it has one: a composed path evaluates its parts once for all orders)."""
+    jet = getattr(path, "jet", None)
+    out = (np.asarray(jet(s), dtype=float) if callable(jet) else
+           np.stack([np.asarray(path(s, k), dtype=float) for k in range(MAX_ORDER + 1)]))
     if out.shape[1:] != (len(s), path.n):
         raise PathError("path", f"path returned shape {out.shape[1:]}, expected "
                         f"{(len(s), path.n)}")
