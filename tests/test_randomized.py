@@ -71,13 +71,8 @@ _ROBOTS = {"qb-2dof": ("r", "ic", "ed", "bounds"), "qb-2dof-vertical": ("r", "ic
            "panda-sea": ("r", "ed")}
 
 
-@pytest.mark.parametrize("seed", range(100, 124))
-def test_random_cases_end_optimal_infeasible_or_rejected(get_case, seed):
-    # 24 seeded cases of the randomized benchmark's kind (random path, every bound's
-    # half-width scaled by a factor in [0.3, 3], random robot, method and grid): every one
-    # is rejected as invalid input before solving, or infeasible with the bound, joint and s
-    # named, or optimal with its peaks confirmed by a time-domain recomputation that uses
-    # none of flextopp's signal formulas (tolerance as in the test above)
+def _random_case(get_case, seed):
+    """The seeded case of the randomized benchmark's kind: robot, method, grid, path, bounds."""
     rng = np.random.default_rng(seed)
     name = str(rng.choice(list(_ROBOTS)))
     c = get_case(name)
@@ -88,10 +83,19 @@ def test_random_cases_end_optimal_infeasible_or_rejected(get_case, seed):
     amp = 0.1 if name == "panda-sea" else 0.3
     wp = (q0[None] + u[:, None] * (q1 - q0)[None]
           + amp * rng.normal(size=(9, c.robot.n)) * np.sin(np.pi * u)[:, None])
-    bounds = _random_bounds(c, rng)
+    return c, method, grid, ft.SplinePath(wp), _random_bounds(c, rng)
+
+
+@pytest.mark.parametrize("seed", range(100, 124))
+def test_random_cases_end_optimal_infeasible_or_rejected(get_case, seed):
+    # 24 seeded cases of the randomized benchmark's kind (random path, every bound's
+    # half-width scaled by a factor in [0.3, 3], random robot, method and grid): every one
+    # is rejected as invalid input before solving, or infeasible with the bound, joint and s
+    # named, or optimal with its peaks confirmed by a time-domain recomputation that uses
+    # none of flextopp's signal formulas (tolerance as in the test above)
+    c, method, grid, path, bounds = _random_case(get_case, seed)
     try:
-        p = ft.plan(c.robot, ft.SplinePath(wp), bounds, method,
-                    options=ft.PlanOptions(grid=grid))
+        p = ft.plan(c.robot, path, bounds, method, options=ft.PlanOptions(grid=grid))
     except ft.InvalidInputError as exc:
         assert exc.field and str(exc)                    # a typed error, field named
         return
@@ -128,20 +132,9 @@ def test_banded_matches_ipopt_on_random_cases(get_case, seed):
     from flextopp.solvers.ipopt import solver_for
     from flextopp.transcription import transcribe
     from flextopp.transcription.problem import scaled_constraints
-    rng = np.random.default_rng(seed)
-    name = str(rng.choice(list(_ROBOTS)))
-    c = get_case(name)
-    method = str(rng.choice(_ROBOTS[name]))
-    grid = int(rng.choice([50, 100]))
-    u = np.linspace(0, 1, 9)
-    q0, q1 = c.path(np.array([0.0, 1.0]))
-    amp = 0.1 if name == "panda-sea" else 0.3
-    wp = (q0[None] + u[:, None] * (q1 - q0)[None]
-          + amp * rng.normal(size=(9, c.robot.n)) * np.sin(np.pi * u)[:, None])
-    bounds = _random_bounds(c, rng)
+    c, method, grid, path, bounds = _random_case(get_case, seed)
     try:
-        tr = transcribe(c.robot, ft.SplinePath(wp), bounds, method,
-                        options=ft.PlanOptions(grid=grid))
+        tr = transcribe(c.robot, path, bounds, method, options=ft.PlanOptions(grid=grid))
     except ft.InvalidInputError:
         pytest.skip("rejected as invalid input before solving (the test above checks it)")
     if tr.kappa() <= 0:
