@@ -3,15 +3,22 @@ every method, grids 50/100/150, each bound's half-width scaled by a random facto
 [0.3, 3].  Reports outcome counts (target: every case optimal, infeasible or rejected as
 invalid input, none at a limit or failure), the worst dense peak of the optimal plans
 (<= 1.005), T against a converged reference (a grid 8x finer) on every REF_EVERY-th
-optimal case, and the plan times.  Writes docs/bench/robustness.md.
+optimal case, the share of plans the banded solver returned without IPOPT (target
+>= 99 %; the cases IPOPT solved are listed), the plan times and iterations and the five
+slowest cases.  Writes docs/bench/robustness.md.
 
     python bench/bench_robustness.py [CASES]     (default 300)
+    python bench/bench_robustness.py --case K [--verbose]
+
+``--case K`` plans only case K of the seeded sequence (the same path, bounds, method and
+grid as in the full run) and prints its outcome, solver, iterations and time; ``--verbose``
+also prints the banded solver's iteration log.
 """
 
 from __future__ import annotations
 
+import argparse
 import statistics
-import sys
 import time
 from collections import Counter
 
@@ -52,6 +59,31 @@ def random_case(rng: np.random.Generator, cases: dict[str, ft.BuiltinCase]):
     return name, method, grid, ft.SplinePath(wp), ft.Bounds(**kw), factors
 
 
+def one_case(index: int, verbose: bool = False) -> None:
+    """Plan case ``index`` of the seeded sequence alone and print what happened."""
+    rng = np.random.default_rng(SEED)
+    cases = {name: ft.load_case(name) for name in METHODS}
+    for _ in range(index + 1):
+        name, method, grid, path, bounds, factors = random_case(rng, cases)
+    if verbose:
+        from flextopp.solvers import banded
+        banded.DEFAULT_OPTIONS["verbose"] = True
+    c = cases[name]
+    print(f"case {index}: {name} {method} N = {grid}, bound factors "
+          + ", ".join(f"{k} {v:.3f}" for k, v in factors.items()))
+    t0 = time.perf_counter()
+    try:
+        with threadpool_limits(1):
+            p = ft.plan(c.robot, path, bounds, method, options=ft.PlanOptions(grid=grid))
+    except ft.InvalidInputError as exc:
+        print(f"invalid input: {exc} ({time.perf_counter() - t0:.2f} s)")
+        return
+    print(f"status {p.status.value}, solver {p.solver}, {p.iterations} iterations, "
+          f"{time.perf_counter() - t0:.2f} s, T = {p.duration:.6g}\n{p.message}")
+    if p.infeasibility is not None:
+        print(f"infeasibility: {p.infeasibility}")
+
+
 def main(count: int = 300) -> None:
     rng = np.random.default_rng(SEED)
     cases = {name: ft.load_case(name) for name in METHODS}
@@ -61,6 +93,9 @@ def main(count: int = 300) -> None:
     peaks: list[float] = []
     ref_err: list[tuple[float, float | None]] = []
     bad_cases: list[str] = []
+    fallbacks: list[str] = []
+    iters: list[int] = []
+    slowest: list[tuple[float, str]] = []
     for k in range(count):
         name, method, grid, path, bounds, _ = random_case(rng, cases)
         c = cases[name]
@@ -77,6 +112,13 @@ def main(count: int = 300) -> None:
         times.append(time.perf_counter() - t0)
         outcomes[p.status.value] += 1
         solvers[str(getattr(p, "solver", "ipopt"))] += 1
+        label = f"case {k}: {name} {method} N = {grid}"
+        slowest.append((times[-1], f"{label}: {p.status.value}, {p.solver}, "
+                        f"{p.iterations} iterations"))
+        if p.solver != "none":
+            iters.append(p.iterations)
+        if p.solver == "ipopt":
+            fallbacks.append(f"{label}: {p.status.value} ({p.message[-100:]})")
         if p.status is ft.Status.OPTIMAL and p.verification is not None:
             peaks.append(p.verification.worst_constrained[1])
             if len(peaks) % REF_EVERY == 1:
@@ -88,8 +130,7 @@ def main(count: int = 300) -> None:
                                     None if p.duration_error is None
                                     else p.duration_error / p.duration))
         elif p.status not in (ft.Status.INFEASIBLE,):
-            bad_cases.append(f"case {k}: {name} {method} N = {grid}: {p.status.value} "
-                             f"({p.message[:80]})")
+            bad_cases.append(f"{label}: {p.status.value} ({p.message[:80]})")
         print(f"{k:4d} {name:17s} {method:6s} N={grid:3d} {outcomes.most_common(1)} "
               f"{times[-1]:.2f} s", flush=True)
     q = statistics.quantiles(times, n=10, method="inclusive")
@@ -101,6 +142,12 @@ def main(count: int = 300) -> None:
     lines += [f"| {k} | {v} |" for k, v in sorted(outcomes.items())]
     lines += ["", "| solver of the returned plan | cases |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in sorted(solvers.items())]
+    ran = sum(v for k, v in solvers.items() if k != "none")
+    if ran:
+        lines += ["", f"Plans returned by the banded solver without IPOPT: {solvers['banded']} "
+                  f"of {ran} that ran a solver ({100.0 * solvers['banded'] / ran:.1f} %, "
+                  "target >= 99 %)."]
+        lines += [f"- IPOPT: {b}" for b in fallbacks[:20]]
     lines += ["", f"Cases ending neither optimal, infeasible nor rejected: {len(bad_cases)} "
               "(target 0)."]
     lines += [f"- {b}" for b in bad_cases[:20]]
@@ -119,8 +166,21 @@ def main(count: int = 300) -> None:
                           f"min {ratio.min():.2f}, max {ratio.max():.2f} ({ratio.size} cases)."]
     lines += ["", f"plan() wall time: median {statistics.median(times):.3f} s, p90 {q[-1]:.3f} s, "
               f"max {max(times):.3f} s."]
+    if iters:
+        lines += [f"Iterations of the local solves (all phases, refinements, second grid): "
+                  f"median {statistics.median(iters):.0f}, max {max(iters)}."]
+    lines += ["", "Slowest cases:"]
+    lines += [f"- {t:.2f} s, {what}" for t, what in sorted(slowest, reverse=True)[:5]]
     write_section("robustness", lines)
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 300)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("cases", nargs="?", type=int, default=300)
+    ap.add_argument("--case", type=int, default=None, help="plan only this case")
+    ap.add_argument("--verbose", action="store_true", help="banded solver iteration log")
+    args = ap.parse_args()
+    if args.case is not None:
+        one_case(args.case, args.verbose)
+    else:
+        main(args.cases)

@@ -197,3 +197,63 @@ def test_planner_uses_banded_and_falls_back_to_ipopt(monkeypatch):
     assert fb.status is ft.Status.OPTIMAL and fb.solver == "ipopt"
     assert "banded solver's iteration_limit" in fb.message
     assert abs(fb.objective - ref.objective) <= T_REL * ref.objective
+
+
+def _bench_case(index):
+    """Case ``index`` of bench/bench_robustness.py's seeded sequence: (case, method, grid,
+    path, bounds); the generator draws every earlier case first, as the benchmark does."""
+    import importlib
+    import sys
+    from pathlib import Path
+    bench = str(Path(__file__).resolve().parent.parent / "bench")
+    if bench not in sys.path:
+        sys.path.insert(0, bench)
+    mod = importlib.import_module("bench_robustness")
+    rng = np.random.default_rng(mod.SEED)
+    cases = {name: ft.load_case(name) for name in mod.METHODS}
+    for _ in range(index + 1):
+        name, method, grid, path, bounds, _ = mod.random_case(rng, cases)
+    return cases[name], method, grid, path, bounds
+
+
+def test_phase_1_stationary_at_a_violation_is_infeasible_without_ipopt():
+    # benchmark case 229 (qb-2dof-vertical ED, N = 50): no constant b meets the bounds (the
+    # static motor torque of J1 exceeds its bound on s in [0.25, 0.92]); phase 1 used to end
+    # in a failed line search next to its optimum, and IPOPT then took 424 iterations to
+    # say "infeasible".  Now phase 1's stationary point at a violation of 0.16 is the
+    # verdict.  IPOPT, an independent solver, confirms the problem is infeasible.
+    c, method, grid, path, bounds = _bench_case(229)
+    p = ft.plan(c.robot, path, bounds, method, options=ft.PlanOptions(grid=grid))
+    assert p.status is ft.Status.INFEASIBLE and p.solver == "banded", p.message
+    assert "stationary point" in p.message
+    assert p.infeasibility is not None and p.infeasibility.quantity in \
+        ("motor_torque", "motor_velocity", "motor_angle", "elastic_deflection",
+         "link_velocity", "link_acceleration", "link_jerk", "link_snap")
+    assert p.infeasibility.joint in c.robot.joint_names
+    # measured 97 iterations; 300 is a third of what the old path (phase 1 failure, then
+    # IPOPT) took
+    assert p.iterations < 300
+    ip = ft.plan(c.robot, path, bounds, method,
+                 options=ft.PlanOptions(grid=grid, solver="ipopt"))
+    assert ip.status is ft.Status.INFEASIBLE
+
+
+def test_bound_continuation_where_phase_1_fails():
+    # benchmark case 204 (qb-2dof-vertical ED): no constant b is feasible (the static motor
+    # angle of J2 exceeds its bound by up to 3 % on s in [0.12, 0.15]), phase 2 and phase 1
+    # fail from the constant start; the bound continuation (every bound widened by t, t
+    # shrunk to 0) reaches a local optimum.  IPOPT alone ran into the 60 s time limit on
+    # this NLP, so the check is that IPOPT started at the banded point (options that keep
+    # a start) stays at the same T: a KKT point of IPOPT's own NLP
+    c, method, _, path, bounds = _bench_case(204)
+    tr = transcribe(c.robot, path, bounds, method, options=ft.PlanOptions(grid=150))
+    assert tr.kappa() == 0.0                       # no constant start is feasible
+    bd = BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, tr.constant_guess())
+    assert bd.outcome is SolveOutcome.OPTIMAL, bd.message
+    assert "bound continuation" in bd.message
+    assert _max_violation(tr.grid, tr.u, tr.canon, bd.z) <= VIOLATION
+    keep = dict(mu_init=1e-9, mu_strategy="monotone", bound_push=1e-12, bound_frac=1e-12,
+                slack_bound_push=1e-12, slack_bound_frac=1e-12)
+    again = solver_for(tr.grid, tr.u, tr.canon, ipopt_options=keep).solve(tr.canon, bd.z)
+    assert again.outcome is SolveOutcome.OPTIMAL
+    assert abs(again.objective - bd.objective) <= T_REL * bd.objective

@@ -23,7 +23,10 @@ error stalls; a failed factorisation means wrong inertia and is retried with a l
 diagonal shift.  Infeasibility is decided by a phase-1 problem, entered when the line
 search fails (IPOPT's restoration): minimise the summed normalised violation of the rows
 with one elastic variable per row bound, eliminated row by row so that its Newton matrix
-has the same band; if it converges with a violation left, the problem is INFEASIBLE.
+has the same band; if it converges, or is stationary, with a violation left, the problem is
+INFEASIBLE.  When phase 1 fails, a continuation in the bounds (every bound widened by t
+times its half-width, a constant start feasible for the widest, t shrunk to 0) is the last
+resort before the planner falls back to IPOPT.
 
 Per-point evaluation and assembly (row values, gradients, the 4 x 4 point Hessians and
 their 5 x 5 images in the band) run in numba kernels compiled once to numba's on-disk cache
@@ -32,6 +35,7 @@ their 5 x 5 images in the band) run in numba kernels compiled once to numba's on
 
 from __future__ import annotations
 
+import copy
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -55,10 +59,12 @@ __all__ = ["BandedSolver", "DEFAULT_OPTIONS", "banded_solver_for"]
 #: keeps T within ~1e-7 of the exact local optimum); ``acceptable_tol`` and
 #: ``acceptable_iter``: a point whose error stays below acceptable_tol for that many
 #: consecutive iterations is accepted when the solve stalls there; ``max_iter``: Newton
-#: iterations (phase 1 and 2 together); ``max_wall_time``: s of wall time; ``mu_init``:
-#: first barrier parameter; ``verbose``: print one line per iteration.
+#: iterations (phase 1, phase 2 and the bound continuation together; 2000: the
+#: continuation of benchmark case 204 took 667, 1279 with a smaller step);
+#: ``max_wall_time``: s of wall time; ``mu_init``: first barrier parameter; ``verbose``:
+#: print one line per iteration.
 DEFAULT_OPTIONS: dict[str, Any] = {
-    "tol": 1e-9, "acceptable_tol": 1e-7, "acceptable_iter": 3, "max_iter": 1000,
+    "tol": 1e-9, "acceptable_tol": 1e-7, "acceptable_iter": 3, "max_iter": 2000,
     "max_wall_time": 1e20, "mu_init": 0.1, "verbose": False,
 }
 
@@ -99,6 +105,25 @@ _INFEASIBLE_T = 1e-6
 _P1_PUSH = 1e-2
 #: phase 1 hands over to phase 2 once every row holds to this normalised violation
 _P1_DONE = 1e-6
+#: phase 1 also decides "infeasible" at a stationary point of its own problem (scaled dual
+#: error and complementarity <= the acceptable tolerance for acceptable_iter iterations)
+#: where the largest normalised violation of the rows at c is clearly positive, above
+#: this; the consistency of its elastic variables (its primal error) does not enter: the
+#: violation is measured at c itself
+_P1_CLEAR = 1e-3
+#: ... or with the dual error <= _P1_DUAL while its objective changes by <= 1e-8 (of
+#: max(1, |objective|)) per iteration, or when its line search fails with the dual error
+#: <= _P1_DUAL and the last change <= 1e-5 (measured on the randomized benchmark: near its
+#: optimum phase 1 sits at mu = mu_min with a dual error alternating between 1e-3 and
+#: 1e-9, its objective fixed to 6-10 digits, and its line search fails there)
+_P1_DUAL = 1e-3
+#: bound continuation (when phase 1 fails): every bound is widened by t times its
+#: half-width (one-sided rows: max(1, |bound|)), t starting at twice the smallest largest
+#: normalised violation of a constant start (plus _HOM_PAD) and divided by _HOM_FACTOR
+#: per step down to _HOM_LAST, then 0
+_HOM_PAD = 1e-3
+_HOM_FACTOR = 10.0
+_HOM_LAST = 1e-3
 
 
 @dataclass(frozen=True)
@@ -297,6 +322,26 @@ class _MainNLP:
 
     def c_of(self, x: np.ndarray) -> np.ndarray:
         return x
+
+    def widths(self) -> np.ndarray:
+        """Per constraint row (not the b floors): the unit of the bound continuation, the
+        half-width of a two-sided row (1 after the scaling), max(1, |bound|) otherwise."""
+        rw = self.rw
+        lo, hi = rw.lo_orig[: rw.nl], rw.hi_orig[: rw.nl]
+        w = hi - lo
+        one = np.maximum(1.0, np.abs(np.where(np.isfinite(lo), lo, np.where(np.isfinite(hi),
+                                                                             hi, 0.0))))
+        return np.where(np.isfinite(w) & (w > 0), 0.5 * np.where(np.isfinite(w), w, 0.0), one)
+
+    def widened(self, d: np.ndarray) -> "_MainNLP":
+        """The same NLP with every constraint row's finite bounds moved outwards by d."""
+        rw = copy.copy(self.rw)
+        nl = rw.nl
+        for name, sign in (("lo", -1.0), ("hi", 1.0), ("lo_orig", -1.0), ("hi_orig", 1.0)):
+            a = getattr(self.rw, name).copy()
+            a[:nl] = a[:nl] + sign * d
+            setattr(rw, name, a)
+        return _MainNLP(self.st, rw)
 
     def values(self, x: np.ndarray) -> tuple[np.ndarray, float] | None:
         """Row values and T at x; None where b <= 0 at some point."""
@@ -532,10 +577,24 @@ class BandedSolver:
             c = c + (1e3 * B_MIN - bmin) + 1e-6
         self._last = c
         try:
-            # phase 2 from the start, feasible or not (IPOPT's way: the filter accepts
-            # infeasible iterates); when its line search fails, phase 1 decides from the
-            # start point: infeasible, or a feasible point to restart phase 2 from
-            start = c
+            outcome, x, msg = self._attempt(main, c)
+            if outcome is not SolveOutcome.FAILURE:
+                return outcome, x, msg
+            # phase 1 failed: a bound continuation from a constant start
+            return self._continuation(main, msg)
+        except _Limit as lim:
+            return lim.outcome, self._last, f"{lim.outcome.value} after {self._iters} " \
+                "iterations"
+        except _Failure as f:
+            return SolveOutcome.FAILURE, self._last, str(f)
+
+    def _attempt(self, main: _MainNLP, c: np.ndarray) -> tuple[SolveOutcome, np.ndarray, str]:
+        """Phase 2 from c, feasible or not (IPOPT's way: the filter accepts infeasible
+        iterates); when its line search fails, phase 1 decides from the start point:
+        infeasible, or a feasible point to restart phase 2 from (at most 3 times).  A
+        failure of the method is returned as FAILURE; limits raise _Limit."""
+        start = c
+        try:
             for attempt in range(3):
                 ex = self._ipm(main, c, float(self.options["tol"]))
                 if ex.outcome is not SolveOutcome.FAILURE or ex.message != "line search failed":
@@ -544,11 +603,53 @@ class BandedSolver:
                 if not ok:
                     return SolveOutcome.INFEASIBLE, c, msg
             return SolveOutcome.FAILURE, c, "line search failed after 3 restarts"
-        except _Limit as lim:
-            return lim.outcome, self._last, f"{lim.outcome.value} after {self._iters} " \
-                "iterations"
         except _Failure as f:
             return SolveOutcome.FAILURE, self._last, str(f)
+
+    def _continuation(self, main: _MainNLP, why: str) -> tuple[SolveOutcome, np.ndarray, str]:
+        """Bound continuation: the constant b with the smallest largest normalised violation
+        v (the largest such b on ties) is feasible once every bound is widened by
+        t = 2 v + _HOM_PAD (in units of main.widths()); solve that NLP, then shrink t by
+        _HOM_FACTOR per step, each solve from the previous solution, to 0.  A step that
+        fails is retried halfway back to the last solved t (at most 3 times).  INFEASIBLE
+        at some t >= 0 means the NLP itself is infeasible (widening only adds points)."""
+        w = main.widths()
+        rw, nl = main.rw, main.rw.nl
+        best: tuple[float, np.ndarray] | None = None
+        for p in range(6, -16, -1):
+            c = np.full(main.n_x, 4.0 ** p)
+            v = main.values(c)
+            if v is None or float(np.min(v[0][nl:])) < 1e3 * B_MIN:
+                continue
+            r = v[0][:nl]
+            viol = np.maximum(np.where(rw.hasl[:nl], rw.lo_orig[:nl] - r, 0.0),
+                              np.where(rw.hasu[:nl], r - rw.hi_orig[:nl], 0.0))
+            vmax = float(np.max(viol / w, initial=0.0))
+            if best is None or vmax < best[0] - 1e-6:
+                best = (vmax, c)
+        if best is None:  # pragma: no cover - a constant b = 4^-15 is above the floor
+            return SolveOutcome.FAILURE, self._last, why
+        t = 2.0 * best[0] + _HOM_PAD
+        x, t_ok, fails, steps = best[1], None, 0, 0
+        while True:
+            steps += 1
+            sub = main if t == 0.0 else main.widened(t * w)
+            outcome, xn, msg = self._attempt(sub, x)
+            if outcome is SolveOutcome.OPTIMAL:
+                x, t_ok = xn, t
+                if t == 0.0:
+                    return outcome, x, f"{msg} (bound continuation, {steps} steps, after: " \
+                        f"{why})"
+                t = t / _HOM_FACTOR if t / _HOM_FACTOR > _HOM_LAST else 0.0
+            elif outcome is SolveOutcome.INFEASIBLE:
+                return outcome, xn, msg + ("" if t == 0.0 else f" (every bound widened by "
+                                           f"{t:.3g} of its half-width)")
+            else:
+                fails += 1
+                if t_ok is None or fails > 3:
+                    return outcome, xn, f"{msg} (bound continuation at t = {t:.3g}, after: " \
+                        f"{why})"
+                t = 0.5 * (t_ok + t)
 
     def _violation(self, main: _MainNLP, c: np.ndarray) -> float:
         """Largest normalised violation of the (unrelaxed) rows at c; inf where b <= 0."""
@@ -567,12 +668,15 @@ class BandedSolver:
         p1 = _ElasticNLP(main)
         # start from the time scaling lam * b(u) of c with the smallest summed violation
         # (a constant-speed start far below the feasible speeds makes phase 1 crawl)
+        # (only scalings that keep b above its floor, nearest to 1 on ties: at tiny b every
+        # acceleration-level row is its static value, so the sum is flat there)
         best = (np.inf, c)
-        for lam in 4.0 ** np.arange(-8, 9):
+        for p in sorted(range(-8, 9), key=abs):
+            lam = 4.0 ** p
             v = main.values(lam * c)
-            if v is not None:
+            if v is not None and float(np.min(v[0][main.rw.nl:])) >= 1e3 * B_MIN:
                 tot = float(np.sum(np.maximum(p1.violations(lam * c, v[0]), 0.0)))
-                if tot < best[0]:
+                if tot < best[0] * (1 - 1e-9):
                     best = (tot, lam * c)
         c = best[1]
         x0 = p1.start(c)
@@ -587,11 +691,18 @@ class BandedSolver:
 
         ex = self._ipm(p1, x0, float(self.options["tol"]),
                        stop=lambda x, r: float(np.max(x[nc:], initial=0.0)) < _P1_DONE
-                       and worst(x) < _P1_DONE)
+                       and worst(x) < _P1_DONE,
+                       stationary=lambda x: worst(x) > _P1_CLEAR)
         c1 = ex.x[:nc]
         t = worst(ex.x)
         if ex.message == "stop" or t <= _INFEASIBLE_T:
             return True, c1, "feasible"
+        if ex.message == "stationary":
+            v1 = main.values(c1)
+            tot = float("nan") if v1 is None else \
+                float(np.sum(np.maximum(p1.violations(c1, v1[0]), 0.0)))
+            return False, c1, f"infeasible: phase 1 reached a stationary point with the " \
+                f"largest normalised bound violation {t:.3g} (summed {tot:.3g})"
         if ex.outcome is SolveOutcome.OPTIMAL:
             return False, c1, f"infeasible: phase 1 converged with the largest normalised " \
                 f"bound violation {t:.3g} (summed {float(np.sum(ex.x[nc:])):.3g})"
@@ -605,10 +716,17 @@ class BandedSolver:
             raise _Limit(SolveOutcome.TIME_LIMIT)
 
     # ------------------------------------------------------------------ the method
-    def _ipm(self, nlp: Any, x: np.ndarray, tol: float, stop: Any = None) -> _Exit:
+    def _ipm(self, nlp: Any, x: np.ndarray, tol: float, stop: Any = None,
+             stationary: Any = None) -> _Exit:
         """IPOPT's primal-dual filter line-search method (Waechter & Biegler 2006) on
         min f(x) s.t. lo <= row(x) <= hi with slacks on every row, the slacks and bound
-        multipliers condensed into the diagonal Sigma of W + J' Sigma J (banded)."""
+        multipliers condensed into the diagonal Sigma of W + J' Sigma J (banded).
+        ``stop(x, r)``: end with message "stop" when true; ``stationary(x)``: phase 1's
+        infeasibility test, asked once the complementarity has stayed <= acceptable_tol and
+        the dual error <= acceptable_tol (or <= _P1_DUAL with the objective fixed to 1e-8)
+        for acceptable_iter iterations, or when the line search fails with complementarity
+        <= acceptable_tol and dual error <= _P1_DUAL; ends with message "stationary" when
+        true."""
         o = self.options
         acc_tol = float(o["acceptable_tol"])
         verbose = bool(o["verbose"])
@@ -653,6 +771,8 @@ class BandedSolver:
         refs: list[float] = []
         mu_max = -1.0
         acc_count = 0
+        stat_count = 0
+        f_prev = f_last = np.inf
         kkt_switch = np.inf
         while True:
             if stop is not None and stop(x, r):
@@ -680,6 +800,13 @@ class BandedSolver:
             acc_count = acc_count + 1 if E0 <= acc_tol else 0
             if acc_count >= int(o["acceptable_iter"]):
                 return _Exit(SolveOutcome.OPTIMAL, x, "solved to acceptable level", E0)
+            if stationary is not None:
+                flat = abs(f - f_prev) <= 1e-8 * max(1.0, abs(f))
+                near = e_comp <= acc_tol and (e_dual <= acc_tol or (e_dual <= _P1_DUAL and flat))
+                stat_count = stat_count + 1 if near else 0
+                f_last, f_prev = f_prev, f
+                if stat_count >= int(o["acceptable_iter"]) and stationary(x):
+                    return _Exit(SolveOutcome.INFEASIBLE, x, "stationary", E0)
             if mu_max < 0:
                 mu_max = 1e3 * max(avg, mu)
             # ---- barrier parameter: free mode (probing) unless the KKT error stalls
@@ -786,6 +913,9 @@ class BandedSolver:
                     break
                 alpha *= 0.5
             if not verdict:
+                if stationary is not None and e_comp <= acc_tol and e_dual <= _P1_DUAL and \
+                        abs(f - f_last) <= 1e-5 * max(1.0, abs(f)) and stationary(x):
+                    return _Exit(SolveOutcome.INFEASIBLE, x, "stationary", E0)
                 if E0 <= acc_tol:
                     return _Exit(SolveOutcome.OPTIMAL, x, "solved to acceptable level "
                                  "(line search)", E0)
