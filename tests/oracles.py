@@ -93,11 +93,13 @@ def snap_limited_lp(distance: float, v: float, a: float, j: float, snap: float,
 
 
 def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
-                            T_guess: float = 2.0) -> float:
+                            T_guess: float = 2.0, x0=(0.0, 0.0, 0.0, 0.0),
+                            x1=(1.0, 0.0, 0.0, 0.0)) -> float:
     """Minimum time of the ED problem on the straight path q0 -> q1 for the 2R arm.
 
     Piecewise constant snap on ``steps`` equal time intervals, exact integration, bounds
-    at every node (motor torque on both sides of each snap switch)."""
+    at every node (motor torque on both sides of each snap switch).  ``x0``, ``x1``: the
+    initial and final state (s, s_dot, s_ddot, s_dddot); rest to rest by default."""
     q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
     D = q1 - q0
     K = np.asarray(K, float)
@@ -131,8 +133,8 @@ def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
                    ca.horzcat(0, 0, 1, dt), ca.horzcat(0, 0, 0, 1))
     Bv = ca.vertcat(dt**4 / 24, dt**3 / 6, dt**2 / 2, dt)
     opti.subject_to(X[:, 1:] == ca.mtimes(A, X[:, :-1]) + ca.mtimes(Bv, U))
-    opti.subject_to(X[:, 0] == 0)
-    opti.subject_to(X[:, M] == ca.DM([1, 0, 0, 0]))
+    opti.subject_to(X[:, 0] == ca.DM(list(x0)))
+    opti.subject_to(X[:, M] == ca.DM(list(x1)))
     sig_map = sig.map(M)
     for cols, us in ((slice(0, M), U), (slice(1, M + 1), U)):
         vals = sig_map(X[:, cols], us)
@@ -153,8 +155,10 @@ def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
     return float(sol.value(T))
 
 
-def toppra_r(robot, path, bounds, gridpoints: int) -> float:
-    """Method R by toppra on ``gridpoints`` + 1 points (rest to rest)."""
+def toppra_r(robot, path, bounds, gridpoints: int, sd_start: float = 0.0,
+             sd_end: float = 0.0) -> float:
+    """Method R by toppra on ``gridpoints`` + 1 points, from path speed ``sd_start`` to
+    ``sd_end`` (toppra's own boundary velocities; rest to rest by default)."""
     import pinocchio as pin
     import toppra as ta
     import toppra.algorithm as algo
@@ -175,7 +179,7 @@ def toppra_r(robot, path, bounds, gridpoints: int) -> float:
                                              np.zeros(robot.n))]
     inst = algo.TOPPRA(cons, tpath, gridpoints=np.linspace(0, 1, gridpoints + 1),
                        parametrizer="ParametrizeConstAccel")
-    return float(inst.compute_trajectory(0, 0).duration)
+    return float(inst.compute_trajectory(sd_start, sd_end).duration)
 
 
 def link_motion_in_time(robot, path, s, s1, s2, s3, s4) -> dict:

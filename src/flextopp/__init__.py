@@ -31,7 +31,9 @@ _LAZY = {
     "Bound": "core.constraints", "Bounds": "core.constraints", "Method": "core.constraints",
     "Quantity": "core.quantities",
     "Path": "path", "SplinePath": "path", "StraightPath": "path", "CartesianPath": "path",
-    "EndClusteredPath": "path",
+    "EndClusteredPath": "path", "PathState": "path.states", "SubPath": "path.states",
+    "RobotState": "transcription.boundary", "JoinedPath": "path.segments",
+    "plan_segments": "app.segments", "SegmentedPlan": "app.segments",
     "Robot": "model.robot",
     "PlanOptions": "options", "plan": "planner",
     "Plan": "result", "Status": "result", "Certificate": "result",
@@ -63,6 +65,7 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .app.batch import plan_many, read_results
     from .app.casefile import load_case_file
+    from .app.segments import SegmentedPlan, plan_segments
     from .app.simulate import SimulationOptions, simulate
     from .app.sweep import Sweep, expand_sweep
     from .cases import BUILTIN_NAMES, BuiltinCase, load_case, load_robot
@@ -71,5 +74,8 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .model.robot import Robot
     from .options import PlanOptions
     from .path import CartesianPath, EndClusteredPath, Path, SplinePath, StraightPath
+    from .path.segments import JoinedPath
+    from .path.states import PathState, SubPath
+    from .transcription.boundary import RobotState
     from .planner import plan
     from .result import Certificate, Infeasibility, Plan, SampledTrajectory, Status, Verification

@@ -36,6 +36,8 @@ from .path import Path
 from .result import Certificate, Infeasibility, Plan, Status
 from .solvers import local_solver
 from .solvers.base import LocalSolution, SolveOutcome
+from .path.states import PathState
+from .transcription.boundary import Ends, RobotState, end_state_violation, resolve_boundary
 from .transcription.problem import Transcription, scaled_constraints, transcribe
 from .transcription.quartic import PiecewiseQuartic
 from .transcription.screening import screen
@@ -44,25 +46,41 @@ from .verify import PEAK_TOLERANCE, dense_resampling, normalised
 __all__ = ["PlanOptions", "plan", "transcribe", "Transcription"]
 
 
-def _static_check(canon: list[CanonicalConstraint], u: np.ndarray, s: np.ndarray,
-                  joint_names: list[str]) -> Infeasibility | None:
-    """At rest (both ends) every quantity takes its static value (constant coefficient)."""
-    ends = [0, u.size - 1]
-    for c in canon:
-        for e in ends:
-            static = 0.0 * c.form.coeffs[e, :, 0] if c.form.sqrt_b else c.form.coeffs[e, :, 0]
-            for i, v in enumerate(static):
-                if not (c.lower[e, i] <= v <= c.upper[e, i]):
-                    return Infeasibility(c.quantity.value, joint_names[i], float(s[e]),
-                                         float(v), float(c.lower[e, i]), float(c.upper[e, i]),
-                                         "static value at rest, before solving")
+def _static_check(tr: Transcription) -> Infeasibility | None:
+    """Before solving, at both ends.  At rest every quantity takes its static value (the
+    constant coefficient).  At an end in motion the boundary state fixes (b, a1, a2) up to
+    the order the bounds need (:func:`flextopp.transcription.boundary.fixed_count`): every
+    row that depends on no other state has a value there, and must lie within its bound
+    (up to BOUNDARY_TOLERANCE, inside which the transcription widens the bound at that point);
+    a row linear in one free state leaves it an interval, and these intervals must meet."""
+    u, s, names = tr.u, tr.s, tr.robot.joint_names
+    for which, state, e in (("start", tr.start, 0), ("end", tr.end, u.size - 1)):
+        if state.is_rest:
+            for c in tr.bound_rows:
+                static = 0.0 * c.form.coeffs[e, :, 0] if c.form.sqrt_b else c.form.coeffs[e, :, 0]
+                for i, v in enumerate(static):
+                    if not (c.lower[e, i] <= v <= c.upper[e, i]):
+                        return Infeasibility(c.quantity.value, names[i], float(s[e]),
+                                             float(v), float(c.lower[e, i]),
+                                             float(c.upper[e, i]),
+                                             "static value at rest, before solving")
+            continue
+        bad = end_state_violation(tr.bound_rows, tr.path, e, which, state)
+        if bad is not None:
+            c, i, v, lo, hi, why = bad
+            return Infeasibility(c.quantity.value, names[i], float(s[e]), float(v),
+                                 float(lo), float(hi),
+                                 f"{why} at the {which} state (s_dot = {state.s_dot:.6g}, "
+                                 f"s_ddot = {state.s_ddot:.6g}, s_dddot = "
+                                 f"{state.s_dddot:.6g}), before solving")
     return None
 
 
 def _screened(tr: Transcription) -> Infeasibility | None:
     """The necessary condition of :func:`flextopp.transcription.screening.screen` at every
-    constraint point, as an infeasibility over the failing range of s."""
-    bad = screen(tr.canon)
+    constraint point, as an infeasibility over the failing range of s (on the rows of the
+    bounds: the boundary states are checked by :func:`_static_check`)."""
+    bad = screen(tr.bound_rows)
     if bad is None:
         return None
     c, j, e, s = bad.constraint, bad.joint, bad.first, tr.s
@@ -83,6 +101,8 @@ def _user_key(tr: Transcription, q: Quantity) -> str:
 
 def _worst_violation(canon: list[CanonicalConstraint], b: PiecewiseQuartic, u: np.ndarray,
                      s: np.ndarray, joint_names: list[str], reason: str) -> Infeasibility:
+    """The most violated row at the solver's last iterate: its bound, joint, value and, where
+    the same row is violated at neighbouring constraint points too, the range of s."""
     st = b.states(u)
     best = None
     for c in canon:
@@ -90,11 +110,26 @@ def _worst_violation(canon: list[CanonicalConstraint], b: PiecewiseQuartic, u: n
         r = normalised(v, c.lower, c.upper)
         e, i = np.unravel_index(np.argmax(r), r.shape)
         if best is None or r[e, i] > best[0]:
+            out = r[:, i] > 1.0 + _RANGE_TOL
+            lo_e = hi_e = int(e)
+            if out[e]:
+                while lo_e > 0 and out[lo_e - 1]:
+                    lo_e -= 1
+                while hi_e < out.size - 1 and out[hi_e + 1]:
+                    hi_e += 1
             best = (r[e, i], Infeasibility(c.quantity.value, joint_names[i], float(s[e]),
                                            float(v[e, i]), float(c.lower[e, i]),
-                                           float(c.upper[e, i]), reason))
+                                           float(c.upper[e, i]), reason,
+                                           s_end=float(s[hi_e]) if hi_e > lo_e else None))
+            if hi_e > lo_e:
+                best = (best[0], replace(best[1], s=float(s[lo_e])))
     assert best is not None
     return best[1]
+
+
+#: a row counts as violated in the range of s an infeasibility names above 1 + _RANGE_TOL of
+#: its normalised bound (the solvers' own tolerances are ~1e-8)
+_RANGE_TOL = 1e-6
 
 
 _OUTCOME_STATUS = {
@@ -206,6 +241,11 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...]) -> _Sol
             break      # (tr stays the transcription this solution was computed on)
         extra_u = ud[bad] if extra_u is None else np.concatenate([extra_u, ud[bad]])
         tr = tr.resample(extra_u)
+    if it > 0 and status is Status.INFEASIBLE:
+        # the first NLP was solved: only the points the dense check added make it infeasible
+        sol = replace(sol, message=f"{sol.message}; after {it} refinement(s) of the constraint "
+                      "sampling on this grid, whose first solution exceeded a bound between "
+                      "its points: a finer grid may be feasible")
     return _Solved(tr, base, sol, status, secs, iters, dense)
 
 
@@ -278,9 +318,9 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs:
     """The plan, densely verified when it has a trajectory: every status that returns a
     trajectory says when it exceeds a bound (OPTIMAL becomes BOUND_EXCEEDED).  ``solver``:
     the local solver that produced ``b``."""
-    if inf is not None:
+    if inf is not None and inf.quantity in {q.value for q in Quantity}:
         inf = replace(inf, quantity=_user_key(tr, Quantity(inf.quantity)))
-    p = Plan(method=tr.method, status=status,
+    p = Plan(method=tr.method, status=status, start=tr.start, end=tr.end,
              duration=float("nan") if b is None else b.duration, robot=tr.robot,
              path=tr.path, bounds=tr.bounds,
              constrained=tuple(c.quantity for c in tr.constraints), b=b,
@@ -323,11 +363,23 @@ def _certified(solved: _Solved, opts: PlanOptions) -> Plan:
 
 
 def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
-         extra: Iterable[Quantity | str] = (), options: PlanOptions | None = None) -> Plan:
+         extra: Iterable[Quantity | str] = (), options: PlanOptions | None = None,
+         start: PathState | RobotState | None = None,
+         end: PathState | None = None) -> Plan:
     """Time-optimal motion of ``robot`` along ``path`` within ``bounds``, from rest to rest
     (the first p - 1 time derivatives of s vanish at both ends, p the highest derivative
     order the bounds involve: 4 for IC and ED, 2 for R; see
-    :data:`flextopp.transcription.TIME_DERIVATIVE_ORDER`).
+    :data:`flextopp.transcription.TIME_DERIVATIVE_ORDER`) unless ``start``/``end`` say
+    otherwise.
+
+    ``start``, ``end``: boundary states (:class:`flextopp.PathState`: s_dot, s_ddot, s_dddot
+    in the coordinate of ``path``; rest by default).  An end in motion fixes the time
+    derivatives of s below p (s_dot always, s_ddot from p = 3, s_dddot from p = 4).  A start
+    with ``s`` > 0 (e.g. :meth:`flextopp.Plan.state_at`) plans the remaining path from s
+    to 1; ``start`` may also be a measured :class:`flextopp.RobotState` (q, q_dot, theta,
+    theta_dot), converted to the path state it implies (a typed error if it is off the path
+    or not consistent with the model).  A boundary state outside a bound, or from which no
+    motion meets the bounds, is an ``INFEASIBLE`` plan that names the bound.
 
     ``method`` selects the constrained quantities (R, IC, ED or exactly the bounds given,
     docs/method.md); ``extra`` adds more (e.g. ``["link_jerk"]`` with ED).  Invalid input
@@ -345,14 +397,17 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     if opts.ipopt:
         from .solvers.ipopt import check_options
         check_options(dict(opts.ipopt))
+    # a start with s > 0 plans the rest of the path: the sub-path from s, its part of path
+    path, ends, span = resolve_boundary(robot, path, start, end)
     if opts.grid == "auto":
-        return _plan_auto(robot, path, bounds, method, extra, opts)
-    t0 = time.perf_counter()
-    p = _plan_grid(robot, path, bounds, method, extra, opts)
-    if not opts.accuracy or p.status is not Status.OPTIMAL:
-        return p
-    return _with_error(p, *_coarse_duration(robot, path, bounds, method, extra, opts,
-                                            t0 + opts.time_limit))
+        p = _plan_auto(robot, path, bounds, method, extra, opts, ends)
+    else:
+        t0 = time.perf_counter()
+        p = _plan_grid(robot, path, bounds, method, extra, opts, ends)
+        if opts.accuracy and p.status is Status.OPTIMAL:
+            p = _with_error(p, *_coarse_duration(robot, path, bounds, method, extra, opts,
+                                                 t0 + opts.time_limit, ends))
+    return p if span == (0.0, 1.0) else replace(p, span=span)
 
 
 #: first grid of grid="auto", and the largest it goes to
@@ -372,14 +427,14 @@ def _with_error(p: Plan, coarse: float | None, secs: float = 0.0, iters: int = 0
 
 
 def _coarse_duration(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
-                     extra: Iterable[Quantity | str], opts: PlanOptions, deadline: float
-                     ) -> tuple[float | None, float, int]:
+                     extra: Iterable[Quantity | str], opts: PlanOptions, deadline: float,
+                     ends: Ends = (None, None)) -> tuple[float | None, float, int]:
     """T on half the grid (one local solve, no refinement or verification: only T is
     needed), the seconds and iterations it took."""
     o = replace(opts, grid=max(8, opts.intervals // 2), bound=False,
                 solver="local" if opts.solver == "global" else opts.solver)
-    tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=o),
-                 deadline=deadline)
+    tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=o,
+                            start=ends[0], end=ends[1]), deadline=deadline)
     sol = _local_solve(tr, tr.constant_guess(), tr.time_scale())
     if sol.outcome is not SolveOutcome.OPTIMAL:
         return None, sol.seconds, sol.iterations
@@ -387,16 +442,17 @@ def _coarse_duration(robot: Robot, path: Path, bounds: Bounds, method: Method | 
 
 
 def _plan_auto(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
-               extra: Iterable[Quantity | str], opts: PlanOptions) -> Plan:
+               extra: Iterable[Quantity | str], opts: PlanOptions,
+               ends: Ends = (None, None)) -> Plan:
     """Double the grid from AUTO_START until the error estimate is below the tolerance."""
     extra = tuple(extra)
     N = AUTO_START
-    prev = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N))
+    prev = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N), ends)
     while True:
         if prev.status is not Status.OPTIMAL:
             return prev
         N *= 2
-        cur = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N))
+        cur = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N), ends)
         cur = _with_error(cur, prev.duration)
         done = (cur.duration_error is not None
                 and cur.duration_error <= opts.tolerance * cur.duration)
@@ -405,28 +461,58 @@ def _plan_auto(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
         prev = cur
 
 
+#: the widening of the bounds (times their half-width) with which a boundary state in
+#: motion that is infeasible under the exact bounds is re-planned (see _plan_grid)
+NO_SLACK = 2e-3
+
+
 def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
-               extra: Iterable[Quantity | str], options: PlanOptions) -> Plan:
+               extra: Iterable[Quantity | str], options: PlanOptions,
+               ends: Ends = (None, None)) -> Plan:
     """One plan on the grid ``options.grid``."""
-    tr = transcribe(robot, path, bounds, method, extra=extra, options=options)
-    inf = _static_check(tr.canon, tr.u, tr.s, tr.robot.joint_names) or _screened(tr)
+    tr = transcribe(robot, path, bounds, method, extra=extra, options=options,
+                    start=ends[0], end=ends[1])
+    inf = _static_check(tr) or _screened(tr)
     if inf is not None:
         return _finish(tr, Status.INFEASIBLE, None, 0.0, 0, "infeasible before solving", inf)
     constrained = tuple(c.quantity for c in tr.constraints)
     solved = _solve_refined(tr, constrained)
+    note = ""
+    if (solved.status is Status.INFEASIBLE and not (tr.start.is_rest and tr.end.is_rest)
+            and time.perf_counter() < tr.deadline):
+        # a state on a time-optimal approach to a bound (a braking phase, a derivative
+        # braked at its bound) has one continuation only: the transcription meets it to its
+        # discretisation error, not exactly; within NO_SLACK of the bounds it is admitted
+        # (the plan is verified against the bounds themselves, docs/method.md §11)
+        retry = _solve_refined(tr.relaxed(NO_SLACK), constrained)
+        if retry.status is Status.OPTIMAL:
+            solved = replace(retry, seconds=retry.seconds + solved.seconds,
+                             iterations=retry.iterations + solved.iterations)
+            note = (f"; the boundary state leaves no slack under the bounds (its only "
+                    f"continuation is a time-optimal braking or approach to a bound): "
+                    f"planned with the bounds widened by {NO_SLACK:g} of their half-width")
     tr, sol = solved.tr, solved.sol
     if solved.status is Status.OPTIMAL:
         if tr.options.solver == "global" or tr.options.bound:
             return _certified(solved, tr.options)
         # an optimal exit always comes right after the dense resampling of this solution
         return _finish(tr, Status.OPTIMAL, PiecewiseQuartic(tr.grid, sol.z), solved.seconds,
-                       solved.iterations, sol.message, obj=sol.objective,
+                       solved.iterations, sol.message + note, obj=sol.objective,
                        resampled=None if solved.dense is None else solved.dense[:2],
                        solver=sol.solver)
     # every non-optimal status names the most violated bound at the solver's last iterate
     bq = PiecewiseQuartic(tr.grid, sol.z)
-    inf = _worst_violation(tr.canon, bq, tr.u, tr.s, tr.robot.joint_names,
-                           f"{_SOLVER_NAMES.get(sol.solver, sol.solver)}: {sol.message}")
+    reason = f"{_SOLVER_NAMES.get(sol.solver, sol.solver)}: {sol.message}"
+    moving = [f"{w} state (s_dot = {st.s_dot:.6g})" for w, st in (("start", tr.start),
+                                                                   ("end", tr.end))
+              if not st.is_rest]
+    if moving and solved.status is Status.INFEASIBLE:
+        reason += (f"; no motion from the {' to the '.join(moving)} was found within the "
+                   f"bounds, also with them widened by {NO_SLACK:g} of their half-width (the "
+                   f"state is within them, but e.g. too fast to stop in time, or on the "
+                   f"braking phase of a time-optimal plan, whose continuation meets the "
+                   f"bounds only to that plan's discretisation error)")
+    inf = _worst_violation(tr.bound_rows, bq, tr.u, tr.s, tr.robot.joint_names, reason)
     ok_b = bool(np.all(bq.states(tr.grid.gauss(16)[0])[0] > 0))
     return _finish(tr, solved.status, bq if ok_b else None, solved.seconds,
                    solved.iterations, sol.message, inf, solver=sol.solver)

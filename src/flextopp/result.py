@@ -16,6 +16,7 @@ from .core.constraints import Bounds, Method
 from .core.quantities import Quantity
 from .model.robot import Robot
 from .path import EndClusteredPath
+from .path.states import REST, PathState
 from .transcription.quartic import PiecewiseQuartic
 
 __all__ = ["Status", "Infeasibility", "Verification", "SampledTrajectory", "Plan", "Certificate",
@@ -165,6 +166,12 @@ class Plan:
     #: the local solver that produced ``b``: "banded" or "ipopt" (also when IPOPT was the
     #: banded solver's fallback); "none" when no solve ran (infeasible before solving)
     solver: str = "none"
+    #: the boundary states, in the coordinate of ``path.base`` (rest by default)
+    start: PathState = REST
+    end: PathState = REST
+    #: the part [s0, s1] of the path given to :func:`flextopp.plan` that ``path.base``
+    #: covers ((0, 1) but for a re-plan from a state with s > 0)
+    span: tuple[float, float] = (0.0, 1.0)
 
     @property
     def lower_bound(self) -> float | None:
@@ -208,6 +215,20 @@ class Plan:
         """The trajectory on a uniform time grid at ``rate`` Hz (last sample at T)."""
         from .trajectory import sample_plan
         return sample_plan(self, rate)
+
+    def state_at(self, t: float) -> PathState:
+        """The path state (s, s_dot, s_ddot, s_dddot) at time t in [0, T], in the coordinate
+        of the path given to :func:`flextopp.plan`: ``plan(..., start=plan.state_at(t))``
+        continues the motion from there on the rest of that path
+        (:func:`flextopp.transcription.boundary.plan_state_at`)."""
+        from .transcription.boundary import plan_state_at, speed_profile
+        if self.b is None:
+            raise ValueError(f"plan has no trajectory (status {self.status.value})")
+        s, sd, sdd, sddd = plan_state_at(self.b, self.path, t, self.duration)
+        s0, s1 = self.span
+        L = s1 - s0
+        return PathState(L * sd, L * sdd, L * sddd, s0 + L * s,
+                         origin=speed_profile(self.b, self.path, self.span))
 
     # ------------------------------------------------------------------ reporting
     def summary_dict(self) -> dict[str, Any]:

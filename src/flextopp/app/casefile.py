@@ -21,6 +21,8 @@ Tables and keys::
     [bounds]  <quantity> = number | [one per joint] | {lower, upper, s (or s_table)}
     [plan]    method ("r", "ic", "ed"), extra, and every field of PlanOptions
     [output]  rate (Hz, > 0), csv, npz, json, yaml, plot
+    [start], [end]  s_dot (>= 0), s_ddot, s_dddot: the boundary states of the plan in the
+              path coordinate (rest when absent; :class:`~flextopp.PathState`)
     [sweep]   dotted case keys -> lists of values, mode ("product" or "zip"): read by
               :mod:`flextopp.app.sweep` for ``flextopp batch``; a plain load plans the base case
 """
@@ -49,6 +51,7 @@ from ..errors import InvalidInputError
 from ..model.robot import Robot, check_joint_vector
 from ..options import PlanOptions
 from ..path import CartesianPath, Path, SplinePath, StraightPath
+from ..path.states import PathState
 
 __all__ = ["CaseFile", "Output", "CaseSpec", "load_case_file", "load_case_text", "parse_spec",
            "parse_data", "read_case_data", "build_case", "key_lines", "PLAN_KEYS",
@@ -93,6 +96,8 @@ class CaseFile:
     extra: tuple[Quantity, ...] = ()
     output: Output = field(default_factory=Output)
     source: FsPath | None = None    #: the case file, or None for a built-in case
+    start: PathState | None = None  #: boundary states ([start], [end]; None: rest)
+    end: PathState | None = None
 
     @classmethod
     def from_builtin(cls, name: str) -> "CaseFile":
@@ -596,6 +601,14 @@ class OutputSpec(_Table):
     plot: FileName | None = None
 
 
+class StateSpec(_Table):
+    """A boundary state: ṡ (>= 0) and, where the bounds need them, s̈ and s⃛."""
+
+    s_dot: float = Field(default=0.0, ge=0, allow_inf_nan=False)
+    s_ddot: float = Field(default=0.0, allow_inf_nan=False)
+    s_dddot: float = Field(default=0.0, allow_inf_nan=False)
+
+
 if TYPE_CHECKING:
     PlanSpec = _PlanBase
     BoundsSpec = _Table
@@ -613,6 +626,8 @@ class CaseSpec(_Table):
     bounds: BoundsSpec = Field(default_factory=BoundsSpec)
     plan: PlanSpec = Field(default_factory=PlanSpec)
     output: OutputSpec = OutputSpec()      # frozen: one shared default is safe
+    start: StateSpec | None = None
+    end: StateSpec | None = None
     #: the sweep of ``flextopp batch`` (validated by :mod:`flextopp.app.sweep`, not here)
     sweep: dict[str, Any] | None = None
 
@@ -637,7 +652,8 @@ OUTPUT_KEYS = tuple(_keys(OutputSpec))
 _TABLES: dict[str, tuple[type[BaseModel], ...]] = {
     "robot": (BuiltinRobotSpec, UrdfRobotSpec),
     "path": tuple(dict.fromkeys(_PATH_MODELS.values())),
-    "bounds": (BoundsSpec,), "plan": (PlanSpec,), "output": (OutputSpec,)}
+    "bounds": (BoundsSpec,), "plan": (PlanSpec,), "output": (OutputSpec,),
+    "start": (StateSpec,), "end": (StateSpec,)}
 
 #: keys whose array index is a joint
 _PER_JOINT_KEYS = {("robot", "stiffness"), ("robot", "motor_inertia"),
@@ -765,6 +781,8 @@ def _message(err: ErrorDetails, keys: tuple[str, ...], value: object,
         return f"expected {_TYPE_WORDS[typ]}"
     if typ == "greater_than":
         return f"must be > {ctx.get('gt')}"
+    if typ == "greater_than_equal":
+        return f"must be >= {ctx.get('ge')}"
     if typ == "finite_number":
         return "must be a finite number"
     if typ == "string_too_short":
@@ -1056,9 +1074,22 @@ def build_case(spec: CaseSpec, *, text: str = "", base_dir: str | FsPath = ".",
     out = spec.output
     output = Output(rate=float(out.rate), csv=out.csv, npz=out.npz, json=out.json_file,
                     yaml=out.yaml, plot=out.plot)
+    states: dict[str, PathState] = {}
+    for which in ("start", "end"):
+        st = getattr(spec, which)
+        if st is None:
+            continue
+
+        def key_of(k: str, w: str = which) -> str:
+            return k if k.startswith(w) else w
+
+        with _located(lines, key_of):
+            states[which] = PathState(float(st.s_dot), float(st.s_ddot),
+                                      float(st.s_dddot)).validated(which)
     return CaseFile(robot=robot, path=path, bounds=bounds, method=Method.parse(spec.plan.method),
                     options=options, extra=tuple(Quantity(q) for q in spec.plan.extra),
-                    output=output, source=source)
+                    output=output, source=source, start=states.get("start"),
+                    end=states.get("end"))
 
 
 def load_case_text(text: str, *, base_dir: str | FsPath = ".",

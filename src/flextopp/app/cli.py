@@ -20,6 +20,7 @@ from typing import Any, Sequence
 from ..cases import BUILTIN_NAMES, load_case
 from ..core.constraints import Bounds, Method
 from ..errors import FlexToppError, InvalidInputError, SolverError
+from ..path.states import PathState
 from ..planner import plan
 from ..result import Plan, Status
 from .casefile import CaseFile, Output, load_case_file
@@ -60,13 +61,25 @@ def _resolve(args: argparse.Namespace) -> CaseFile:
     if getattr(args, "out", None) is not None:
         output = with_out(output, args.out)
     check_outputs(output)
-    return replace(c, method=method, options=options, output=output)
+    states: dict[str, PathState | None] = {"start": c.start, "end": c.end}
+    for which in ("start", "end"):
+        speed = getattr(args, f"{which}_speed", None)
+        if speed is not None:
+            old = states[which] or PathState()
+            try:
+                states[which] = replace(old, s_dot=speed).validated(which)
+            except InvalidInputError as exc:
+                raise InvalidInputError(f"--{which}-speed", exc.message,
+                                        value=speed) from None
+    return replace(c, method=method, options=options, output=output, start=states["start"],
+                   end=states["end"])
 
 
 def _plan_from(c: CaseFile) -> tuple[Plan, float]:
     progress(f"planning {c.method.name} on {c.robot.name}, N = {c.options.grid} ...")
     t0 = time.perf_counter()
-    p = plan(c.robot, c.path, c.bounds, c.method, extra=c.extra, options=c.options)
+    p = plan(c.robot, c.path, c.bounds, c.method, extra=c.extra, options=c.options,
+             start=c.start, end=c.end)
     wall = time.perf_counter() - t0
     progress(f"done in {wall:.2f} s: {p.status.value}, T = {p.duration:.4f} s")
     return p, wall
@@ -195,6 +208,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help="plan one case (built-in robot or TOML case file)")
     _add_case_args(p)
     p.add_argument("--rate", type=float, help="output sampling rate, Hz (default 1000)")
+    p.add_argument("--start-speed", dest="start_speed", type=float, metavar="S_DOT",
+                   help="path speed ds/dt at the start, 1/s (default: the case file's "
+                   "[start], else rest)")
+    p.add_argument("--end-speed", dest="end_speed", type=float, metavar="S_DOT",
+                   help="path speed ds/dt at the end, 1/s (default: [end], else rest)")
     p.add_argument("--out", help="write the sampled trajectory; the format is the "
                    "extension's: .csv, .npz, .json (summary), .yaml (JointTrajectory)")
     p.add_argument("--npz", help="write the sampled trajectory as NPZ")

@@ -202,11 +202,17 @@ def method_quantities(method: Method, bounds: Bounds) -> tuple[Quantity, ...]:
 
 @dataclass(frozen=True)
 class CanonicalConstraint:
-    """lower <= form(b, a) <= upper on a grid; arrays of shape (len(s), n)."""
+    """lower <= form(b, a) <= upper on a grid; arrays of shape (len(s), n).
+
+    ``boundary`` marks the equality rows of a boundary state in motion
+    (:mod:`flextopp.transcription.boundary`): their columns are the fixed time derivatives
+    of s (not joints), they are finite only at the end points, and ``form.quantity`` is only
+    nominal there.  Every solver consumes them as any other row."""
 
     form: LinearForm
     lower: np.ndarray
     upper: np.ndarray
+    boundary: str | None = None
 
     @property
     def quantity(self) -> Quantity:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
 from ..errors import PathError
@@ -13,26 +15,62 @@ __all__ = ["EndClusteredPath"]
 class EndClusteredPath:
     """The path re-timed by a smooth map: q~(u) = q(phi(u)), u in [0, 1].
 
-    ``phi`` is the polynomial with phi(0) = 0, phi(1) = 1 and phi' proportional to
-    u^(p-1) (1-u)^(p-1): its first p-1 derivatives vanish at both ends.  A rest-to-rest motion
-    whose highest bounded derivative has order p starts like s ~ t^p, so u = phi^-1(s) grows
+    ``phi`` is the polynomial with phi(0) = 0, phi(1) = 1 and, for a rest-to-rest motion,
+    phi' proportional to u^(p-1) (1-u)^(p-1): its first p-1 derivatives vanish at both
+    ends.  A rest-to-rest motion whose highest bounded derivative has order p starts like
+    s ~ t^p, so u = phi^-1(s) grows
     like t and u' = sqrt(b~) stays finite and positive at the ends: the end singularities of
     b(s) (b ~ s^(3/2) for finite snap) and of T = int ds / sqrt(b) disappear, and the
     end conditions hold by construction (q~' = ... = q~^(p-1) = 0 at the ends: the first
     p - 1 time derivatives of s vanish there).
     The geometric path, and so the optimal duration, are unchanged.
+
+    An end in motion (a boundary state with s_dot > 0) has contact order 1 instead:
+    phi' ~ phi_r' + (1 - phi_r) P0(u) + phi_r P1(1 - u), with phi_r the rest map (the
+    smoothstep of order p) and P0, P1 polynomials of degree < p - 1 (``start_poly``,
+    ``end_poly``; empty at an end at rest).  Near u = 0, phi' = P0(u) + u^(p-1) / B(p, p) +
+    O(u^p) (before normalisation): P0 sets phi', phi'', phi''' at the end, so that the
+    boundary state's motion s(t) = s0 + s_dot t + s_ddot t^2 / 2 + s_dddot t^3 / 6 + ... is
+    phi(c t) with u' = c constant (docs/method.md §11).
     """
 
-    def __init__(self, base: Path, order: int) -> None:
+    def __init__(self, base: Path, order: int, *, start_poly: Sequence[float] = (),
+                 end_poly: Sequence[float] = ()) -> None:
         if order not in (1, 2, 3, 4):
             raise PathError("order", "contact order must be 1..4", value=order)
+        polys = []
+        for name, c in (("start_poly", start_poly), ("end_poly", end_poly)):
+            arr = np.asarray(c, dtype=float).ravel()
+            if not np.all(np.isfinite(arr)) or arr.size > MAX_ORDER:
+                raise PathError(name, "expected at most 4 finite coefficients", value=c)
+            polys.append(tuple(float(x) for x in arr) if np.any(arr != 0) else ())
         from numpy.polynomial import Polynomial as P
         self.base = base
         self.order = order
+        #: P0 (powers of u) and P1 (powers of 1 - u) of the ends in motion; () at rest
+        self.start_poly, self.end_poly = polys
+        #: P0(0), P1(0): phi' at the ends before normalisation, 0 at an end at rest
+        self.start_speed = self.start_poly[0] if self.start_poly else 0.0
+        self.end_speed = self.end_poly[0] if self.end_poly else 0.0
+        #: contact order at u = 0 and u = 1: ``order`` at rest, 1 in motion (phi' != 0)
+        self.start_order = order if self.start_speed == 0 else 1
+        self.end_order = order if self.end_speed == 0 else 1
         dphi = P([0.0, 1.0]) ** (order - 1) * P([1.0, -1.0]) ** (order - 1)
+        if self.start_poly or self.end_poly:
+            rest = dphi.integ()
+            dphi = dphi / rest(1.0)                  # the rest map's phi', integral 1
+            rest = rest / rest(1.0)                  # and its phi, the smoothstep S
+            p0 = P(list(self.start_poly) or [0.0])
+            p1 = P(list(self.end_poly) or [0.0])(P([1.0, -1.0]))
+            dphi = dphi + (1.0 - rest) * p0 + rest * p1
         phi = dphi.integ()
         phi = phi / phi(1.0)
         self._phi = [phi.deriv(k) if k else phi for k in range(MAX_ORDER + 1)]
+        # 1 - phi(1 - v), to evaluate phi near u = 1 without round-off (phi(1) = 1 exactly);
+        # phi itself when phi is symmetric
+        rev = P([1.0]) - phi(P([1.0, -1.0]))
+        rev.coef[0] = 0.0                  # 1 - phi(1) = 0 exactly, not round-off
+        self._rev = phi if self.start_poly == self.end_poly else rev
 
     @property
     def n(self) -> int:
@@ -44,7 +82,7 @@ class EndClusteredPath:
         if order == 0:
             # phi(1 - u) = 1 - phi(u): evaluate near 1 through the symmetry, so phi(1) is 1
             # exactly, not 1 - round-off
-            return np.where(u <= 0.5, self._phi[0](u), 1.0 - self._phi[0](1.0 - u))
+            return np.where(u <= 0.5, self._phi[0](u), 1.0 - self._rev(1.0 - u))
         return self._phi[order](u)
 
     def __call__(self, u: np.ndarray, order: int = 0) -> np.ndarray:

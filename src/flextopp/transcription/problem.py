@@ -6,11 +6,11 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import Iterable
+from typing import Callable, Iterable
 
 import numpy as np
 
-from ..core.constraints import (Bounds, CanonicalConstraint, Constraint, Method,
+from ..core.constraints import (Bound, Bounds, CanonicalConstraint, Constraint, Method,
                                 constraints_for, method_quantities)
 from ..core.dynamics import project_dynamics
 from ..core.monomials import FACTORS, INDEX
@@ -19,6 +19,8 @@ from ..errors import InvalidInputError, PathError
 from ..model.robot import Robot
 from ..options import PlanOptions
 from ..path import EndClusteredPath, Path, check_s
+from ..path.states import REST, PathState, SubPath
+from .boundary import admit_boundary, boundary_rows, fixed_count, retimed_state
 from .quartic import Grid
 from .screening import check_path
 
@@ -56,10 +58,31 @@ def eval_points(grid: Grid, opts: PlanOptions, extra: np.ndarray | None = None) 
 
 
 def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
-               u: np.ndarray) -> list[CanonicalConstraint]:
+               u: np.ndarray, start: PathState = REST,
+               end: PathState = REST) -> list[CanonicalConstraint]:
+    """The canonical rows of the bounds at ``u``, then (ends in motion) the boundary rows."""
     pd = project_dynamics(robot, path, u)
     s = path.phi(u)              # bounds tabulated in s are read at the original coordinate
-    return [c.canonical(pd, robot, s) for c in cons]
+    out = admit_boundary([c.canonical(pd, robot, s) for c in cons], path, start, end)
+    rows = boundary_rows(path, u, start, end)
+    return out if rows is None else out + [rows]
+
+
+#: length in u of the blend of the constant start guess toward a boundary state in motion
+BLEND = 0.3
+
+
+def _hermite(x: np.ndarray, left: list[float], right: list[float]) -> np.ndarray:
+    """The degree-7 polynomial on x in [0, 1] with value and first three derivatives
+    ``left`` at 0 and ``right`` at 1."""
+    from math import factorial
+    A = np.zeros((8, 8))
+    for d in range(4):
+        for k in range(d, 8):
+            A[d, k] = factorial(k) / factorial(k - d) * (1.0 if k == d else 0.0)
+            A[4 + d, k] = factorial(k) / factorial(k - d)
+    coef = np.linalg.solve(A, np.array(left + right, dtype=float))
+    return np.polynomial.Polynomial(coef)(x)
 
 
 
@@ -118,19 +141,40 @@ class Transcription:
     #: time.perf_counter() by which every solve of this problem must end (options.time_limit
     #: after transcription)
     deadline: float = float("inf")
+    #: the boundary states (rest by default; in the coordinate of ``path.base``)
+    start: PathState = REST
+    end: PathState = REST
+
+    @property
+    def bound_rows(self) -> list[CanonicalConstraint]:
+        """The rows of the bounds (without the boundary-state rows)."""
+        return [c for c in self.canon if c.boundary is None]
 
     @property
     def s(self) -> np.ndarray:
         return self.path.phi(self.u)
 
+    def relaxed(self, slack: float) -> "Transcription":
+        """The same problem with every bound widened by ``slack`` times its half-width on
+        each side (``bounds``, which the plan is verified against, unchanged)."""
+        cons = []
+        for c in self.constraints:
+            lo, hi = np.asarray(c.bound.lower, float), np.asarray(c.bound.upper, float)
+            d = slack * 0.5 * (hi - lo)
+            cons.append(Constraint(c.quantity, Bound(lo - d, hi + d, c.bound.s_table)))
+        return replace(self, constraints=cons,
+                       canon=_canonical(self.robot, self.path, cons, self.u, self.start,
+                                        self.end))
+
     def resample(self, extra_u: np.ndarray | None) -> "Transcription":
         """The same problem constrained also at ``extra_u``."""
         u = eval_points(self.grid, self.options, extra_u)
-        return replace(self, u=u, canon=_canonical(self.robot, self.path, self.constraints, u))
+        return replace(self, u=u, canon=_canonical(self.robot, self.path, self.constraints, u,
+                                                   self.start, self.end))
 
     @cached_property
     def _kappa(self) -> float:
-        return _constant_guess(self.canon, self.u)
+        return _constant_guess(self.bound_rows, self.u)
 
     def kappa(self) -> float:
         """The largest constant b(u) with every bound satisfied (:func:`_constant_guess`)."""
@@ -142,12 +186,63 @@ class Transcription:
         k = self.kappa()
         return k if k > 0 else 1.0
 
+    def _warm_guess(self, sdot: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+        """b~(u) of the motion a start state was sampled from (``PathState.origin``, path
+        speed as a function of the coordinate of the path that plan was given; a
+        :class:`SubPath` base maps this path's coordinate to it), fitted by the closest C^3
+        quartic.  Near an end at rest phi' -> 0 and b~ = (s_dot / phi')^2 is 0 / 0: the
+        last value where phi' is above 1e-9 of its largest is held there."""
+        g = self.grid
+        x = np.unique(np.concatenate([g.gauss(6)[0], g.u]))
+        sig, f1 = self.path.phi(x), self.path.phi(x, 1)
+        base = self.path.base
+        s0, L = (float(base.s0), base.length) if isinstance(base, SubPath) else (0.0, 1.0)
+        good = np.flatnonzero(f1 > 1e-5 * f1.max())
+        y = (np.asarray(sdot(s0 + L * sig[good]), dtype=float) / L / f1[good]) ** 2
+        # np.interp holds the end values beyond the last good point
+        y = np.interp(np.arange(x.size), good, y)
+        y = np.maximum(y, 1e-6 * float(np.max(y)))
+        return _fit_quartic(g, x, y)
+
     def constant_guess(self) -> np.ndarray:
-        """The feasible start: b(u) = 0.9 kappa, a = w = 0."""
+        """The feasible start: b(u) = 0.9 kappa, a = w = 0.  At an end in motion b(u) is
+        blended over u in [0, BLEND] (a degree-7 Hermite polynomial) from the end's fixed
+        (b~, a1, a2) to the constant, and fitted by the C^3 quartic closest to it; from a
+        start sampled from a plan (``start.origin``), the rest of that plan's motion
+        (:meth:`_warm_guess`)."""
         z = np.zeros(self.grid.n_z)
         k = self.kappa()
-        z[: self.grid.N + 1] = 0.9 * k if k > 0 else 1e-6
-        return z
+        base = 0.9 * k if k > 0 else 1e-6
+        z[: self.grid.N + 1] = base
+        if self.start.is_rest and self.end.is_rest:
+            return z
+        if self.start.origin is not None and not self.start.is_rest:
+            return self._warm_guess(self.start.origin)
+        g = self.grid
+        x = np.unique(np.concatenate([g.gauss(6)[0], g.u]))
+        y = np.full(x.size, base)
+        nfix = fixed_count(self.path.order)
+        for which, st in (("start", self.start), ("end", self.end)):
+            if st.is_rest:
+                continue
+            b0, a1, a2 = retimed_state(self.path, which, st)
+            d = [b0 - base, a1 if nfix >= 2 else 0.0, a2 if nfix >= 3 else 0.0, 0.0]
+            v = x / BLEND if which == "start" else (1.0 - x) / BLEND
+            sign = 1.0 if which == "start" else -1.0
+            near = v < 1.0
+            y[near] += _hermite(v[near], [d[j] * (sign * BLEND) ** j for j in range(4)],
+                                [0.0] * 4)
+        return _fit_quartic(g, x, np.maximum(y, 1e-3 * base))
+
+
+def _fit_quartic(grid: Grid, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """z of the C^3 piecewise quartic on ``grid`` closest to the values y at x (least
+    squares in the quartic B-spline basis)."""
+    from scipy.interpolate import make_lsq_spline
+    t = np.concatenate([[0.0] * 4, grid.u, [1.0] * 4])
+    spl = make_lsq_spline(x, y, t, k=4)
+    return np.concatenate([spl(grid.u)] + [spl.derivative(j)(grid.u) for j in (1, 2, 3)]
+                          + [spl.derivative(4)(grid.midpoints())])
 
 
 def scaled_constraints(canon: list[CanonicalConstraint], scale: float
@@ -167,8 +262,13 @@ def scaled_constraints(canon: list[CanonicalConstraint], scale: float
 
 def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
                extra: Iterable[Quantity | str] = (),
-               options: PlanOptions | None = None) -> Transcription:
-    """Validate the inputs (typed errors) and build the problem's :class:`Transcription`."""
+               options: PlanOptions | None = None, start: PathState | None = None,
+               end: PathState | None = None) -> Transcription:
+    """Validate the inputs (typed errors) and build the problem's :class:`Transcription`.
+
+    ``start``/``end``: the boundary states in the coordinate of ``path`` (rest if None); an
+    end in motion gets contact order 1 in the re-timing and its equality rows
+    (:mod:`flextopp.transcription.boundary`)."""
     t0 = time.perf_counter()
     opts = (options or PlanOptions()).validated()
     method = Method.parse(method)
@@ -191,11 +291,93 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
     quantities = tuple(dict.fromkeys(method_quantities(method, bounds) + tuple(extra_q)))
     cons = constraints_for(quantities, bounds)
     order = max(TIME_DERIVATIVE_ORDER[c.quantity] for c in cons)
+    st = REST if start is None else _state(start, "start")
+    en = REST if end is None else _state(end, "end")
     rpath = EndClusteredPath(path, order)
+    if not (st.is_rest and en.is_rest):
+        rpath = _moving_retiming(robot, rpath, cons, st, en)
     grid = Grid.uniform(opts.intervals)
     u = eval_points(grid, opts)
     return Transcription(robot=robot, bounds=bounds, method=method, options=opts,
                          constraints=cons, path=rpath, grid=grid, u=u,
-                         canon=_canonical(robot, rpath, cons, u),
-                         deadline=t0 + opts.time_limit)
+                         canon=_canonical(robot, rpath, cons, u, st, en),
+                         deadline=t0 + opts.time_limit, start=st, end=en)
+
+
+#: grid of the fallback estimate of u' at the ends (:func:`_moving_retiming`)
+SPEED_GRID = 32
+
+
+#: interior points where the re-timing of an end in motion must have phi' > 0
+MONOTONE_POINTS = 2001
+
+
+def _moving_retiming(robot: Robot, rest: EndClusteredPath, cons: list[Constraint],
+                     start: PathState, end: PathState) -> EndClusteredPath:
+    """The re-timing (:class:`EndClusteredPath`) for ends in motion.
+
+    A rest-to-rest plan starts with u' = c, c^2 the largest b~ the rows at the end point of
+    the rest re-timing allow (its p-th derivative rows are active there: kappa at that one
+    point).  An end in motion gets the polynomial P0 of phi' = (phi_r' + (1 - phi_r) P0(u) +
+    phi_r P1(1 - u)) / Z that makes the state's motion phi(c t): phi'(0) = s_dot / c,
+    phi''(0) = s_ddot / c^2, phi'''(0) = s_dddot / c^3 (as many as the state fixes), i.e.
+    P0 = Z (s_dot / c, s_ddot / c^2, s_dddot / (2 c^3)); at u = 1 the same with 1 - u (the sign
+    of the odd terms flips).  Then b~ = c^2 and a1 = a2 = 0 at that end: no layer to resolve,
+    whatever s_ddot and s_dddot.  Z = 1 / (1 - sum g_k I_k), I_k = int (1 - phi_r) u^k du.
+    phi'(end) < 2 at any P: for fast states c is first raised until the speed targets
+    s_dot / c sum to 1.8 at most.  A braking state can make phi' vanish inside (0, 1): c is
+    then raised by factors of 1.25 at the ends in motion until phi' > 0 at MONOTONE_POINTS
+    interior points (b~ there is then above the rest value)."""
+    from math import factorial
+    from numpy.polynomial import Polynomial as P
+    p = rest.order
+    ends = _canonical(robot, rest, cons, np.array([0.0, 1.0]))
+    cs = []
+    for e in (0, 1):
+        rows = [replace(c, form=replace(c.form, coeffs=c.form.coeffs[e:e + 1]),
+                        lower=c.lower[e:e + 1], upper=c.upper[e:e + 1]) for c in ends]
+        k = _constant_guess(rows, np.array([float(e)]))
+        if not 0 < k < KAPPA_MAX:            # the end point alone does not bound b~
+            u = Grid.uniform(SPEED_GRID).u
+            k = _constant_guess(_canonical(robot, rest, cons, u), u)
+        cs.append(float(np.sqrt(k)) if 0 < k < KAPPA_MAX else 1.0)
+    nfix = fixed_count(p)
+    dr = P([0.0, 1.0]) ** (p - 1) * P([1.0, -1.0]) ** (p - 1)
+    phi_r = dr.integ()
+    phi_r = phi_r / phi_r(1.0)
+    I = np.array([((1.0 - phi_r) * P([0.0, 1.0]) ** j).integ()(1.0) for j in range(nfix)])
+    u_in = np.linspace(0.0, 1.0, MONOTONE_POINTS + 2)[1:-1]
+    sign = np.array([1.0, -1.0, 1.0])[:nfix]
+    # phi'(end) = P(0) / Z < 2 at any lambda: the speed targets s_dot / c must sum below 2
+    tsum = sum(st.s_dot / c for st, c in zip((start, end), cs))
+    if tsum > 1.8:
+        cs = [c * tsum / 1.8 for c in cs]
+    best = None
+    for _ in range(100):
+        g = []
+        for st, c, sg in ((start, cs[0], 1.0), (end, cs[1], -1.0)):
+            if st.is_rest:
+                g.append(np.zeros(nfix))
+                continue
+            d = np.array(st.derivatives()[:nfix])
+            scale = np.array([c ** (j + 1) * factorial(j) for j in range(nfix)])
+            g.append(d / scale * (sign if sg < 0 else 1.0))
+        denom = 1.0 - float((g[0] + g[1]) @ I)
+        if denom > 0.1 - 1e-9:
+            Z = 1.0 / denom
+            cand = EndClusteredPath(rest.base, p, start_poly=tuple(Z * g[0]),
+                                    end_poly=tuple(Z * g[1]))
+            if np.all(cand.phi(u_in, 1) > 0):
+                return cand
+            best = cand
+        cs = [c * (1.0 if st.is_rest else 1.25) for c, st in zip(cs, (start, end))]
+    assert best is not None                 # pragma: no cover - c large gives phi_r'
+    return best
+
+
+def _state(state: object, field: str) -> PathState:
+    if not isinstance(state, PathState):
+        raise InvalidInputError(field, "expected a flextopp PathState (s_dot, s_ddot, "
+                                "s_dddot)", value=type(state).__name__)
+    return replace(state.validated(field), s=None)
 
