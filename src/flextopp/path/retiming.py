@@ -87,16 +87,26 @@ class EndClusteredPath:
 
     def __call__(self, u: np.ndarray, order: int = 0) -> np.ndarray:
         u = check_s(u, order)
+        return self._compose(u, order)[order]
+
+    def jet(self, u: np.ndarray) -> np.ndarray:
+        """q~ and its first four u-derivatives, shape (5, len(u), n): phi and the base
+        path evaluated once for all orders (:func:`flextopp.path.evaluate_jet`)."""
+        return np.stack(self._compose(check_s(u), MAX_ORDER))
+
+    def _compose(self, u: np.ndarray, order: int) -> list[np.ndarray]:
+        """The u-derivatives 0..order of q(phi(u)) (Faa di Bruno)."""
         s = self.phi(u)
-        f = [self.phi(u, k)[:, None] for k in range(order + 1)]
+        f = [s[:, None]] + [self.phi(u, k)[:, None] for k in range(1, order + 1)]
         d = [self.base(s, k) for k in range(order + 1)]
-        if order == 0:
-            return d[0]
-        if order == 1:
-            return d[1] * f[1]
-        if order == 2:
-            return d[2] * f[1] ** 2 + d[1] * f[2]
-        if order == 3:
-            return d[3] * f[1] ** 3 + 3 * d[2] * f[1] * f[2] + d[1] * f[3]
-        return (d[4] * f[1] ** 4 + 6 * d[3] * f[1] ** 2 * f[2]
-                + d[2] * (3 * f[2] ** 2 + 4 * f[1] * f[3]) + d[1] * f[4])
+        out = [d[0]]
+        if order >= 1:
+            out.append(d[1] * f[1])
+        if order >= 2:
+            out.append(d[2] * f[1] ** 2 + d[1] * f[2])
+        if order >= 3:
+            out.append(d[3] * f[1] ** 3 + 3 * d[2] * f[1] * f[2] + d[1] * f[3])
+        if order >= 4:
+            out.append(d[4] * f[1] ** 4 + 6 * d[3] * f[1] ** 2 * f[2]
+                       + d[2] * (3 * f[2] ** 2 + 4 * f[1] * f[3]) + d[1] * f[4])
+        return out

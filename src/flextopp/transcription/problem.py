@@ -12,9 +12,9 @@ import numpy as np
 
 from ..core.constraints import (Bound, Bounds, CanonicalConstraint, Constraint, Method,
                                 constraints_for, method_quantities)
-from ..core.dynamics import project_dynamics
+from ..core.dynamics import path_jet, project_dynamics
 from ..core.monomials import FACTORS, INDEX
-from ..core.quantities import Quantity, evaluate
+from ..core.quantities import Quantity, evaluate, needs_dynamics
 from ..errors import InvalidInputError, PathError
 from ..model.robot import Robot
 from ..options import PlanOptions
@@ -60,8 +60,10 @@ def eval_points(grid: Grid, opts: PlanOptions, extra: np.ndarray | None = None) 
 def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
                u: np.ndarray, start: PathState = REST,
                end: PathState = REST) -> list[CanonicalConstraint]:
-    """The canonical rows of the bounds at ``u``, then (ends in motion) the boundary rows."""
-    pd = project_dynamics(robot, path, u)
+    """The canonical rows of the bounds at ``u``, then (ends in motion) the boundary rows
+    (bounds on link quantities alone need the path's jet, no dynamics)."""
+    kinematic = not needs_dynamics(c.quantity for c in cons)
+    pd = path_jet(robot, path, u) if kinematic else project_dynamics(robot, path, u)
     s = path.phi(u)              # bounds tabulated in s are read at the original coordinate
     out = admit_boundary([c.canonical(pd, robot, s) for c in cons], path, start, end)
     rows = boundary_rows(path, u, start, end)
