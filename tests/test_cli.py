@@ -111,3 +111,14 @@ def test_plan_bound_and_global_flags():
     assert d["status"] in ("optimal", "time_limit")
     assert d["lower_bound"] <= d["duration"] * (1 + 1e-6)
     assert max(d["peaks"][k] for k in d["constrained"]) <= 1.005
+
+
+@pytest.mark.parametrize("args,key", [
+    (("simulate", "--robot", "qb-2dof", "--viscous-friction", "-1"),
+     "simulation.viscous_friction"),
+    (("reproduce", "--simulate", "--stiffness-error", "-150"), "simulation.stiffness_error")])
+def test_bad_simulation_options_are_refused_before_planning(args, key):
+    # exit 2 naming the option, and no planning started (its progress line never appears)
+    r = run(*args)
+    assert r.returncode == EXIT_INVALID, r.stderr
+    assert key in r.stderr and "planning" not in r.stderr and "Traceback" not in r.stderr

@@ -117,12 +117,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     c = _resolve(args)
     if args.plot:
         check_outputs(Output(plot=args.plot))
+    sim = _sim_options(args).validated()          # bad simulation options before planning
     p, _ = _plan_from(c)
     print(p.summary())
     if p.b is None:
         return EXIT[p.status]
     progress("simulating execution on the elastic robot ...")
-    r = simulate(p, _sim_options(args))
+    r = simulate(p, sim)
     print(r.summary())
     if args.plot:
         from ..io.plots import plot_executed
@@ -134,11 +135,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     if args.plot:
         check_outputs(Output(plot=args.plot))
+    sim = _sim_options(args).validated() if args.simulate else None
     text, plans = reproduce_table(args.grid)
     print(text)
-    if args.simulate:
+    if sim is not None:
         print()
-        print(reproduce_simulated(plans, _sim_options(args)))
+        print(reproduce_simulated(plans, sim))
     if args.plot:
         from ..io.plots import plot_comparison
         plot_comparison(plans, args.plot)

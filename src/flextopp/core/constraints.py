@@ -244,7 +244,8 @@ class Constraint:
                                                robot.motor_inertia), lo, hi)
 
 
-def constraints_for(quantities: Iterable[Quantity | str], bounds: Bounds) -> list[Constraint]:
+def constraints_for(quantities: Iterable[Quantity | str], bounds: Bounds,
+                    method: "Method | None" = None) -> list[Constraint]:
     """The constraints for ``quantities``; a quantity with no bound is an input error."""
     out = []
     seen = set()
@@ -256,7 +257,8 @@ def constraints_for(quantities: Iterable[Quantity | str], bounds: Bounds) -> lis
         b = bounds.get(q)
         if b is None:
             name = "motor_torque (or rigid_torque)" if q is Quantity.RIGID_TORQUE else q.value
-            raise InvalidInputError(f"bounds.{name}", "the method needs this bound (method "
-                                    "'bounds' constrains exactly the bounds given)")
+            who = "the method" if method is None else f"method {method.value.upper()}"
+            raise InvalidInputError(f"bounds.{name}", f"{who} needs this bound (method "
+                                    "'bounds' plans with exactly the bounds given)")
         out.append(Constraint(q, b))
     return out

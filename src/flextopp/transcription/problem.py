@@ -291,7 +291,7 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
         raise InvalidInputError("extra", f"unknown quantity; known: "
                                 f"{[q.value for q in Quantity]}", value=list(extra)) from exc
     quantities = tuple(dict.fromkeys(method_quantities(method, bounds) + tuple(extra_q)))
-    cons = constraints_for(quantities, bounds)
+    cons = constraints_for(quantities, bounds, method)
     order = max(TIME_DERIVATIVE_ORDER[c.quantity] for c in cons)
     st = REST if start is None else _state(start, "start")
     en = REST if end is None else _state(end, "end")
