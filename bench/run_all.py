@@ -4,16 +4,20 @@ bench_boxes ~5 min)."""
 import bench_backends
 import bench_batch
 import bench_banded
+import bench_boundary
 import bench_boxes
 import bench_dynamics
 import bench_global
 import bench_multistart
 import bench_planners
+import bench_robustness
 
 if __name__ == "__main__":
     bench_dynamics.main()
     bench_planners.main()
     bench_banded.main()
+    bench_boundary.main()
+    bench_robustness.main()
     bench_backends.main()
     bench_batch.main()
     bench_multistart.main()
