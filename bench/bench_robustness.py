@@ -92,6 +92,7 @@ def main(count: int = 300) -> None:
     times: list[float] = []
     peaks: list[float] = []
     ref_err: list[tuple[float, float | None]] = []
+    auto_err: list[tuple[float, float, int, float]] = []
     bad_cases: list[str] = []
     fallbacks: list[str] = []
     iters: list[int] = []
@@ -129,6 +130,20 @@ def main(count: int = 300) -> None:
                     ref_err.append(((p.duration - ref.duration) / ref.duration,
                                     None if p.duration_error is None
                                     else p.duration_error / p.duration))
+                # grid="auto" against a reference twice as fine as the grid it ends on
+                with threadpool_limits(1):
+                    t1 = time.perf_counter()
+                    pa = ft.plan(c.robot, path, bounds, method,
+                                 options=ft.PlanOptions(grid="auto"))
+                    t_auto = time.perf_counter() - t1
+                    if pa.status is ft.Status.OPTIMAL and pa.duration_error is not None:
+                        r2 = ft.plan(c.robot, path, bounds, method,
+                                     options=ft.PlanOptions(grid=min(2 * pa.grid, 6400),
+                                                            accuracy=False))
+                        if r2.status is ft.Status.OPTIMAL:
+                            auto_err.append(((pa.duration - r2.duration) / r2.duration,
+                                             pa.duration_error / pa.duration, pa.grid,
+                                             t_auto))
         elif p.status not in (ft.Status.INFEASIBLE,):
             bad_cases.append(f"{label}: {p.status.value} ({p.message[:80]})")
         print(f"{k:4d} {name:17s} {method:6s} N={grid:3d} {outcomes.most_common(1)} "
@@ -164,6 +179,16 @@ def main(count: int = 300) -> None:
             if ratio.size:
                 lines += [f"duration_error / true error: median {np.median(ratio):.2f}, "
                           f"min {ratio.min():.2f}, max {ratio.max():.2f} ({ratio.size} cases)."]
+    if auto_err:
+        ae = np.array([a for a, _, _, _ in auto_err])
+        est = np.array([d for _, d, _, _ in auto_err])
+        Ns = [n for _, _, n, _ in auto_err]
+        lines += ["", f"`grid=\"auto\"` (tolerance 0.1 %) on the same {len(auto_err)} cases, "
+                  "against a grid twice as fine as the one it ends on: T median "
+                  f"{np.median(ae):+.2e}, max |.| {np.max(np.abs(ae)):.2e} relative (its "
+                  f"estimate: median {np.median(est):.2e}, max {est.max():.2e}); final N "
+                  f"{min(Ns)}-{max(Ns)} (median {int(np.median(Ns))}); plan() median "
+                  f"{statistics.median([t for *_, t in auto_err]):.2f} s."]
     lines += ["", f"plan() wall time: median {statistics.median(times):.3f} s, p90 {q[-1]:.3f} s, "
               f"max {max(times):.3f} s."]
     if iters:
