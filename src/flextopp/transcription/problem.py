@@ -95,18 +95,19 @@ def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
     (bounds of a time-scaled problem give kappa times the square of the scale)."""
     # with b = k constant and a = 0 a row is C_1 + C_b k + C_bb k^2 (times sqrt(k) for a
     # velocity-level row): the three coefficient arrays are all the search needs
-    rows = [(c.form.coeffs[:, :, INDEX["1"]], c.form.coeffs[:, :, INDEX["b"]],
-             c.form.coeffs[:, :, INDEX["b*b"]], c.form.sqrt_b, c.lower, c.upper)
-            for c in canon]
+    # (all rows flattened into one set of arrays: one vectorised test per trial k, the same
+    # arithmetic element by element as row by row)
+    if not canon:
+        return KAPPA_MAX
+    c0, c1, c2, lower, upper = (np.concatenate([a.ravel() for a in arrs]) for arrs in zip(
+        *[(c.form.coeffs[:, :, INDEX["1"]], c.form.coeffs[:, :, INDEX["b"]],
+           c.form.coeffs[:, :, INDEX["b*b"]], c.lower, c.upper) for c in canon]))
+    sq = np.concatenate([np.full(c.lower.size, c.form.sqrt_b) for c in canon])
 
     def feasible(k: float) -> bool:
-        for c0, c1, c2, sq, lo, hi in rows:
-            v = c0 + k * (c1 + k * c2)
-            if sq:
-                v = v * np.sqrt(k)
-            if not (np.all(v >= lo) and np.all(v <= hi)):
-                return False
-        return True
+        v = c0 + k * (c1 + k * c2)
+        v = np.where(sq, v * np.sqrt(k), v)
+        return bool(np.all(v >= lower) and np.all(v <= upper))
 
     k = 1.0
     if feasible(k):
