@@ -15,26 +15,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 import flextopp as ft
-from bench_planners import alternate
+from bench_planners import alternate, toppra_kinematic
 from common import write_section
-
-
-def toppra_kinematic(path: ft.Path, bounds: ft.Bounds, N: int, sd0: float, sd1: float
-                     ) -> float:
-    """toppra with the same link velocity and acceleration bounds on N + 1 points, from
-    path speed sd0 to sd1."""
-    import toppra as ta
-    import toppra.algorithm as algo
-    import toppra.constraint as constraint
-    ta.setup_logging("WARNING")
-    s = np.linspace(0, 1, 11)
-    tpath = ta.SplineInterpolator(s, path(s))          # the built-in paths are straight
-    v, a = bounds.link_velocity, bounds.link_acceleration
-    cons = [constraint.JointVelocityConstraint(np.column_stack([v.lower, v.upper])),
-            constraint.JointAccelerationConstraint(np.column_stack([a.lower, a.upper]))]
-    inst = algo.TOPPRA(cons, tpath, gridpoints=np.linspace(0, 1, N + 1),
-                       parametrizer="ParametrizeConstAccel")
-    return float(inst.compute_trajectory(sd0, sd1).duration)
 
 
 def main(repeat: int = 5) -> None:

@@ -39,8 +39,10 @@ def alternate(fns: dict[str, Callable[[], object]], repeat: int) -> dict[str, fl
     return {k: statistics.median(v) for k, v in times.items()}
 
 
-def toppra_kinematic(path: ft.Path, bounds: ft.Bounds, N: int) -> float:
-    """toppra with the same link velocity and acceleration bounds on N + 1 points."""
+def toppra_kinematic(path: ft.Path, bounds: ft.Bounds, N: int, sd0: float = 0.0,
+                     sd1: float = 0.0) -> float:
+    """toppra with the same link velocity and acceleration bounds on N + 1 points, from path
+    speed sd0 to sd1 (rest to rest by default)."""
     import toppra as ta
     import toppra.algorithm as algo
     import toppra.constraint as constraint
@@ -52,7 +54,7 @@ def toppra_kinematic(path: ft.Path, bounds: ft.Bounds, N: int) -> float:
             constraint.JointAccelerationConstraint(np.column_stack([a.lower, a.upper]))]
     inst = algo.TOPPRA(cons, tpath, gridpoints=np.linspace(0, 1, N + 1),
                        parametrizer="ParametrizeConstAccel")
-    return float(inst.compute_trajectory(0, 0).duration)
+    return float(inst.compute_trajectory(sd0, sd1).duration)
 
 
 def main(repeat: int = 5) -> None:
