@@ -133,10 +133,16 @@ def main(count: int = 300) -> None:
                 # grid="auto" against a reference twice as fine as the grid it ends on
                 with threadpool_limits(1):
                     t1 = time.perf_counter()
-                    pa = ft.plan(c.robot, path, bounds, method,
-                                 options=ft.PlanOptions(grid="auto"))
+                    try:
+                        pa = ft.plan(c.robot, path, bounds, method,
+                                     options=ft.PlanOptions(grid="auto"))
+                    except ft.InvalidInputError:
+                        # the path checks sample the path on auto's first grid (N = 50):
+                        # a near-singular point can be found there and not on N
+                        pa = None
                     t_auto = time.perf_counter() - t1
-                    if pa.status is ft.Status.OPTIMAL and pa.duration_error is not None:
+                    if (pa is not None and pa.status is ft.Status.OPTIMAL
+                            and pa.duration_error is not None):
                         r2 = ft.plan(c.robot, path, bounds, method,
                                      options=ft.PlanOptions(grid=min(2 * pa.grid, 6400),
                                                             accuracy=False))

@@ -240,20 +240,66 @@ def test_phase_1_stationary_at_a_violation_is_infeasible_without_ipopt():
 
 def test_bound_continuation_where_phase_1_fails():
     # benchmark case 204 (qb-2dof-vertical ED): no constant b is feasible (the static motor
-    # angle of J2 exceeds its bound by up to 3 % on s in [0.12, 0.15]), phase 2 and phase 1
-    # fail from the constant start; the bound continuation (every bound widened by t, t
-    # shrunk to 0) reaches a local optimum.  IPOPT alone ran into the 60 s time limit on
-    # this NLP, so the check is that IPOPT started at the banded point (options that keep
-    # a start) stays at the same T: a KKT point of IPOPT's own NLP
+    # angle of J2 exceeds its bound by up to 3 % on s in [0.12, 0.15]).  Phase 2 from the
+    # constant start sits at the edge of what the method resolves: depending on round-off
+    # (the factorisation's summation order) it converges in ~450 iterations or fails and
+    # phase 1 fails after it, and the bound continuation (every bound widened by t, t
+    # shrunk to 0) takes over.  Both routes are checked: the solve, and the continuation
+    # forced on the same NLP.  IPOPT alone ran into the 60 s time limit on this NLP, so the
+    # check is that IPOPT started at the banded point (options that keep a start) stays at
+    # the same T: a KKT point of IPOPT's own NLP
+    from flextopp.solvers import _banded_kernels, banded
     c, method, _, path, bounds = _bench_case(204)
     tr = transcribe(c.robot, path, bounds, method, options=ft.PlanOptions(grid=150))
     assert tr.kappa() == 0.0                       # no constant start is feasible
-    bd = BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, tr.constant_guess())
+    solver = BandedSolver(tr.grid, tr.u, tr.canon)
+    bd = solver.solve(tr.canon, tr.constant_guess())
     assert bd.outcome is SolveOutcome.OPTIMAL, bd.message
-    assert "bound continuation" in bd.message
-    assert _max_violation(tr.grid, tr.u, tr.canon, bd.z) <= VIOLATION
+    main = banded._MainNLP(solver._st, banded._Rows(solver._st, tr.canon))
+    solver._iters, solver._deadline = 0, float("inf")
+    with _banded_kernels.blas_single_thread():
+        outcome, cc, msg = solver._continuation(main, "forced by the test")
+    assert outcome is SolveOutcome.OPTIMAL and "bound continuation" in msg, msg
     keep = dict(mu_init=1e-9, mu_strategy="monotone", bound_push=1e-12, bound_frac=1e-12,
                 slack_bound_push=1e-12, slack_bound_frac=1e-12)
-    again = solver_for(tr.grid, tr.u, tr.canon, ipopt_options=keep).solve(tr.canon, bd.z)
-    assert again.outcome is SolveOutcome.OPTIMAL
-    assert abs(again.objective - bd.objective) <= T_REL * bd.objective
+    for z in (bd.z, solver.z_of(cc)):
+        assert _max_violation(tr.grid, tr.u, tr.canon, z) <= VIOLATION
+        ug, wg = tr.grid.gauss()
+        mine = float(np.sum(wg / np.sqrt(PiecewiseQuartic(tr.grid, z).states(ug)[0])))
+        again = solver_for(tr.grid, tr.u, tr.canon, ipopt_options=keep).solve(tr.canon, z)
+        assert again.outcome is SolveOutcome.OPTIMAL
+        assert abs(again.objective - mine) <= T_REL * mine
+
+
+def test_warm_start_of_a_refined_nlp():
+    # the planner's refinement adds rows at new evaluation points and re-solves; the banded
+    # solver starts that re-solve from its own final iterate (multipliers, slacks) where the
+    # rows match.  Reference: IPOPT on the refined NLP from the previous z (T_REL, VIOLATION
+    # as above).  qb-2dof R at N = 150: the dense check of the first solution finds 8 peaks
+    # above the tolerance (the planner's first refinement of this case)
+    from flextopp.transcription.quartic import PiecewiseQuartic as PQ
+    from flextopp.verify import PEAK_TOLERANCE, dense_resampling
+    tr, z0 = _problem("qb-2dof", "r")
+    first = BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
+    assert first.outcome is SolveOutcome.OPTIMAL and first.warm is not None
+    ud, _, worst = dense_resampling(PQ(tr.grid, first.z), tr.robot, tr.path, tr.bounds,
+                                    tuple(c.quantity for c in tr.constraints))
+    bad = worst > 1.0 + PEAK_TOLERANCE / 2
+    assert bad.any()
+    ref_tr = tr.resample(ud[bad])
+    warm = BandedSolver(ref_tr.grid, ref_tr.u, ref_tr.canon).solve(ref_tr.canon, first.z,
+                                                                 warm=first.warm)
+    assert warm.outcome is SolveOutcome.OPTIMAL and "warm start" in warm.message
+    ip = solver_for(ref_tr.grid, ref_tr.u, ref_tr.canon).solve(ref_tr.canon, first.z)
+    assert ip.outcome is SolveOutcome.OPTIMAL
+    assert abs(warm.objective - ip.objective) <= T_REL * ip.objective
+    assert _max_violation(ref_tr.grid, ref_tr.u, ref_tr.canon, warm.z) <= VIOLATION
+    # measured 22 iterations warm against 24 cold; a warm start that made it worse than
+    # a cold start would be a regression of the method (not a timing)
+    cold = BandedSolver(ref_tr.grid, ref_tr.u, ref_tr.canon).solve(ref_tr.canon, first.z)
+    assert warm.iterations <= cold.iterations
+    # a warm start of another grid does not match and is ignored (a cold solve)
+    other, z_other = _problem("qb-2dof", "r", N=100)
+    sol = BandedSolver(other.grid, other.u, other.canon).solve(other.canon, z_other,
+                                                             warm=first.warm)
+    assert sol.outcome is SolveOutcome.OPTIMAL and "warm start" not in sol.message

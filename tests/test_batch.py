@@ -276,6 +276,45 @@ def test_stiffness_and_motor_inertia_scale_in_case_files(tmp_path):
         assert str(info.value).startswith(where) and fragment in str(info.value)
 
 
+# ------------------------------------------------------------------ boundary states
+def test_a_sweep_of_the_start_speed_plans_from_each_start(tmp_path):
+    """[start]/[end] reach the plan, their values are columns, and start.s_dot, end.s_dot
+    are sweep keys validated like the others (in-process: the cluster path is the same
+    run_case, covered above)."""
+    base = {"robot": {"builtin": "qb-2dof"}, "end": {"s_dot": 0.5},
+            "plan": {"method": "r", "grid": 40, "accuracy": False}}
+    sw = Sweep(base=base, axes={"start.s_dot": [0.0, 1.0, 1.5]})
+    out = tmp_path / "s.parquet"
+    df = ft.plan_many(sw, workers=0, out=out)
+    assert set(df["status"]) == {"optimal"}
+    assert df["start.s_dot"].tolist() == df["start_s_dot"].tolist() == [0.0, 1.0, 1.5]
+    assert set(df["end_s_dot"]) == {0.5} and set(df["start_s_ddot"]) == {0.0}
+    c = ft.load_case("qb-2dof")
+    for v, T in zip((0.0, 1.0, 1.5), df["T"]):
+        p = ft.plan(c.robot, c.path, c.bounds, "r", start=ft.PathState(v),
+                    end=ft.PathState(0.5), options=ft.PlanOptions(grid=40, accuracy=False))
+        # the same NLP from the same start with the same solver: equal to round-off (the
+        # robot is built by the case file here, by load_case there: the same model)
+        assert T == pytest.approx(p.duration, rel=1e-12), v
+    # a faster start is faster: the independent sanity of the passing-through (a rest start,
+    # as the batch planned it before, would give the same T in every row)
+    assert df["T"][0] > df["T"][1] > df["T"][2]
+    same_rows(df, ft.read_results(out))
+    # a plain table with [start] (no sweep) too
+    one = ft.plan_many({**base, "start": {"s_dot": 1.0}}, workers=0)
+    assert one["T"][0] == df["T"][1] and one["start_s_dot"][0] == 1.0
+    # a swept state that plan() would refuse (s_dot = 0 with s_ddot != 0 is not rest) stops
+    # the batch before anything runs, naming the sweep key and the case
+    bad = Sweep(base={**base, "start": {"s_ddot": 2.0}}, axes={"start.s_dot": [1.0, 0.0]})
+    with pytest.raises(InvalidInputError) as info:
+        fb.prepare(bad)
+    msg = str(info.value)
+    assert msg.startswith('sweep."start.s_dot": case 2 of 2 is invalid: start.s_ddot'), msg
+    with pytest.raises(InvalidInputError) as info:      # and a negative speed by the schema
+        fb.prepare(Sweep(base=base, axes={"end.s_dot": [-1.0]}))
+    assert str(info.value).startswith('sweep."end.s_dot": case 1 of 1 is invalid')
+
+
 # ------------------------------------------------------------------ in-process and local
 def test_plan_many_in_process_and_on_a_local_cluster_give_the_same_rows(tmp_path):
     # every input form: a CaseFile (sent whole), a case-file table, a file, a Sweep

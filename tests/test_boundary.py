@@ -10,7 +10,7 @@ import pytest
 import flextopp as ft
 from flextopp.transcription.boundary import path_state_from_robot
 from oracles import elastic_time_domain_ocp, toppra_r
-from tolerances import T_REL
+from tolerances import PEAK, T_REL
 
 ED_BOUNDS = dict(link_velocity=6.0, link_acceleration=50.0, motor_angle=1.75,
                  motor_velocity=3.0, motor_torque=3.0, elastic_deflection=np.pi)
@@ -292,29 +292,30 @@ def test_free_state_intervals_that_do_not_meet_are_named():
     assert end_state_violation([row], path, 0, "start", st) is None
 
 
-def test_replan_from_a_state_without_slack_is_admitted(get_case, get_plan):
+def test_replan_from_a_state_without_slack_is_planned_on_the_remainder(get_case, get_plan):
     """qb-2dof IC at t = 0.272 s: the jerk is braked at the snap bound so that the
-    acceleration just reaches its bound; the only continuation is the plan's own, which the
-    new transcription meets to its discretisation error (phase 1 ends 2.8e-3 short).  The
-    re-plan is solved with the bounds widened by NO_SLACK, verified against the bounds."""
-    from flextopp.planner import NO_SLACK
+    acceleration just reaches its bound; the only continuation is the plan's own, which a
+    fresh transcription meets only to its discretisation error (phase 1 ended 2.8e-3 short;
+    it was then solved with the bounds widened by NO_SLACK).  The state carries its plan's
+    motion, which meets the bounds: the re-plan runs on that plan's remainder (its re-timing
+    and nodes), on which the plan's continuation is feasible, under the exact bounds."""
     c = get_case("qb-2dof")
     p = get_plan("qb-2dof", "ic")
     t = 0.272
     p2 = ft.plan(c.robot, c.path, c.bounds, "ic", start=p.state_at(t),
                  options=ft.PlanOptions(accuracy=False))
-    assert p2.status is ft.Status.OPTIMAL and "widened" in p2.message
-    # within the dense tolerance of the true bounds (measured 1.0024: NO_SLACK = 2e-3 + the
-    # discretisation between the constraint points)
-    assert p2.verification.worst_constrained[1] <= 1.0 + NO_SLACK + 1e-3
-    # principle of optimality, as above (measured -2.9e-4: the widened bounds are faster)
+    assert p2.status is ft.Status.OPTIMAL and "remainder" in p2.message
+    assert "widened" not in p2.message
+    assert p2.verification.worst_constrained[1] <= PEAK     # the exact bounds, checked densely
+    # principle of optimality, as above (measured -4.5e-10: the plan's own continuation)
     assert abs(t + p2.duration - p.duration) <= 2 * T_REL * p.duration
 
 
 def test_replan_on_the_braking_phase_starts_from_the_sampled_motion(get_case, get_plan):
     """qb-2dof ED at t = 0.62 s (s = 0.973, the motor running backwards to brake the links):
     from the constant guess phase 1 stopped 0.83 away from feasibility (IPOPT: infeasible); the
-    state carries its plan's motion, whose remainder is the re-plan's start."""
+    state carries its plan's motion, whose remainder is the re-plan's start (on that plan's
+    remainder: its re-timing and nodes)."""
     c = get_case("qb-2dof")
     p = get_plan("qb-2dof", "ed")
     t = 0.62
@@ -326,3 +327,119 @@ def test_replan_on_the_braking_phase_starts_from_the_sampled_motion(get_case, ge
     assert p2.status is ft.Status.OPTIMAL
     # principle of optimality (measured -3.3e-5)
     assert abs(t + p2.duration - p.duration) <= 2 * T_REL * p.duration
+
+
+def test_json_and_summary_report_the_boundary_states(get_case):
+    import json
+    c = get_case("qb-2dof")
+    o = ft.PlanOptions(grid=40, accuracy=False)
+    rest = ft.plan(c.robot, c.path, c.bounds, "ed", options=o)
+    d = json.loads(rest.to_json())
+    assert d["start"] is None and d["end"] is None and d["span"] == [0.0, 1.0]
+    assert "start:" not in rest.summary()
+    st = rest.state_at(0.3)
+    p = ft.plan(c.robot, c.path, c.bounds, "ed", start=st, end=ft.PathState(), options=o)
+    d = json.loads(p.to_json())
+    # in the coordinate of the path given to plan: the state as state_at gave it (the plan
+    # keeps it scaled to its sub-path; scaling back is exact up to one rounding each)
+    assert d["span"] == [st.s, 1.0] and d["end"] is None
+    assert d["start"]["s"] == st.s
+    for k in ("s_dot", "s_ddot", "s_dddot"):
+        assert d["start"][k] == pytest.approx(getattr(st, k), rel=1e-14), k
+    assert f"start: s_dot = {st.s_dot:.6g}" in p.summary() and "end: rest" in p.summary()
+    m = ft.plan(c.robot, c.path, c.bounds, "r", end=ft.PathState(0.8), options=o)
+    d = json.loads(m.to_json())
+    assert d["start"] is None and d["end"] == {"s": 1.0, "s_dot": 0.8, "s_ddot": 0.0,
+                                                "s_dddot": 0.0}
+
+
+def test_replan_on_a_subpath_with_the_parents_state(get_case, get_plan):
+    """plan(SubPath(path, state.s), start=state), state from plan.state_at on the parent:
+    the state's s is the sub-path's s0, so it is read as the parent's (not shifted again)."""
+    c = get_case("qb-2dof")
+    p = get_plan("qb-2dof", "ed")
+    st = p.state_at(0.3)
+    o = ft.PlanOptions(grid=60, accuracy=False)
+    a = ft.plan(c.robot, c.path, c.bounds, "ed", start=st, options=o)
+    remaining = ft.SubPath(c.path, st.s)
+    b = ft.plan(c.robot, remaining, c.bounds, "ed", start=st, options=o)
+    assert a.status is b.status is ft.Status.OPTIMAL
+    assert a.span == (st.s, 1.0) and b.span == (0.0, 1.0)
+    # the same sub-path, the same state in its coordinate: the same NLP, so T to round-off
+    assert b.duration == pytest.approx(a.duration, rel=1e-12)
+    ta, tb = a.sample(1000.0), b.sample(1000.0)
+    np.testing.assert_allclose(tb.t, ta.t, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tb.q, ta.q, rtol=0, atol=1e-12)
+    for k in ta.signals:
+        np.testing.assert_allclose(tb.signals[k], ta.signals[k], rtol=1e-9,
+                                   atol=1e-9 * np.abs(ta.signals[k]).max(), err_msg=k)
+    # s of the samples: the sub-path's coordinate in both (0 at the state)
+    assert tb.s[0] == 0.0
+    np.testing.assert_allclose(tb.s, ta.s, rtol=0, atol=1e-12)
+    # a state whose s is not the sub-path's s0 is of the sub-path's own coordinate, as before
+    q = ft.plan(c.robot, remaining, c.bounds, "ed", options=o,
+                start=ft.PathState(st.s_dot / (1 - st.s), s=0.5))
+    assert q.span == (0.5, 1.0)
+
+
+def test_replan_on_the_final_braking_phase_continues_the_plan(get_case, get_plan):
+    """qb-2dof IC at t = 0.776 s (s = 0.93, braking at the snap and jerk bounds): the only
+    continuation is the plan's own, which a new transcription met only approximately
+    (infeasible, also with the bounds widened by NO_SLACK).  On the remainder of the plan
+    (its re-timing and nodes after the state) that continuation is a point of the problem:
+    the re-plan is optimal under the exact bounds."""
+    c = get_case("qb-2dof")
+    p = get_plan("qb-2dof", "ic")
+    t = 0.776
+    st = p.state_at(t)
+    p2 = ft.plan(c.robot, c.path, c.bounds, "ic", start=st,
+                 options=ft.PlanOptions(accuracy=False))
+    assert p2.status is ft.Status.OPTIMAL and "remainder" in p2.message
+    assert "widened" not in p2.message
+    # verified against the bounds themselves (the check's own tolerance, PEAK)
+    assert p2.verification.worst_constrained[1] <= PEAK
+    # the first part plus the re-plan take T: the re-plan can only improve on the plan's own
+    # continuation, which is optimal (principle of optimality) on that grid; 1e-3 of T (the
+    # brief's bound; measured 1e-9)
+    assert abs(t + p2.duration - p.duration) <= 1e-3 * p.duration
+    # the concatenated trajectory is continuous at t: every signal of order below p = 4 to
+    # 1e-6 of its bound (the equality rows hold to 1e-8, state_at inverts t(u) to round-off)
+    a, b = p.sample(1000.0), p2.sample(1000.0)
+    k = int(round(t * 1000))
+    assert a.t[k] == pytest.approx(t, abs=1e-12)
+    np.testing.assert_allclose(b.q[0], a.q[k], atol=1e-9)
+    for key, bound in (("link_velocity", 6.0), ("link_acceleration", 50.0),
+                       ("link_jerk", 400.0)):
+        np.testing.assert_allclose(b.signals[key][0], a.signals[key][k], atol=1e-6 * bound,
+                                   err_msg=key)
+    # and it ends at rest at the path's end
+    np.testing.assert_allclose(b.q[-1], c.path.q_end, atol=1e-12)
+    np.testing.assert_allclose(b.signals["link_velocity"][-1], 0.0, atol=1e-9)
+
+
+def test_replan_reads_bounds_tabulated_in_s_of_the_path_given(get_case):
+    # a motor torque bound tabulated in s of the whole path: tight (1 N m) up to s = 0.4,
+    # 3 N m from s = 0.45 on.  A re-plan from a state past s = 0.45 plans the rest of the
+    # path, where the table is the constant 3: it must equal the re-plan under the constant
+    # bound from the same state (round-off; read in the sub-path's own coordinate, the tight
+    # part of the table would fall on the start of the re-plan instead)
+    c = get_case("qb-2dof")
+    mt = c.bounds.motor_torque
+    table = ft.Bound(lower=np.outer([1.0, 1.0, 3.0, 3.0], mt.lower / 3.0),
+                     upper=np.outer([1.0, 1.0, 3.0, 3.0], mt.upper / 3.0),
+                     s_table=np.array([0.0, 0.4, 0.45, 1.0]))
+    const = ft.Bounds(**{**{k: getattr(c.bounds, k) for k in ("link_velocity",
+                         "link_acceleration", "motor_angle", "motor_velocity",
+                         "elastic_deflection")}, "motor_torque": mt})
+    tab = ft.Bounds(**{**{k: getattr(const, k) for k in ("link_velocity",
+                       "link_acceleration", "motor_angle", "motor_velocity",
+                       "elastic_deflection")}, "motor_torque": table})
+    first = ft.plan(c.robot, c.path, tab, "ed", options=ft.PlanOptions(grid=100))
+    assert first.status is ft.Status.OPTIMAL
+    t = 0.8 * first.duration
+    state = first.state_at(t)
+    assert state.s > 0.5
+    a = ft.plan(c.robot, c.path, tab, "ed", start=state, options=ft.PlanOptions(grid=100))
+    b = ft.plan(c.robot, c.path, const, "ed", start=state, options=ft.PlanOptions(grid=100))
+    assert a.status is b.status is ft.Status.OPTIMAL
+    assert a.duration == pytest.approx(b.duration, rel=1e-9)

@@ -36,8 +36,9 @@ from .path import Path
 from .result import Certificate, Infeasibility, Plan, Status
 from .solvers import local_solver
 from .solvers.base import LocalSolution, SolveOutcome
-from .path.states import PathState
-from .transcription.boundary import Ends, RobotState, end_state_violation, resolve_boundary
+from .path.states import PathState, RemainderRetiming
+from .transcription.boundary import (Ends, RobotState, end_state_violation, motion_violation,
+                                     remainder_problem, resolve_boundary)
 from .transcription.problem import Transcription, scaled_constraints, transcribe
 from .transcription.quartic import PiecewiseQuartic
 from .transcription.screening import screen
@@ -215,25 +216,31 @@ class _Solved:
     dense: tuple[np.ndarray, dict[str, np.ndarray], np.ndarray] | None
 
 
-def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...]) -> _Solved:
-    """Solve from the constant start; while the dense resampling of the solution exceeds a
+def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
+                   z0: np.ndarray | None = None) -> _Solved:
+    """Solve from the constant start (or ``z0``: a re-plan on the remainder of the plan its
+    start state was sampled from starts from that plan's motion); while the dense resampling of the solution exceeds a
     bound by more than PEAK_TOLERANCE / 2, add those points to the constraint sampling and
-    re-solve from the previous solution (at most ``options.refinements`` times)."""
+    re-solve from the previous solution (at most ``options.refinements`` times); the
+    banded solver's re-solve starts warm, from its own final iterate (multipliers and slacks
+    of the rows it shares with the previous NLP, docs/method.md §9)."""
     opts, grid = tr.options, tr.grid
     base = tr
     scale = tr.time_scale()
-    z = tr.constant_guess()
+    z = tr.constant_guess() if z0 is None else z0
     secs, iters = 0.0, 0
     extra_u: np.ndarray | None = None
     dense = None
+    warm: object | None = None
     for it in range(opts.refinements + 1):
-        sol = _local_solve(tr, z, scale)
+        sol = _local_solve(tr, z, scale, warm)
         secs += sol.seconds
         iters += sol.iterations
         status = _OUTCOME_STATUS[sol.outcome]
         if status is not Status.OPTIMAL:
             break
         z = sol.z
+        warm = sol.warm
         ud, _, worst = dense = dense_resampling(PiecewiseQuartic(grid, z), tr.robot, tr.path,
                                                 tr.bounds, constrained)
         bad = worst > 1.0 + PEAK_TOLERANCE / 2
@@ -249,10 +256,13 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...]) -> _Sol
     return _Solved(tr, base, sol, status, secs, iters, dense)
 
 
-def _local_solve(tr: Transcription, z0: np.ndarray, scale: float) -> LocalSolution:
+def _local_solve(tr: Transcription, z0: np.ndarray, scale: float,
+                 warm: object | None = None) -> LocalSolution:
     """One local solve of ``tr`` from ``z0``, in the scaled state b~ = b / scale (b of order
     one whatever the units of the bounds: a monomial of degree d scales by scale^d, a
-    velocity-level row by sqrt(scale) more), returned in the original units."""
+    velocity-level row by sqrt(scale) more), returned in the original units.  ``warm``:
+    ``LocalSolution.warm`` of an earlier banded solve in the same scaled units (the banded
+    solver uses it where its rows match, see BandedSolver.solve; IPOPT ignores it)."""
     opts = tr.options
 
     def run(k: float, name: str) -> LocalSolution:
@@ -267,7 +277,13 @@ def _local_solve(tr: Transcription, z0: np.ndarray, scale: float) -> LocalSoluti
         wall = {"max_wall_time": float(min(opts.time_limit, budget))}
         canon = scaled_constraints(tr.canon, k)
         options = {**wall, **dict(opts.ipopt)} if name == "ipopt" else wall
-        sol = local_solver(name, tr.grid, tr.u, canon, options).solve(canon, z0 / k)
+        solver = local_solver(name, tr.grid, tr.u, canon, options)
+        if name == "banded" and warm is not None and k == scale:
+            from .solvers.banded import BandedSolver
+            assert isinstance(solver, BandedSolver)
+            sol = solver.solve(canon, z0 / k, warm=warm)
+        else:
+            sol = solver.solve(canon, z0 / k)
         return replace(sol, z=sol.z * k, objective=sol.objective / np.sqrt(k), solver=name)
 
     def solve(k: float) -> LocalSolution:
@@ -376,7 +392,14 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     in the coordinate of ``path``; rest by default).  An end in motion fixes the time
     derivatives of s below p (s_dot always, s_ddot from p = 3, s_dddot from p = 4).  A start
     with ``s`` > 0 (e.g. :meth:`flextopp.Plan.state_at`) plans the remaining path from s
-    to 1; ``start`` may also be a measured :class:`flextopp.RobotState` (q, q_dot, theta,
+    to 1.  ``path`` a :class:`flextopp.SubPath` and ``start.s`` its ``s0`` (to 1e-12): the
+    state is read as one of the parent path (``state = plan.state_at(t)``, then
+    ``plan(robot, SubPath(path, state.s), bounds, m, start=state)`` plans the same as
+    ``plan(robot, path, bounds, m, start=state)``; ``end`` stays in the coordinate of
+    ``path``).  A state sampled from a plan whose motion meets these bounds is re-planned on
+    that plan's remainder (its re-timing and nodes, on which its own continuation is
+    feasible; docs/method.md §11).  ``start`` may also be a measured
+    :class:`flextopp.RobotState` (q, q_dot, theta,
     theta_dot), converted to the path state it implies (a typed error if it is off the path
     or not consistent with the model).  A boundary state outside a bound, or from which no
     motion meets the bounds, is an ``INFEASIBLE`` plan that names the bound.
@@ -399,14 +422,24 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         check_options(dict(opts.ipopt))
     # a start with s > 0 plans the rest of the path: the sub-path from s, its part of path
     path, ends, span = resolve_boundary(robot, path, start, end)
+    if span != (0.0, 1.0):
+        # bounds tabulated in s are of the path given: read them on the part planned
+        bounds = bounds.validated(robot).restricted(*span)
+    t0 = time.perf_counter()
     if opts.grid == "auto":
         p = _plan_auto(robot, path, bounds, method, extra, opts, ends)
     else:
-        t0 = time.perf_counter()
         p = _plan_grid(robot, path, bounds, method, extra, opts, ends)
-        if opts.accuracy and p.status is Status.OPTIMAL:
-            p = _with_error(p, *_coarse_duration(robot, path, bounds, method, extra, opts,
-                                                 t0 + opts.time_limit, ends))
+    if isinstance(p.path, RemainderRetiming):
+        # planned on the remainder of the plan its start was sampled from (on that plan's
+        # grid, whatever N): the estimate is from every second of those nodes
+        p = replace(p, duration_error=None)
+        if (opts.accuracy or opts.grid == "auto") and p.status is Status.OPTIMAL:
+            p = _with_error(p, *_coarse_remainder(robot, path, bounds, method, extra, opts,
+                                                  t0 + opts.time_limit, ends))
+    elif opts.grid != "auto" and opts.accuracy and p.status is Status.OPTIMAL:
+        p = _with_error(p, *_coarse_duration(robot, path, bounds, method, extra, opts,
+                                             t0 + opts.time_limit, ends))
     return p if span == (0.0, 1.0) else replace(p, span=span)
 
 
@@ -441,6 +474,26 @@ def _coarse_duration(robot: Robot, path: Path, bounds: Bounds, method: Method | 
     return PiecewiseQuartic(tr.grid, sol.z).duration, sol.seconds, sol.iterations
 
 
+def _coarse_remainder(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
+                      extra: Iterable[Quantity | str], opts: PlanOptions, deadline: float,
+                      ends: Ends) -> tuple[float | None, float, int]:
+    """T of a re-plan on the remainder of its start's plan with every second node of that
+    remainder (one local solve from the start's motion), the seconds and iterations."""
+    # (the grid of this transcription is not used: the remainder has the old plan's nodes)
+    o = replace(opts, grid=AUTO_START, bound=False,
+                solver="local" if opts.solver == "global" else opts.solver)
+    tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=o,
+                            start=ends[0], end=ends[1]), deadline=deadline)
+    rem = remainder_problem(tr, stride=2)
+    if rem is None:
+        return None, 0.0, 0
+    ctr = rem[0]
+    sol = _local_solve(ctr, ctr.constant_guess(), ctr.time_scale())
+    if sol.outcome is not SolveOutcome.OPTIMAL:
+        return None, sol.seconds, sol.iterations
+    return PiecewiseQuartic(ctr.grid, sol.z).duration, sol.seconds, sol.iterations
+
+
 def _plan_auto(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                extra: Iterable[Quantity | str], opts: PlanOptions,
                ends: Ends = (None, None)) -> Plan:
@@ -466,6 +519,62 @@ def _plan_auto(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
 NO_SLACK = 2e-3
 
 
+#: what a plan's message says of a re-plan solved on its origin's remainder, or widened
+_ON_REMAINDER = ("; planned on the grid and re-timing of the remainder of the plan the start "
+                 "state was sampled from")
+_NO_SLACK_NOTE = ("; the boundary state leaves no slack under the bounds (its only "
+                  "continuation is a time-optimal braking or approach to a bound): planned "
+                  "with the bounds widened by {:g} of their half-width")
+
+
+def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
+                    ) -> tuple[_Solved, str]:
+    """The local solve with refinement, and a note for the plan's message.
+
+    A start state sampled from a plan (``start.origin`` a SampledMotion) whose motion meets
+    this problem's bounds (a re-plan under that plan's bounds) is re-planned on that plan's
+    remainder first: its re-timing and its nodes after the state, on which the plan's own
+    continuation is a feasible start (:func:`remainder_problem`).  On a time-optimal
+    approach to a bound (a braking phase, a derivative braked at its bound) that
+    continuation is the only one, which a fresh transcription meets only to its
+    discretisation error.  Otherwise, and if that fails, the fresh transcription; if it is
+    infeasible with a boundary state in motion: the remainder, then both with the bounds
+    widened by NO_SLACK (every plan is verified against the bounds themselves,
+    docs/method.md §11)."""
+    moving = not (tr.start.is_rest and tr.end.is_rest)
+    remainder = remainder_problem(tr) if moving else None
+    secs, iters = 0.0, 0
+    tried_remainder = False
+    if remainder is not None and motion_violation(*remainder) <= PEAK_TOLERANCE / 2:
+        tried_remainder = True
+        first = _solve_refined(remainder[0], constrained, remainder[1])
+        if first.status is Status.OPTIMAL:
+            return first, _ON_REMAINDER
+        secs, iters = first.seconds, first.iterations
+    solved = _solve_refined(tr, constrained)
+    secs, iters = secs + solved.seconds, iters + solved.iterations
+    note = ""
+    if solved.status is Status.INFEASIBLE and moving and time.perf_counter() < tr.deadline:
+        attempts: list[tuple[Transcription, np.ndarray | None, str]] = []
+        widened = _NO_SLACK_NOTE.format(NO_SLACK)
+        if remainder is not None and not tried_remainder:
+            attempts.append((remainder[0], remainder[1], _ON_REMAINDER))
+        attempts.append((tr.relaxed(NO_SLACK), None, widened))
+        if remainder is not None:
+            attempts.append((remainder[0].relaxed(NO_SLACK), remainder[1],
+                             _ON_REMAINDER + widened))
+        for tr_try, z0, why in attempts:
+            if time.perf_counter() >= tr.deadline:
+                break
+            retry = _solve_refined(tr_try, constrained, z0)
+            secs, iters = secs + retry.seconds, iters + retry.iterations
+            if retry.status is Status.OPTIMAL:
+                solved, note = retry, why
+                break
+    # (not solved: the fresh transcription's verdict, against the exact bounds, is reported)
+    return replace(solved, seconds=secs, iterations=iters), note
+
+
 def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                extra: Iterable[Quantity | str], options: PlanOptions,
                ends: Ends = (None, None)) -> Plan:
@@ -476,21 +585,7 @@ def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
     if inf is not None:
         return _finish(tr, Status.INFEASIBLE, None, 0.0, 0, "infeasible before solving", inf)
     constrained = tuple(c.quantity for c in tr.constraints)
-    solved = _solve_refined(tr, constrained)
-    note = ""
-    if (solved.status is Status.INFEASIBLE and not (tr.start.is_rest and tr.end.is_rest)
-            and time.perf_counter() < tr.deadline):
-        # a state on a time-optimal approach to a bound (a braking phase, a derivative
-        # braked at its bound) has one continuation only: the transcription meets it to its
-        # discretisation error, not exactly; within NO_SLACK of the bounds it is admitted
-        # (the plan is verified against the bounds themselves, docs/method.md §11)
-        retry = _solve_refined(tr.relaxed(NO_SLACK), constrained)
-        if retry.status is Status.OPTIMAL:
-            solved = replace(retry, seconds=retry.seconds + solved.seconds,
-                             iterations=retry.iterations + solved.iterations)
-            note = (f"; the boundary state leaves no slack under the bounds (its only "
-                    f"continuation is a time-optimal braking or approach to a bound): "
-                    f"planned with the bounds widened by {NO_SLACK:g} of their half-width")
+    solved, note = _solve_boundary(tr, constrained)
     tr, sol = solved.tr, solved.sol
     if solved.status is Status.OPTIMAL:
         if tr.options.solver == "global" or tr.options.bound:

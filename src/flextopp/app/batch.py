@@ -49,9 +49,10 @@ import numpy as np
 from ..core.constraints import Bounds, Method
 from ..core.quantities import Quantity
 from ..errors import InvalidInputError, SolverError, import_extra
+from ..path.states import PathState
 from .casefile import (BuiltinRobotSpec, CaseFile, CaseSpec, build_case, parse_data,
                        read_case_data)
-from .sweep import Sweep
+from .sweep import Sweep, spec_states
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas
@@ -62,6 +63,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["plan_many", "read_results", "prepare", "run_batch", "run_case", "execute", "echo",
            "main_batch", "Batch", "CaseTask", "BatchInterrupted", "STATUSES", "COLUMNS",
            "ROBOT_CACHE_SIZE", "FLUSH_SECONDS", "FLUSH_ROWS", "EXIT_NOT_ALL_OPTIMAL",
+           "STATE_COLUMNS",
            "EXIT_INTERRUPTED"]
 
 #: statuses of a row: a plan's (:class:`flextopp.Status`) and the batch's own
@@ -80,9 +82,13 @@ EXIT_INTERRUPTED = 130
 _PEAKS = tuple(f"peak_{q.value}" for q in Quantity)
 #: the columns before the swept values, and after (each case's swept values in between)
 _HEAD = (("index", "int64"), ("id", "string"), ("source", "string"))
-_TAIL = ((("robot", "string"), ("method", "string"), ("grid", "int64"), ("solver", "string"),
-          ("status", "string"), ("T", "float64"), ("solve_seconds", "float64"),
-          ("wall_seconds", "float64"), ("iterations", "int64"))
+#: the boundary states of a case ([start], [end]; 0 for rest), one column per derivative
+STATE_COLUMNS = tuple(f"{w}_{k}" for w in ("start", "end")
+                      for k in ("s_dot", "s_ddot", "s_dddot"))
+_TAIL = ((("robot", "string"), ("method", "string"), ("grid", "int64"), ("solver", "string"))
+         + tuple((c, "float64") for c in STATE_COLUMNS)
+         + (("status", "string"), ("T", "float64"), ("solve_seconds", "float64"),
+            ("wall_seconds", "float64"), ("iterations", "int64"))
          + tuple((p, "float64") for p in _PEAKS)
          + (("worker", "string"), ("trajectory", "string"), ("error_type", "string"),
             ("error_message", "string")))
@@ -199,7 +205,7 @@ def run_case(task: CaseTask) -> dict[str, Any]:
             assert task.data is not None
             case = build_case(parse_data(task.data), base_dir=task.base_dir, robots=_ROBOTS)
         p = plan(case.robot, case.path, case.bounds, case.method, extra=case.extra,
-                 options=case.options)
+                 options=case.options, start=case.start, end=case.end)
         row = _plan_fields(p)
         if task.trajectories is not None and p.b is not None:
             try:
@@ -408,6 +414,8 @@ class _Item:
     grid: int
     solver: str
     task: CaseTask
+    #: the values of STATE_COLUMNS (the case's [start] and [end]; 0 for rest)
+    states: tuple[float, ...] = (0.0,) * 6
 
 
 @dataclass(frozen=True)
@@ -462,7 +470,10 @@ def _fingerprint(c: CaseFile) -> dict[str, Any]:
             "path": [type(c.path).__name__, np.asarray(c.path(s, 0)).tolist(),
                      np.asarray(c.path(s, 1)).tolist()],
             "bounds": {f.name: bound(getattr(c.bounds, f.name)) for f in fields(Bounds)},
-            "method": c.method.value, "extra": [q.value for q in c.extra], "options": opts}
+            "method": c.method.value, "extra": [q.value for q in c.extra], "options": opts,
+            # only a case in motion has them (the ids of rest-to-rest cases stay as they were)
+            **{w: list(st.derivatives()) for w, st in (("start", c.start), ("end", c.end))
+               if st is not None and not st.is_rest}}
 
 
 def _solver_label(requested: str) -> str:
@@ -492,14 +503,22 @@ class _Raw:
     data: dict[str, Any] | None = None
     base_dir: FsPath = FsPath(".")
     case: CaseFile | None = None
+    states: tuple[float, ...] = (0.0,) * 6
+
+
+def _state_values(start: PathState | None, end: PathState | None) -> tuple[float, ...]:
+    """The values of STATE_COLUMNS (rest: zeros)."""
+    return tuple(v for st in (start, end)
+                 for v in (PathState() if st is None else st).derivatives())
 
 
 def _from_spec(spec: CaseSpec, data: dict[str, Any], base_dir: FsPath, source: str,
-               swept: dict[str, Any]) -> _Raw:
+               swept: dict[str, Any], text: str = "") -> _Raw:
+    start, end = spec_states(spec, text)
     return _Raw(_content(data, base_dir), source, swept, _robot_label(spec),
                 Method.parse(spec.plan.method).name, int(getattr(spec.plan, "grid")),
                 _solver_label(str(getattr(spec.plan, "solver"))), data=data,
-                base_dir=base_dir)
+                base_dir=base_dir, states=_state_values(start, end))
 
 
 def _from_sweep(sw: Sweep) -> list[_Raw]:
@@ -515,7 +534,7 @@ def _from_data(data: Mapping[str, Any], base_dir: FsPath, source: str,
                                            text=text))
     plain = json.loads(json.dumps(dict(data), default=_not_json))
     spec = parse_data(plain, text=text, source=source or None)
-    return [_from_spec(spec, plain, base_dir.resolve(), source, {})]
+    return [_from_spec(spec, plain, base_dir.resolve(), source, {}, text)]
 
 
 def _not_json(v: object) -> object:
@@ -532,7 +551,7 @@ def _from_case(c: CaseFile) -> _Raw:
     case = replace(c, robot=robot)
     return _Raw(_fingerprint(c), "" if c.source is None else str(c.source), {}, c.robot.name,
                 c.method.name, int(c.options.grid), _solver_label(c.options.solver),
-                case=case)
+                case=case, states=_state_values(c.start, c.end))
 
 
 def _kind(values: Sequence[Any]) -> str:
@@ -603,7 +622,7 @@ def prepare(cases: Any, *, time_limit: float | None = None,
         task = CaseTask(cid, r.data, str(r.base_dir), r.case, time_limit, folder)
         items.append(_Item(i, cid, r.source, {k: _stored(r.swept.get(k), kinds[k])
                                               for k in keys},
-                           r.robot, r.method, r.grid, r.solver, task))
+                           r.robot, r.method, r.grid, r.solver, task, r.states))
     return Batch(tuple(items), keys, kinds)
 
 
@@ -624,7 +643,8 @@ def _arrow_schema(batch: Batch) -> Any:
 
 def _case_columns(it: _Item) -> dict[str, Any]:
     return {"index": it.index, "id": it.id, "source": it.source, **it.swept,
-            "robot": it.robot, "method": it.method, "grid": it.grid, "solver": it.solver}
+            "robot": it.robot, "method": it.method, "grid": it.grid, "solver": it.solver,
+            **dict(zip(STATE_COLUMNS, it.states))}
 
 
 def _empty_worker_columns() -> dict[str, Any]:

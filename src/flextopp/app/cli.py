@@ -81,7 +81,8 @@ def _plan_from(c: CaseFile) -> tuple[Plan, float]:
     p = plan(c.robot, c.path, c.bounds, c.method, extra=c.extra, options=c.options,
              start=c.start, end=c.end)
     wall = time.perf_counter() - t0
-    progress(f"done in {wall:.2f} s: {p.status.value}, T = {p.duration:.4f} s")
+    progress(f"done in {wall:.2f} s: {p.status.value}"
+             + ("" if p.b is None else f", T = {p.duration:.4f} s"))
     return p, wall
 
 

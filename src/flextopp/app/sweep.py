@@ -33,9 +33,11 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..errors import InvalidInputError
+from ..path.states import PathState
 from .casefile import CaseSpec, KeyPath, key_lines, parse_data, read_case_data
 
-__all__ = ["Sweep", "ExpandedCase", "expand_sweep", "load_sweep", "SWEEP_MODES", "MAX_CASES"]
+__all__ = ["Sweep", "ExpandedCase", "expand_sweep", "load_sweep", "spec_states", "SWEEP_MODES",
+           "MAX_CASES"]
 
 SWEEP_MODES = ("product", "zip")
 #: a sweep expanding to more cases than this is refused (a typo in a product, most likely)
@@ -200,6 +202,7 @@ class Sweep:
             data = self._apply(point)
             try:
                 spec = parse_data(data, source=self.source)
+                spec_states(spec)
             except InvalidInputError as exc:
                 raise self._blame(exc, point, i, len(points)) from None
             out.append(ExpandedCase(i, data, point, spec))
@@ -272,6 +275,27 @@ def _flatten(table: Mapping[str, Any], prefix: tuple[str, ...] = (),
         else:
             out.append((".".join(parts), v, path))
     return out
+
+
+def spec_states(spec: CaseSpec, text: str = "") -> tuple[PathState | None, PathState | None]:
+    """The boundary states of a validated spec ([start], [end]; None when absent), checked
+    as :func:`flextopp.plan` checks them (:meth:`PathState.validated`: e.g. s_dot = 0 with
+    s_ddot != 0 is not rest), so that a batch refuses such a case before anything runs;
+    ``text``, the case file's, gives the line of an error."""
+    out: list[PathState | None] = []
+    for which in ("start", "end"):
+        st = getattr(spec, which)
+        if st is None:
+            out.append(None)
+            continue
+        try:
+            out.append(PathState(float(st.s_dot), float(st.s_ddot),
+                                 float(st.s_dddot)).validated(which))
+        except InvalidInputError as exc:
+            where = _at(exc.field, key_lines(text), tuple(exc.field.split(".")))
+            raise InvalidInputError(where, exc.message, joint=exc.joint,
+                                    value=exc.value) from None
+    return out[0], out[1]
 
 
 def load_sweep(path: str | os.PathLike[str]) -> Sweep:

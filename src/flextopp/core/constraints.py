@@ -90,6 +90,18 @@ class Bound:
         return Bound(lower=lo2 if st is not None else lo2[0],
                      upper=hi2 if st is not None else hi2[0], s_table=st)
 
+    def restricted(self, s0: float, s1: float = 1.0) -> "Bound":
+        """The same bound on the part [s0, s1] of the path, in its coordinate
+        sigma = (s - s0) / (s1 - s0) (a validated bound; a constant one is unchanged): the
+        table's points inside, its values at s0 and s1, so the interpolant is the same."""
+        if self.s_table is None:
+            return self
+        st = np.asarray(self.s_table, dtype=float)
+        inside = st[(st > s0) & (st < s1)]
+        pts = np.concatenate([[s0], inside, [s1]])
+        lo, hi = self.at(pts)
+        return Bound(lower=lo, upper=hi, s_table=(pts - s0) / (s1 - s0))
+
     def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) at the points s, each of shape (len(s), n)."""
         lo = np.asarray(self.lower, dtype=float)
@@ -138,6 +150,11 @@ class Bounds:
             kw[f.name] = None if b is None else b.validated(f"bounds.{f.name}",
                                                              robot.joint_names)
         return Bounds(**kw)
+
+    def restricted(self, s0: float, s1: float = 1.0) -> "Bounds":
+        """Every bound on the part [s0, s1] of the path (:meth:`Bound.restricted`)."""
+        return Bounds(**{f.name: None if getattr(self, f.name) is None
+                         else getattr(self, f.name).restricted(s0, s1) for f in fields(self)})
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Bound | float | Sequence[float]]) -> "Bounds":

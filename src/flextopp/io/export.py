@@ -13,7 +13,7 @@ from ..core.quantities import Quantity
 from ..result import Plan, SampledTrajectory
 
 __all__ = ["columns", "write_csv", "write_npz", "write_joint_trajectory_yaml", "summary_dict",
-           "write_json", "summary_text", "COLUMN_NAMES"]
+           "write_json", "summary_text", "boundary_states", "COLUMN_NAMES"]
 
 COLUMN_NAMES = {
     Quantity.LINK_VELOCITY.value: "q_dot", Quantity.LINK_ACCELERATION.value: "q_ddot",
@@ -84,6 +84,22 @@ def write_joint_trajectory_yaml(traj: SampledTrajectory, path: str | FsPath, *,
 
 
 
+def boundary_states(plan: Plan) -> dict[str, Any]:
+    """``start`` and ``end``: {s, s_dot, s_ddot, s_dddot} of an end in motion, None at rest,
+    and ``span``: [s0, s1], all in the coordinate of the path given to :func:`flextopp.plan`
+    (a re-plan from s0 > 0 plans the part [s0, 1]; ``plan.start`` is in the coordinate of that
+    part, every derivative divided by its length)."""
+    s0, s1 = (float(x) for x in plan.span)
+    L = s1 - s0
+    out: dict[str, Any] = {}
+    for which, st, s in (("start", plan.start, s0), ("end", plan.end, s1)):
+        out[which] = None if st.is_rest else {
+            "s": s, **{k: L * v for k, v in zip(("s_dot", "s_ddot", "s_dddot"),
+                                                st.derivatives())}}
+    out["span"] = [s0, s1]
+    return out
+
+
 def summary_dict(plan: Plan) -> dict[str, Any]:
     out: dict[str, Any] = {
         "method": plan.method.name, "status": plan.status.value,
@@ -95,6 +111,7 @@ def summary_dict(plan: Plan) -> dict[str, Any]:
         "duration_error": plan.duration_error,
         "duration_error_rel": (None if plan.duration_error is None
                                else plan.duration_error / plan.duration),
+        **boundary_states(plan),
     }
     if plan.verification is not None:
         v = plan.verification
@@ -134,10 +151,22 @@ _ITERATIONS_OF = {"banded": "banded", "ipopt": "IPOPT"}
 
 
 def summary_text(plan: Plan) -> str:
-    lines = [f"method {plan.method.name} on {plan.robot.name}: status {plan.status.value}",
-             f"  duration T = {plan.duration:.6g} s{_error_text(plan)} (grid N = {plan.grid}, "
-             f"{plan.iterations} {_ITERATIONS_OF.get(plan.solver, 'solver')} iterations, "
-             f"{plan.solve_seconds:.3f} s)"]
+    lines = [f"method {plan.method.name} on {plan.robot.name}: status {plan.status.value}"]
+    if plan.b is None and plan.iterations == 0:
+        lines.append("  no trajectory: decided before solving")
+    else:
+        lines.append(f"  duration T = {plan.duration:.6g} s{_error_text(plan)} (grid N = "
+                     f"{plan.grid}, {plan.iterations} "
+                     f"{_ITERATIONS_OF.get(plan.solver, 'solver')} iterations, "
+                     f"{plan.solve_seconds:.3f} s)")
+    ends = boundary_states(plan)
+    if ends["start"] is not None or ends["end"] is not None or ends["span"] != [0.0, 1.0]:
+        def state(d: dict[str, float] | None) -> str:
+            return "rest" if d is None else (f"s_dot = {d['s_dot']:.6g}, s_ddot = "
+                                             f"{d['s_ddot']:.6g}, s_dddot = {d['s_dddot']:.6g}")
+        s0, s1 = ends["span"]
+        lines.append(f"  s = {s0:.6g} .. {s1:.6g} of the path; start: {state(ends['start'])}; "
+                     f"end: {state(ends['end'])}")
     if plan.certificate is not None:
         c = plan.certificate
         how = ("SCIP branch-and-bound" if c.solver == "global"

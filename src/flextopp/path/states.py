@@ -16,9 +16,10 @@ from typing import Callable
 import numpy as np
 
 from ..errors import InvalidInputError, PathError
-from .base import Path, check_s
+from .base import MAX_ORDER, Path, check_s
+from .retiming import EndClusteredPath
 
-__all__ = ["PathState", "SubPath", "REST"]
+__all__ = ["PathState", "SubPath", "REST", "RemainderRetiming"]
 
 
 @dataclass(frozen=True)
@@ -37,9 +38,10 @@ class PathState:
     s_dddot: float = 0.0
     s: float | None = None
     #: the motion the state was sampled from (:meth:`flextopp.Plan.state_at`): its path speed
-    #: s_dot(s) on the path given to that plan; a re-plan from the state starts its solver
-    #: from that motion (its remainder, which meets the same bounds up to that plan's
-    #: accuracy).  Not part of the state: not compared, not shown.
+    #: s_dot(s) on the path given to that plan (a
+    #: :class:`flextopp.transcription.boundary.SampledMotion`, which also keeps that plan's
+    #: b(u) and re-timing); a re-plan from the state is solved on that plan's remainder or
+    #: starts its solver from that motion.  Not part of the state: not compared, not shown.
     origin: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False,
                                                                compare=False)
 
@@ -132,3 +134,40 @@ class SubPath:
     def __repr__(self) -> str:
         return f"SubPath(s in [{float(self.s0):.6g}, {float(self.s1):.6g}])"
 
+
+
+class RemainderRetiming(EndClusteredPath):
+    """The re-timing of a plan's remainder: the part u in [u_t, 1] of a re-timed path
+    ``old`` (its map s = phi(u) on its base), with u = u_t + x_t v, x_t = 1 - u_t, on the
+    sub-path from s(u_t) to 1 of the same geometric path (``base``):
+
+        psi(v) = 1 - R(x_t (1 - v)) / R(x_t),   R(x) = 1 - phi(1 - x)
+
+    The motion b(u) of a plan on ``old`` is then, on [u_t, 1], b_v(v) = b(u) / x_t^2: a
+    piecewise quartic on the old nodes mapped to v, so that the plan's own continuation is
+    exactly a motion of a transcription on this re-timing (docs/method.md §11).  R is the
+    old map read from its end u = 1 (1 - phi near 1 without cancellation): x_t of 1e-3 and
+    1 - s of 1e-12 keep psi to round-off.  Contact order 1 at v = 0 (psi'(0) > 0), the old
+    one at v = 1."""
+
+    def __init__(self, base: Path, old: EndClusteredPath, x_t: float) -> None:
+        from numpy.polynomial import Polynomial as P
+        # EndClusteredPath keeps 1 - phi(1 - x) (phi itself when phi is symmetric)
+        R = P(np.asarray(old._rev.coef, dtype=float))
+        r_t = float(R(x_t))
+        if not (0.0 < x_t <= 1.0 and r_t > 0.0):
+            raise PathError("start.s", "the remainder of the plan is empty", value=x_t)
+        coef = np.asarray(R.coef, dtype=float)
+        rev = P(coef * x_t ** np.arange(coef.size) / r_t)          # 1 - psi(1 - w)
+        rev.coef[0] = 0.0
+        phi = P([1.0]) - rev(P([1.0, -1.0]))
+        phi.coef[0] = 0.0                                          # psi(0) = 0 exactly
+        self.base = base
+        self.order = old.order
+        self.start_poly, self.end_poly = (), ()
+        self.start_speed, self.end_speed = float(phi.deriv()(0.0)), 0.0
+        self.start_order, self.end_order = 1, old.end_order
+        self._phi = [phi.deriv(k) if k else phi for k in range(MAX_ORDER + 1)]
+        self._rev = rev
+        #: where the remainder starts on ``old``: u_t = 1 - x_t
+        self.x_t = float(x_t)

@@ -12,7 +12,11 @@ Why numba: a vectorised NumPy version of the same kernels took 4.5 ms an iterati
 qb-2dof ED at N = 150, these ~0.45 ms; each batched NumPy operation over the ~360 points'
 4 x 4 blocks costs tens of microseconds whatever its arithmetic (docs/method.md, section 9).
 The kernels are compiled once into numba's on-disk cache (``cache=True``), so a new
-process loads them (~0.25 s once) instead of compiling them (~6 s).
+process loads them (~0.25 s once) instead of compiling them (~6 s).  They use numba's
+NumPy error model (``error_model="numpy"``): no zero-division checks inside the loops (the
+iterates never divide by zero; an inf or NaN is rejected by the line search).  The fused
+kernels at the end (``main_values``, ``linearize``, ``band_factor``, ``newton_pair`` ...)
+make one call of each stage of an iteration of the main NLP.
 """
 
 from __future__ import annotations
@@ -25,7 +29,9 @@ import numpy as np
 from numba import njit
 
 __all__ = ["blas_single_thread", "point_states", "gauss_b", "family_values", "family_grads",
-           "objective_derivs", "jt_vec", "j_vec", "assemble", "band_gauss", "scatter_gauss"]
+           "objective_derivs", "jt_vec", "j_vec", "assemble", "band_gauss", "scatter_gauss",
+           "main_values", "linearize", "band_factor", "band_solve", "newton_step",
+           "newton_pair", "combine"]
 
 
 class _Controller:
@@ -51,7 +57,7 @@ def blas_single_thread() -> Iterator[None]:
         yield
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def point_states(colE, SE, c):  # pragma: no cover - compiled
     """(E, 4): (b, a1, a2, a3) at the evaluation points."""
     E = colE.size
@@ -66,7 +72,7 @@ def point_states(colE, SE, c):  # pragma: no cover - compiled
     return X
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def gauss_b(colG, SG, c):  # pragma: no cover - compiled
     """(G,): b at the Gauss points."""
     G = colG.size
@@ -80,14 +86,14 @@ def gauss_b(colG, SG, c):  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _poly(Cf, b, a1, a2, a3):  # pragma: no cover - compiled
     return (Cf[0] + Cf[1] * b + Cf[2] * a1 + Cf[3] * a2 + Cf[4] * a3 + Cf[5] * b * b
             + Cf[6] * a1 * b + Cf[7] * a2 * b + Cf[8] * a3 * b + Cf[9] * a1 * a1
             + Cf[10] * a1 * a2)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def family_values(C, sq, X, out):  # pragma: no cover - compiled
     """Values of the R * E constraint rows into out[:R * E]."""
     E, R = C.shape[0], C.shape[1]
@@ -99,7 +105,7 @@ def family_values(C, sq, X, out):  # pragma: no cover - compiled
             out[e * R + f] = p * sb if sq[f] else p
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _grad(Cf, b, a1, a2, a3, g):  # pragma: no cover - compiled
     g[0] = Cf[1] + 2 * Cf[5] * b + Cf[6] * a1 + Cf[7] * a2 + Cf[8] * a3
     g[1] = Cf[2] + Cf[6] * b + 2 * Cf[9] * a1 + Cf[10] * a2
@@ -107,7 +113,7 @@ def _grad(Cf, b, a1, a2, a3, g):  # pragma: no cover - compiled
     g[3] = Cf[4] + Cf[8] * b
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def family_grads(C, sq, X):  # pragma: no cover - compiled
     """(E, R, 4): gradients of the constraint rows with respect to (b, a1, a2, a3)."""
     E, R = C.shape[0], C.shape[1]
@@ -130,7 +136,7 @@ def family_grads(C, sq, X):  # pragma: no cover - compiled
     return gr
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def objective_derivs(colG, SG, wG, bg, n):  # pragma: no cover - compiled
     """Gradient (n,) of T = sum w / sqrt(b_g) and the second derivatives 3/4 w b^-5/2
     (G,) of its terms."""
@@ -147,7 +153,7 @@ def objective_derivs(colG, SG, wG, bg, n):  # pragma: no cover - compiled
     return grad, h
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def jt_vec(colE, SE, colG, SG, gr, v, E, n):  # pragma: no cover - compiled
     """J' v for a vector v over all rows."""
     R = gr.shape[1]
@@ -175,7 +181,7 @@ def jt_vec(colE, SE, colG, SG, gr, v, E, n):  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def j_vec(colE, SE, colG, SG, gr, dc, E):  # pragma: no cover - compiled
     """J dc over all rows."""
     R = gr.shape[1]
@@ -203,7 +209,7 @@ def j_vec(colE, SE, colG, SG, gr, dc, E):  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def assemble(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gauss_h, n):  # pragma: no cover
     """Lower band (5, n) of sum_rows (y_i Hess(row_i) + sig_i grad(row_i) grad(row_i)')
     + sum_g gauss_h[g] grad(b_g) grad(b_g)': the Newton matrix W + J' Sigma J.  r: the row
@@ -288,7 +294,7 @@ def assemble(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gauss_h, n):  # pr
     return ab
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def band_gauss(colG, SG, coef, n):  # pragma: no cover - compiled
     """Lower band (5, n) of sum_g coef[g] SG[g] SG[g]'."""
     ab = np.zeros((5, n))
@@ -300,7 +306,7 @@ def band_gauss(colG, SG, coef, n):  # pragma: no cover - compiled
     return ab
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def scatter_gauss(colG, SG, v, n):  # pragma: no cover - compiled
     """sum_g v[g] SG[g] scattered to the coefficients (n,)."""
     out = np.zeros(n)
@@ -317,7 +323,7 @@ def scatter_gauss(colG, SG, v, n):  # pragma: no cover - compiled
 # constraint multipliers y.  Damping of slacks with one finite bound: kd * mu * (+1 lower
 # only, -1 upper only), IPOPT's kappa_d term of the barrier function.
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def row_stats(y, zl, zu, sl, su, r, s, hasl, hasu, mu):  # pragma: no cover - compiled
     """(sum |y|, sum z, max |-y - zl + zu|, max |r - s|, sum |r - s|, max compl,
     sum compl, max |compl - mu|, number of bounds)."""
@@ -344,7 +350,7 @@ def row_stats(y, zl, zu, sl, su, r, s, hasl, hasu, mu):  # pragma: no cover - co
     return sy, sz, mrs, mrp, th, mc, scm, mcm, nb
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def row_sigma(zl, zu, sl, su, hasl, hasu):  # pragma: no cover - compiled
     """Sigma = zl / sl + zu / su and the inverse gaps 1 / sl, 1 / su (0 where absent)."""
     m = zl.size
@@ -361,7 +367,7 @@ def row_sigma(zl, zu, sl, su, hasl, hasu):  # pragma: no cover - compiled
     return sig, il, iu
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def row_rhs(sig, rp, il, iu, onlyl, onlyu, mu, kd):  # pragma: no cover - compiled
     """v = Sigma (r - s) - mu / sl + mu / su + damping: the Newton right-hand side is
     -grad f - J' v."""
@@ -377,7 +383,7 @@ def row_rhs(sig, rp, il, iu, onlyl, onlyu, mu, kd):  # pragma: no cover - compil
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def row_recover(jdc, rp, sig, y, sl, su, il, iu, zl, zu, hasl, hasu, onlyl, onlyu, mu, kd,
                 tau):  # pragma: no cover - compiled
     """Slack and multiplier steps from dc (via jdc = J dc), the fraction-to-the-boundary
@@ -413,7 +419,7 @@ def row_recover(jdc, rp, sig, y, sl, su, il, iu, zl, zu, hasl, hasu, onlyl, only
     return ds, dy, dzl, dzu, ap, ad, gphi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def row_trial(rt, s, ds, alpha, sl, su, hasl, hasu, onlyl, onlyu):  # pragma: no cover
     """(ok, theta, sum log(gaps), damping sum) at the trial slacks s + alpha ds: ok is
     False where a gap is not positive; theta = sum |r - s|; the barrier terms are
@@ -448,7 +454,7 @@ def row_trial(rt, s, ds, alpha, sl, su, hasl, hasu, onlyl, onlyu):  # pragma: no
     return True, th, math.log(prod) + expo * math.log(2.0), damp
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def row_accept(s, ds, alpha, y, dy, zl, dzl, zu, dzu, az, hasl, hasu, mu, ksig, sl,
                su):  # pragma: no cover - compiled
     """The step, in place: s and the gaps with alpha, y with alpha, z with az; z kept
@@ -466,7 +472,7 @@ def row_accept(s, ds, alpha, y, dy, zl, dzl, zu, dzu, az, hasl, hasu, mu, ksig, 
             zu[i] = min(max(z, mu / (ksig * su[i])), ksig * mu / su[i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def affine_mu(jdc, rp, sl, su, il, iu, zl, zu, hasl, hasu):  # pragma: no cover - compiled
     """Mehrotra's probe: the average complementarity after the affine-scaling step (the
     Newton step for mu = 0 with jdc = J dc, taken to the boundary, tau = 1)."""
@@ -497,3 +503,234 @@ def affine_mu(jdc, rp, sl, su, il, iu, zl, zu, hasl, hasu):  # pragma: no cover 
             acc += (su[i] - ap * d) * (zu[i] + ad * (-zu[i] + zu[i] * iu[i] * d))
             nb += 1
     return acc / max(nb, 1)
+
+
+# ----------------------------------------------------------------------------- fused steps
+# One call per stage of an iteration of the main NLP (values at a trial point; the
+# linearisation; the Newton matrix and its factor; a Newton direction), so that the
+# per-iteration cost is the arithmetic and not ~15 kernel dispatches with Python glue
+# between them (docs/method.md, section 9).
+
+@njit(cache=True, error_model="numpy")
+def main_values(colE, SE, colG, SG, wG, C, sq, x, m):  # pragma: no cover - compiled
+    """(ok, rows (m,), point states X (E, 4), b at the Gauss points (G,), T): the rows in
+    the flat order of the module docstring; ok is False (and the rest meaningless) where
+    b <= 0 at some evaluation or Gauss point."""
+    X = point_states(colE, SE, x)
+    bg = gauss_b(colG, SG, x)
+    E, G = X.shape[0], bg.size
+    r = np.empty(m)
+    for e in range(E):
+        if not X[e, 0] > 0:
+            return False, r, X, bg, 0.0
+    for g in range(G):
+        if not bg[g] > 0:
+            return False, r, X, bg, 0.0
+    family_values(C, sq, X, r)
+    nl = m - E - G
+    for e in range(E):
+        r[nl + e] = X[e, 0]
+    f = 0.0
+    for g in range(G):
+        r[nl + E + g] = bg[g]
+        f += wG[g] / math.sqrt(bg[g])
+    return True, r, X, bg, f
+
+
+@njit(cache=True, error_model="numpy")
+def linearize(colE, SE, colG, SG, wG, C, sq, X, bg, y, n):  # pragma: no cover - compiled
+    """Row gradients gr (E, R, 4), objective gradient gf (n,), the Gauss terms' second
+    derivatives (G,), the dual residual gf + J' y (n,) and its largest magnitude."""
+    gr = family_grads(C, sq, X)
+    gf, h = objective_derivs(colG, SG, wG, bg, n)
+    rd = jt_vec(colE, SE, colG, SG, gr, y, X.shape[0], n)
+    mx = 0.0
+    for k in range(n):
+        rd[k] += gf[k]
+        mx = max(mx, abs(rd[k]))
+    return gr, gf, h, rd, mx
+
+
+@njit(cache=True, error_model="numpy")
+def _chol_band(ab, shift, cb):  # pragma: no cover - compiled
+    """Lower banded Cholesky (bandwidth 4, LAPACK's lower band storage ab[i - j, j]) of
+    ab + shift I into cb; False when a pivot is not positive (not positive definite).
+    The right-looking unblocked algorithm of LAPACK's dpbtf2."""
+    n = ab.shape[1]
+    for j in range(n):
+        for i in range(5):
+            cb[i, j] = ab[i, j]
+        cb[0, j] += shift
+    for j in range(n):
+        d = cb[0, j]
+        if not d > 0:
+            return False
+        d = math.sqrt(d)
+        cb[0, j] = d
+        lim = min(4, n - 1 - j)
+        inv = 1.0 / d
+        for i in range(1, lim + 1):
+            cb[i, j] *= inv
+        for k in range(1, lim + 1):
+            ljk = cb[k, j]
+            for ll in range(k, lim + 1):
+                cb[ll - k, j + k] -= cb[ll, j] * ljk
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def band_solve(cb, rhs):  # pragma: no cover - compiled
+    """x with L L' x = rhs, L the factor of _chol_band."""
+    n = rhs.size
+    x = rhs.copy()
+    for j in range(n):
+        x[j] /= cb[0, j]
+        xj = x[j]
+        for i in range(1, min(4, n - 1 - j) + 1):
+            x[j + i] -= cb[i, j] * xj
+    for j in range(n - 1, -1, -1):
+        acc = x[j]
+        for i in range(1, min(4, n - 1 - j) + 1):
+            acc -= cb[i, j] * x[j + i]
+        x[j] = acc / cb[0, j]
+    return x
+
+
+@njit(cache=True, error_model="numpy")
+def band_factor(ab, delta_last, d0, dmin, dmax, kminus, kplus, kplus_first):  # pragma: no cover
+    """(factor, delta, ok): the factor of ab + delta I for the smallest delta of IPOPT's
+    inertia-correction sequence that succeeds (0 first, then d0 or kminus * delta_last,
+    growing kplus_first times the first time and kplus times after); ok False when even
+    dmax fails."""
+    cb = np.empty_like(ab)
+    if _chol_band(ab, 0.0, cb):
+        return cb, 0.0, True
+    first = delta_last == 0.0
+    delta = d0 if first else max(dmin, kminus * delta_last)
+    while delta <= dmax:
+        if _chol_band(ab, delta, cb):
+            return cb, delta, True
+        delta *= kplus_first if first else kplus
+    return cb, delta, False
+
+
+@njit(cache=True, error_model="numpy")
+def newton_step(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu, mu, kd,
+                E):  # pragma: no cover - compiled
+    """The Newton step dc = (W + J' Sigma J)^-1 (-grad f - J' v) (v: row_rhs) from the
+    factor cb, and J dc over all rows."""
+    n = gf.size
+    v = row_rhs(sig, rp, il, iu, onlyl, onlyu, mu, kd)
+    rhs = jt_vec(colE, SE, colG, SG, gr, v, E, n)
+    for k in range(n):
+        rhs[k] = -gf[k] - rhs[k]
+    dx = band_solve(cb, rhs)
+    return dx, j_vec(colE, SE, colG, SG, gr, dx, E)
+
+
+
+@njit(cache=True, error_model="numpy")
+def newton_pair(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu, kd,
+                E):  # pragma: no cover - compiled
+    """The Newton step is affine in mu: dc(mu) = dc0 + mu dc1 (row_rhs is sig rp plus mu
+    times (1/su - 1/sl + damping)).  Both parts, and J dc0, J dc1, in one pass: the probe
+    of Mehrotra's rule needs dc(0), the step dc(mu) for the mu it picks."""
+    n = gf.size
+    m = sig.size
+    R = gr.shape[1]
+    G = colG.size
+    out0 = np.zeros(n)
+    out1 = np.zeros(n)
+    q0 = np.zeros(4)
+    q1 = np.zeros(4)
+    for e in range(E):
+        for d in range(4):
+            q0[d] = 0.0
+            q1[d] = 0.0
+        for f in range(R):
+            i = e * R + f
+            v1 = iu[i] - il[i]
+            if onlyl[i]:
+                v1 += kd
+            elif onlyu[i]:
+                v1 -= kd
+            v0 = sig[i] * rp[i]
+            for d in range(4):
+                g = gr[e, f, d]
+                q0[d] += v0 * g
+                q1[d] += v1 * g
+        i = R * E + e
+        v1 = iu[i] - il[i]
+        if onlyl[i]:
+            v1 += kd
+        elif onlyu[i]:
+            v1 -= kd
+        q0[0] += sig[i] * rp[i]
+        q1[0] += v1
+        j = colE[e]
+        for k in range(5):
+            a0 = 0.0
+            a1 = 0.0
+            for d in range(4):
+                a0 += SE[e, d, k] * q0[d]
+                a1 += SE[e, d, k] * q1[d]
+            out0[j + k] += a0
+            out1[j + k] += a1
+    base = R * E + E
+    for g in range(G):
+        i = base + g
+        v1 = iu[i] - il[i]
+        if onlyl[i]:
+            v1 += kd
+        elif onlyu[i]:
+            v1 -= kd
+        v0 = sig[i] * rp[i]
+        j = colG[g]
+        for k in range(5):
+            out0[j + k] += SG[g, k] * v0
+            out1[j + k] += SG[g, k] * v1
+    for k in range(n):
+        out0[k] = -gf[k] - out0[k]
+        out1[k] = -out1[k]
+    dx0 = band_solve(cb, out0)
+    dx1 = band_solve(cb, out1)
+    j0 = np.zeros(m)
+    j1 = np.zeros(m)
+    x0 = np.zeros(4)
+    x1 = np.zeros(4)
+    for e in range(E):
+        j = colE[e]
+        for d in range(4):
+            a0 = 0.0
+            a1 = 0.0
+            for k in range(5):
+                a0 += SE[e, d, k] * dx0[j + k]
+                a1 += SE[e, d, k] * dx1[j + k]
+            x0[d] = a0
+            x1[d] = a1
+        for f in range(R):
+            j0[e * R + f] = (gr[e, f, 0] * x0[0] + gr[e, f, 1] * x0[1]
+                             + gr[e, f, 2] * x0[2] + gr[e, f, 3] * x0[3])
+            j1[e * R + f] = (gr[e, f, 0] * x1[0] + gr[e, f, 1] * x1[1]
+                             + gr[e, f, 2] * x1[2] + gr[e, f, 3] * x1[3])
+        j0[R * E + e] = x0[0]
+        j1[R * E + e] = x1[0]
+    for g in range(G):
+        j = colG[g]
+        a0 = 0.0
+        a1 = 0.0
+        for k in range(5):
+            a0 += SG[g, k] * dx0[j + k]
+            a1 += SG[g, k] * dx1[j + k]
+        j0[base + g] = a0
+        j1[base + g] = a1
+    return dx0, dx1, j0, j1
+
+
+@njit(cache=True, error_model="numpy")
+def combine(a0, a1, mu):  # pragma: no cover - compiled
+    """a0 + mu a1."""
+    out = np.empty(a0.size)
+    for i in range(a0.size):
+        out[i] = a0[i] + mu * a1[i]
+    return out

@@ -14,13 +14,14 @@ lifting (docs/method.md, section 9, "The banded interior-point solver"):
 
 (b, a1, a2, a3) at a point of interval j depend only on c_j .. c_{j+4}, so every row
 touches at most 5 consecutive unknowns and the condensed Newton matrix W + J^T Sigma J has
-bandwidth 4: one banded Cholesky factorisation per Newton step, O(N) work (SciPy's LAPACK
-``dpbtrf``/``dpbtrs``, the routines behind ``scipy.linalg.cholesky_banded`` and
-``cho_solve_banded``, called directly: a failed factorisation comes back as ``info``
-instead of an exception, and the input checks are skipped).  Globalisation is IPOPT's filter line search; mu follows Mehrotra's probing
-rule with a safeguard and falls back to the monotone Fiacco-McCormick rule when the KKT
-error stalls; a failed factorisation means wrong inertia and is retried with a larger
-diagonal shift.  Infeasibility is decided by a phase-1 problem, entered when the line
+bandwidth 4: one banded Cholesky factorisation per Newton step, O(N) work (LAPACK's
+unblocked ``dpbtf2`` and ``dpbtrs`` written out in a numba kernel, so that the inertia
+correction's sequence of shifts and the back-solves are one call each; SciPy's LAPACK is
+used for the start point's fit only).  Globalisation is IPOPT's filter line search; mu
+follows Mehrotra's probing rule with a safeguard and falls back to the monotone
+Fiacco-McCormick rule when the KKT error stalls (the Newton step is affine in mu, so the
+probe and the step come from one pass); a failed factorisation means wrong inertia and is
+retried with a larger diagonal shift.  Infeasibility is decided by a phase-1 problem, entered when the line
 search fails (IPOPT's restoration): minimise the summed normalised violation of the rows
 with one elastic variable per row bound, eliminated row by row so that its Newton matrix
 has the same band; if it converges, or is stationary, with a violation left, the problem is
@@ -31,6 +32,11 @@ resort before the planner falls back to IPOPT.
 Per-point evaluation and assembly (row values, gradients, the 4 x 4 point Hessians and
 their 5 x 5 images in the band) run in numba kernels compiled once to numba's on-disk cache
 (``cache=True``), see :mod:`flextopp.solvers._banded_kernels`.
+
+A re-solve of the same NLP with rows added at new evaluation points (the planner's
+refinement) starts warm: :class:`WarmStart` (``LocalSolution.warm``) carries the final
+iterate, the rows shared with the new NLP keep their slacks and multipliers, the added ones
+start centred for a small mu (docs/method.md, section 9).
 """
 
 from __future__ import annotations
@@ -52,7 +58,7 @@ from ..transcription.quartic import Grid, state_maps
 from . import _banded_kernels as K
 from .base import B_MIN, LocalSolution, SolveOutcome
 
-__all__ = ["BandedSolver", "DEFAULT_OPTIONS", "banded_solver_for"]
+__all__ = ["BandedSolver", "DEFAULT_OPTIONS", "WarmStart", "banded_solver_for"]
 
 #: options of :class:`BandedSolver` (all optional).  ``tol``: scaled KKT error at which the
 #: solve ends (IPOPT's tol; the barrier leaves a bias in T of the order of tol, so 1e-9
@@ -287,20 +293,14 @@ def _factor_band(ab: np.ndarray, delta_last: float) -> tuple[np.ndarray, float]:
     nonzero delta), growing 100x the first time and 8x after.  A failed factorisation means
     the condensed matrix is not positive definite, i.e. the KKT matrix has the wrong
     inertia.  (A shift relative to the diagonal was tried: the diagonal of J' Sigma J
-    reaches 1e10 near the solution, and the relative shift stalled phase 1.)"""
-    cb, info = lapack.dpbtrf(ab, lower=1)
-    if info == 0:
-        return cb, 0.0
-    first = delta_last == 0.0
-    delta = _DELTA_0 if first else max(_DELTA_MIN, _KAPPA_W_MINUS * delta_last)
-    while delta <= _DELTA_MAX:
-        a2 = ab.copy()
-        a2[0] += delta
-        cb, info = lapack.dpbtrf(a2, lower=1)
-        if info == 0:
-            return cb, delta
-        delta *= _KAPPA_W_PLUS_FIRST if first else _KAPPA_W_PLUS
-    raise _Failure("inertia correction failed: no positive definite shift found")
+    reaches 1e10 near the solution, and the relative shift stalled phase 1.)  The
+    factorisation is LAPACK's unblocked dpbtf2 written out in a kernel
+    (K.band_factor): the whole shift sequence is one call."""
+    cb, delta, ok = K.band_factor(ab, delta_last, _DELTA_0, _DELTA_MIN, _DELTA_MAX,
+                                  _KAPPA_W_MINUS, _KAPPA_W_PLUS, _KAPPA_W_PLUS_FIRST)
+    if not ok:
+        raise _Failure("inertia correction failed: no positive definite shift found")
+    return cb, float(delta)
 
 
 class _MainNLP:
@@ -318,7 +318,7 @@ class _MainNLP:
         self._delta = self._delta_last = 0.0
         self.mu_init: float | None = None
         self.centred_start = False
-        self._last_values: tuple[Any, Any] = (None, None)
+        self._last_values: tuple[Any, Any, Any, Any] = (None, None, None, None)
 
     def c_of(self, x: np.ndarray) -> np.ndarray:
         return x
@@ -345,34 +345,29 @@ class _MainNLP:
 
     def values(self, x: np.ndarray) -> tuple[np.ndarray, float] | None:
         """Row values and T at x; None where b <= 0 at some point."""
-        v = self._values(x)
-        self._last_values = (x, v)
+        st, rw = self.st, self.rw
+        ok, r, X, bg, f = K.main_values(st.colE, st.SE, st.colG, st.SG, st.wG, rw.C, rw.sq,
+                                        x, rw.m)
+        v = (r, float(f)) if ok else None
+        self._last_values = (x, v, X, bg)
         return v
 
-    def _values(self, x: np.ndarray) -> tuple[np.ndarray, float] | None:
+    def linearize(self, x: np.ndarray, y: np.ndarray | None = None) -> tuple[np.ndarray,
+                                                                              float]:
+        """Gradients at x (the states and rows of the last values() call are reused when it
+        was at this x); the dual residual grad f + J' y and its largest magnitude."""
         st, rw = self.st, self.rw
-        X = K.point_states(st.colE, st.SE, x)
-        bg = K.gauss_b(st.colG, st.SG, x)
-        if not (np.min(X[:, 0]) > 0 and np.min(bg) > 0):
-            return None
-        r = np.empty(rw.m)
-        K.family_values(rw.C, rw.sq, X, r)
-        r[rw.nl: rw.nl + rw.E] = X[:, 0]
-        r[rw.nl + rw.E:] = bg
-        return r, float(np.sum(st.wG / np.sqrt(bg)))
-
-    def linearize(self, x: np.ndarray) -> None:
-        st, rw = self.st, self.rw
-        self.X = K.point_states(st.colE, st.SE, x)
-        self.bg = K.gauss_b(st.colG, st.SG, x)
-        self.gr = K.family_grads(rw.C, rw.sq, self.X)
-        lx, lv = self._last_values
-        if lx is x and lv is not None:
-            self.r = lv[0]
-        else:
-            self.r = np.empty(rw.m)
-            K.family_values(rw.C, rw.sq, self.X, self.r)
-        self.gf, self.gauss_h = K.objective_derivs(st.colG, st.SG, st.wG, self.bg, st.n)
+        lx, lv, X, bg = self._last_values
+        if not (lx is x and lv is not None):
+            self.values(x)
+            lx, lv, X, bg = self._last_values
+            if lv is None:  # pragma: no cover - iterates have b > 0
+                raise _Failure("linearisation at a point with b <= 0")
+        self.X, self.bg, self.r = X, bg, lv[0]
+        yy = np.zeros(rw.m) if y is None else y
+        self.gr, self.gf, self.gauss_h, rd, mx = K.linearize(
+            st.colE, st.SE, st.colG, st.SG, st.wG, rw.C, rw.sq, X, bg, yy, st.n)
+        return rd, float(mx)
 
     def jt(self, v: np.ndarray) -> np.ndarray:
         st = self.st
@@ -394,7 +389,21 @@ class _MainNLP:
         return self._delta
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        return lapack.dpbtrs(self._cb, rhs, lower=1)[0]
+        return K.band_solve(self._cb, rhs)
+
+    def newton(self, gf: np.ndarray, sig: np.ndarray, rp: np.ndarray, il: np.ndarray,
+               iu: np.ndarray, mu: float, kd: float) -> tuple[np.ndarray, np.ndarray]:
+        """The Newton step dc for the row right-hand side K.row_rhs(..., mu, kd) and J dc."""
+        st = self.st
+        return K.newton_step(st.colE, st.SE, st.colG, st.SG, self.gr, self._cb, gf, sig, rp,
+                             il, iu, self.onlyl, self.onlyu, mu, kd, self.rw.E)
+
+    def newton_pair(self, gf: np.ndarray, sig: np.ndarray, rp: np.ndarray, il: np.ndarray,
+                    iu: np.ndarray, kd: float) -> tuple[np.ndarray, ...]:
+        """(dc0, dc1, J dc0, J dc1) with dc(mu) = dc0 + mu dc1 the Newton step of newton()."""
+        st = self.st
+        return K.newton_pair(st.colE, st.SE, st.colG, st.SG, self.gr, self._cb, gf, sig, rp,
+                             il, iu, self.onlyl, self.onlyu, kd, self.rw.E)
 
 
 class _ElasticNLP:
@@ -457,9 +466,11 @@ class _ElasticNLP:
         rows = np.concatenate([self.sign * (r[self.orig] - self.bnd) + v, r[self.nl:], v])
         return rows, float(np.sum(v))
 
-    def linearize(self, x: np.ndarray) -> None:
+    def linearize(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
         self.main.linearize(x[: self.n_c])
         self.gf = np.concatenate([np.zeros(self.n_c), np.ones(self.k)])
+        rd = self.gf + self.jt(y)
+        return rd, float(np.max(np.abs(rd)))
 
     def _to_main(self, w_rel: np.ndarray, w_b: np.ndarray) -> np.ndarray:
         """A vector over the main rows from one over the relaxed rows and the floors."""
@@ -494,11 +505,22 @@ class _ElasticNLP:
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         rc, rv = rhs[: self.n_c], rhs[self.n_c:]
         w = self._sr * rv / self._D
-        dc = lapack.dpbtrs(self._cb, rc - self.main.jt(self._to_main(w, np.zeros(self.nb))),
-                           lower=1)[0]
+        dc = K.band_solve(self._cb, rc - self.main.jt(self._to_main(w, np.zeros(self.nb))))
         jm = self.main.j(dc)
         dv = (rv - self._sr * self.sign * jm[self.orig]) / self._D
         return np.concatenate([dc, dv])
+
+    def newton(self, gf: np.ndarray, sig: np.ndarray, rp: np.ndarray, il: np.ndarray,
+               iu: np.ndarray, mu: float, kd: float) -> tuple[np.ndarray, np.ndarray]:
+        v = K.row_rhs(sig, rp, il, iu, self.onlyl, self.onlyu, mu, kd)
+        dx = self.solve(-gf - self.jt(v))
+        return dx, self.j(dx)
+
+    def newton_pair(self, gf: np.ndarray, sig: np.ndarray, rp: np.ndarray, il: np.ndarray,
+                    iu: np.ndarray, kd: float) -> tuple[np.ndarray, ...]:
+        dx0, j0 = self.newton(gf, sig, rp, il, iu, 0.0, kd)
+        dx1, j1 = self.newton(np.zeros(gf.size), sig, np.zeros(rp.size), il, iu, 1.0, kd)
+        return dx0, dx1, j0, j1
 
 
 @dataclass
@@ -507,6 +529,43 @@ class _Exit:
     x: np.ndarray
     message: str
     kkt: float = float("nan")
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """The final iterate of an optimal phase-2 solve, for a warm start of the same NLP with
+    rows added at new evaluation points (the planner's refinement, docs/method.md §9): the
+    grid and evaluation points it belongs to, the row families' signature and bounds (a
+    row is carried over only where its point, family and bounds are the same), the
+    coefficients c, and per row the slack, its gaps and the multipliers; mu its barrier
+    parameter."""
+
+    grid_u: np.ndarray
+    eval_u: np.ndarray
+    sq: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    c: np.ndarray
+    s: np.ndarray
+    sl: np.ndarray
+    su: np.ndarray
+    y: np.ndarray
+    zl: np.ndarray
+    zu: np.ndarray
+    mu: float
+
+
+#: a warm start begins at mu = max(_WARM_MU, the previous final mu) (free mode re-probes
+#: mu at the first iteration); the carried-over rows keep their slacks and multipliers
+_WARM_MU = 1e-9
+#: the added rows start at the usual slacks (pushed inside their bounds) with multipliers
+#: centred for _WARM_NEW_MU, z = _WARM_NEW_MU / gap.  Measured on the refinement re-solves
+#: of panda-sea ED and qb-2dof R (N = 150; cold: 32 and 24 iterations): z = 1 (IPOPT's
+#: initial value) 48 and 40; centred for 1e-2: 41 / 35, 1e-4: 23 / 24, 3e-5: 21 / 21,
+#: 1e-6: 19 / 16, 1e-8: the warm start fails (then a cold solve); on the 300 randomized
+#: cases of bench/bench_robustness.py (many points added at once) iterations per plan in
+#: all, cold 22 707: 1e-6 22 216 (median up from 84 to 90), 1e-4 20 941, 3e-5 20 223
+_WARM_NEW_MU = 3e-5
 
 
 # ----------------------------------------------------------------------------- the solver
@@ -531,22 +590,91 @@ class BandedSolver:
         self._st = _cached_structure(grid, self.eval_u)
         self._iters = 0
         self._deadline = 0.0
+        #: (nlp, x, s, sl, su, y, zl, zu, mu) of the last optimal exit of phase 2
+        self._final: tuple | None = None
 
     # ------------------------------------------------------------------ public
-    def solve(self, constraints: list[CanonicalConstraint], z0: np.ndarray) -> LocalSolution:
+    def solve(self, constraints: list[CanonicalConstraint], z0: np.ndarray,
+              warm: object | None = None) -> LocalSolution:
         """Solve from z0; the outcome, the solution in the z layout, T [s], iterations
-        (Newton steps of both phases), wall time [s] and a message."""
+        (Newton steps of both phases), wall time [s] and a message.  ``warm``: the
+        :class:`WarmStart` of an earlier optimal solve (``LocalSolution.warm``) of this NLP
+        with fewer evaluation points; its iterate is the start where it matches (same grid,
+        row families and bounds at the shared points), z0 otherwise.  A warm start that
+        does not end optimal is followed by a cold solve from z0."""
         t0 = time.perf_counter()
         self._deadline = t0 + float(self.options["max_wall_time"])
         self._iters = 0
+        self._final = None
         with K.blas_single_thread():
             main = _MainNLP(self._st, _Rows(self._st, constraints))
-            outcome, c, msg = self._run(main, np.asarray(z0, dtype=float))
+            start = self._warm_rows(main, warm) if isinstance(warm, WarmStart) else None
+            outcome = None
+            if start is not None:
+                try:
+                    ex = self._ipm(main, start[0], float(self.options["tol"]), warm=start[1:])
+                    outcome, c, msg = ex.outcome, ex.x, ex.message + " (warm start)"
+                except _Limit as lim:
+                    outcome, c, msg = lim.outcome, self._last, f"{lim.outcome.value} " \
+                        f"after {self._iters} iterations (warm start)"
+                except _Failure:
+                    outcome = None
+                if outcome is not SolveOutcome.OPTIMAL and outcome not in (
+                        SolveOutcome.TIME_LIMIT, SolveOutcome.ITERATION_LIMIT):
+                    outcome = None
+                    self._final = None
+            if outcome is None:
+                outcome, c, msg = self._run(main, np.asarray(z0, dtype=float))
             z = self.z_of(c)
             v = main.values(c)
         obj = float("nan") if v is None else v[1]
+        ws = None
+        if outcome is SolveOutcome.OPTIMAL and self._final is not None and \
+                self._final[0] is main:
+            rw = main.rw
+            ws = WarmStart(self.grid.u, self.eval_u, rw.sq, rw.lo, rw.hi,
+                           *self._final[1:])
         return LocalSolution(outcome, z, obj, self._iters, time.perf_counter() - t0, msg,
-                             self.name)
+                             self.name, ws)
+
+    def _warm_rows(self, main: _MainNLP, w: WarmStart) -> tuple | None:
+        """(c, s, sl, su, y, zl, zu, carried, mu) for main from w: the rows of w's points
+        carried over (their slack, gaps and multipliers), ``carried`` marking them; None
+        when w belongs to another grid or set of row families, or any shared row's bounds
+        differ."""
+        rw = main.rw
+        if not (w.grid_u.shape == self.grid.u.shape and np.array_equal(w.grid_u, self.grid.u)
+                and np.array_equal(w.sq, rw.sq) and w.c.size == main.n_x):
+            return None
+        Eo, R, E = w.eval_u.size, rw.R, rw.E
+        order = np.argsort(w.eval_u, kind="stable")
+        pos = np.clip(np.searchsorted(w.eval_u[order], self.eval_u), 0, max(Eo - 1, 0))
+        cand = order[pos] if Eo else np.zeros(E, dtype=np.int64)
+        hit = (w.eval_u[cand] == self.eval_u) if Eo else np.zeros(E, dtype=bool)
+        if not hit.any():
+            return None
+        e_new = np.nonzero(hit)[0]
+        e_old = cand[hit]
+        f = np.arange(R)
+        new_rows = np.concatenate([(e_new[:, None] * R + f[None, :]).ravel(), rw.nl + e_new,
+                                   rw.nl + E + np.arange(rw.G)])
+        nl_o = Eo * R
+        old_rows = np.concatenate([(e_old[:, None] * R + f[None, :]).ravel(), nl_o + e_old,
+                                   nl_o + Eo + np.arange(rw.G)])
+        if old_rows.size and old_rows.max() >= w.s.size:
+            return None
+        if not (np.array_equal(rw.lo[new_rows], w.lo[old_rows])
+                and np.array_equal(rw.hi[new_rows], w.hi[old_rows])):
+            return None
+        m = rw.m
+        carried = np.zeros(m, dtype=np.bool_)
+        carried[new_rows] = True
+        out = []
+        for a in (w.s, w.sl, w.su, w.y, w.zl, w.zu):
+            b = np.zeros(m)
+            b[new_rows] = a[old_rows]
+            out.append(b)
+        return (w.c.copy(), *out, carried, max(_WARM_MU, float(w.mu)))
 
     def z_of(self, c: np.ndarray) -> np.ndarray:
         """The piecewise-quartic state vector z of the spline with coefficients c."""
@@ -717,7 +845,7 @@ class BandedSolver:
 
     # ------------------------------------------------------------------ the method
     def _ipm(self, nlp: Any, x: np.ndarray, tol: float, stop: Any = None,
-             stationary: Any = None) -> _Exit:
+             stationary: Any = None, warm: tuple | None = None) -> _Exit:
         """IPOPT's primal-dual filter line-search method (Waechter & Biegler 2006) on
         min f(x) s.t. lo <= row(x) <= hi with slacks on every row, the slacks and bound
         multipliers condensed into the diagonal Sigma of W + J' Sigma J (banded).
@@ -726,7 +854,8 @@ class BandedSolver:
         the dual error <= acceptable_tol (or <= _P1_DUAL with the objective fixed to 1e-8)
         for acceptable_iter iterations, or when the line search fails with complementarity
         <= acceptable_tol and dual error <= _P1_DUAL; ends with message "stationary" when
-        true."""
+        true.  ``warm``: (s, sl, su, y, zl, zu, carried, mu) from :meth:`_warm_rows`:
+        the carried rows start from those values, the others as usual, mu from the last."""
         o = self.options
         acc_tol = float(o["acceptable_tol"])
         verbose = bool(o["verbose"])
@@ -762,6 +891,24 @@ class BandedSolver:
             zl = np.where(hasl, 1.0, 0.0)
             zu = np.where(hasu, 1.0, 0.0)
         y = zu - zl
+        if warm is not None:
+            ws, wsl, wsu, wy, wzl, wzu, keep, mu = warm
+            keep = keep & ~nlp.exact      # the exact rows keep s = row value
+            s = np.where(keep, ws, s)
+            sl = np.where(keep, wsl, sl)
+            su = np.where(keep, wsu, su)
+            y = np.where(keep, wy, y)
+            # the added rows: multipliers centred for _WARM_NEW_MU (not z = 1: a one-sided
+            # row then starts with y = -+1 and a complementarity of its whole gap, and the
+            # step lengths stayed near 0 for 20 iterations on panda-sea ED)
+            zl = np.where(keep, wzl, np.where(hasl, _WARM_NEW_MU / sl, 0.0))
+            zu = np.where(keep, wzu, np.where(hasu, _WARM_NEW_MU / su, 0.0))
+            y = np.where(keep, wy, zu - zl)
+            keep_b = warm[6] & nlp.exact  # ... but their multipliers are carried over
+            y = np.where(keep_b, wy, y)
+            zl = np.where(keep_b, wzl, zl)
+            _, _, logsum, dampsum = K.row_trial(r, s, np.zeros(m), 0.0, sl, su, hasl, hasu,
+                                                onlyl, onlyu)
         mu_min = tol / 100.0
         theta0 = float(np.sum(np.abs(r - s)))
         theta_max = 1e4 * max(1.0, theta0)
@@ -779,24 +926,27 @@ class BandedSolver:
                 return _Exit(SolveOutcome.OPTIMAL, x, "stop")
             self._tick()
             self._last = nlp.c_of(x)
-            nlp.linearize(x)
+            rd, rd_max = nlp.linearize(x, y)
             gf = nlp.gf
-            rd = gf + nlp.jt(y)
             rp = r - s
             sy, sz, mrs, e_prim, theta, mc, scm, mcm, nb = K.row_stats(
                 y, zl, zu, sl, su, r, s, hasl, hasu, mu)
             avg = scm / max(1, nb)
             sd = max(_S_MAX, (sy + sz) / max(1, m + nb)) / _S_MAX
             sc = max(_S_MAX, sz / max(1, nb)) / _S_MAX
-            e_dual = max(float(np.max(np.abs(rd))), mrs) / sd
+            e_dual = max(rd_max, mrs) / sd
             e_comp = mc / sc
             E0 = max(e_dual, e_prim, e_comp)
             if verbose:
                 print(f"{self._iters:4d} f={f:.10f} pr={e_prim:.2e} du={e_dual:.2e} "
                       f"co={e_comp:.2e} mu={mu:.2e} {'free' if free else 'mono'} "
                       f"d={nlp._delta:.1e}")
-            if E0 <= tol:
-                return _Exit(SolveOutcome.OPTIMAL, x, "optimal", E0)
+            if E0 <= tol or acc_count + (E0 <= acc_tol) >= int(o["acceptable_iter"]):
+                if stop is None:
+                    self._final = (nlp, x.copy(), s.copy(), sl.copy(), su.copy(), y.copy(),
+                                   zl.copy(), zu.copy(), mu)
+                if E0 <= tol:
+                    return _Exit(SolveOutcome.OPTIMAL, x, "optimal", E0)
             acc_count = acc_count + 1 if E0 <= acc_tol else 0
             if acc_count >= int(o["acceptable_iter"]):
                 return _Exit(SolveOutcome.OPTIMAL, x, "solved to acceptable level", E0)
@@ -833,8 +983,8 @@ class BandedSolver:
             nlp.factor(y, sig)
 
             def direction(mu_: float, tau_: float, rp_: np.ndarray) -> tuple:
-                dx = nlp.solve(-gf - nlp.jt(K.row_rhs(sig, rp_, il, iu, onlyl, onlyu, mu_, kd)))
-                return (dx,) + K.row_recover(nlp.j(dx), rp_, sig, y, sl, su, il, iu, zl, zu,
+                dx, jdc = nlp.newton(gf, sig, rp_, il, iu, mu_, kd)
+                return (dx,) + K.row_recover(jdc, rp_, sig, y, sl, su, il, iu, zl, zu,
                                              hasl, hasu, onlyl, onlyu, mu_, kd, tau_)
 
             if free:
@@ -842,9 +992,8 @@ class BandedSolver:
                 # mu_aff, sigma = (mu_aff / avg)^3; mu is kept above a fraction of
                 # min(avg, KKT error) so that it does not collapse while the dual
                 # infeasibility is still large
-                dx_a = nlp.solve(-gf - nlp.jt(K.row_rhs(sig, rp, il, iu, onlyl, onlyu, 0.0,
-                                                        kd)))
-                mu_aff = K.affine_mu(nlp.j(dx_a), rp, sl, su, il, iu, zl, zu, hasl, hasu)
+                pair = nlp.newton_pair(gf, sig, rp, il, iu, kd)
+                mu_aff = K.affine_mu(pair[2], rp, sl, su, il, iu, zl, zu, hasl, hasu)
                 sigma = min(_SIGMA_MAX, (max(mu_aff, 0.0) / avg) ** 3) if avg > 0 else 0.0
                 mu_new = max(sigma * avg, _MU_SAFE * min(avg, E0))
                 mu_new = float(min(max(mu_new, mu_min), mu_max))
@@ -852,7 +1001,14 @@ class BandedSolver:
                     filt = [(theta_max, -np.inf)]
                 mu = mu_new
             tau = max(_TAU_MIN, 1.0 - mu)
-            dx, ds, dy, dzl, dzu, a_max, a_z, gbar = direction(mu, tau, rp)
+            if free:
+                # the step for the chosen mu from the probe's two parts (affine in mu)
+                dx = K.combine(pair[0], pair[1], mu)
+                ds, dy, dzl, dzu, a_max, a_z, gbar = K.row_recover(
+                    K.combine(pair[2], pair[3], mu), rp, sig, y, sl, su, il, iu, zl, zu, hasl,
+                    hasu, onlyl, onlyu, mu, kd, tau)
+            else:
+                dx, ds, dy, dzl, dzu, a_max, a_z, gbar = direction(mu, tau, rp)
             # ---- filter line search on (theta, barrier function phi)
             phi = f - mu * logsum + kd * mu * dampsum
             gphi_d = float(gf @ dx) + gbar

@@ -31,7 +31,10 @@ class SolveOutcome(str, Enum):
 class LocalSolution:
     """A local solve's result: outcome, state vector z (piecewise-quartic layout of
     :func:`flextopp.transcription.quartic.state_maps`), objective, effort, solver message
-    and the name of the solver that produced it ("banded", "ipopt"; "" when unknown)."""
+    and the name of the solver that produced it ("banded", "ipopt"; "" when unknown).
+    ``warm``: the solver's own final iterate (primal, slacks, multipliers, barrier
+    parameter) for a warm start of a re-solve with added rows, or None; opaque to callers
+    (the banded solver's :class:`flextopp.solvers.banded.WarmStart`)."""
 
     outcome: SolveOutcome
     z: np.ndarray
@@ -40,6 +43,7 @@ class LocalSolution:
     seconds: float
     message: str
     solver: str = ""
+    warm: object | None = None
 
 
 class LocalSolver(Protocol):

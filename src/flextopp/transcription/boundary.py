@@ -17,8 +17,8 @@ s_dot always, s_ddot from p = 3 (jerk), s_dddot from p = 4 (snap, motor torque).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Callable
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -32,10 +32,14 @@ from ..path import EndClusteredPath, Path
 from ..path.states import PathState, SubPath
 from .quartic import PiecewiseQuartic
 
+if TYPE_CHECKING:  # pragma: no cover
+    from .problem import Transcription
+
 __all__ = ["fixed_count", "retimed_state", "boundary_rows", "state_on_retimed",
            "RobotState", "path_state_from_robot", "free_state_intervals", "END_NAMES",
            "end_state_violation", "admit_boundary", "plan_state_at", "BOUNDARY_TOLERANCE",
-           "Ends", "resolve_boundary", "speed_profile"]
+           "Ends", "resolve_boundary", "speed_profile", "PARENT_S_TOLERANCE",
+           "SampledMotion", "remainder_problem", "REMAINDER_MIN_H", "motion_violation"]
 
 #: which end: the row label and where it is on the re-timed path
 END_NAMES = {"start": 0.0, "end": 1.0}
@@ -364,13 +368,23 @@ def plan_state_at(b: PiecewiseQuartic, path: EndClusteredPath, t: float, duratio
 #: the boundary states of one plan (None: rest), in the coordinate of the path it plans on
 Ends = tuple[PathState | None, PathState | None]
 
+#: a start state on a :class:`SubPath` whose ``s`` is the sub-path's s0 to this (absolute, in
+#: the parent's coordinate) is a state of the parent path at the sub-path's start
+#: (:func:`resolve_boundary`); s is a double in [0, 1]: 1e-12 is a few thousand ulps
+PARENT_S_TOLERANCE = 1e-12
+
 
 def resolve_boundary(robot: Robot, path: Path, start: PathState | RobotState | None,
                      end: PathState | None) -> tuple[Path, Ends, tuple[float, float]]:
     """The path to plan on, the boundary states in its coordinate and the part [s0, 1] of
     ``path`` it covers: a measured robot state is converted
     (:func:`path_state_from_robot`), and a start with s > 0 (a re-plan) plans the sub-path
-    from s (:class:`flextopp.path.states.SubPath`, the states scaled to it)."""
+    from s (:class:`flextopp.path.states.SubPath`, the states scaled to it).
+
+    ``path`` a :class:`SubPath` and ``start.s`` its ``s0`` (to PARENT_S_TOLERANCE): the
+    state is one of the parent path (``plan.state_at`` on the parent, then
+    ``plan(SubPath(parent, state.s), start=state)``), converted by :meth:`SubPath.state`
+    and planned from the sub-path's start (``end`` stays in the coordinate of ``path``)."""
     if isinstance(start, RobotState):
         start = path_state_from_robot(robot, path, start, field="start")
     if start is not None and not isinstance(start, PathState):
@@ -386,6 +400,11 @@ def resolve_boundary(robot: Robot, path: Path, start: PathState | RobotState | N
     if start is None:
         return path, (None, end), (0.0, 1.0)
     start = start.validated("start")
+    if (isinstance(path, SubPath) and start.s is not None
+            and abs(float(start.s) - float(path.s0)) <= PARENT_S_TOLERANCE):
+        # plan(SubPath(parent, state.s), start=state): the state (from plan.state_at on the
+        # parent) holds at the sub-path's start, in the parent's coordinate
+        return path, (path.state(start), end), (0.0, 1.0)
     s0 = 0.0 if start.s is None else float(start.s)
     if s0 == 0.0:
         return path, (start, end), (0.0, 1.0)
@@ -396,22 +415,123 @@ def resolve_boundary(robot: Robot, path: Path, start: PathState | RobotState | N
     return sub, (sub.state(start), None if end is None else sub.state(end)), (s0, 1.0)
 
 
-def speed_profile(b: PiecewiseQuartic, path: EndClusteredPath, span: tuple[float, float]
-                  ) -> Callable[[np.ndarray], np.ndarray]:
-    """s_dot(s) of the motion b(u) on the re-timed ``path``, as a function of the coordinate
-    s of the path whose part ``span`` = [a, e] ``path.base`` is (:attr:`PathState.origin`)."""
-    ud = np.linspace(0.0, 1.0, 16 * b.grid.N + 1)
-    sd = path.phi(ud)
-    a, e = span
+class SampledMotion:
+    """The motion b(u) of a plan on its re-timed ``path``, whose base is the part ``span``
+    = [a, e] of the path given to that plan (:attr:`PathState.origin` of a state sampled
+    from it).  Called with s in that path's coordinate: the path speed s_dot(s)."""
 
-    def sdot(s: np.ndarray) -> np.ndarray:
+    def __init__(self, b: PiecewiseQuartic, path: EndClusteredPath,
+                 span: tuple[float, float]) -> None:
+        self.b, self.path, self.span = b, path, (float(span[0]), float(span[1]))
+        self._ud = np.linspace(0.0, 1.0, 16 * b.grid.N + 1)
+        self._sd = path.phi(self._ud)
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        a, e = self.span
         sigma = np.clip((np.asarray(s, dtype=float) - a) / (e - a), 0.0, 1.0)
-        u = np.interp(sigma, sd, ud)
+        u = np.interp(sigma, self._sd, self._ud)
         for _ in range(60):   # Newton on phi(u) = sigma: linear near an end at rest (a root
             # of order p of phi - sigma), ratio (p - 1) / p
-            f1 = path.phi(u, 1)
-            step = np.where(f1 > 1e-12, (path.phi(u) - sigma) / np.maximum(f1, 1e-12), 0.0)
+            f1 = self.path.phi(u, 1)
+            step = np.where(f1 > 1e-12, (self.path.phi(u) - sigma) / np.maximum(f1, 1e-12),
+                            0.0)
             u = np.clip(u - step, 0.0, 1.0)
-        return (e - a) * path.phi(u, 1) * np.sqrt(np.maximum(b.states(u)[0], 0.0))
+        return (e - a) * self.path.phi(u, 1) * np.sqrt(np.maximum(self.b.states(u)[0], 0.0))
 
-    return sdot
+    def remainder_start(self, s: float) -> float:
+        """x_t = 1 - u_t of the point s (< e = 1) of the path given to the plan: the root of
+        R(x) = 1 - phi(1 - x) = (1 - s) / (1 - a), by bisection (R increases; read from the
+        end, so that a point 1e-12 before it is located to round-off)."""
+        a, e = self.span
+        r = (1.0 - float(s)) / (1.0 - a)
+        lo, hi = 0.0, 1.0
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if mid in (lo, hi):
+                break
+            if float(self.path._rev(mid)) < r:
+                lo = mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
+
+
+def speed_profile(b: PiecewiseQuartic, path: EndClusteredPath, span: tuple[float, float]
+                  ) -> SampledMotion:
+    """s_dot(s) of the motion b(u) on the re-timed ``path``, as a function of the coordinate
+    s of the path whose part ``span`` = [a, e] ``path.base`` is (:attr:`PathState.origin`):
+    a :class:`SampledMotion`, which also keeps the motion for a re-plan on its remainder
+    (:func:`remainder_problem`)."""
+    return SampledMotion(b, path, span)
+
+
+#: old nodes closer than this (in u) to the start of a remainder are dropped (the first
+#: interval would be degenerate; the old motion is then C^3 across it to round-off)
+REMAINDER_MIN_H = 1e-9
+
+
+def motion_violation(tr: "Transcription", z: np.ndarray) -> float:
+    """The largest violation of the bound rows of ``tr`` by the motion z at its constraint
+    points, relative to each bound's half-width (0 within every bound)."""
+    from ..core.quantities import evaluate
+    st = PiecewiseQuartic(tr.grid, z).states(tr.u)
+    worst = 0.0
+    for c in tr.bound_rows:
+        v = evaluate(c.form, *st)
+        half = 0.5 * (c.upper - c.lower)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            r = np.maximum(v - c.upper, c.lower - v) / np.where(np.isfinite(half), half,
+                                                                 np.inf)
+        r = r[np.isfinite(r)]
+        if r.size:
+            worst = max(worst, float(r.max()))
+    return worst
+
+
+def remainder_problem(tr: "Transcription", stride: int = 1
+                      ) -> tuple["Transcription", np.ndarray] | None:
+    """The re-plan ``tr`` (a start in motion sampled from a plan, ``tr.start.origin`` a
+    :class:`SampledMotion`) transcribed on the remainder of that plan instead: the
+    re-timing :class:`~flextopp.path.states.RemainderRetiming` and a grid whose nodes are the
+    old plan's nodes after the state (and the state's point), so that the old motion is a
+    point of this problem (returned as the second element, z).  ``stride`` = 2 keeps every
+    second of those nodes (the coarse grid of the accuracy estimate; z is then only the old
+    motion's node states, not a C^3 quartic on that grid).  None when the state is not
+    sampled from a plan, or that plan does not end where ``tr`` does."""
+    from ..path.states import RemainderRetiming
+    from .problem import _canonical, eval_points
+    from .quartic import Grid
+    motion = tr.start.origin
+    if not isinstance(motion, SampledMotion) or tr.start.is_rest or not tr.end.is_rest:
+        return None
+    base = tr.path.base
+    s0 = float(base.s0) if isinstance(base, SubPath) else 0.0
+    if motion.span[1] != 1.0 or (isinstance(base, SubPath) and base.s1 != 1.0) \
+            or motion.path.order != tr.path.order or not motion.span[0] <= s0 < 1.0:
+        return None
+    x_t = motion.remainder_start(s0)
+    old = motion.b
+    uo = old.grid.u
+    keep = np.flatnonzero((1.0 - uo) < x_t - REMAINDER_MIN_H)        # nodes after u_t
+    if keep.size == 0 or keep[-1] != uo.size - 1:
+        return None
+    if stride > 1:
+        keep = keep[::-1][::stride][::-1]                   # every stride-th, the end kept
+    u_nodes = np.concatenate([[1.0 - x_t], uo[keep]])
+    v = np.concatenate([[0.0], 1.0 - (1.0 - uo[keep]) / x_t])
+    v[-1] = 1.0
+    if np.any(np.diff(v) <= 0):
+        return None
+    grid = Grid(v)
+    # the old motion in v: b_v = b_u / x_t^2, its k-th v-derivative x_t^(k-2) b_u^(k)
+    st = old.states(u_nodes)
+    N = grid.N
+    z = np.zeros(grid.n_z)
+    for k in range(4):
+        z[k * (N + 1):(k + 1) * (N + 1)] = st[k] * x_t ** (k - 2)
+    j, _ = old.grid.locate(0.5 * (u_nodes[:-1] + u_nodes[1:]))
+    z[4 * (N + 1):] = old.z[4 * (old.grid.N + 1):][j] * x_t ** 2
+    path = RemainderRetiming(base, motion.path, x_t)
+    u = eval_points(grid, tr.options)
+    canon = _canonical(tr.robot, path, tr.constraints, u, tr.start, tr.end)
+    return replace(tr, path=path, grid=grid, u=u, canon=canon), z
