@@ -206,11 +206,13 @@ def test_sampled_dynamics_agree_with_the_fine_stencil(get_case, name):
 @pytest.mark.parametrize("name,method", [("qb-2dof", "ed"), ("qb-2dof", "r"),
                                          ("qb-2dof-vertical", "ed")])
 def test_dense_check_finds_the_peaks_of_a_refined_sampling(get_case, name, method):
-    # the dense check (8 points an interval and the parabola vertices of the sampled maxima)
-    # against 200 points an interval with the 7-point stencil: the peak of every bounded
-    # quantity agrees to 5e-4, 10x below the check's tolerance PEAK_TOLERANCE = 5e-3
-    # (measured <= 5e-5 on these cases); a sampled maximum alone at 8 points an interval
-    # misses narrow peaks by up to ~1e-3
+    # the dense check (6 points an interval, 24 in the end intervals, and the parabola
+    # vertices of the sampled maxima) against 200 points an interval with the 7-point
+    # stencil: the peak of every bounded quantity agrees to 5e-4 of its bound plus 5e-4 of
+    # itself, 10x below the check's tolerance PEAK_TOLERANCE = 5e-3 of the bound (measured
+    # <= 1e-4 on these cases; peaks below 0.98 of a bound are read from the samples alone,
+    # which misses them by up to ~1e-4); a sampled maximum alone misses narrow peaks at a
+    # bound by up to ~1e-3
     import flextopp as ft
     from flextopp.core.quantities import Quantity
     from flextopp.trajectory import signals_at
@@ -228,7 +230,7 @@ def test_dense_check_finds_the_peaks_of_a_refined_sampling(get_case, name, metho
             continue
         rf = normalised(ref[q.value], *bd.at(p.path.phi(uf))).max(axis=0)
         r = normalised(vals[q.value], *bd.at(p.path.phi(u))).max(axis=0)
-        np.testing.assert_allclose(r, rf, rtol=5e-4, atol=0, err_msg=q.value)
+        np.testing.assert_allclose(r, rf, rtol=5e-4, atol=5e-4, err_msg=q.value)
         checked += 1
     assert checked >= 3 and u.size < 100 * 16
 

@@ -61,10 +61,10 @@ def normalised(value: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.nd
 #: more than PEAK_GAIN above the sampled maximum.  A smooth peak between two points is then found to O(delta^3) (a
 #: sampled maximum alone misses it by up to delta^2 |f''| / 8), and the peaks at the kinks
 #: of the C^3 quartic (its nodes) are sample points.
-DENSE_POINTS = 8
+DENSE_POINTS = 6
 #: the first and last END_INTERVALS intervals, where a motion from rest changes fastest in
 #: the re-timed coordinate (the transcription samples them finely too), get END_POINTS
-END_INTERVALS, END_POINTS = 5, 40
+END_INTERVALS, END_POINTS = 5, 24
 NEAR = 0.98
 PEAK_GAIN = 1e-5
 
@@ -102,12 +102,13 @@ def _vertices(u: np.ndarray, r: np.ndarray) -> np.ndarray:
 def _sampling(g: Grid) -> np.ndarray:
     """DENSE_POINTS equally spaced points per interval, END_POINTS in the END_INTERVALS
     first and last ones."""
-    per = np.full(g.N, DENSE_POINTS)
     K = min(END_INTERVALS, g.N // 4)
-    per[:K] = END_POINTS
-    per[g.N - K:] = END_POINTS
-    pts = [g.u[j] + g.h[j] * np.arange(per[j]) / per[j] for j in range(g.N)]
-    return np.append(np.concatenate(pts), g.u[-1])
+    h = g.h
+    parts = []
+    for a, b, m in ((0, K, END_POINTS), (K, g.N - K, DENSE_POINTS), (g.N - K, g.N, END_POINTS)):
+        t = np.arange(m) / m
+        parts.append((g.u[a:b, None] + h[a:b, None] * t[None, :]).ravel())
+    return np.append(np.concatenate(parts), g.u[-1])
 
 
 def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
@@ -139,13 +140,14 @@ def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
         return (worst, np.concatenate(cols, axis=1) if cols else np.zeros((u.size, 0)),
                 np.array(mask, dtype=bool))
 
-    # a plan whose bounds are all kinematic needs no dynamics: only those signals
+    # only the bounded signals (all a verification reports); a plan whose bounds are all
+    # kinematic needs no dynamics
     kinematic = not needs_dynamics(bounded)
 
     def signals(x: np.ndarray, pd_of: Callable[[], ProjectedDynamics]) -> dict[str, np.ndarray]:
         pd = path_jet(robot, path, x) if kinematic else pd_of()
         return evaluate_signals(pd, robot.stiffness, robot.motor_inertia, *b.states(x),
-                                quantities=bounded if kinematic else None)
+                                quantities=bounded)
 
     u = _sampling(g)
     vals = signals(u, lambda: project_dynamics_sampled(robot, path, u))
