@@ -630,6 +630,18 @@ def newton_step(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu, m
 
 
 @njit(cache=True, error_model="numpy")
+def _mu_part(i, il, iu, onlyl, onlyu, kd):  # pragma: no cover - compiled
+    """Row i's coefficient of mu in row_rhs: 1/su - 1/sl, plus the damping of a one-sided
+    row."""
+    v = iu[i] - il[i]
+    if onlyl[i]:
+        v += kd
+    elif onlyu[i]:
+        v -= kd
+    return v
+
+
+@njit(cache=True, error_model="numpy")
 def newton_pair(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu, kd,
                 E):  # pragma: no cover - compiled
     """The Newton step is affine in mu: dc(mu) = dc0 + mu dc1 (row_rhs is sig rp plus mu
@@ -649,22 +661,14 @@ def newton_pair(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu, k
             q1[d] = 0.0
         for f in range(R):
             i = e * R + f
-            v1 = iu[i] - il[i]
-            if onlyl[i]:
-                v1 += kd
-            elif onlyu[i]:
-                v1 -= kd
+            v1 = _mu_part(i, il, iu, onlyl, onlyu, kd)
             v0 = sig[i] * rp[i]
             for d in range(4):
                 g = gr[e, f, d]
                 q0[d] += v0 * g
                 q1[d] += v1 * g
         i = R * E + e
-        v1 = iu[i] - il[i]
-        if onlyl[i]:
-            v1 += kd
-        elif onlyu[i]:
-            v1 -= kd
+        v1 = _mu_part(i, il, iu, onlyl, onlyu, kd)
         q0[0] += sig[i] * rp[i]
         q1[0] += v1
         j = colE[e]
@@ -679,11 +683,7 @@ def newton_pair(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu, k
     base = R * E + E
     for g in range(G):
         i = base + g
-        v1 = iu[i] - il[i]
-        if onlyl[i]:
-            v1 += kd
-        elif onlyu[i]:
-            v1 -= kd
+        v1 = _mu_part(i, il, iu, onlyl, onlyu, kd)
         v0 = sig[i] * rp[i]
         j = colG[g]
         for k in range(5):
