@@ -226,10 +226,12 @@ def test_phase_1_stationary_at_a_violation_is_infeasible_without_ipopt():
     p = ft.plan(c.robot, path, bounds, method, options=ft.PlanOptions(grid=grid))
     assert p.status is ft.Status.INFEASIBLE and p.solver == "banded", p.message
     assert "stationary point" in p.message
-    assert p.infeasibility is not None and p.infeasibility.quantity in \
-        ("motor_torque", "motor_velocity", "motor_angle", "elastic_deflection",
-         "link_velocity", "link_acceleration", "link_jerk", "link_snap")
-    assert p.infeasibility.joint in c.robot.joint_names
+    # the bound that cannot hold, named where it fails: J1's motor torque, inside the range
+    # of s where its static value alone exceeds the bound (measured s in [0.252, 0.5])
+    inf = p.infeasibility
+    assert inf is not None and inf.quantity == "motor_torque"
+    assert inf.joint == c.robot.joint_names[0]
+    assert inf.s_end is not None and 0.24 <= inf.s < inf.s_end <= 0.93
     # measured 97 iterations; 300 is a third of what the old path (phase 1 failure, then
     # IPOPT) took
     assert p.iterations < 300

@@ -373,9 +373,11 @@ def test_replan_on_a_subpath_with_the_parents_state(get_case, get_plan):
     for k in ta.signals:
         np.testing.assert_allclose(tb.signals[k], ta.signals[k], rtol=1e-9,
                                    atol=1e-9 * np.abs(ta.signals[k]).max(), err_msg=k)
-    # s of the samples: the sub-path's coordinate in both (0 at the state)
-    assert tb.s[0] == 0.0
-    np.testing.assert_allclose(tb.s, ta.s, rtol=0, atol=1e-12)
+    # s of the samples: of the path given to plan() in each (the whole path for a, from the
+    # state's s on; the sub-path for b, from 0), the same points (round-off)
+    assert ta.s[0] == pytest.approx(st.s, abs=1e-12) and tb.s[0] == 0.0
+    np.testing.assert_allclose(ta.s, st.s + (1.0 - st.s) * tb.s, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ta.s_dot, (1.0 - st.s) * tb.s_dot, rtol=1e-12, atol=1e-12)
     # a state whose s is not the sub-path's s0 is of the sub-path's own coordinate, as before
     q = ft.plan(c.robot, remaining, c.bounds, "ed", options=o,
                 start=ft.PathState(st.s_dot / (1 - st.s), s=0.5))

@@ -4,6 +4,8 @@ paper's Table II shape."""
 import numpy as np
 import pytest
 
+import flextopp as ft
+
 from flextopp.errors import InvalidInputError
 from flextopp.app.simulate import SimulationOptions, locked_motor_energy, simulate
 from tolerances import PEAK
@@ -67,3 +69,16 @@ def test_friction_and_mismatch_degrade_tracking(executed):
 def test_bad_options(executed, kw):
     with pytest.raises(InvalidInputError, match="simulation"):
         simulate(executed["ed"][0], SimulationOptions(**kw))
+
+
+def test_a_start_in_motion_is_executed_from_that_state(get_case):
+    # the plant starts in the plan's start state (link and motor velocities of the reference
+    # at t = 0), so a start in motion tracks as well as rest does: error 2.8e-6 rad measured
+    # (3e-6 from rest); a start from standstill instead leaves 0.2 rad
+    c = get_case("qb-2dof")
+    p = ft.plan(c.robot, c.path, c.bounds, "ed", start=ft.PathState(1.5))
+    assert p.status is ft.Status.OPTIMAL
+    r = simulate(p)
+    assert r.tracking_error < 1e-4
+    with pytest.raises(InvalidInputError, match="plan.end"):
+        simulate(ft.plan(c.robot, c.path, c.bounds, "r", end=ft.PathState(0.5)))

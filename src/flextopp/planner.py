@@ -37,7 +37,7 @@ from .result import Certificate, Infeasibility, Plan, Status
 from .solvers import local_solver
 from .solvers.base import LocalSolution, SolveOutcome
 from .path.states import PathState, RemainderRetiming
-from .transcription.boundary import (Ends, RobotState, end_state_violation, motion_violation,
+from .transcription.boundary import (Ends, RobotState, end_state_violation,
                                      remainder_problem, resolve_boundary)
 from .transcription.problem import Transcription, scaled_constraints, transcribe
 from .transcription.quartic import PiecewiseQuartic
@@ -66,7 +66,7 @@ def _static_check(tr: Transcription) -> Infeasibility | None:
                                              float(c.upper[e, i]),
                                              "static value at rest, before solving")
             continue
-        bad = end_state_violation(tr.bound_rows, tr.path, e, which, state)
+        bad = end_state_violation(tr.bound_rows, tr.path, e, which, state, names)
         if bad is not None:
             c, i, v, lo, hi, why = bad
             return Infeasibility(c.quantity.value, names[i], float(s[e]), float(v),
@@ -123,7 +123,9 @@ def _worst_violation(canon: list[CanonicalConstraint], b: PiecewiseQuartic, u: n
                                            float(c.upper[e, i]), reason,
                                            s_end=float(s[hi_e]) if hi_e > lo_e else None))
             if hi_e > lo_e:
-                best = (best[0], replace(best[1], s=float(s[lo_e])))
+                # the range's start and end; the value is the worst one in it, at s[e]
+                best = (best[0], replace(best[1], s=float(s[lo_e]),
+                                         reason=f"{reason}; worst at s = {float(s[e]):.4g}"))
     assert best is not None
     return best[1]
 
@@ -395,10 +397,11 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     to 1.  ``path`` a :class:`flextopp.SubPath` and ``start.s`` its ``s0`` (to 1e-12): the
     state is read as one of the parent path (``state = plan.state_at(t)``, then
     ``plan(robot, SubPath(path, state.s), bounds, m, start=state)`` plans the same as
-    ``plan(robot, path, bounds, m, start=state)``; ``end`` stays in the coordinate of
-    ``path``).  A state sampled from a plan whose motion meets these bounds is re-planned on
-    that plan's remainder (its re-timing and nodes, on which its own continuation is
-    feasible; docs/method.md §11).  ``start`` may also be a measured
+    ``plan(robot, path, bounds, m, start=state)`` for bounds constant in s; ``end``, bounds
+    tabulated in s and the outputs are of the path given, the sub-path).  Where the fresh
+    transcription of a re-plan does not hold the bounds, a state sampled from a plan is
+    re-planned on that plan's remainder (its re-timing and nodes, on which its own
+    continuation is feasible; docs/method.md §11).  ``start`` may also be a measured
     :class:`flextopp.RobotState` (q, q_dot, theta,
     theta_dot), converted to the path state it implies (a typed error if it is off the path
     or not consistent with the model).  A boundary state outside a bound, or from which no
@@ -531,46 +534,41 @@ def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
                     ) -> tuple[_Solved, str]:
     """The local solve with refinement, and a note for the plan's message.
 
-    A start state sampled from a plan (``start.origin`` a SampledMotion) whose motion meets
-    this problem's bounds (a re-plan under that plan's bounds) is re-planned on that plan's
-    remainder first: its re-timing and its nodes after the state, on which the plan's own
-    continuation is a feasible start (:func:`remainder_problem`).  On a time-optimal
-    approach to a bound (a braking phase, a derivative braked at its bound) that
-    continuation is the only one, which a fresh transcription meets only to its
-    discretisation error.  Otherwise, and if that fails, the fresh transcription; if it is
-    infeasible with a boundary state in motion: the remainder, then both with the bounds
+    The fresh transcription first (the grid and accuracy the options ask for).  If its plan
+    does not hold the bounds (infeasible, a limit, or a dense peak above them) with a
+    boundary state in motion, a start sampled from a plan (``start.origin`` a
+    SampledMotion) is re-planned on that plan's remainder: its re-timing and its nodes after
+    the state, on which the plan's own continuation is a feasible start
+    (:func:`remainder_problem`).  On a time-optimal approach to a bound (a braking phase, a
+    derivative braked at its bound) that continuation is the only one, which a fresh
+    transcription meets only to its discretisation error.  Then both with the bounds
     widened by NO_SLACK (every plan is verified against the bounds themselves,
     docs/method.md §11)."""
     moving = not (tr.start.is_rest and tr.end.is_rest)
-    remainder = remainder_problem(tr) if moving else None
-    secs, iters = 0.0, 0
-    tried_remainder = False
-    if remainder is not None and motion_violation(*remainder) <= PEAK_TOLERANCE / 2:
-        tried_remainder = True
-        first = _solve_refined(remainder[0], constrained, remainder[1])
-        if first.status is Status.OPTIMAL:
-            return first, _ON_REMAINDER
-        secs, iters = first.seconds, first.iterations
     solved = _solve_refined(tr, constrained)
-    secs, iters = secs + solved.seconds, iters + solved.iterations
+    secs, iters = solved.seconds, solved.iterations
+    held = solved.status is Status.OPTIMAL and (
+        solved.dense is None or float(solved.dense[2].max()) <= 1.0 + PEAK_TOLERANCE)
+    if held or not moving or time.perf_counter() >= tr.deadline:
+        return solved, ""
+    remainder = remainder_problem(tr)
     note = ""
-    if solved.status is Status.INFEASIBLE and moving and time.perf_counter() < tr.deadline:
-        attempts: list[tuple[Transcription, np.ndarray | None, str]] = []
-        widened = _NO_SLACK_NOTE.format(NO_SLACK)
-        if remainder is not None and not tried_remainder:
-            attempts.append((remainder[0], remainder[1], _ON_REMAINDER))
-        attempts.append((tr.relaxed(NO_SLACK), None, widened))
-        if remainder is not None:
-            attempts.append((remainder[0].relaxed(NO_SLACK), remainder[1],
-                             _ON_REMAINDER + widened))
-        for tr_try, z0, why in attempts:
-            if time.perf_counter() >= tr.deadline:
-                break
-            retry = _solve_refined(tr_try, constrained, z0)
-            secs, iters = secs + retry.seconds, iters + retry.iterations
-            if retry.status is Status.OPTIMAL:
-                solved, note = retry, why
-                break
+    attempts: list[tuple[Transcription, np.ndarray | None, str]] = []
+    widened = _NO_SLACK_NOTE.format(NO_SLACK)
+    if remainder is not None:
+        attempts.append((remainder[0], remainder[1], _ON_REMAINDER))
+    attempts.append((tr.relaxed(NO_SLACK), None, widened))
+    if remainder is not None:
+        attempts.append((remainder[0].relaxed(NO_SLACK), remainder[1],
+                         _ON_REMAINDER + widened))
+    for tr_try, z0, why in attempts:
+        if time.perf_counter() >= tr.deadline:
+            break
+        retry = _solve_refined(tr_try, constrained, z0)
+        secs, iters = secs + retry.seconds, iters + retry.iterations
+        if retry.status is Status.OPTIMAL:
+            solved, note = retry, why
+            break
     # (not solved: the fresh transcription's verdict, against the exact bounds, is reported)
     return replace(solved, seconds=secs, iterations=iters), note
 

@@ -38,8 +38,11 @@ def sample_plan(plan: Plan, rate: float = 1000.0) -> SampledTrajectory:
     vals, pd = signals_at(plan.b, plan.robot, plan.path, u)
     b, a1 = plan.b.states(u)[:2]
     f1, f2 = plan.path.phi(u, 1), plan.path.phi(u, 2)
-    s = plan.path.phi(u)
-    s_dot = f1 * np.sqrt(np.maximum(b, 0.0))
-    s_ddot = f2 * b + f1 * a1 / 2
+    # s of the path given to plan(): a re-plan covers its part span = [s0, s1]
+    s0, s1 = plan.span
+    L = s1 - s0
+    s = s0 + L * plan.path.phi(u)
+    s_dot = L * f1 * np.sqrt(np.maximum(b, 0.0))
+    s_ddot = L * (f2 * b + f1 * a1 / 2)
     return SampledTrajectory(t=t, s=s, s_dot=s_dot, s_ddot=s_ddot, q=pd.q, signals=vals,
                              joint_names=tuple(plan.robot.joint_names))

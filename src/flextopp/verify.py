@@ -179,13 +179,16 @@ def verify_plan(plan: Plan, resampled: tuple[np.ndarray, dict[str, np.ndarray]] 
         raise ValueError("plan has no trajectory")
     u, vals = resampled if resampled is not None else dense_resampling(
         plan.b, plan.robot, plan.path, plan.bounds, plan.constrained)[:2]
-    s = plan.path.phi(u)
+    # the bounds are read on the part planned; where and when active is reported in s of
+    # the path given to plan() (a re-plan covers its part span = [s0, s1])
+    s_part = plan.path.phi(u)
+    s = plan.span[0] + (plan.span[1] - plan.span[0]) * s_part
     peaks, where, active = {}, {}, {}
     for q in tuple(dict.fromkeys(REPORTED + (Quantity.RIGID_TORQUE,) + plan.constrained)):
         bound = plan.bounds.get(q)
         if bound is None:
             continue
-        lo, hi = bound.at(s)
+        lo, hi = bound.at(s_part)
         r = normalised(vals[q.value], lo, hi)
         peaks[q.value] = r.max(axis=0)
         where[q.value] = s[np.argmax(r, axis=0)]

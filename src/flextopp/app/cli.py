@@ -119,6 +119,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.plot:
         check_outputs(Output(plot=args.plot))
     sim = _sim_options(args).validated()          # bad simulation options before planning
+    if c.end is not None and not c.end.is_rest:
+        raise InvalidInputError("end", "the simulation runs a plan to rest; a plan that ends "
+                                "in motion hands over to another one", value=c.end.derivatives())
     p, _ = _plan_from(c)
     print(p.summary())
     if p.b is None:

@@ -196,6 +196,10 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
     opts = (options or SimulationOptions()).validated()
     if plan.b is None:
         raise InvalidInputError("plan", "plan has no trajectory", value=plan.status.value)
+    if not plan.end.is_rest:
+        raise InvalidInputError("plan.end", "the simulation runs a plan to rest and holds its "
+                                "goal; a plan that ends in motion hands over to another one",
+                                value=plan.end.derivatives())
     robot = plan.robot
     n = robot.n
     K = robot.stiffness * (1 + opts.stiffness_error)
@@ -207,8 +211,10 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
     steps = int(np.ceil((plan.duration + opts.settle) / dt))
     q_init = ref.q[0] + np.broadcast_to(np.asarray(opts.initial_link_offset, float), (n,))
     th0 = ref.signals[Quantity.MOTOR_ANGLE.value][0]
-    X, TAU = _integrate(plant, control, np.concatenate([q_init, np.zeros(n), th0, np.zeros(n)]),
-                        steps, opts)
+    # the robot starts in the plan's start state (rest, or a start in motion)
+    qd0 = ref.signals[Quantity.LINK_VELOCITY.value][0]
+    thd0 = ref.signals[Quantity.MOTOR_VELOCITY.value][0]
+    X, TAU = _integrate(plant, control, np.concatenate([q_init, qd0, th0, thd0]), steps, opts)
     t = np.arange(steps + 1) * dt
     q, qd, th, thd = X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:]
     tau_e = K * (th - q)

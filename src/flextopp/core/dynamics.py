@@ -149,8 +149,8 @@ def project_dynamics_sampled(robot: Robot, path: Path, s: np.ndarray) -> Project
     """m, c, g and their first two derivatives at the increasing points ``s``, the
     derivatives from 5-point differences of the values at the neighbouring points themselves
     (3 RNEA evaluations a point instead of the stencil's 9).  Points whose four neighbours are
-    not equally spaced (the two at each end, where the spacing changes) take the 3-point
-    stencil of :func:`project_dynamics`.  With a spacing delta the truncation is
+    not equally spaced (the two at each end, and those next to a change of spacing) take the
+    3-point stencil of :func:`project_dynamics`.  With a spacing delta the truncation is
     delta^4 f(6)/90: at delta <= 1e-3 in the re-timed coordinate ~1e-9 relative, round-off
     ~1e-16 / delta^2 ~ 1e-10 (checked against the 7-point stencil in tests/test_layers.py)."""
     s = _check(robot, path, s)

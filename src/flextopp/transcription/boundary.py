@@ -278,7 +278,7 @@ def _fixed_states(path: EndClusteredPath, which: str, state: PathState) -> dict[
 
 
 def end_state_violation(rows: list[CanonicalConstraint], path: EndClusteredPath, e: int,
-                        which: str, state: PathState
+                        which: str, state: PathState, joint_names: list[str] | None = None
                         ) -> tuple[CanonicalConstraint, int, float, float, float, str] | None:
     """The first bound the boundary state ``state`` at point ``e`` violates by more than
     BOUNDARY_TOLERANCE: (row, joint, value, lower, upper, what), or None.  Rows that depend
@@ -316,7 +316,8 @@ def end_state_violation(rows: list[CanonicalConstraint], path: EndClusteredPath,
             v = off + slope * a
             return (cb, jb, float(v), float(cb.lower[e, jb]), float(cb.upper[e, jb]),
                     f"no admissible {('b', 'a1', 'a2', 'a3')[i]} (it is also bounded by "
-                    f"{ca_.quantity.value} of joint index {ja}): value")
+                    f"{ca_.quantity.value} of joint "
+                    f"{ja if joint_names is None else joint_names[ja]}): value")
     return None
 
 
