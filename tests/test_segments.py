@@ -99,3 +99,30 @@ def test_waypoint_segments_and_boundary_states_of_the_whole(get_case):
     L = p.part_span[0][1] - p.part_span[0][0]
     alone = ft.plan(c.robot, ft.SplinePath(w1), c.bounds, "r", start=ft.PathState(0.8 / L))
     assert p.parts[0].duration == pytest.approx(alone.duration, rel=1e-12)
+
+
+def test_bounds_tabulated_in_s_of_the_whole_are_read_on_each_part(get_case):
+    # a stop-and-go path whose motor torque bound, tabulated in s of the whole, is 1/2 of
+    # the nominal up to the junction k and ramps to nominal over 1e-6 after it: each part
+    # must be the plan of its leg under the table written by hand in the leg's own
+    # coordinate, sigma = (s - a) / (e - a) (the same NLP: T to round-off)
+    c = get_case("qb-2dof")
+    s1, s2 = ft.StraightPath(A, M), ft.StraightPath(M, B)
+    k = ft.plan_segments(c.robot, [s1, s2], c.bounds, "r", junctions="stop").part_span[0][1]
+    mt = c.bounds.motor_torque
+    f = np.array([0.5, 0.5, 1.0, 1.0])
+    tab = ft.Bound(np.outer(f, mt.lower), np.outer(f, mt.upper),
+                   s_table=np.array([0.0, k, k + 1e-6, 1.0]))
+    kw = {n: getattr(c.bounds, n) for n in ("link_velocity", "link_acceleration")}
+    seg = ft.plan_segments(c.robot, [s1, s2], ft.Bounds(**kw, motor_torque=tab), "r",
+                           junctions="stop")
+    half = ft.Bound(0.5 * mt.lower, 0.5 * mt.upper)
+    g = np.array([0.5, 1.0, 1.0])
+    own = ft.Bound(np.outer(g, mt.lower), np.outer(g, mt.upper),
+                   s_table=np.array([0.0, 1e-6 / (1.0 - k), 1.0]))
+    p1 = ft.plan(c.robot, s1, ft.Bounds(**kw, motor_torque=half), "r")
+    p2 = ft.plan(c.robot, s2, ft.Bounds(**kw, motor_torque=own), "r")
+    assert seg.status is ft.Status.OPTIMAL
+    assert seg.parts[0].duration == pytest.approx(p1.duration, rel=1e-9)
+    assert seg.parts[1].duration == pytest.approx(p2.duration, rel=1e-9)
+    # (read in each part's own coordinate, the table's tight half would cover part 2's start)

@@ -186,8 +186,10 @@ def plan_segments(robot: Robot, segments: Sequence[Path | Sequence[Sequence[floa
         st = start if k == 0 else None
         en = end if k == len(groups) - 1 else None
         L = e - a
-        # the boundary states of the whole are in its coordinate: the part's is (s - a) / L
-        plans.append(plan(robot, p, bounds, method, extra=extra, options=options,
+        # the boundary states and the bounds tabulated in s of the whole are in its
+        # coordinate: the part's is (s - a) / L
+        part_bounds = bounds.validated(robot).restricted(a, e)
+        plans.append(plan(robot, p, part_bounds, method, extra=extra, options=options,
                           start=None if st is None else st.scaled(L),
                           end=None if en is None else en.scaled(L)))
         spans.append((a, e))
