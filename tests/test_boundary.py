@@ -82,6 +82,8 @@ def test_ed_moving_start_matches_time_domain_ocp(get_case, name, gy, x0):
     # is of the same order (T_REL's reason; measured 1.1e-4 and -3.7e-5)
     assert abs(p.duration - ref) <= T_REL * ref, (p.duration, ref)
     st = p.state_at(0.0)
+    # the start's equality rows hold to the solvers' row relaxation (1e-8 of the row's
+    # scale); state_at recomputes the state from b(u): 1e-6 leaves a factor of 100
     np.testing.assert_allclose(st.derivatives(), x0[1:], rtol=1e-6, atol=1e-6)
 
 

@@ -221,14 +221,14 @@ class Plan:
         of the path given to :func:`flextopp.plan`: ``plan(..., start=plan.state_at(t))``
         continues the motion from there on the rest of that path
         (:func:`flextopp.transcription.boundary.plan_state_at`)."""
-        from .transcription.boundary import plan_state_at, speed_profile
+        from .transcription.boundary import SampledMotion, plan_state_at
         if self.b is None:
             raise ValueError(f"plan has no trajectory (status {self.status.value})")
         s, sd, sdd, sddd = plan_state_at(self.b, self.path, t, self.duration)
         s0, s1 = self.span
         L = s1 - s0
         return PathState(L * sd, L * sdd, L * sddd, s0 + L * s,
-                         origin=speed_profile(self.b, self.path, self.span))
+                         origin=SampledMotion(self.b, self.path, self.span))
 
     # ------------------------------------------------------------------ reporting
     def summary_dict(self) -> dict[str, Any]:

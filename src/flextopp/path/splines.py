@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 
-from ..errors import InvalidInputError, PathError
+from ..errors import PathError
 from .base import MAX_ORDER, as_waypoints, check_s
 
 __all__ = ["SplinePath", "StraightPath"]

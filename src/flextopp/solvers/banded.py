@@ -779,16 +779,6 @@ class BandedSolver:
                         f"{why})"
                 t = 0.5 * (t_ok + t)
 
-    def _violation(self, main: _MainNLP, c: np.ndarray) -> float:
-        """Largest normalised violation of the (unrelaxed) rows at c; inf where b <= 0."""
-        v = main.values(c)
-        if v is None:
-            return float("inf")
-        r, rw = v[0], main.rw
-        lo = np.where(rw.hasl, rw.lo_orig - r, -np.inf)
-        hi = np.where(rw.hasu, r - rw.hi_orig, -np.inf)
-        return float(max(0.0, np.max(lo), np.max(hi)))
-
     def _feasible(self, main: _MainNLP, c: np.ndarray) -> tuple[bool, np.ndarray, str]:
         """Phase 1 from c: (True, a point whose rows hold to _P1_DONE, message), or (False,
         the least infeasible c found, message) when phase 1 converges with a largest

@@ -38,7 +38,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["fixed_count", "retimed_state", "boundary_rows", "state_on_retimed",
            "RobotState", "path_state_from_robot", "free_state_intervals", "END_NAMES",
            "end_state_violation", "admit_boundary", "plan_state_at", "BOUNDARY_TOLERANCE",
-           "Ends", "resolve_boundary", "speed_profile", "PARENT_S_TOLERANCE",
+           "Ends", "resolve_boundary", "PARENT_S_TOLERANCE",
            "SampledMotion", "remainder_problem", "REMAINDER_MIN_H", "motion_violation"]
 
 #: which end: the row label and where it is on the re-timed path
@@ -436,6 +436,8 @@ class SampledMotion:
             f1 = self.path.phi(u, 1)
             step = np.where(f1 > 1e-12, (self.path.phi(u) - sigma) / np.maximum(f1, 1e-12),
                             0.0)
+            if not step.any():
+                break                 # converged to round-off: further steps change nothing
             u = np.clip(u - step, 0.0, 1.0)
         return (e - a) * self.path.phi(u, 1) * np.sqrt(np.maximum(self.b.states(u)[0], 0.0))
 
@@ -455,15 +457,6 @@ class SampledMotion:
             else:
                 hi = mid
         return 0.5 * (lo + hi)
-
-
-def speed_profile(b: PiecewiseQuartic, path: EndClusteredPath, span: tuple[float, float]
-                  ) -> SampledMotion:
-    """s_dot(s) of the motion b(u) on the re-timed ``path``, as a function of the coordinate
-    s of the path whose part ``span`` = [a, e] ``path.base`` is (:attr:`PathState.origin`):
-    a :class:`SampledMotion`, which also keeps the motion for a re-plan on its remainder
-    (:func:`remainder_problem`)."""
-    return SampledMotion(b, path, span)
 
 
 #: old nodes closer than this (in u) to the start of a remainder are dropped (the first

@@ -14,7 +14,7 @@ from ..core.constraints import (Bound, Bounds, CanonicalConstraint, Constraint, 
                                 constraints_for, method_quantities)
 from ..core.dynamics import path_jet, project_dynamics
 from ..core.monomials import FACTORS, INDEX
-from ..core.quantities import Quantity, evaluate, needs_dynamics
+from ..core.quantities import Quantity, needs_dynamics
 from ..errors import InvalidInputError, PathError
 from ..model.robot import Robot
 from ..options import PlanOptions
@@ -80,8 +80,8 @@ def _hermite(x: np.ndarray, left: list[float], right: list[float]) -> np.ndarray
     from math import factorial
     A = np.zeros((8, 8))
     for d in range(4):
+        A[d, d] = factorial(d)                       # at 0 only the x^d term survives
         for k in range(d, 8):
-            A[d, k] = factorial(k) / factorial(k - d) * (1.0 if k == d else 0.0)
             A[4 + d, k] = factorial(k) / factorial(k - d)
     coef = np.linalg.solve(A, np.array(left + right, dtype=float))
     return np.polynomial.Polynomial(coef)(x)
