@@ -29,6 +29,7 @@ from typing import Iterable
 import numpy as np
 
 from .core.constraints import Bounds, CanonicalConstraint, Method
+from .core.dynamics import ProjectedDynamics
 from .core.quantities import Quantity, evaluate
 from .model.robot import Robot
 from .options import PlanOptions
@@ -42,7 +43,7 @@ from .transcription.boundary import (Ends, RobotState, end_state_violation,
 from .transcription.problem import Transcription, scaled_constraints, transcribe
 from .transcription.quartic import PiecewiseQuartic
 from .transcription.screening import screen
-from .verify import PEAK_TOLERANCE, dense_resampling, normalised
+from .verify import PEAK_TOLERANCE, dense_resampling, normalised, sampled_dynamics
 
 __all__ = ["PlanOptions", "plan", "transcribe", "Transcription"]
 
@@ -234,6 +235,7 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
     extra_u: np.ndarray | None = None
     dense = None
     warm: object | None = None
+    sampled: ProjectedDynamics | None = None     # the dense sampling's dynamics (one grid)
     for it in range(opts.refinements + 1):
         sol = _local_solve(tr, z, scale, warm)
         secs += sol.seconds
@@ -243,8 +245,10 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
             break
         z = sol.z
         warm = sol.warm
+        if sampled is None:
+            sampled = sampled_dynamics(grid, tr.robot, tr.path, tr.bounds, constrained)
         ud, _, worst = dense = dense_resampling(PiecewiseQuartic(grid, z), tr.robot, tr.path,
-                                                tr.bounds, constrained)
+                                                tr.bounds, constrained, sampled)
         bad = worst > 1.0 + PEAK_TOLERANCE / 2
         if not bad.any() or it == opts.refinements:
             break      # (tr stays the transcription this solution was computed on)

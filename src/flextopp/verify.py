@@ -17,7 +17,7 @@ from .core.dynamics import (ProjectedDynamics, path_jet, project_dynamics,
 from .core.quantities import evaluate_signals, needs_dynamics
 from .transcription.quartic import Grid, PiecewiseQuartic
 
-__all__ = ["normalised", "dense_resampling", "verify_plan", "PEAK_TOLERANCE", "REPORTED",
+__all__ = ["normalised", "dense_resampling", "sampled_dynamics", "verify_plan", "PEAK_TOLERANCE", "REPORTED",
            "ACTIVE"]
 
 #: the quantities reported in ``peaks`` (as in the paper's Table I), in this order
@@ -111,16 +111,34 @@ def _sampling(g: Grid) -> np.ndarray:
     return np.append(np.concatenate(parts), g.u[-1])
 
 
+def _bounded(bounds: Bounds, constrained: tuple[Quantity, ...]) -> list[Quantity]:
+    return [q for q in dict.fromkeys(REPORTED + (Quantity.RIGID_TORQUE,) + constrained)
+            if bounds.get(q) is not None]
+
+
+def sampled_dynamics(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bounds,
+                     constrained: tuple[Quantity, ...]) -> ProjectedDynamics:
+    """What :func:`dense_resampling` evaluates its signals from at the points of
+    :func:`_sampling`: they depend on the grid alone, so the resamplings of several b(u) on
+    one grid (a refinement's solutions) can share them."""
+    u = _sampling(grid)
+    if needs_dynamics(_bounded(bounds, constrained)):
+        return project_dynamics_sampled(robot, path, u)
+    return path_jet(robot, path, u)
+
+
 def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
-                     bounds: Bounds, constrained: tuple[Quantity, ...]
+                     bounds: Bounds, constrained: tuple[Quantity, ...],
+                     sampled: ProjectedDynamics | None = None
                      ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
     """Points u, every signal there, and per point the largest normalised value of the
     constrained quantities (0 at the points that locate only the peak of a quantity that is
     reported, not constrained): :func:`_sampling`, plus the peaks between its points
-    (:func:`_vertices`), every signal recomputed from fresh projected dynamics."""
+    (:func:`_vertices`), every signal recomputed from fresh projected dynamics.
+    ``sampled``: :func:`sampled_dynamics` of this grid, robot, path and bounds, when
+    already computed."""
     g = b.grid
-    bounded = [q for q in dict.fromkeys(REPORTED + (Quantity.RIGID_TORQUE,) + constrained)
-               if bounds.get(q) is not None]
+    bounded = _bounded(bounds, constrained)
 
     def usage(u: np.ndarray, vals: dict[str, np.ndarray]
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -149,8 +167,11 @@ def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
         return evaluate_signals(pd, robot.stiffness, robot.motor_inertia, *b.states(x),
                                 quantities=bounded)
 
-    u = _sampling(g)
-    vals = signals(u, lambda: project_dynamics_sampled(robot, path, u))
+    if sampled is None:
+        sampled = sampled_dynamics(g, robot, path, bounds, constrained)
+    u = sampled.s
+    vals = evaluate_signals(sampled, robot.stiffness, robot.motor_inertia, *b.states(u),
+                            quantities=bounded)
     worst, cols, mask = usage(u, vals)
     # the peaks of the constrained quantities are checked; those of the others only
     # reported: their points carry no worst value (0), so the refinement, which adds the

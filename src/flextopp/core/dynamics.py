@@ -21,14 +21,15 @@ an automatic-differentiation reference in the tests).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from ..path.base import Path, check_s, evaluate_jet
 from ..model.robot import Robot
 
-__all__ = ["ProjectedDynamics", "project_dynamics", "project_dynamics_sampled", "path_jet"]
+__all__ = ["ProjectedDynamics", "project_dynamics", "project_dynamics_sampled", "path_jet",
+           "take_dynamics"]
 
 # 7-point central-difference weights (offsets -3..3) for the first and second derivative,
 # both exact for polynomials of degree <= 6 (truncation O(h^6)).
@@ -73,6 +74,14 @@ class ProjectedDynamics:
     @property
     def n(self) -> int:
         return int(self.q.shape[1])
+
+
+def take_dynamics(a: ProjectedDynamics, b: ProjectedDynamics,
+                  index: np.ndarray) -> ProjectedDynamics:
+    """The points ``index`` of ``a`` followed by ``b`` (indices from len(a.s) on are b's)."""
+    return ProjectedDynamics(**{f.name: np.concatenate([getattr(a, f.name),
+                                                        getattr(b, f.name)])[index]
+                                for f in fields(ProjectedDynamics)})
 
 
 def _check(robot: Robot, path: Path, s: np.ndarray) -> np.ndarray:

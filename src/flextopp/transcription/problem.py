@@ -4,7 +4,7 @@ constraint sampling points and the canonical constraints there (:class:`Transcri
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Callable, Iterable
 
@@ -12,7 +12,7 @@ import numpy as np
 
 from ..core.constraints import (Bound, Bounds, CanonicalConstraint, Constraint, Method,
                                 constraints_for, method_quantities)
-from ..core.dynamics import path_jet, project_dynamics
+from ..core.dynamics import ProjectedDynamics, path_jet, project_dynamics, take_dynamics
 from ..core.monomials import FACTORS, INDEX
 from ..core.quantities import Quantity, needs_dynamics
 from ..errors import InvalidInputError, PathError
@@ -57,13 +57,22 @@ def eval_points(grid: Grid, opts: PlanOptions, extra: np.ndarray | None = None) 
     return np.unique(np.round(np.concatenate(pts), 14))
 
 
+def _dynamics(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
+              u: np.ndarray) -> ProjectedDynamics:
+    """What the rows of ``cons`` need at ``u``: the path-projected dynamics, or the path's
+    jet alone when every bound is on link quantities."""
+    kinematic = not needs_dynamics(c.quantity for c in cons)
+    return path_jet(robot, path, u) if kinematic else project_dynamics(robot, path, u)
+
+
 def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
                u: np.ndarray, start: PathState = REST,
-               end: PathState = REST) -> list[CanonicalConstraint]:
-    """The canonical rows of the bounds at ``u``, then (ends in motion) the boundary rows
-    (bounds on link quantities alone need the path's jet, no dynamics)."""
-    kinematic = not needs_dynamics(c.quantity for c in cons)
-    pd = path_jet(robot, path, u) if kinematic else project_dynamics(robot, path, u)
+               end: PathState = REST, pd: ProjectedDynamics | None = None
+               ) -> list[CanonicalConstraint]:
+    """The canonical rows of the bounds at ``u``, then (ends in motion) the boundary rows;
+    ``pd``: :func:`_dynamics` at ``u`` when already computed."""
+    if pd is None:
+        pd = _dynamics(robot, path, cons, u)
     s = path.phi(u)              # bounds tabulated in s are read at the original coordinate
     out = admit_boundary([c.canonical(pd, robot, s) for c in cons], path, start, end)
     rows = boundary_rows(path, u, start, end)
@@ -147,6 +156,9 @@ class Transcription:
     #: the boundary states (rest by default; in the coordinate of ``path.base``)
     start: PathState = REST
     end: PathState = REST
+    #: the projected dynamics (or the path's jet) at ``u`` the rows were built from: a
+    #: resampling or a widening reuses them and projects only at points it adds
+    pd: ProjectedDynamics | None = field(default=None, repr=False, compare=False)
 
     @property
     def bound_rows(self) -> list[CanonicalConstraint]:
@@ -167,13 +179,21 @@ class Transcription:
             cons.append(Constraint(c.quantity, Bound(lo - d, hi + d, c.bound.s_table)))
         return replace(self, constraints=cons,
                        canon=_canonical(self.robot, self.path, cons, self.u, self.start,
-                                        self.end))
+                                        self.end, self.pd))
 
     def resample(self, extra_u: np.ndarray | None) -> "Transcription":
-        """The same problem constrained also at ``extra_u``."""
+        """The same problem constrained also at ``extra_u`` (the dynamics projected afresh
+        only there)."""
         u = eval_points(self.grid, self.options, extra_u)
-        return replace(self, u=u, canon=_canonical(self.robot, self.path, self.constraints, u,
-                                                   self.start, self.end))
+        pd = None
+        if self.pd is not None:
+            old = np.searchsorted(self.u, u).clip(0, self.u.size - 1)
+            have = self.u[old] == u
+            new = _dynamics(self.robot, self.path, self.constraints, u[~have])
+            pd = take_dynamics(self.pd, new, np.where(have, old, self.u.size + np.cumsum(~have) - 1))
+        return replace(self, u=u, pd=pd,
+                       canon=_canonical(self.robot, self.path, self.constraints, u,
+                                        self.start, self.end, pd))
 
     @cached_property
     def _kappa(self) -> float:
@@ -301,10 +321,11 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
         rpath = _moving_retiming(robot, rpath, cons, st, en)
     grid = Grid.uniform(opts.intervals)
     u = eval_points(grid, opts)
+    pd = _dynamics(robot, rpath, cons, u)
     return Transcription(robot=robot, bounds=bounds, method=method, options=opts,
                          constraints=cons, path=rpath, grid=grid, u=u,
-                         canon=_canonical(robot, rpath, cons, u, st, en),
-                         deadline=t0 + opts.time_limit, start=st, end=en)
+                         canon=_canonical(robot, rpath, cons, u, st, en, pd),
+                         deadline=t0 + opts.time_limit, start=st, end=en, pd=pd)
 
 
 #: grid of the fallback estimate of u' at the ends (:func:`_moving_retiming`)
