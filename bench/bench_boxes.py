@@ -9,6 +9,7 @@ shrunk to hypothetical windows around the optimum."""
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 
@@ -67,6 +68,31 @@ def main(name: str = "qb-2dof", method: str = "ed", N: int = 20) -> None:
             b.hi[d] = np.minimum(b.hi[d], st[d] + w)
         lines.append(f"| b within x{f:g} of the optimum, a1..a3 within +-{100 * (f - 1):.0f} % "
                      f"| no | {gap(b)} |")
+    lines += ["", "## Branching on b alone (a lead of #15), measured on oracle boxes", "",
+              "b's box drawn around the optimum (not valid: what a branching on b's N + 4 "
+              "spline coefficients would reach at a node containing the optimum), the "
+              "boxes of a1..a3 either the valid OBBT ones or tightened again by OBBT given "
+              "b's box (the rows linear in the states and the cut-off; what each node of "
+              "such a branching would compute).", "",
+              "| b's box | a1..a3 boxes | median width of a1, a2, a3 (relative) | "
+              "relaxation gap | OBBT given b [s] |", "|---|---|---|---|---|"]
+    for f in (2.0, 1.5, 1.25, 1.1, 1.05, 1.02):
+        blo = np.maximum(bx.lo[0], st[0] / f)
+        bhi = np.minimum(bx.hi[0], st[0] * f)
+        b = Boxes(bx.lo.copy(), bx.hi.copy())
+        b.lo[0], b.hi[0] = blo, bhi
+        lines.append(f"| within x{f:g} | OBBT (valid) | - | {gap(b)} | - |")
+        t0 = time.perf_counter()
+        tb = linear_boxes(prog, T * (1 + 1e-6), c, b_box=(blo, bhi))
+        secs = time.perf_counter() - t0
+        tb.lo[0] = np.maximum(tb.lo[0], blo)
+        tb.hi[0] = np.minimum(tb.hi[0], bhi)
+        widths = []
+        for d in range(1, 4):
+            ref = np.maximum(np.abs(st[d]), 1e-3 * np.max(np.abs(st[d])))
+            widths.append(f"{np.median((tb.hi[d] - tb.lo[d]) / ref):.3g}")
+        lines.append(f"| within x{f:g} | OBBT given b's box | {', '.join(widths)} | "
+                     f"{gap(tb)} | {secs:.1f} |")
     write_section("boxes", lines)
 
 

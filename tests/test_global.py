@@ -187,3 +187,58 @@ def test_global_mode_runs_from_a_script_without_main_guard(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     assert "STATUS" in r.stdout and "global" in r.stdout
     assert r.stdout.count("STATUS") == 1            # the script ran once, not in the child
+
+
+def test_boxes_given_a_box_on_b_hold_the_optimum_and_are_tighter(qb):
+    # the OBBT boxes of a node of a branching on b: given a box on b that contains the
+    # local optimum's b, they must still contain every state of that optimum (the optimum
+    # satisfies every row they are computed from), and they are no wider than without it
+    tr = transcribe(qb.robot, qb.path, qb.bounds, "ed", options=ft.PlanOptions(grid=8))
+    sol = solver_for(tr.grid, tr.u, tr.canon).solve(tr.canon, tr.constant_guess())
+    assert sol.outcome is SolveOutcome.OPTIMAL
+    prog = lift(tr.grid, tr.u, tr.canon)
+    c = prog.coefficients(sol.z)
+    st = prog.states(c)
+    cut = sol.objective * (1 + 1e-6)
+    free = linear_boxes(prog, cut, c)
+    node = linear_boxes(prog, cut, c, b_box=(st[0] / 1.1, st[0] * 1.1))
+    # containment to the LP's feasibility tolerance (Boxes.contains: 1e-7 relative)
+    assert node.contains(st)
+    assert np.all(node.hi - node.lo <= (free.hi - free.lo) * (1 + 1e-9) + 1e-9)
+    assert np.median((node.hi[1] - node.lo[1]) / (free.hi[1] - free.lo[1])) < 0.9
+
+
+#: 30 randomized cases of tests/test_randomized.py's kind with a non-convex method (IC, ED
+#: or exactly the bounds given: 11 panda-sea ED, 7 qb-2dof-vertical ED, 5 qb-2dof-vertical
+#: IC, 3 qb-2dof ED, 3 qb-2dof IC, 1 qb-2dof bounds): the first 30 seeds from 300 on whose
+#: case the checks admit at N = 12 and whose local plan is optimal there (R is convex: its
+#: bound equals its optimum, test_relaxation_is_exact_for_the_convex_rigid_problem)
+BOUND_SEEDS = [300, 301, 312, 321, 334, 343, 345, 360, 379, 381, 382, 390, 405, 408, 415,
+               419, 427, 432, 433, 435, 447, 459, 463, 480, 481, 489, 491, 499, 501, 508]
+
+
+def _bound_below_best(p: ft.Plan) -> None:
+    assert p.status is ft.Status.OPTIMAL, p.message
+    lb = p.lower_bound
+    assert np.isfinite(lb) and 0 < lb <= p.objective * (1 + BOUND_SLACK), (lb, p.objective)
+
+
+@pytest.mark.slow      # ~1 min: 30 relaxation bounds (OBBT boxes, HiGHS) at N = 12
+@pytest.mark.parametrize("seed", BOUND_SEEDS)
+def test_bound_is_valid_on_random_cases(get_case, seed):
+    # every certificate is a lower bound: below the best T known for the same transcribed
+    # problem (the local plan's, an upper bound on its global optimum)
+    from test_randomized import _random_case
+    c, method, _, path, bounds = _random_case(get_case, seed)
+    assert method != "r"
+    _bound_below_best(ft.plan(c.robot, path, bounds, method,
+                              options=ft.PlanOptions(grid=12, bound=True)))
+
+
+@pytest.mark.slow      # ~30 s: the reference cases' bounds at N = 12
+@pytest.mark.parametrize("name,method", [("qb-2dof", "ed"), ("qb-2dof", "ic"),
+                                         ("qb-2dof-vertical", "ed"), ("panda-sea", "ed")])
+def test_bound_is_valid_on_the_reference_cases(get_case, name, method):
+    c = get_case(name)
+    _bound_below_best(ft.plan(c.robot, c.path, c.bounds, method,
+                              options=ft.PlanOptions(grid=12, bound=True)))

@@ -456,14 +456,21 @@ def _cutoff_rows(prog: LiftedProgram, cutoff: float, c_inc: np.ndarray | None
 
 
 def linear_boxes(prog: LiftedProgram, cutoff: float | None = None,
-                 c_inc: np.ndarray | None = None, margin: float = 1e-7) -> Boxes:
+                 c_inc: np.ndarray | None = None, margin: float = 1e-7,
+                 b_box: tuple[np.ndarray, np.ndarray] | None = None) -> Boxes:
     """Boxes of (b, a1, a2, a3) at every evaluation point: min and max of each over the
     rows linear in c (:func:`_linear_rows`) and the objective cut-off T <= ``cutoff``
     (tangent planes, :func:`_cutoff_rows`).  An LP in the N + 4 spline coefficients per
-    bound; HiGHS re-solves warm from the previous basis."""
+    bound; HiGHS re-solves warm from the previous basis.  ``b_box``: (lower, upper) of b
+    at every evaluation point, imposed too (a node of a branching on b: the boxes of the
+    other states tightened given b's)."""
     highspy = import_extra("highspy", "lower bounds and global mode", "global")
 
     A, lo, hi = _linear_rows(prog)
+    if b_box is not None:
+        A = sp.vstack([A, prog.maps[0]]).tocsr()
+        lo = np.concatenate([lo, np.asarray(b_box[0], float)])
+        hi = np.concatenate([hi, np.asarray(b_box[1], float)])
     if cutoff is not None:
         Ac, rc = _cutoff_rows(prog, cutoff, c_inc)
         A = sp.vstack([A, Ac]).tocsr()
