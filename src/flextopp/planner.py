@@ -29,7 +29,6 @@ from typing import Iterable
 import numpy as np
 
 from .core.constraints import Bounds, CanonicalConstraint, Method
-from .core.dynamics import ProjectedDynamics
 from .core.quantities import Quantity, evaluate
 from .model.robot import Robot
 from .options import PlanOptions
@@ -43,7 +42,8 @@ from .transcription.boundary import (Ends, RobotState, end_state_violation,
 from .transcription.problem import Transcription, scaled_constraints, transcribe
 from .transcription.quartic import PiecewiseQuartic
 from .transcription.screening import screen
-from .verify import PEAK_TOLERANCE, dense_resampling, normalised, sampled_dynamics
+from .verify import (PEAK_TOLERANCE, DenseSampling, dense_resampling, dense_sampling,
+                     normalised)
 
 __all__ = ["PlanOptions", "plan", "transcribe", "Transcription"]
 
@@ -235,7 +235,7 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
     extra_u: np.ndarray | None = None
     dense = None
     warm: object | None = None
-    sampled: ProjectedDynamics | None = None     # the dense sampling's dynamics (one grid)
+    sampled: DenseSampling | None = None     # what the dense checks of this grid share
     for it in range(opts.refinements + 1):
         sol = _local_solve(tr, z, scale, warm)
         secs += sol.seconds
@@ -246,7 +246,7 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
         z = sol.z
         warm = sol.warm
         if sampled is None:
-            sampled = sampled_dynamics(grid, tr.robot, tr.path, tr.bounds, constrained)
+            sampled = dense_sampling(grid, tr.robot, tr.path, tr.bounds, constrained)
         ud, _, worst = dense = dense_resampling(PiecewiseQuartic(grid, z), tr.robot, tr.path,
                                                 tr.bounds, constrained, sampled)
         bad = worst > 1.0 + PEAK_TOLERANCE / 2

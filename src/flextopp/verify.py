@@ -3,7 +3,8 @@ continuous b(u) and fresh path-projected dynamics on a dense resampling."""
 
 from __future__ import annotations
 
-from typing import Callable
+from dataclasses import dataclass
+from typing import Iterable
 
 import numpy as np
 
@@ -12,12 +13,12 @@ from .core.quantities import Quantity
 from .model.robot import Robot
 from .path import EndClusteredPath
 from .result import PEAK_TOLERANCE, Plan, Verification
-from .core.dynamics import (ProjectedDynamics, path_jet, project_dynamics,
-                            project_dynamics_sampled)
-from .core.quantities import evaluate_signals, needs_dynamics
+from .core.dynamics import path_jet, project_dynamics, project_dynamics_sampled
+from .core.quantities import (LinearForm, evaluate_forms, evaluate_signals, linear_form,
+                              needs_dynamics)
 from .transcription.quartic import Grid, PiecewiseQuartic
 
-__all__ = ["normalised", "dense_resampling", "sampled_dynamics", "verify_plan", "PEAK_TOLERANCE", "REPORTED",
+__all__ = ["normalised", "dense_resampling", "dense_sampling", "DenseSampling", "verify_plan", "PEAK_TOLERANCE", "REPORTED",
            "ACTIVE"]
 
 #: the quantities reported in ``peaks`` (as in the paper's Table I), in this order
@@ -47,7 +48,13 @@ def _ranges(s: np.ndarray, mask: np.ndarray, gap: float = 0.01) -> list[tuple[fl
 
 def normalised(value: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """|x| / bound generalised to asymmetric bounds: (x - mid) / half-width, so that
-    <= 1 means within bounds; for symmetric bounds it is |x| / upper."""
+    <= 1 means within bounds; for symmetric bounds it is |x| / upper.  0 where there is no
+    bound on either side (a row the presolve found implied, transcription/presolve.py)."""
+    free = ~np.isfinite(lower) & ~np.isfinite(upper)
+    if np.any(free):
+        lower, upper = np.where(free, -1.0, lower), np.where(free, 1.0, upper)
+        return np.where(free, 0.0, np.abs(value - 0.5 * (lower + upper))
+                        / (0.5 * (upper - lower)))
     mid = 0.5 * (lower + upper)
     half = 0.5 * (upper - lower)
     return np.abs(value - mid) / half
@@ -116,78 +123,95 @@ def _bounded(bounds: Bounds, constrained: tuple[Quantity, ...]) -> list[Quantity
             if bounds.get(q) is not None]
 
 
-def sampled_dynamics(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bounds,
-                     constrained: tuple[Quantity, ...]) -> ProjectedDynamics:
-    """What :func:`dense_resampling` evaluates its signals from at the points of
-    :func:`_sampling`: they depend on the grid alone, so the resamplings of several b(u) on
-    one grid (a refinement's solutions) can share them."""
+@dataclass(frozen=True)
+class DenseSampling:
+    """What :func:`dense_resampling` needs at the points of :func:`_sampling` that does not
+    depend on b(u): the points, their path coordinate, the canonical form of every bounded
+    quantity there (from fresh projected dynamics) and its bounds.  It depends on the grid,
+    the robot, the re-timed path and the bounds alone, so the resamplings of several b(u)
+    on one grid (a refinement's solutions, the final verification) share it."""
+
+    u: np.ndarray
+    s: np.ndarray
+    bounded: tuple[Quantity, ...]
+    forms: tuple[LinearForm, ...]
+    limits: tuple[tuple[np.ndarray, np.ndarray], ...]
+
+
+def dense_sampling(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bounds,
+                   constrained: tuple[Quantity, ...]) -> DenseSampling:
+    """The :class:`DenseSampling` of ``grid``: only the bounded quantities (all that a
+    verification reports); a plan whose bounds are all kinematic needs no dynamics."""
+    bounded = tuple(_bounded(bounds, constrained))
     u = _sampling(grid)
-    if needs_dynamics(_bounded(bounds, constrained)):
-        return project_dynamics_sampled(robot, path, u)
-    return path_jet(robot, path, u)
+    pd = (project_dynamics_sampled(robot, path, u) if needs_dynamics(bounded)
+          else path_jet(robot, path, u))
+    s = path.phi(u)
+    return DenseSampling(u=u, s=s, bounded=bounded,
+                         forms=tuple(linear_form(q, pd, robot.stiffness, robot.motor_inertia)
+                                     for q in bounded),
+                         limits=tuple(_limits(bounds, q, s) for q in bounded))
+
+
+def _limits(bounds: Bounds, q: Quantity, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    bound = bounds.get(q)
+    assert bound is not None
+    return bound.at(s)
 
 
 def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
                      bounds: Bounds, constrained: tuple[Quantity, ...],
-                     sampled: ProjectedDynamics | None = None
+                     sampling: DenseSampling | None = None
                      ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
     """Points u, every signal there, and per point the largest normalised value of the
     constrained quantities (0 at the points that locate only the peak of a quantity that is
     reported, not constrained): :func:`_sampling`, plus the peaks between its points
     (:func:`_vertices`), every signal recomputed from fresh projected dynamics.
-    ``sampled``: :func:`sampled_dynamics` of this grid, robot, path and bounds, when
+    ``sampling``: :func:`dense_sampling` of this grid, robot, path and bounds, when
     already computed."""
-    g = b.grid
-    bounded = _bounded(bounds, constrained)
+    if sampling is None:
+        sampling = dense_sampling(b.grid, robot, path, bounds, constrained)
+    bounded = sampling.bounded
+    is_con = [q in constrained for q in bounded]
 
-    def usage(u: np.ndarray, vals: dict[str, np.ndarray]
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def usage(vals: list[np.ndarray], limits: Iterable[tuple[np.ndarray, np.ndarray]],
+              n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per point the worst constrained quantity; every bounded column, and which of
         them are constrained."""
-        s = path.phi(u)
-        cols, mask, worst = [], [], np.zeros(u.size)
-        for q in bounded:
-            bound = bounds.get(q)
-            assert bound is not None
-            lo, hi = bound.at(s)
-            r = normalised(vals[q.value], lo, hi)
+        cols, mask, worst = [], [], np.zeros(n)
+        for v, (lo, hi), con in zip(vals, limits, is_con):
+            r = normalised(v, lo, hi)
             cols.append(r)
-            mask += [q in constrained] * r.shape[1]
-            if q in constrained:
+            mask += [con] * r.shape[1]
+            if con:
                 worst = np.maximum(worst, r.max(axis=1))
-        return (worst, np.concatenate(cols, axis=1) if cols else np.zeros((u.size, 0)),
+        return (worst, np.concatenate(cols, axis=1) if cols else np.zeros((n, 0)),
                 np.array(mask, dtype=bool))
 
-    # only the bounded signals (all a verification reports); a plan whose bounds are all
-    # kinematic needs no dynamics
-    kinematic = not needs_dynamics(bounded)
-
-    def signals(x: np.ndarray, pd_of: Callable[[], ProjectedDynamics]) -> dict[str, np.ndarray]:
-        pd = path_jet(robot, path, x) if kinematic else pd_of()
-        return evaluate_signals(pd, robot.stiffness, robot.motor_inertia, *b.states(x),
-                                quantities=bounded)
-
-    if sampled is None:
-        sampled = sampled_dynamics(g, robot, path, bounds, constrained)
-    u = sampled.s
-    vals = evaluate_signals(sampled, robot.stiffness, robot.motor_inertia, *b.states(u),
-                            quantities=bounded)
-    worst, cols, mask = usage(u, vals)
+    u = sampling.u
+    vals = evaluate_forms(sampling.forms, *b.states(u))
+    worst, cols, mask = usage(vals, sampling.limits, u.size)
     # the peaks of the constrained quantities are checked; those of the others only
     # reported: their points carry no worst value (0), so the refinement, which adds the
     # points above a bound, depends on the constrained quantities alone
     checked = _vertices(u, cols[:, mask])
     new = np.setdiff1d(np.union1d(checked, _vertices(u, cols[:, ~mask])), u)
+    out = {q.value: v for q, v in zip(bounded, vals)}
     if new.size:
-        vals_new = signals(new, lambda: project_dynamics(robot, path, new,
-                                                         stencil=CHECK_STENCIL))
+        pd = (project_dynamics(robot, path, new, stencil=CHECK_STENCIL)
+              if needs_dynamics(bounded) else path_jet(robot, path, new))
+        vals_new = evaluate_signals(pd, robot.stiffness, robot.motor_inertia, *b.states(new),
+                                    quantities=bounded)
         u_all = np.concatenate([u, new])
         order = np.argsort(u_all, kind="stable")
         u = u_all[order]
-        vals = {k: np.concatenate([v, vals_new[k]])[order] for k, v in vals.items()}
-        worst_new = np.where(np.isin(new, checked), usage(new, vals_new)[0], 0.0)
+        out = {k: np.concatenate([v, vals_new[k]])[order] for k, v in out.items()}
+        s_new = path.phi(new)
+        worst_new = usage([vals_new[q.value] for q in bounded],
+                          [_limits(bounds, q, s_new) for q in bounded], new.size)[0]
+        worst_new = np.where(np.isin(new, checked), worst_new, 0.0)
         worst = np.concatenate([worst, worst_new])[order]
-    return u, vals, worst
+    return u, out, worst
 
 
 def verify_plan(plan: Plan, resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None

@@ -124,12 +124,20 @@ def monomials(b: np.ndarray, a1: np.ndarray, a2: np.ndarray, a3: np.ndarray) -> 
 def evaluate(form: LinearForm, b: np.ndarray, a1: np.ndarray, a2: np.ndarray,
              a3: np.ndarray) -> np.ndarray:
     """Value of ``form`` for given (b, a1, a2, a3) per grid point, shape (len(b), n)."""
-    mu = monomials(np.asarray(b, float), np.asarray(a1, float), np.asarray(a2, float),
-                   np.asarray(a3, float))
-    val = np.einsum("jik,jk->ji", form.coeffs, mu)
-    if form.sqrt_b:
-        val = val * np.sqrt(np.maximum(b, 0.0))[:, None]
-    return val
+    return evaluate_forms((form,), b, a1, a2, a3)[0]
+
+
+def evaluate_forms(forms: Iterable[LinearForm], b: np.ndarray, a1: np.ndarray,
+                   a2: np.ndarray, a3: np.ndarray) -> list[np.ndarray]:
+    """:func:`evaluate` of several forms on the same points (the monomials computed once)."""
+    b = np.asarray(b, float)
+    mu = monomials(b, np.asarray(a1, float), np.asarray(a2, float), np.asarray(a3, float))
+    root = np.sqrt(np.maximum(b, 0.0))[:, None]
+    out = []
+    for form in forms:
+        val = np.einsum("jik,jk->ji", form.coeffs, mu)
+        out.append(val * root if form.sqrt_b else val)
+    return out
 
 
 def evaluate_signals(pd: ProjectedDynamics, stiffness: np.ndarray, motor_inertia: np.ndarray,
@@ -141,5 +149,7 @@ def evaluate_signals(pd: ProjectedDynamics, stiffness: np.ndarray, motor_inertia
     shape (len(s), n), SI units.  The one signal evaluator: the verification, the sampled
     trajectory and the tests all use it.  ``quantities`` restricts it to those (default:
     every one)."""
-    return {qt.value: evaluate(linear_form(qt, pd, stiffness, motor_inertia), b, a1, a2, a3)
-            for qt in (Quantity if quantities is None else quantities)}
+    qs = list(Quantity if quantities is None else quantities)
+    vals = evaluate_forms([linear_form(qt, pd, stiffness, motor_inertia) for qt in qs],
+                          b, a1, a2, a3)
+    return {qt.value: v for qt, v in zip(qs, vals)}
