@@ -231,6 +231,8 @@ class _Rows:
                 raise InvalidInputError("constraints", "coefficient arrays do not match the "
                                         "solver's evaluation points", value=coeffs.shape)
             for i in range(coeffs.shape[1]):
+                if not (np.isfinite(lower[:, i]).any() or np.isfinite(upper[:, i]).any()):
+                    continue        # no bound at any point (transcription/presolve.py)
                 C.append(coeffs[:, i, :]); lo.append(lower[:, i]); hi.append(upper[:, i])
                 sq.append(bool(c.form.sqrt_b))
         R = len(C)

@@ -20,6 +20,7 @@ from ..model.robot import Robot
 from ..options import PlanOptions
 from ..path import EndClusteredPath, Path, check_s
 from ..path.states import REST, PathState, SubPath
+from .presolve import drop_implied
 from .boundary import admit_boundary, boundary_rows, fixed_count, retimed_state
 from .quartic import Grid
 from .screening import check_path
@@ -75,6 +76,7 @@ def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
         pd = _dynamics(robot, path, cons, u)
     s = path.phi(u)              # bounds tabulated in s are read at the original coordinate
     out = admit_boundary([c.canonical(pd, robot, s) for c in cons], path, start, end)
+    out = drop_implied(out, pd.q, robot.stiffness)
     rows = boundary_rows(path, u, start, end)
     return out if rows is None else out + [rows]
 

@@ -1,0 +1,85 @@
+"""An exact presolve of the canonical rows: a bound that another bound implies at every
+constraint point is not passed to the solvers as a row.
+
+The elastic torque tau_e = m a1/2 + c b + g (docs/formulation.md §3) enters three
+quantities of the same joint at the same point as an affine function of tau_e alone:
+
+    elastic torque       x = tau_e
+    elastic deflection   x = -tau_e / K
+    motor angle          x = q + tau_e / K
+
+so each of their bounds is an interval of tau_e there, and where one quantity's interval
+contains another's at every constraint point, the first bound holds whenever the second
+does.  On the reference cases one of the two is implied for every joint: qb-2dof's
+deflection bound (±pi) by its motor angle bound, panda-sea's motor angle bounds by its
+deflection bound (±0.05 rad, while the path keeps more than 0.05 rad from every motor
+angle limit).  Dropping it takes one row family in six out of every ED solve (every solver
+skips a column whose bounds are infinite at all points, see ``solvers/banded.py``),
+without changing the feasible set, the optimum, or the infeasibility a solve reports:
+the kept bound is the tighter one there.  The dense verification still checks every bound
+the user gave (it reads ``Transcription.bounds``, not the rows).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from ..core.constraints import CanonicalConstraint
+from ..core.quantities import Quantity
+
+__all__ = ["drop_implied"]
+
+#: containment must hold with this margin (relative to max(1, |tau_e bound|)): round-off
+#: in the rows' coefficients is ~1e-16 relative, the solvers' row tolerance 1e-8 of a
+#: bound's half-width, so an implied row is then satisfied to within that tolerance too
+MARGIN = 1e-9
+
+_TAU_FAMILY = (Quantity.ELASTIC_TORQUE, Quantity.ELASTIC_DEFLECTION, Quantity.MOTOR_ANGLE)
+
+
+def _tau_interval(quantity: Quantity, lo: np.ndarray, hi: np.ndarray, q: np.ndarray,
+                  stiffness: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The interval of tau_e (points x joints) that ``lo <= x <= hi`` allows."""
+    K = stiffness[None, :]
+    if quantity is Quantity.ELASTIC_TORQUE:
+        return lo, hi
+    if quantity is Quantity.ELASTIC_DEFLECTION:               # x = -tau_e / K
+        return -K * hi, -K * lo
+    return K * (lo - q), K * (hi - q)                         # x = q + tau_e / K
+
+
+def drop_implied(canon: list[CanonicalConstraint], q: np.ndarray,
+                 stiffness: np.ndarray) -> list[CanonicalConstraint]:
+    """``canon`` with the bounds of the elastic-torque family (see the module docstring)
+    that another of them implies at every point made infinite, per joint; ``q``: the path
+    at the rows' points (points x joints).  The first of two equal intervals is kept."""
+    idx = [i for i, c in enumerate(canon) if c.boundary is None and c.quantity in _TAU_FAMILY]
+    if len(idx) < 2:
+        return canon
+    K = np.asarray(stiffness, dtype=float)
+    iv = {i: _tau_interval(canon[i].quantity, canon[i].lower, canon[i].upper, q, K)
+          for i in idx}
+    n = q.shape[1]
+    dropped = {i: np.zeros(n, dtype=bool) for i in idx}
+    for f in idx:
+        flo, fhi = iv[f]
+        tol_lo = MARGIN * np.maximum(1.0, np.abs(np.where(np.isfinite(flo), flo, 0.0)))
+        tol_hi = MARGIN * np.maximum(1.0, np.abs(np.where(np.isfinite(fhi), fhi, 0.0)))
+        for g in idx:
+            if g == f:
+                continue
+            glo, ghi = iv[g]
+            inside = np.all((glo >= flo + tol_lo) & (ghi <= fhi - tol_hi), axis=0)
+            if g < f:       # equal intervals: the first one is kept
+                inside |= np.all((glo == flo) & (ghi == fhi), axis=0)
+            dropped[f] |= inside & ~dropped[g]
+    out = list(canon)
+    for i in idx:
+        if dropped[i].any():
+            c = canon[i]
+            lo, hi = c.lower.copy(), c.upper.copy()
+            lo[:, dropped[i]], hi[:, dropped[i]] = -np.inf, np.inf
+            out[i] = replace(c, lower=lo, upper=hi)
+    return out

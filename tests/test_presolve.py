@@ -1,0 +1,116 @@
+"""The exact presolve of the canonical rows (flextopp.transcription.presolve): a bound of the
+elastic-torque family implied by another at every point is dropped.
+
+Independent references: the rows built without the presolve (each bound's own canonical
+form, as the transcription builds it), solved by IPOPT (another formulation and code), and
+the identity theta = q - delta recomputed from the signal evaluator.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import flextopp as ft
+from flextopp.core.constraints import Bound
+from flextopp.core.quantities import Quantity, evaluate
+from flextopp.solvers.ipopt import solver_for
+from flextopp.transcription import transcribe
+from flextopp.transcription.presolve import drop_implied
+from flextopp.transcription.quartic import PiecewiseQuartic
+
+#: T of the same NLP with and without the implied rows: both stop at a KKT error of 1e-9,
+#: the rows dropped only change the barrier's bias (~1e-9 per row, measured 7e-13 on
+#: qb-2dof ED); a dropped row that was not implied moves T by far more than 1e-6
+SAME_T = 1e-6
+
+
+def _rows(tr):
+    """The bound rows of ``tr`` as each bound's own canonical form (no presolve)."""
+    from flextopp.core.dynamics import project_dynamics
+    pd = project_dynamics(tr.robot, tr.path, tr.u)
+    return [c.canonical(pd, tr.robot, tr.s) for c in tr.constraints]
+
+
+def _free(c):
+    return ~np.isfinite(c.lower).any(axis=0) & ~np.isfinite(c.upper).any(axis=0)
+
+
+@pytest.mark.parametrize("name,dropped", [("qb-2dof", Quantity.ELASTIC_DEFLECTION),
+                                          ("panda-sea", Quantity.MOTOR_ANGLE)])
+def test_the_implied_family_is_dropped_and_the_optimum_unchanged(get_case, name, dropped):
+    # qb-2dof: the deflection bound (+-pi) is implied by the motor angle bound (+-1.75 rad
+    # with |q| <= 0.79); panda-sea: every motor angle bound by the deflection bound (0.05 rad)
+    c = get_case(name)
+    tr = transcribe(c.robot, c.path, c.bounds, "ed", options=ft.PlanOptions(grid=40))
+    by_q = {r.quantity: r for r in tr.canon}
+    assert _free(by_q[dropped]).all()
+    kept = (Quantity.MOTOR_ANGLE if dropped is Quantity.ELASTIC_DEFLECTION
+            else Quantity.ELASTIC_DEFLECTION)
+    assert not _free(by_q[kept]).any()
+    full = _rows(tr)
+    assert [r.quantity for r in full] == [r.quantity for r in tr.canon]
+    z0 = tr.constant_guess()
+    a = solver_for(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
+    b = solver_for(tr.grid, tr.u, full).solve(full, z0)
+    assert a.outcome is b.outcome is ft.solvers.base.SolveOutcome.OPTIMAL
+    assert a.objective == pytest.approx(b.objective, rel=SAME_T)
+    # the dropped bound holds at the presolved optimum: theta = q - delta recomputed from
+    # the bound's own row
+    x = PiecewiseQuartic(tr.grid, a.z).states(tr.u)
+    r = next(f for f in full if f.quantity is dropped)
+    v = evaluate(r.form, *x)
+    half = 0.5 * (r.upper - r.lower)
+    assert np.all(v >= r.lower - 1e-7 * half) and np.all(v <= r.upper + 1e-7 * half)
+
+
+def test_neither_is_dropped_where_neither_contains_the_other(get_case):
+    # deflection 0.3 rad and a motor angle range that comes within 0.1 rad of the path's
+    # extreme (|q| <= 0.79): the deflection interval is narrower at most points, the angle
+    # interval near the ends of the motion; neither contains the other at every point
+    c = get_case("qb-2dof")
+    b = dataclasses.replace(c.bounds, elastic_deflection=Bound.symmetric([0.3, 0.3]),
+                            motor_angle=Bound.symmetric([0.89, 0.89]))
+    tr = transcribe(c.robot, c.path, b, "ed", options=ft.PlanOptions(grid=40))
+    for r in tr.canon:
+        if r.quantity in (Quantity.MOTOR_ANGLE, Quantity.ELASTIC_DEFLECTION):
+            assert not _free(r).any(), r.quantity
+    p = ft.plan(c.robot, c.path, b, "ed", options=ft.PlanOptions(grid=40))
+    assert p.ok
+
+
+def test_equal_intervals_keep_the_first_and_elastic_torque_joins_the_family(get_case):
+    c = get_case("qb-2dof")
+    K = c.robot.stiffness
+    # elastic torque bound = K times the deflection bound: the same interval of tau_e
+    b = dataclasses.replace(c.bounds, elastic_torque=Bound.symmetric(0.3 * K),
+                            elastic_deflection=Bound.symmetric([0.3, 0.3]),
+                            motor_angle=Bound.symmetric([10.0, 10.0]))
+    tr = transcribe(c.robot, c.path, b, "bounds", options=ft.PlanOptions(grid=20))
+    free = {r.quantity: _free(r) for r in tr.canon}
+    assert free[Quantity.MOTOR_ANGLE].all()               # implied by either
+    kept = [q for q in (Quantity.ELASTIC_TORQUE, Quantity.ELASTIC_DEFLECTION)
+            if not free[q].any()]
+    assert len(kept) == 1                                  # one of the equal two
+    first = [r.quantity for r in tr.canon if r.quantity in
+             (Quantity.ELASTIC_TORQUE, Quantity.ELASTIC_DEFLECTION)][0]
+    assert kept == [first]
+    # drop_implied itself never touches other quantities or boundary rows
+    rows = _rows(tr)
+    out = drop_implied(rows, np.zeros((tr.u.size, 2)), K)
+    for r0, r1 in zip(rows, out):
+        if r0.quantity not in (Quantity.ELASTIC_TORQUE, Quantity.ELASTIC_DEFLECTION,
+                               Quantity.MOTOR_ANGLE):
+            assert r1 is r0
+
+
+def test_an_infeasible_kept_bound_is_named(get_case):
+    # a deflection bound too tight to hold the arm still (panda-sea under gravity): the
+    # presolve drops the motor angle rows and the infeasibility names the deflection bound
+    c = get_case("panda-sea")
+    b = dataclasses.replace(c.bounds,
+                            elastic_deflection=Bound.symmetric(np.full(c.robot.n, 1e-4)))
+    p = ft.plan(c.robot, c.path, b, "ed", options=ft.PlanOptions(grid=30))
+    assert p.status is ft.Status.INFEASIBLE
+    assert p.infeasibility is not None
+    assert p.infeasibility.quantity == "elastic_deflection", p.message
