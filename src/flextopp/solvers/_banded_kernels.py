@@ -28,6 +28,11 @@ from typing import Any, Iterator
 import numpy as np
 from numba import njit
 
+#: LLVM's fast-math flags that allow reassociating and contracting floating-point sums
+#: (vectorised reductions), without assuming the absence of inf and NaN: the line search
+#: rejects a trial point by its inf or NaN, and rows without a bound carry infinite bounds
+_FAST = {"reassoc", "contract"}
+
 __all__ = ["blas_single_thread", "point_states", "gauss_b", "family_values", "family_grads",
            "objective_derivs", "jt_vec", "j_vec", "assemble", "band_gauss", "scatter_gauss",
            "main_values", "linearize", "band_factor", "band_solve", "newton_step",
@@ -57,7 +62,7 @@ def blas_single_thread() -> Iterator[None]:
         yield
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def point_states(colE, SE, c):  # pragma: no cover - compiled
     """(E, 4): (b, a1, a2, a3) at the evaluation points."""
     E = colE.size
@@ -72,7 +77,7 @@ def point_states(colE, SE, c):  # pragma: no cover - compiled
     return X
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def gauss_b(colG, SG, c):  # pragma: no cover - compiled
     """(G,): b at the Gauss points."""
     G = colG.size
@@ -86,14 +91,14 @@ def gauss_b(colG, SG, c):  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=_FAST)
 def _poly(Cf, b, a1, a2, a3):  # pragma: no cover - compiled
     return (Cf[0] + Cf[1] * b + Cf[2] * a1 + Cf[3] * a2 + Cf[4] * a3 + Cf[5] * b * b
             + Cf[6] * a1 * b + Cf[7] * a2 * b + Cf[8] * a3 * b + Cf[9] * a1 * a1
             + Cf[10] * a1 * a2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def family_values(C, sq, X, out):  # pragma: no cover - compiled
     """Values of the R * E constraint rows into out[:R * E]."""
     E, R = C.shape[0], C.shape[1]
@@ -105,7 +110,7 @@ def family_values(C, sq, X, out):  # pragma: no cover - compiled
             out[e * R + f] = p * sb if sq[f] else p
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=_FAST)
 def _grad(Cf, b, a1, a2, a3, g):  # pragma: no cover - compiled
     g[0] = Cf[1] + 2 * Cf[5] * b + Cf[6] * a1 + Cf[7] * a2 + Cf[8] * a3
     g[1] = Cf[2] + Cf[6] * b + 2 * Cf[9] * a1 + Cf[10] * a2
@@ -113,7 +118,7 @@ def _grad(Cf, b, a1, a2, a3, g):  # pragma: no cover - compiled
     g[3] = Cf[4] + Cf[8] * b
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def family_grads(C, sq, X):  # pragma: no cover - compiled
     """(E, R, 4): gradients of the constraint rows with respect to (b, a1, a2, a3)."""
     E, R = C.shape[0], C.shape[1]
@@ -136,7 +141,7 @@ def family_grads(C, sq, X):  # pragma: no cover - compiled
     return gr
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def objective_derivs(colG, SG, wG, bg, n):  # pragma: no cover - compiled
     """Gradient (n,) of T = sum w / sqrt(b_g) and the second derivatives 3/4 w b^-5/2
     (G,) of its terms."""
@@ -153,7 +158,7 @@ def objective_derivs(colG, SG, wG, bg, n):  # pragma: no cover - compiled
     return grad, h
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def jt_vec(colE, SE, colG, SG, gr, v, E, n):  # pragma: no cover - compiled
     """J' v for a vector v over all rows."""
     R = gr.shape[1]
@@ -181,7 +186,7 @@ def jt_vec(colE, SE, colG, SG, gr, v, E, n):  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def j_vec(colE, SE, colG, SG, gr, dc, E):  # pragma: no cover - compiled
     """J dc over all rows."""
     R = gr.shape[1]
@@ -209,7 +214,7 @@ def j_vec(colE, SE, colG, SG, gr, dc, E):  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def assemble(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gauss_h, n):  # pragma: no cover
     """Lower band (5, n) of sum_rows (y_i Hess(row_i) + sig_i grad(row_i) grad(row_i)')
     + sum_g gauss_h[g] grad(b_g) grad(b_g)': the Newton matrix W + J' Sigma J.  r: the row
@@ -294,7 +299,7 @@ def assemble(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gauss_h, n):  # pr
     return ab
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def band_gauss(colG, SG, coef, n):  # pragma: no cover - compiled
     """Lower band (5, n) of sum_g coef[g] SG[g] SG[g]'."""
     ab = np.zeros((5, n))
@@ -306,7 +311,7 @@ def band_gauss(colG, SG, coef, n):  # pragma: no cover - compiled
     return ab
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def scatter_gauss(colG, SG, v, n):  # pragma: no cover - compiled
     """sum_g v[g] SG[g] scattered to the coefficients (n,)."""
     out = np.zeros(n)
@@ -323,7 +328,7 @@ def scatter_gauss(colG, SG, v, n):  # pragma: no cover - compiled
 # constraint multipliers y.  Damping of slacks with one finite bound: kd * mu * (+1 lower
 # only, -1 upper only), IPOPT's kappa_d term of the barrier function.
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def row_stats(y, zl, zu, sl, su, r, s, hasl, hasu, mu):  # pragma: no cover - compiled
     """(sum |y|, sum z, max |-y - zl + zu|, max |r - s|, sum |r - s|, max compl,
     sum compl, max |compl - mu|, number of bounds)."""
@@ -350,7 +355,7 @@ def row_stats(y, zl, zu, sl, su, r, s, hasl, hasu, mu):  # pragma: no cover - co
     return sy, sz, mrs, mrp, th, mc, scm, mcm, nb
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def row_sigma(zl, zu, sl, su, hasl, hasu):  # pragma: no cover - compiled
     """Sigma = zl / sl + zu / su and the inverse gaps 1 / sl, 1 / su (0 where absent)."""
     m = zl.size
@@ -367,7 +372,7 @@ def row_sigma(zl, zu, sl, su, hasl, hasu):  # pragma: no cover - compiled
     return sig, il, iu
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def row_rhs(sig, rp, il, iu, onlyl, onlyu, mu, kd):  # pragma: no cover - compiled
     """v = Sigma (r - s) - mu / sl + mu / su + damping: the Newton right-hand side is
     -grad f - J' v."""
@@ -383,7 +388,7 @@ def row_rhs(sig, rp, il, iu, onlyl, onlyu, mu, kd):  # pragma: no cover - compil
     return out
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def row_recover(jdc, rp, sig, y, sl, su, il, iu, zl, zu, hasl, hasu, onlyl, onlyu, mu, kd,
                 tau):  # pragma: no cover - compiled
     """Slack and multiplier steps from dc (via jdc = J dc), the fraction-to-the-boundary
@@ -419,7 +424,7 @@ def row_recover(jdc, rp, sig, y, sl, su, il, iu, zl, zu, hasl, hasu, onlyl, only
     return ds, dy, dzl, dzu, ap, ad, gphi
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def row_trial(rt, s, ds, alpha, sl, su, hasl, hasu, onlyl, onlyu):  # pragma: no cover
     """(ok, theta, sum log(gaps), damping sum) at the trial slacks s + alpha ds: ok is
     False where a gap is not positive; theta = sum |r - s|; the barrier terms are
@@ -454,7 +459,7 @@ def row_trial(rt, s, ds, alpha, sl, su, hasl, hasu, onlyl, onlyu):  # pragma: no
     return True, th, math.log(prod) + expo * math.log(2.0), damp
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def row_accept(s, ds, alpha, y, dy, zl, dzl, zu, dzu, az, hasl, hasu, mu, ksig, sl,
                su):  # pragma: no cover - compiled
     """The step, in place: s and the gaps with alpha, y with alpha, z with az; z kept
@@ -472,7 +477,7 @@ def row_accept(s, ds, alpha, y, dy, zl, dzl, zu, dzu, az, hasl, hasu, mu, ksig, 
             zu[i] = min(max(z, mu / (ksig * su[i])), ksig * mu / su[i])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def affine_mu(jdc, rp, sl, su, il, iu, zl, zu, hasl, hasu):  # pragma: no cover - compiled
     """Mehrotra's probe: the average complementarity after the affine-scaling step (the
     Newton step for mu = 0 with jdc = J dc, taken to the boundary, tau = 1)."""
@@ -511,7 +516,7 @@ def affine_mu(jdc, rp, sl, su, il, iu, zl, zu, hasl, hasu):  # pragma: no cover 
 # per-iteration cost is the arithmetic and not ~15 kernel dispatches with Python glue
 # between them (docs/method.md, section 9).
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def main_values(colE, SE, colG, SG, wG, C, sq, x, m):  # pragma: no cover - compiled
     """(ok, rows (m,), point states X (E, 4), b at the Gauss points (G,), T): the rows in
     the flat order of the module docstring; ok is False (and the rest meaningless) where
@@ -537,7 +542,7 @@ def main_values(colE, SE, colG, SG, wG, C, sq, x, m):  # pragma: no cover - comp
     return True, r, X, bg, f
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def linearize(colE, SE, colG, SG, wG, C, sq, X, bg, y, n):  # pragma: no cover - compiled
     """Row gradients gr (E, R, 4), objective gradient gf (n,), the Gauss terms' second
     derivatives (G,), the dual residual gf + J' y (n,) and its largest magnitude."""
@@ -551,7 +556,7 @@ def linearize(colE, SE, colG, SG, wG, C, sq, X, bg, y, n):  # pragma: no cover -
     return gr, gf, h, rd, mx
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _chol_band(ab, shift, cb):  # pragma: no cover - compiled
     """Lower banded Cholesky (bandwidth 4, LAPACK's lower band storage ab[i - j, j]) of
     ab + shift I into cb; False when a pivot is not positive (not positive definite).
@@ -578,7 +583,7 @@ def _chol_band(ab, shift, cb):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def band_solve(cb, rhs):  # pragma: no cover - compiled
     """x with L L' x = rhs, L the factor of _chol_band."""
     n = rhs.size
@@ -596,7 +601,7 @@ def band_solve(cb, rhs):  # pragma: no cover - compiled
     return x
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def band_factor(ab, delta_last, d0, dmin, dmax, kminus, kplus, kplus_first):  # pragma: no cover
     """(factor, delta, ok): the factor of ab + delta I for the smallest delta of IPOPT's
     inertia-correction sequence that succeeds (0 first, then d0 or kminus * delta_last,
@@ -614,7 +619,7 @@ def band_factor(ab, delta_last, d0, dmin, dmax, kminus, kplus, kplus_first):  # 
     return cb, delta, False
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def newton_step(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu, mu, kd,
                 E):  # pragma: no cover - compiled
     """The Newton step dc = (W + J' Sigma J)^-1 (-grad f - J' v) (v: row_rhs) from the
@@ -629,7 +634,7 @@ def newton_step(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu, m
 
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _mu_part(i, il, iu, onlyl, onlyu, kd):  # pragma: no cover - compiled
     """Row i's coefficient of mu in row_rhs: 1/su - 1/sl, plus the damping of a one-sided
     row."""
@@ -641,7 +646,7 @@ def _mu_part(i, il, iu, onlyl, onlyu, kd):  # pragma: no cover - compiled
     return v
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def newton_pair(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu, kd,
                 E):  # pragma: no cover - compiled
     """The Newton step is affine in mu: dc(mu) = dc0 + mu dc1 (row_rhs is sig rp plus mu
@@ -727,7 +732,7 @@ def newton_pair(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu, k
     return dx0, dx1, j0, j1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def combine(a0, a1, mu):  # pragma: no cover - compiled
     """a0 + mu a1."""
     out = np.empty(a0.size)
