@@ -203,6 +203,25 @@ def test_sampled_dynamics_agree_with_the_fine_stencil(get_case, name):
             assert np.abs(x - y).max() <= 2e-5 * (np.abs(x).max() + 1e-12), (order, k)
 
 
+@pytest.mark.parametrize("name", ["qb-2dof-vertical", "panda-sea"])
+def test_transcription_dynamics_agree_with_the_fine_stencil(get_case, name):
+    # the transcription's rows take m, c, g from 3 RNEA a point and 5-point differences of
+    # the neighbouring constraint points (spacing 1/300 inside, 1/1200 in the end
+    # intervals: truncation ~1e-7), the 3-point stencil where the spacing changes (~1e-6);
+    # against the 7-point stencil (~1e-10): measured <= 2.8e-6 relative to each array's
+    # largest value, so 2e-5 as above.  The optimum it gives moves by ~1e-8 relative
+    # (measured 1.2e-8 on panda-sea ED), far below the discretisation error (2e-4, T_REL)
+    from flextopp.core.dynamics import project_dynamics
+    from flextopp.transcription import transcribe
+    c = get_case(name)
+    tr = transcribe(c.robot, c.path, c.bounds, "ed")
+    assert tr.pd is not None
+    fine = project_dynamics(c.robot, tr.path, tr.u)
+    for k in ("m", "m1", "m2", "c", "c1", "c2", "g", "g1", "g2"):
+        x, y = getattr(fine, k), getattr(tr.pd, k)
+        assert np.abs(x - y).max() <= 2e-5 * (np.abs(x).max() + 1e-12), k
+
+
 @pytest.mark.parametrize("name,method", [("qb-2dof", "ed"), ("qb-2dof", "r"),
                                          ("qb-2dof-vertical", "ed")])
 def test_dense_check_finds_the_peaks_of_a_refined_sampling(get_case, name, method):

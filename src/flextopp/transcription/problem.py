@@ -12,7 +12,8 @@ import numpy as np
 
 from ..core.constraints import (Bound, Bounds, CanonicalConstraint, Constraint, Method,
                                 constraints_for, method_quantities)
-from ..core.dynamics import ProjectedDynamics, path_jet, project_dynamics, take_dynamics
+from ..core.dynamics import (ProjectedDynamics, path_jet, project_dynamics_sampled,
+                             take_dynamics)
 from ..core.monomials import FACTORS, INDEX
 from ..core.quantities import Quantity, needs_dynamics
 from ..errors import InvalidInputError, PathError
@@ -63,7 +64,7 @@ def _dynamics(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
     """What the rows of ``cons`` need at ``u``: the path-projected dynamics, or the path's
     jet alone when every bound is on link quantities."""
     kinematic = not needs_dynamics(c.quantity for c in cons)
-    return path_jet(robot, path, u) if kinematic else project_dynamics(robot, path, u)
+    return path_jet(robot, path, u) if kinematic else project_dynamics_sampled(robot, path, u)
 
 
 def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
