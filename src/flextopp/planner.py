@@ -42,7 +42,7 @@ from .transcription.boundary import (Ends, RobotState, end_state_violation,
 from .transcription.problem import Transcription, scaled_constraints, transcribe
 from .transcription.quartic import PiecewiseQuartic
 from .transcription.screening import screen
-from .verify import (PEAK_TOLERANCE, DenseSampling, dense_resampling, dense_sampling,
+from .verify import (PEAK_TOLERANCE, DenseSampling, Resampling, dense_sampling, resample_dense,
                      normalised)
 
 __all__ = ["PlanOptions", "plan", "transcribe", "Transcription"]
@@ -216,7 +216,7 @@ class _Solved:
     status: Status
     seconds: float
     iterations: int
-    dense: tuple[np.ndarray, dict[str, np.ndarray], np.ndarray] | None
+    dense: Resampling | None
 
 
 def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
@@ -247,8 +247,9 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
         warm = sol.warm
         if sampled is None:
             sampled = dense_sampling(grid, tr.robot, tr.path, tr.bounds, constrained)
-        ud, _, worst = dense = dense_resampling(PiecewiseQuartic(grid, z), tr.robot, tr.path,
-                                                tr.bounds, constrained, sampled)
+        dense = resample_dense(PiecewiseQuartic(grid, z), tr.robot, tr.path, tr.bounds,
+                               constrained, sampled)
+        ud, worst = dense.u, dense.worst
         bad = worst > 1.0 + PEAK_TOLERANCE / 2
         if not bad.any() or it == opts.refinements:
             break      # (tr stays the transcription this solution was computed on)
@@ -335,7 +336,7 @@ _SOLVER_NAMES = {"banded": "banded solver", "ipopt": "IPOPT"}
 def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs: float,
             iters: int, msg: str, inf: Infeasibility | None = None,
             obj: float = float("nan"),
-            resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None,
+            resampled: Resampling | None = None,
             solver: str = "none") -> Plan:
     """The plan, densely verified when it has a trajectory: every status that returns a
     trajectory says when it exceeds a bound (OPTIMAL becomes BOUND_EXCEEDED).  ``solver``:
@@ -378,7 +379,7 @@ def _certified(solved: _Solved, opts: PlanOptions) -> Plan:
             dense = None
             solver = pol.solver
     p = _finish(tr, gstatus, bq, secs, iters, msg, obj=obj,
-                resampled=None if dense is None else dense[:2], solver=solver)
+                resampled=dense, solver=solver)
     if np.isfinite(obj) and obj > 0:
         cert = replace(cert, gap=max(0.0, (obj - cert.lower_bound) / obj))
     return replace(p, certificate=cert)
@@ -552,7 +553,7 @@ def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
     solved = _solve_refined(tr, constrained)
     secs, iters = solved.seconds, solved.iterations
     held = solved.status is Status.OPTIMAL and (
-        solved.dense is None or float(solved.dense[2].max()) <= 1.0 + PEAK_TOLERANCE)
+        solved.dense is None or float(solved.dense.worst.max()) <= 1.0 + PEAK_TOLERANCE)
     if held or not moving or time.perf_counter() >= tr.deadline:
         return solved, ""
     remainder = remainder_problem(tr)
@@ -595,7 +596,7 @@ def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
         # an optimal exit always comes right after the dense resampling of this solution
         return _finish(tr, Status.OPTIMAL, PiecewiseQuartic(tr.grid, sol.z), solved.seconds,
                        solved.iterations, sol.message + note, obj=sol.objective,
-                       resampled=None if solved.dense is None else solved.dense[:2],
+                       resampled=solved.dense,
                        solver=sol.solver)
     # every non-optimal status names the most violated bound at the solver's last iterate
     bq = PiecewiseQuartic(tr.grid, sol.z)

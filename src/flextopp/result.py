@@ -205,9 +205,10 @@ class Plan:
 
     # ------------------------------------------------------------------ evaluation
 
-    def verify(self, resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None
-               ) -> Verification:
-        """Dense verification of this plan's b(u) (:func:`flextopp.verify.verify_plan`)."""
+    def verify(self, resampled: Any = None) -> Verification:
+        """Dense verification of this plan's b(u) (:func:`flextopp.verify.verify_plan`;
+        ``resampled``: a :class:`flextopp.verify.Resampling` of this b, or its points and
+        signals, when already computed)."""
         from .verify import verify_plan
         return verify_plan(self, resampled)
 

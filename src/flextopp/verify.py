@@ -18,7 +18,8 @@ from .core.quantities import (LinearForm, evaluate_forms, evaluate_signals, line
                               needs_dynamics)
 from .transcription.quartic import Grid, PiecewiseQuartic
 
-__all__ = ["normalised", "dense_resampling", "dense_sampling", "DenseSampling", "verify_plan", "PEAK_TOLERANCE", "REPORTED",
+__all__ = ["normalised", "dense_resampling", "resample_dense", "Resampling", "dense_sampling",
+           "DenseSampling", "verify_plan", "PEAK_TOLERANCE", "REPORTED",
            "ACTIVE"]
 
 #: the quantities reported in ``peaks`` (as in the paper's Table I), in this order
@@ -159,10 +160,30 @@ def _limits(bounds: Bounds, q: Quantity, s: np.ndarray) -> tuple[np.ndarray, np.
     return bound.at(s)
 
 
+@dataclass(frozen=True)
+class Resampling:
+    """A dense resampling of one b(u) (:func:`resample_dense`): the points u, every bounded
+    signal there, per point the worst normalised constrained value (0 at points that locate
+    only a reported quantity's peak), and every bounded quantity normalised by its bound."""
+
+    u: np.ndarray
+    vals: dict[str, np.ndarray]
+    worst: np.ndarray
+    norm: dict[str, np.ndarray]
+
+
 def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
                      bounds: Bounds, constrained: tuple[Quantity, ...],
                      sampling: DenseSampling | None = None
                      ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+    """(u, signals, worst) of :func:`resample_dense`."""
+    r = resample_dense(b, robot, path, bounds, constrained, sampling)
+    return r.u, r.vals, r.worst
+
+
+def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
+                   bounds: Bounds, constrained: tuple[Quantity, ...],
+                   sampling: DenseSampling | None = None) -> Resampling:
     """Points u, every signal there, and per point the largest normalised value of the
     constrained quantities (0 at the points that locate only the peak of a quantity that is
     reported, not constrained): :func:`_sampling`, plus the peaks between its points
@@ -175,28 +196,29 @@ def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
     is_con = [q in constrained for q in bounded]
 
     def usage(vals: list[np.ndarray], limits: Iterable[tuple[np.ndarray, np.ndarray]],
-              n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per point the worst constrained quantity; every bounded column, and which of
-        them are constrained."""
-        cols, mask, worst = [], [], np.zeros(n)
+              n: int) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+        """Per point the worst constrained quantity; every bounded quantity normalised, and
+        which of their columns are constrained."""
+        rs, mask, worst = [], [], np.zeros(n)
         for v, (lo, hi), con in zip(vals, limits, is_con):
             r = normalised(v, lo, hi)
-            cols.append(r)
+            rs.append(r)
             mask += [con] * r.shape[1]
             if con:
                 worst = np.maximum(worst, r.max(axis=1))
-        return (worst, np.concatenate(cols, axis=1) if cols else np.zeros((n, 0)),
-                np.array(mask, dtype=bool))
+        return worst, rs, np.array(mask, dtype=bool)
 
     u = sampling.u
     vals = evaluate_forms(sampling.forms, *b.states(u))
-    worst, cols, mask = usage(vals, sampling.limits, u.size)
+    worst, rs, mask = usage(vals, sampling.limits, u.size)
+    cols = np.concatenate(rs, axis=1) if rs else np.zeros((u.size, 0))
     # the peaks of the constrained quantities are checked; those of the others only
     # reported: their points carry no worst value (0), so the refinement, which adds the
     # points above a bound, depends on the constrained quantities alone
     checked = _vertices(u, cols[:, mask])
     new = np.setdiff1d(np.union1d(checked, _vertices(u, cols[:, ~mask])), u)
     out = {q.value: v for q, v in zip(bounded, vals)}
+    norm = {q.value: r for q, r in zip(bounded, rs)}
     if new.size:
         pd = (project_dynamics(robot, path, new, stencil=CHECK_STENCIL)
               if needs_dynamics(bounded) else path_jet(robot, path, new))
@@ -207,23 +229,32 @@ def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
         u = u_all[order]
         out = {k: np.concatenate([v, vals_new[k]])[order] for k, v in out.items()}
         s_new = path.phi(new)
-        worst_new = usage([vals_new[q.value] for q in bounded],
-                          [_limits(bounds, q, s_new) for q in bounded], new.size)[0]
+        worst_new, rs_new, _ = usage([vals_new[q.value] for q in bounded],
+                                     [_limits(bounds, q, s_new) for q in bounded], new.size)
+        norm = {q.value: np.concatenate([norm[q.value], r])[order]
+                for q, r in zip(bounded, rs_new)}
         worst_new = np.where(np.isin(new, checked), worst_new, 0.0)
         worst = np.concatenate([worst, worst_new])[order]
-    return u, out, worst
+    return Resampling(u, out, worst, norm)
 
 
-def verify_plan(plan: Plan, resampled: tuple[np.ndarray, dict[str, np.ndarray]] | None = None
-                ) -> Verification:
-    """Recompute every bounded quantity on a dense resampling (:func:`dense_resampling`:
+def verify_plan(plan: Plan, resampled: Resampling | tuple[np.ndarray, dict[str, np.ndarray]]
+                | None = None) -> Verification:
+    """Recompute every bounded quantity on a dense resampling (:func:`resample_dense`:
     fresh path-projected dynamics and the continuous b(u), not the solver's variables);
     report peak normalised values per quantity and joint.  ``resampled`` passes a
-    resampling already computed for this plan's b."""
+    resampling already computed for this plan's b (a :class:`Resampling`, or the points
+    and signals)."""
     if plan.b is None:
         raise ValueError("plan has no trajectory")
-    u, vals = resampled if resampled is not None else dense_resampling(
-        plan.b, plan.robot, plan.path, plan.bounds, plan.constrained)[:2]
+    if resampled is None:
+        resampled = resample_dense(plan.b, plan.robot, plan.path, plan.bounds,
+                                   plan.constrained)
+    norm: dict[str, np.ndarray] = {}
+    if isinstance(resampled, Resampling):
+        u, vals, norm = resampled.u, resampled.vals, resampled.norm
+    else:
+        u, vals = resampled
     # the bounds are read on the part planned; where and when active is reported in s of
     # the path given to plan() (a re-plan covers its part span = [s0, s1])
     s_part = plan.path.phi(u)
@@ -233,8 +264,7 @@ def verify_plan(plan: Plan, resampled: tuple[np.ndarray, dict[str, np.ndarray]] 
         bound = plan.bounds.get(q)
         if bound is None:
             continue
-        lo, hi = bound.at(s_part)
-        r = normalised(vals[q.value], lo, hi)
+        r = norm[q.value] if q.value in norm else normalised(vals[q.value], *bound.at(s_part))
         peaks[q.value] = r.max(axis=0)
         where[q.value] = s[np.argmax(r, axis=0)]
         active[q.value] = [_ranges(s, r[:, i] >= ACTIVE) for i in range(r.shape[1])]
