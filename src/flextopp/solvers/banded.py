@@ -568,6 +568,15 @@ _WARM_MU = 1e-9
 #: cases of bench/bench_robustness.py (many points added at once) iterations per plan in
 #: all, cold 22 707: 1e-6 22 216 (median up from 84 to 90), 1e-4 20 941, 3e-5 20 223
 _WARM_NEW_MU = 3e-5
+#: the slacks of the carried rows start at least this far (scaled rows: bound half-width 1)
+#: inside their bounds.  Measured on the refinement re-solves of panda-sea ED, qb-2dof R and
+#: qb-2dof-vertical R (N = 150): kept at the previous optimum 21 / 21 / 23 iterations;
+#: pushed to 1e-6: 20 / 19 / 21, 1e-5: 17 / 17 / 19, 1e-4: 14 / 16 / 13, 1e-3: 14 / 13 / 13,
+#: 1e-2: 16 / 11 / 11 (with the multipliers rescaled to keep z * gap: worse, 18-25).  On the
+#: 300 randomized cases of bench/bench_robustness.py, iterations in all 22 198 -> 20 705 at
+#: 1e-3 (median per plan 81 -> 72), the same statuses, T within 1.5e-7 of the plans
+#: without the push; 1e-2 moved one case's T by 9e-6
+_WARM_PUSH = 1e-3
 
 
 # ----------------------------------------------------------------------------- the solver
@@ -899,6 +908,15 @@ class BandedSolver:
             keep_b = warm[6] & nlp.exact  # ... but their multipliers are carried over
             y = np.where(keep_b, wy, y)
             zl = np.where(keep_b, wzl, zl)
+            # the carried rows' slacks at least _WARM_PUSH inside their bounds (the
+            # multipliers kept): at the previous optimum the active rows' gaps are ~1e-10,
+            # and the step that meets the added rows moves them by more, so the
+            # fraction-to-boundary rule cut the first steps to alpha ~ 1e-4
+            gap = np.minimum(_WARM_PUSH, 0.5 * width)
+            s = np.where(keep, np.minimum(np.maximum(s, np.where(hasl, lo0 + gap, -np.inf)),
+                                          np.where(hasu, hi0 - gap, np.inf)), s)
+            sl = np.where(hasl, s - lo0, 1.0)
+            su = np.where(hasu, hi0 - s, 1.0)
             _, _, logsum, dampsum = K.row_trial(r, s, np.zeros(m), 0.0, sl, su, hasl, hasu,
                                                 onlyl, onlyu)
         mu_min = tol / 100.0
