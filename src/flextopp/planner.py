@@ -264,12 +264,13 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
 
 
 def _local_solve(tr: Transcription, z0: np.ndarray, scale: float,
-                 warm: object | None = None) -> LocalSolution:
+                 warm: object | None = None, tol: float | None = None) -> LocalSolution:
     """One local solve of ``tr`` from ``z0``, in the scaled state b~ = b / scale (b of order
     one whatever the units of the bounds: a monomial of degree d scales by scale^d, a
     velocity-level row by sqrt(scale) more), returned in the original units.  ``warm``:
     ``LocalSolution.warm`` of an earlier banded solve in the same scaled units (the banded
-    solver uses it where its rows match, see BandedSolver.solve; IPOPT ignores it)."""
+    solver uses it where its rows match, see BandedSolver.solve; IPOPT ignores it).
+    ``tol``: the solver's KKT tolerance instead of its default (1e-9)."""
     opts = tr.options
 
     def run(k: float, name: str) -> LocalSolution:
@@ -283,7 +284,9 @@ def _local_solve(tr: Transcription, z0: np.ndarray, scale: float,
         budget = 2.0 ** np.floor(np.log2(left)) if left >= 1.0 else left
         wall = {"max_wall_time": float(min(opts.time_limit, budget))}
         canon = scaled_constraints(tr.canon, k)
-        options = {**wall, **dict(opts.ipopt)} if name == "ipopt" else wall
+        options = {**wall, **dict(opts.ipopt)} if name == "ipopt" else dict(wall)
+        if tol is not None:
+            options["tol"] = tol
         solver = local_solver(name, tr.grid, tr.u, canon, options)
         if name == "banded" and warm is not None and k == scale:
             from .solvers.banded import BandedSolver
@@ -467,6 +470,13 @@ def _with_error(p: Plan, coarse: float | None, secs: float = 0.0, iters: int = 0
     return replace(p, duration_error=abs(p.duration - coarse))
 
 
+#: the KKT tolerance of the second grid's solve, whose T only enters |T_N - T_N/2|: the
+#: barrier's bias in T is of the order of the tolerance.  Measured on the reference cases
+#: against the solvers' 1e-9: 4-5 of ~27 iterations fewer, the estimate within 0.5 % of
+#: itself (1e-6 doubled R's estimate of 3.5e-5)
+COARSE_TOL = 1e-7
+
+
 def _coarse_duration(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                      extra: Iterable[Quantity | str], opts: PlanOptions, deadline: float,
                      ends: Ends = (None, None)) -> tuple[float | None, float, int]:
@@ -476,7 +486,7 @@ def _coarse_duration(robot: Robot, path: Path, bounds: Bounds, method: Method | 
                 solver="local" if opts.solver == "global" else opts.solver)
     tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=o,
                             start=ends[0], end=ends[1]), deadline=deadline)
-    sol = _local_solve(tr, tr.constant_guess(), tr.time_scale())
+    sol = _local_solve(tr, tr.constant_guess(), tr.time_scale(), tol=COARSE_TOL)
     if sol.outcome is not SolveOutcome.OPTIMAL:
         return None, sol.seconds, sol.iterations
     return PiecewiseQuartic(tr.grid, sol.z).duration, sol.seconds, sol.iterations
@@ -496,7 +506,7 @@ def _coarse_remainder(robot: Robot, path: Path, bounds: Bounds, method: Method |
     if rem is None:
         return None, 0.0, 0
     ctr = rem[0]
-    sol = _local_solve(ctr, ctr.constant_guess(), ctr.time_scale())
+    sol = _local_solve(ctr, ctr.constant_guess(), ctr.time_scale(), tol=COARSE_TOL)
     if sol.outcome is not SolveOutcome.OPTIMAL:
         return None, sol.seconds, sol.iterations
     return PiecewiseQuartic(ctr.grid, sol.z).duration, sol.seconds, sol.iterations
