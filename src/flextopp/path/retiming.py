@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from functools import lru_cache
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -44,7 +45,6 @@ class EndClusteredPath:
             if not np.all(np.isfinite(arr)) or arr.size > MAX_ORDER:
                 raise PathError(name, "expected at most 4 finite coefficients", value=c)
             polys.append(tuple(float(x) for x in arr) if np.any(arr != 0) else ())
-        from numpy.polynomial import Polynomial as P
         self.base = base
         self.order = order
         #: P0 (powers of u) and P1 (powers of 1 - u) of the ends in motion; () at rest
@@ -55,22 +55,7 @@ class EndClusteredPath:
         #: contact order at u = 0 and u = 1: ``order`` at rest, 1 in motion (phi' != 0)
         self.start_order = order if self.start_speed == 0 else 1
         self.end_order = order if self.end_speed == 0 else 1
-        dphi = P([0.0, 1.0]) ** (order - 1) * P([1.0, -1.0]) ** (order - 1)
-        if self.start_poly or self.end_poly:
-            rest = dphi.integ()
-            dphi = dphi / rest(1.0)                  # the rest map's phi', integral 1
-            rest = rest / rest(1.0)                  # and its phi, the smoothstep S
-            p0 = P(list(self.start_poly) or [0.0])
-            p1 = P(list(self.end_poly) or [0.0])(P([1.0, -1.0]))
-            dphi = dphi + (1.0 - rest) * p0 + rest * p1
-        phi = dphi.integ()
-        phi = phi / phi(1.0)
-        self._phi = [phi.deriv(k) if k else phi for k in range(MAX_ORDER + 1)]
-        # 1 - phi(1 - v), to evaluate phi near u = 1 without round-off (phi(1) = 1 exactly);
-        # phi itself when phi is symmetric
-        rev = P([1.0]) - phi(P([1.0, -1.0]))
-        rev.coef[0] = 0.0                  # 1 - phi(1) = 0 exactly, not round-off
-        self._rev = phi if self.start_poly == self.end_poly else rev
+        self._phi, self._rev = _maps(order, self.start_poly, self.end_poly)
 
     @property
     def n(self) -> int:
@@ -110,3 +95,28 @@ class EndClusteredPath:
             out.append(d[4] * f[1] ** 4 + 6 * d[3] * f[1] ** 2 * f[2]
                        + d[2] * (3 * f[2] ** 2 + 4 * f[1] * f[3]) + d[1] * f[4])
         return out
+
+
+@lru_cache(maxsize=64)
+def _maps(order: int, start_poly: tuple[float, ...], end_poly: tuple[float, ...]
+          ) -> tuple[list[Any], Any]:
+    """phi and its derivatives up to MAX_ORDER, and 1 - phi(1 - v), as polynomials (built
+    once per contact order and pair of end polynomials: every transcription of a
+    rest-to-rest plan shares them; they are never modified)."""
+    from numpy.polynomial import Polynomial as P
+    dphi = P([0.0, 1.0]) ** (order - 1) * P([1.0, -1.0]) ** (order - 1)
+    if start_poly or end_poly:
+        rest = dphi.integ()
+        dphi = dphi / rest(1.0)                  # the rest map's phi', integral 1
+        rest = rest / rest(1.0)                  # and its phi, the smoothstep S
+        p0 = P(list(start_poly) or [0.0])
+        p1 = P(list(end_poly) or [0.0])(P([1.0, -1.0]))
+        dphi = dphi + (1.0 - rest) * p0 + rest * p1
+    phi = dphi.integ()
+    phi = phi / phi(1.0)
+    derivs = [phi.deriv(k) if k else phi for k in range(MAX_ORDER + 1)]
+    # 1 - phi(1 - v), to evaluate phi near u = 1 without round-off (phi(1) = 1 exactly);
+    # phi itself when phi is symmetric
+    rev = P([1.0]) - phi(P([1.0, -1.0]))
+    rev.coef[0] = 0.0                  # 1 - phi(1) = 0 exactly, not round-off
+    return derivs, (phi if start_poly == end_poly else rev)
