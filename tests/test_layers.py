@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import flextopp as ft
 import pytest
 
 from flextopp.core.monomials import FACTORS, INDEX, LINEAR, MONOMIALS, PRODUCTS, STATES, \
@@ -204,17 +205,20 @@ def test_sampled_dynamics_agree_with_the_fine_stencil(get_case, name):
 
 
 @pytest.mark.parametrize("name", ["qb-2dof-vertical", "panda-sea"])
-def test_transcription_dynamics_agree_with_the_fine_stencil(get_case, name):
+@pytest.mark.parametrize("N", [12, 150])
+def test_transcription_dynamics_agree_with_the_fine_stencil(get_case, name, N):
     # the transcription's rows take m, c, g from 3 RNEA a point and 5-point differences of
-    # the neighbouring constraint points (spacing 1/300 inside, 1/1200 in the end
-    # intervals: truncation ~1e-7), the 3-point stencil where the spacing changes (~1e-6);
-    # against the 7-point stencil (~1e-10): measured <= 2.8e-6 relative to each array's
-    # largest value, so 2e-5 as above.  The optimum it gives moves by ~1e-8 relative
-    # (measured 1.2e-8 on panda-sea ED), far below the discretisation error (2e-4, T_REL)
+    # the neighbouring constraint points where they are at most 1/250 apart (N = 150:
+    # 1/300 inside, 1/1200 in the end intervals, truncation ~1e-7), the 7-point stencil
+    # elsewhere (where the spacing changes, and every point of a coarse grid: at N = 12 the
+    # differences were off by ~1e-2 and a plan exceeded its bound by 1 %); against the
+    # 7-point stencil (~1e-10): measured <= 1.6e-7 relative to each array's largest value
+    # (N = 150; 2e-9 at N = 100, exact at N = 12), 2e-5 as above.  The optimum moves by
+    # ~1e-9 relative, far below the discretisation error (2e-4, T_REL)
     from flextopp.core.dynamics import project_dynamics
     from flextopp.transcription import transcribe
     c = get_case(name)
-    tr = transcribe(c.robot, c.path, c.bounds, "ed")
+    tr = transcribe(c.robot, c.path, c.bounds, "ed", options=ft.PlanOptions(grid=N))
     assert tr.pd is not None
     fine = project_dynamics(c.robot, tr.path, tr.u)
     for k in ("m", "m1", "m2", "c", "c1", "c2", "g", "g1", "g2"):

@@ -154,12 +154,21 @@ _W1_5 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0
 _W2_5 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0
 
 
-def project_dynamics_sampled(robot: Robot, path: Path, s: np.ndarray) -> ProjectedDynamics:
+#: the largest spacing at which :func:`project_dynamics_sampled` differences neighbouring
+#: points: the truncation delta^4 f(6)/90 grows as delta^4, measured <= 2.8e-6 relative at
+#: delta = 1/300 (the transcription's interior at N = 150); at N = 12 (delta = 1/24) it was
+#: ~1e-2 and a plan exceeded its bound by 1 %
+MAX_SAMPLED_SPACING = 1.0 / 250
+
+
+def project_dynamics_sampled(robot: Robot, path: Path, s: np.ndarray,
+                             fallback: int = 3) -> ProjectedDynamics:
     """m, c, g and their first two derivatives at the increasing points ``s``, the
     derivatives from 5-point differences of the values at the neighbouring points themselves
-    (3 RNEA evaluations a point instead of the stencil's 9).  Points whose four neighbours are
-    not equally spaced (the two at each end, and those next to a change of spacing) take the
-    3-point stencil of :func:`project_dynamics`.  With a spacing delta the truncation is
+    (3 RNEA evaluations a point instead of the stencil's 9 or 21).  Points whose four
+    neighbours are not equally spaced (the two at each end, and those next to a change of
+    spacing), or spaced more than MAX_SAMPLED_SPACING apart, take the ``fallback`` stencil of
+    :func:`project_dynamics` (3 or 7 points).  With a spacing delta the truncation is
     delta^4 f(6)/90: at delta <= 1e-3 in the re-timed coordinate ~1e-9 relative, round-off
     ~1e-16 / delta^2 ~ 1e-10 (checked against the 7-point stencil in tests/test_layers.py)."""
     s = _check(robot, path, s)
@@ -170,7 +179,8 @@ def project_dynamics_sampled(robot: Robot, path: Path, s: np.ndarray) -> Project
     ok = np.zeros(N, dtype=bool)
     if N >= 5:
         win = np.stack([d[k:N - 4 + k] for k in range(4)])            # spacings of a window
-        ok[2:N - 2] = np.ptp(win, axis=0) <= 1e-9 * win.mean(axis=0)
+        ok[2:N - 2] = ((np.ptp(win, axis=0) <= 1e-9 * win.mean(axis=0))
+                       & (win.max(axis=0) <= MAX_SAMPLED_SPACING))
     jet = evaluate_jet(path, s)
     zero = np.zeros((N, n))
     tau = robot.rnea_batch(np.concatenate([jet[0]] * 3), np.concatenate([zero, zero, jet[1]]),
@@ -189,7 +199,7 @@ def project_dynamics_sampled(robot: Robot, path: Path, s: np.ndarray) -> Project
         out[name], out[name + "1"], out[name + "2"] = f, d1, d2
     rest = np.flatnonzero(~ok)
     if rest.size:
-        st = project_dynamics(robot, path, s[rest], stencil=3)
+        st = project_dynamics(robot, path, s[rest], stencil=fallback)
         for k in ("m1", "m2", "c1", "c2", "g1", "g2"):
             out[k][rest] = getattr(st, k)
     return ProjectedDynamics(s=s, q=jet[0], q1=jet[1], q2=jet[2], q3=jet[3], q4=jet[4],

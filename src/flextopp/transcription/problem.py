@@ -64,7 +64,8 @@ def _dynamics(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
     """What the rows of ``cons`` need at ``u``: the path-projected dynamics, or the path's
     jet alone when every bound is on link quantities."""
     kinematic = not needs_dynamics(c.quantity for c in cons)
-    return path_jet(robot, path, u) if kinematic else project_dynamics_sampled(robot, path, u)
+    return (path_jet(robot, path, u) if kinematic
+            else project_dynamics_sampled(robot, path, u, fallback=7))
 
 
 def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
