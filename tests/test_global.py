@@ -242,3 +242,25 @@ def test_bound_is_valid_on_the_reference_cases(get_case, name, method):
     c = get_case(name)
     _bound_below_best(ft.plan(c.robot, c.path, c.bounds, method,
                               options=ft.PlanOptions(grid=12, bound=True)))
+
+
+def test_a_failed_relaxation_never_reports_a_bound_above_the_plan(qb, monkeypatch):
+    # an LP that HiGHS declares infeasible although the local optimum lies in it (seen once
+    # on a randomized panda-sea case at N = 12, with rows later made accurate) is a
+    # numerical failure: the certificate falls back to the rows linear in the states, and
+    # says so, instead of reporting T >= inf.  The failure is injected here: the first
+    # relaxation solve returns an infinite value
+    import flextopp.solvers.relaxation as rel
+    real = rel.lower_bound
+    calls = []
+
+    def failing(prog, boxes):
+        calls.append(1)
+        return (np.inf, None) if len(calls) == 1 else real(prog, boxes)
+
+    monkeypatch.setattr(rel, "lower_bound", failing)
+    p = ft.plan(qb.robot, qb.path, qb.bounds, "ed", options=ft.PlanOptions(grid=8, bound=True))
+    assert p.ok and len(calls) == 2
+    assert p.certificate is not None and p.certificate.status == "relaxation LP failed"
+    # valid, and not the trivial 0: the link velocity rows alone bound T from below
+    assert 0 < p.lower_bound <= p.objective * (1 + BOUND_SLACK)

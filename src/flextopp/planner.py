@@ -165,19 +165,26 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
     make the LP badly conditioned."""
     from .solvers.scip import solve_global_isolated
     from .solvers.lifted import lift
-    from .solvers.relaxation import linear_boxes, lower_bound
+    from .solvers.relaxation import Boxes, linear_boxes, lower_bound
 
     t0 = time.perf_counter()
     cut = objective * (1 + 1e-6)
     prog0 = lift(base.grid, base.u, base.canon)
     boxes0 = linear_boxes(prog0, cut, prog0.coefficients(z))
     root = lower_bound(prog0, boxes0)[0]
+    solved = bool(np.isfinite(root) and root <= cut)
+    if not solved:
+        # the relaxation holds the local optimum, so an LP declared infeasible (an infinite
+        # "bound") or a value above the optimum is a numerical failure, not a proof: the
+        # bound of the rows linear in the states alone, or the trivial bound 0
+        alt = lower_bound(prog0, Boxes.unbounded(prog0.E))[0]
+        root = float(alt) if np.isfinite(alt) and 0.0 <= alt <= cut else 0.0
     if opts.solver != "global":
         gap = (objective - root) / objective if np.isfinite(root) else 1.0
         cert = Certificate(solver="relaxation", lower_bound=float(root),
                            gap=float(max(0.0, gap)), root_bound=float(root), nodes=0,
                            seconds=time.perf_counter() - t0, status="relaxation solved"
-                           if np.isfinite(root) else "relaxation LP failed")
+                           if solved else "relaxation LP failed")
         return cert, None, Status.OPTIMAL, f"lower bound by convex relaxation " \
             f"{root:.6g} s"
     if tr.u.size == base.u.size:          # no refinement points: the same program
