@@ -20,8 +20,9 @@ from flextopp.transcription.presolve import drop_implied
 from flextopp.transcription.quartic import PiecewiseQuartic
 
 #: T of the same NLP with and without the implied rows: both stop at a KKT error of 1e-9,
-#: the rows dropped only change the barrier's bias (~1e-9 per row, measured 7e-13 on
-#: qb-2dof ED); a dropped row that was not implied moves T by far more than 1e-6
+#: the rows dropped only change the barrier's bias (~1e-9 per row; measured with IPOPT at
+#: N = 40: 5.3e-10 on qb-2dof ED, 2.4e-11 on panda-sea ED); a dropped row that was not
+#: implied moves T by far more than 1e-6
 SAME_T = 1e-6
 
 
