@@ -227,11 +227,22 @@ def test_phase_1_stationary_at_a_violation_is_infeasible_without_ipopt():
     assert p.status is ft.Status.INFEASIBLE and p.solver == "banded", p.message
     assert "stationary point" in p.message
     # the bound that cannot hold, named where it fails: J1's motor torque, inside the range
-    # of s where its static value alone exceeds the bound (measured s in [0.252, 0.5])
+    # of s where its static value alone exceeds the bound.  That range from Pinocchio
+    # directly: at rest the motor torque is the gravity torque G(q(s)) (s in [0.244,
+    # 0.925]; the plan named [0.252, 0.5]); one grid interval of slack at each end,
+    # the rows being sampled on the grid
+    import pinocchio as pin
     inf = p.infeasibility
     assert inf is not None and inf.quantity == "motor_torque"
     assert inf.joint == c.robot.joint_names[0]
-    assert inf.s_end is not None and 0.24 <= inf.s < inf.s_end <= 0.93
+    sf = np.linspace(0, 1, 2001)
+    data = c.robot.model.createData()
+    zero = np.zeros(c.robot.n)
+    g1 = np.array([pin.rnea(c.robot.model, data, q, zero, zero)[0] for q in path(sf)])
+    lo, hi = bounds.motor_torque.lower[0], bounds.motor_torque.upper[0]
+    over = sf[(g1 < lo) | (g1 > hi)]
+    h = 1.0 / grid
+    assert inf.s_end is not None and over.min() - h <= inf.s < inf.s_end <= over.max() + h
     # measured 97 iterations; 300 is a third of what the old path (phase 1 failure, then
     # IPOPT) took
     assert p.iterations < 300
@@ -280,12 +291,13 @@ def test_warm_start_of_a_refined_nlp():
     # as above).  qb-2dof R at N = 150: the dense check of the first solution finds 8 peaks
     # above the tolerance (the planner's first refinement of this case)
     from flextopp.transcription.quartic import PiecewiseQuartic as PQ
-    from flextopp.verify import PEAK_TOLERANCE, dense_resampling
+    from flextopp.verify import PEAK_TOLERANCE, resample_dense
     tr, z0 = _problem("qb-2dof", "r")
     first = BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
     assert first.outcome is SolveOutcome.OPTIMAL and first.warm is not None
-    ud, _, worst = dense_resampling(PQ(tr.grid, first.z), tr.robot, tr.path, tr.bounds,
-                                    tuple(c.quantity for c in tr.constraints))
+    dense = resample_dense(PQ(tr.grid, first.z), tr.robot, tr.path, tr.bounds,
+                           tuple(c.quantity for c in tr.constraints))
+    ud, worst = dense.u, dense.worst
     bad = worst > 1.0 + PEAK_TOLERANCE / 2
     assert bad.any()
     ref_tr = tr.resample(ud[bad])

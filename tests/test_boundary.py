@@ -65,6 +65,9 @@ def test_jerk_limited_moving_ends_match_ruckig(get_case, v0, a0, v1, a1):
     assert abs(p.duration - traj.duration) <= T_REL * traj.duration, (p.duration,
                                                                        traj.duration)
     tr = p.sample(1000.0)
+    # the start's equality rows hold to the solvers' bound relaxation (1e-8 of their
+    # scale): measured 4.9e-9 (velocity) and 9.9e-9 (acceleration) relative; 1e-7 and 1e-6
+    # leave margin, while a state missed by a grid interval is off by >= 1e-3
     assert tr.signals["link_velocity"][0, 0] == pytest.approx(v0, rel=1e-7)
     assert tr.signals["link_acceleration"][0, 0] == pytest.approx(a0, rel=1e-6)
 
@@ -313,6 +316,29 @@ def test_replan_from_a_state_without_slack_is_planned_on_the_remainder(get_case,
     assert abs(t + p2.duration - p.duration) <= 2 * T_REL * p.duration
 
 
+def test_remainder_problem_rows_come_from_its_own_path(get_case, get_plan):
+    # the remainder transcription has its own re-timing and points: the dynamics it keeps
+    # for refinements and widenings are projected there (they once were the fresh
+    # transcription's, 61 points against its 25 on qb-2dof IC at N = 12), and its widened
+    # rows equal rows built from scratch at its points (the same arithmetic: exact)
+    from flextopp.transcription import transcribe
+    from flextopp.transcription.boundary import remainder_problem
+    from flextopp.transcription.problem import _canonical
+    c = get_case("qb-2dof")
+    p = get_plan("qb-2dof", "ic")
+    tr = transcribe(c.robot, c.path, c.bounds, "ic", start=p.state_at(0.272),
+                    options=ft.PlanOptions(grid=12))
+    rem = remainder_problem(tr)
+    assert rem is not None
+    rtr = rem[0]
+    assert rtr.pd is not None and np.array_equal(rtr.pd.s, rtr.u)
+    wide = rtr.relaxed(2e-3)
+    fresh = _canonical(rtr.robot, rtr.path, wide.constraints, rtr.u, rtr.start, rtr.end)
+    for a, b in zip(wide.canon, fresh):
+        assert np.array_equal(a.form.coeffs, b.form.coeffs)
+        assert np.array_equal(a.lower, b.lower) and np.array_equal(a.upper, b.upper)
+
+
 def test_replan_on_the_braking_phase_starts_from_the_sampled_motion(get_case, get_plan):
     """qb-2dof ED at t = 0.62 s (s = 0.973, the motor running backwards to brake the links):
     from the constant guess phase 1 stopped 0.83 away from feasibility (IPOPT: infeasible); the
@@ -372,6 +398,9 @@ def test_replan_on_a_subpath_with_the_parents_state(get_case, get_plan):
     ta, tb = a.sample(1000.0), b.sample(1000.0)
     np.testing.assert_allclose(tb.t, ta.t, rtol=0, atol=1e-12)
     np.testing.assert_allclose(tb.q, ta.q, rtol=0, atol=1e-12)
+    # the same NLP (T to 1e-12), sampled through two path coordinates (the sub-path's s
+    # vs s0 + L s of the whole): measured identical; 1e-9 of each signal's scale allows
+    # the round-off of the two coordinate maps, which the snap and motor torque amplify
     for k in ta.signals:
         np.testing.assert_allclose(tb.signals[k], ta.signals[k], rtol=1e-9,
                                    atol=1e-9 * np.abs(ta.signals[k]).max(), err_msg=k)

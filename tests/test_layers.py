@@ -239,11 +239,12 @@ def test_dense_check_finds_the_peaks_of_a_refined_sampling(get_case, name, metho
     import flextopp as ft
     from flextopp.core.quantities import Quantity
     from flextopp.trajectory import signals_at
-    from flextopp.verify import REPORTED, dense_resampling, normalised
+    from flextopp.verify import REPORTED, normalised, resample_dense
     c = get_case(name)
     p = ft.plan(c.robot, c.path, c.bounds, method, options=ft.PlanOptions(grid=100,
                                                                           accuracy=False))
-    u, vals, _ = dense_resampling(p.b, p.robot, p.path, p.bounds, p.constrained)
+    dense = resample_dense(p.b, p.robot, p.path, p.bounds, p.constrained)
+    u, vals = dense.u, dense.vals
     uf = np.linspace(0, 1, 100 * 200 + 1)
     ref = signals_at(p.b, p.robot, p.path, uf)[0]
     checked = 0
@@ -265,13 +266,14 @@ def test_kinematic_check_needs_no_dynamics_and_agrees_with_the_full_one(get_case
     import flextopp as ft
     from flextopp.core.dynamics import path_jet
     from flextopp.trajectory import signals_at
-    from flextopp.verify import dense_resampling
+    from flextopp.verify import resample_dense
     c = get_case("qb-2dof-vertical")
     kin = ft.Bounds(link_velocity=c.bounds.link_velocity,
                     link_acceleration=c.bounds.link_acceleration)
     p = ft.plan(c.robot, c.path, kin, "r", options=ft.PlanOptions(grid=60, accuracy=False))
     assert p.status is ft.Status.OPTIMAL
-    u, vals, _ = dense_resampling(p.b, p.robot, p.path, p.bounds, p.constrained)
+    dense = resample_dense(p.b, p.robot, p.path, p.bounds, p.constrained)
+    u, vals = dense.u, dense.vals
     assert set(vals) == {"link_velocity", "link_acceleration"}
     full = signals_at(p.b, p.robot, p.path, u)[0]
     for k, v in vals.items():

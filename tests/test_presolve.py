@@ -3,7 +3,8 @@ elastic-torque family implied by another at every point is dropped.
 
 Independent references: the rows built without the presolve (each bound's own canonical
 form, as the transcription builds it), solved by IPOPT (another formulation and code), and
-the identity theta = q - delta recomputed from the signal evaluator.
+the dropped bound evaluated at the presolved optimum from its own row (built without the
+presolve).
 """
 
 import dataclasses
@@ -56,8 +57,9 @@ def test_the_implied_family_is_dropped_and_the_optimum_unchanged(get_case, name,
     b = solver_for(tr.grid, tr.u, full).solve(full, z0)
     assert a.outcome is b.outcome is ft.solvers.base.SolveOutcome.OPTIMAL
     assert a.objective == pytest.approx(b.objective, rel=SAME_T)
-    # the dropped bound holds at the presolved optimum: theta = q - delta recomputed from
-    # the bound's own row
+    # the dropped bound holds at the presolved optimum, evaluated from the bound's own row;
+    # 1e-7 of its half-width: the kept row holds to IPOPT's bound relaxation (1e-8 of the
+    # bound) and theta = q - delta carries it over, times K delta / theta's scale <= 10
     x = PiecewiseQuartic(tr.grid, a.z).states(tr.u)
     r = next(f for f in full if f.quantity is dropped)
     v = evaluate(r.form, *x)

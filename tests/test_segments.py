@@ -94,6 +94,9 @@ def test_waypoint_segments_and_boundary_states_of_the_whole(get_case):
     # equality row on s_dot (relaxed by 1e-8); s_dot is of the whole path's coordinate
     assert tr.s_dot[0] == pytest.approx(0.8, rel=1e-7)
     assert tr.s[0] == 0.0 and tr.s[-1] == pytest.approx(1.0, abs=1e-12)
+    # the part's spline through its end waypoint, evaluated at s = 1 of the whole through
+    # the knots' map (measured exact); 1e-9 allows that map's round-off times the spline's
+    # slope
     np.testing.assert_allclose(tr.q[-1], B, atol=1e-9)
     # the first part alone, from the same state in its own coordinate (s_dot / its length)
     L = p.part_span[0][1] - p.part_span[0][0]

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from typing import Iterable
+from typing import Callable, Iterable
 
 import numpy as np
 
@@ -295,12 +295,8 @@ def _local_solve(tr: Transcription, z0: np.ndarray, scale: float,
         if tol is not None:
             options["tol"] = tol
         solver = local_solver(name, tr.grid, tr.u, canon, options)
-        if name == "banded" and warm is not None and k == scale:
-            from .solvers.banded import BandedSolver
-            assert isinstance(solver, BandedSolver)
-            sol = solver.solve(canon, z0 / k, warm=warm)
-        else:
-            sol = solver.solve(canon, z0 / k)
+        # a warm start belongs to the scaled units it was computed in
+        sol = solver.solve(canon, z0 / k, warm=warm if k == scale else None)
         return replace(sol, z=sol.z * k, objective=sol.objective / np.sqrt(k), solver=name)
 
     def solve(k: float) -> LocalSolution:
@@ -575,18 +571,20 @@ def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
         return solved, ""
     remainder = remainder_problem(tr)
     note = ""
-    attempts: list[tuple[Transcription, np.ndarray | None, str]] = []
+    # each attempt's transcription built only when it is tried
+    attempts: list[tuple[Callable[[], Transcription], np.ndarray | None, str]] = []
     widened = _NO_SLACK_NOTE.format(NO_SLACK)
     if remainder is not None:
-        attempts.append((remainder[0], remainder[1], _ON_REMAINDER))
-    attempts.append((tr.relaxed(NO_SLACK), None, widened))
+        rem_tr = remainder[0]
+        attempts.append((lambda: rem_tr, remainder[1], _ON_REMAINDER))
+    attempts.append((lambda: tr.relaxed(NO_SLACK), None, widened))
     if remainder is not None:
-        attempts.append((remainder[0].relaxed(NO_SLACK), remainder[1],
+        attempts.append((lambda: rem_tr.relaxed(NO_SLACK), remainder[1],
                          _ON_REMAINDER + widened))
-    for tr_try, z0, why in attempts:
+    for make, z0, why in attempts:
         if time.perf_counter() >= tr.deadline:
             break
-        retry = _solve_refined(tr_try, constrained, z0)
+        retry = _solve_refined(make(), constrained, z0)
         secs, iters = secs + retry.seconds, iters + retry.iterations
         if retry.status is Status.OPTIMAL:
             solved, note = retry, why

@@ -207,8 +207,8 @@ class Plan:
 
     def verify(self, resampled: Any = None) -> Verification:
         """Dense verification of this plan's b(u) (:func:`flextopp.verify.verify_plan`;
-        ``resampled``: a :class:`flextopp.verify.Resampling` of this b, or its points and
-        signals, when already computed)."""
+        ``resampled``: a :class:`flextopp.verify.Resampling` of this b, when already
+        computed)."""
         from .verify import verify_plan
         return verify_plan(self, resampled)
 

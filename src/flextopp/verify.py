@@ -18,8 +18,8 @@ from .core.quantities import (LinearForm, evaluate_forms, evaluate_signals, line
                               needs_dynamics)
 from .transcription.quartic import Grid, PiecewiseQuartic
 
-__all__ = ["normalised", "dense_resampling", "resample_dense", "Resampling", "dense_sampling",
-           "DenseSampling", "verify_plan", "PEAK_TOLERANCE", "REPORTED",
+__all__ = ["normalised", "resample_dense", "Resampling", "dense_sampling", "DenseSampling",
+           "verify_plan", "PEAK_TOLERANCE", "REPORTED",
            "ACTIVE"]
 
 #: the quantities reported in ``peaks`` (as in the paper's Table I), in this order
@@ -126,14 +126,13 @@ def _bounded(bounds: Bounds, constrained: tuple[Quantity, ...]) -> list[Quantity
 
 @dataclass(frozen=True)
 class DenseSampling:
-    """What :func:`dense_resampling` needs at the points of :func:`_sampling` that does not
-    depend on b(u): the points, their path coordinate, the canonical form of every bounded
-    quantity there (from fresh projected dynamics) and its bounds.  It depends on the grid,
+    """What :func:`resample_dense` needs at the points of :func:`_sampling` that does not
+    depend on b(u): the points, the canonical form of every bounded quantity there (from
+    fresh projected dynamics) and its bounds.  It depends on the grid,
     the robot, the re-timed path and the bounds alone, so the resamplings of several b(u)
     on one grid (a refinement's solutions, the final verification) share it."""
 
     u: np.ndarray
-    s: np.ndarray
     bounded: tuple[Quantity, ...]
     forms: tuple[LinearForm, ...]
     limits: tuple[tuple[np.ndarray, np.ndarray], ...]
@@ -148,7 +147,7 @@ def dense_sampling(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bou
     pd = (project_dynamics_sampled(robot, path, u) if needs_dynamics(bounded)
           else path_jet(robot, path, u))
     s = path.phi(u)
-    return DenseSampling(u=u, s=s, bounded=bounded,
+    return DenseSampling(u=u, bounded=bounded,
                          forms=tuple(linear_form(q, pd, robot.stiffness, robot.motor_inertia)
                                      for q in bounded),
                          limits=tuple(_limits(bounds, q, s) for q in bounded))
@@ -170,15 +169,6 @@ class Resampling:
     vals: dict[str, np.ndarray]
     worst: np.ndarray
     norm: dict[str, np.ndarray]
-
-
-def dense_resampling(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
-                     bounds: Bounds, constrained: tuple[Quantity, ...],
-                     sampling: DenseSampling | None = None
-                     ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
-    """(u, signals, worst) of :func:`resample_dense`."""
-    r = resample_dense(b, robot, path, bounds, constrained, sampling)
-    return r.u, r.vals, r.worst
 
 
 def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
@@ -238,36 +228,25 @@ def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
     return Resampling(u, out, worst, norm)
 
 
-def verify_plan(plan: Plan, resampled: Resampling | tuple[np.ndarray, dict[str, np.ndarray]]
-                | None = None) -> Verification:
+def verify_plan(plan: Plan, resampled: Resampling | None = None) -> Verification:
     """Recompute every bounded quantity on a dense resampling (:func:`resample_dense`:
     fresh path-projected dynamics and the continuous b(u), not the solver's variables);
     report peak normalised values per quantity and joint.  ``resampled`` passes a
-    resampling already computed for this plan's b (a :class:`Resampling`, or the points
-    and signals)."""
+    resampling already computed for this plan's b."""
     if plan.b is None:
         raise ValueError("plan has no trajectory")
     if resampled is None:
         resampled = resample_dense(plan.b, plan.robot, plan.path, plan.bounds,
                                    plan.constrained)
-    norm: dict[str, np.ndarray] = {}
-    if isinstance(resampled, Resampling):
-        u, vals, norm = resampled.u, resampled.vals, resampled.norm
-    else:
-        u, vals = resampled
+    u = resampled.u
     # the bounds are read on the part planned; where and when active is reported in s of
     # the path given to plan() (a re-plan covers its part span = [s0, s1])
-    s_part = plan.path.phi(u)
-    s = plan.span[0] + (plan.span[1] - plan.span[0]) * s_part
+    s = plan.span[0] + (plan.span[1] - plan.span[0]) * plan.path.phi(u)
     peaks, where, active = {}, {}, {}
-    for q in tuple(dict.fromkeys(REPORTED + (Quantity.RIGID_TORQUE,) + plan.constrained)):
-        bound = plan.bounds.get(q)
-        if bound is None:
-            continue
-        r = norm[q.value] if q.value in norm else normalised(vals[q.value], *bound.at(s_part))
-        peaks[q.value] = r.max(axis=0)
-        where[q.value] = s[np.argmax(r, axis=0)]
-        active[q.value] = [_ranges(s, r[:, i] >= ACTIVE) for i in range(r.shape[1])]
+    for key, r in resampled.norm.items():        # every bounded quantity, normalised
+        peaks[key] = r.max(axis=0)
+        where[key] = s[np.argmax(r, axis=0)]
+        active[key] = [_ranges(s, r[:, i] >= ACTIVE) for i in range(r.shape[1])]
     return Verification(peaks=peaks, where_s=where,
                         constrained=tuple(q.value for q in plan.constrained
                                           if q.value in peaks), points=u.size,

@@ -170,7 +170,7 @@ def plan_segments(robot: Robot, segments: Sequence[Path | Sequence[Sequence[floa
     # each part as long as its arc length in joint space
     widths: list[float] = []
     paths: list[Path] = []
-    for k, g in enumerate(groups):
+    for g in groups:
         members = [segs[i] for i in g]
         lens = tangent_lengths(members)
         arc = sum(_arc_length(m) for m in members)
@@ -181,6 +181,7 @@ def plan_segments(robot: Robot, segments: Sequence[Path | Sequence[Sequence[floa
     knots = np.concatenate([[0.0], np.cumsum(widths) / total])
     knots[-1] = 1.0
     plans, spans = [], []
+    checked = bounds.validated(robot)
     for k, (g, p) in enumerate(zip(groups, paths)):
         a, e = float(knots[g[0]]), float(knots[g[-1] + 1])
         st = start if k == 0 else None
@@ -188,7 +189,7 @@ def plan_segments(robot: Robot, segments: Sequence[Path | Sequence[Sequence[floa
         L = e - a
         # the boundary states and the bounds tabulated in s of the whole are in its
         # coordinate: the part's is (s - a) / L
-        part_bounds = bounds.validated(robot).restricted(a, e)
+        part_bounds = checked.restricted(a, e)
         plans.append(plan(robot, p, part_bounds, method, extra=extra, options=options,
                           start=None if st is None else st.scaled(L),
                           end=None if en is None else en.scaled(L)))

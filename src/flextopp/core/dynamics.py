@@ -181,6 +181,8 @@ def project_dynamics_sampled(robot: Robot, path: Path, s: np.ndarray,
         win = np.stack([d[k:N - 4 + k] for k in range(4)])            # spacings of a window
         ok[2:N - 2] = ((np.ptp(win, axis=0) <= 1e-9 * win.mean(axis=0))
                        & (win.max(axis=0) <= MAX_SAMPLED_SPACING))
+    if not ok.any():      # no point can be differenced (scattered points, a coarse grid)
+        return project_dynamics(robot, path, s, stencil=fallback)
     jet = evaluate_jet(path, s)
     zero = np.zeros((N, n))
     tau = robot.rnea_batch(np.concatenate([jet[0]] * 3), np.concatenate([zero, zero, jet[1]]),

@@ -390,9 +390,6 @@ class _MainNLP:
         self._delta_last = self._delta or self._delta_last
         return self._delta
 
-    def solve(self, rhs: np.ndarray) -> np.ndarray:
-        return K.band_solve(self._cb, rhs)
-
     def newton(self, gf: np.ndarray, sig: np.ndarray, rp: np.ndarray, il: np.ndarray,
                iu: np.ndarray, mu: float, kd: float) -> tuple[np.ndarray, np.ndarray]:
         """The Newton step dc for the row right-hand side K.row_rhs(..., mu, kd) and J dc."""
@@ -539,8 +536,8 @@ class WarmStart:
     rows added at new evaluation points (the planner's refinement, docs/method.md §9): the
     grid and evaluation points it belongs to, the row families' signature and bounds (a
     row is carried over only where its point, family and bounds are the same), the
-    coefficients c, and per row the slack, its gaps and the multipliers; mu its barrier
-    parameter."""
+    coefficients c, and per row the slack and the multipliers (the gaps follow from the
+    slack); mu its barrier parameter."""
 
     grid_u: np.ndarray
     eval_u: np.ndarray
@@ -549,8 +546,6 @@ class WarmStart:
     hi: np.ndarray
     c: np.ndarray
     s: np.ndarray
-    sl: np.ndarray
-    su: np.ndarray
     y: np.ndarray
     zl: np.ndarray
     zu: np.ndarray
@@ -649,8 +644,8 @@ class BandedSolver:
                              self.name, ws)
 
     def _warm_rows(self, main: _MainNLP, w: WarmStart) -> tuple | None:
-        """(c, s, sl, su, y, zl, zu, carried, mu) for main from w: the rows of w's points
-        carried over (their slack, gaps and multipliers), ``carried`` marking them; None
+        """(c, s, y, zl, zu, carried, mu) for main from w: the rows of w's points
+        carried over (their slack and multipliers), ``carried`` marking them; None
         when w belongs to another grid or set of row families, or any shared row's bounds
         differ."""
         rw = main.rw
@@ -681,7 +676,7 @@ class BandedSolver:
         carried = np.zeros(m, dtype=np.bool_)
         carried[new_rows] = True
         out = []
-        for a in (w.s, w.sl, w.su, w.y, w.zl, w.zu):
+        for a in (w.s, w.y, w.zl, w.zu):
             b = np.zeros(m)
             b[new_rows] = a[old_rows]
             out.append(b)
@@ -855,10 +850,11 @@ class BandedSolver:
         the dual error <= acceptable_tol (or <= _P1_DUAL with the objective fixed to 1e-8)
         for acceptable_iter iterations, or when the line search fails with complementarity
         <= acceptable_tol and dual error <= _P1_DUAL; ends with message "stationary" when
-        true.  ``warm``: (s, sl, su, y, zl, zu, carried, mu) from :meth:`_warm_rows`:
+        true.  ``warm``: (s, y, zl, zu, carried, mu) from :meth:`_warm_rows`:
         the carried rows start from those values, the others as usual, mu from the last."""
         o = self.options
         acc_tol = float(o["acceptable_tol"])
+        n_acc = int(o["acceptable_iter"])
         verbose = bool(o["verbose"])
         m = nlp.m
         hasl, hasu, lo, hi = nlp.hasl, nlp.hasu, nlp.lo, nlp.hi
@@ -893,19 +889,16 @@ class BandedSolver:
             zu = np.where(hasu, 1.0, 0.0)
         y = zu - zl
         if warm is not None:
-            ws, wsl, wsu, wy, wzl, wzu, keep, mu = warm
-            keep = keep & ~nlp.exact      # the exact rows keep s = row value
+            ws, wy, wzl, wzu, carried, mu = warm
+            keep = carried & ~nlp.exact   # the exact rows keep s = row value
             s = np.where(keep, ws, s)
-            sl = np.where(keep, wsl, sl)
-            su = np.where(keep, wsu, su)
-            y = np.where(keep, wy, y)
             # the added rows: multipliers centred for _WARM_NEW_MU (not z = 1: a one-sided
             # row then starts with y = -+1 and a complementarity of its whole gap, and the
             # step lengths stayed near 0 for 20 iterations on panda-sea ED)
             zl = np.where(keep, wzl, np.where(hasl, _WARM_NEW_MU / sl, 0.0))
             zu = np.where(keep, wzu, np.where(hasu, _WARM_NEW_MU / su, 0.0))
             y = np.where(keep, wy, zu - zl)
-            keep_b = warm[6] & nlp.exact  # ... but their multipliers are carried over
+            keep_b = carried & nlp.exact  # ... but their multipliers are carried over
             y = np.where(keep_b, wy, y)
             zl = np.where(keep_b, wzl, zl)
             # the carried rows' slacks at least _WARM_PUSH inside their bounds (the
@@ -951,21 +944,19 @@ class BandedSolver:
                 print(f"{self._iters:4d} f={f:.10f} pr={e_prim:.2e} du={e_dual:.2e} "
                       f"co={e_comp:.2e} mu={mu:.2e} {'free' if free else 'mono'} "
                       f"d={nlp._delta:.1e}")
-            if E0 <= tol or acc_count + (E0 <= acc_tol) >= int(o["acceptable_iter"]):
-                if stop is None:
-                    self._final = (nlp, x.copy(), s.copy(), sl.copy(), su.copy(), y.copy(),
-                                   zl.copy(), zu.copy(), mu)
-                if E0 <= tol:
-                    return _Exit(SolveOutcome.OPTIMAL, x, "optimal", E0)
             acc_count = acc_count + 1 if E0 <= acc_tol else 0
-            if acc_count >= int(o["acceptable_iter"]):
-                return _Exit(SolveOutcome.OPTIMAL, x, "solved to acceptable level", E0)
+            if E0 <= tol or acc_count >= n_acc:
+                if stop is None:
+                    self._final = (nlp, x.copy(), s.copy(), y.copy(), zl.copy(), zu.copy(),
+                                   mu)
+                return _Exit(SolveOutcome.OPTIMAL, x,
+                             "optimal" if E0 <= tol else "solved to acceptable level", E0)
             if stationary is not None:
                 flat = abs(f - f_prev) <= 1e-8 * max(1.0, abs(f))
                 near = e_comp <= acc_tol and (e_dual <= acc_tol or (e_dual <= _P1_DUAL and flat))
                 stat_count = stat_count + 1 if near else 0
                 f_last, f_prev = f_prev, f
-                if stat_count >= int(o["acceptable_iter"]) and stationary(x):
+                if stat_count >= n_acc and stationary(x):
                     return _Exit(SolveOutcome.INFEASIBLE, x, "stationary", E0)
             if mu_max < 0:
                 mu_max = 1e3 * max(avg, mu)

@@ -48,10 +48,12 @@ class LocalSolution:
 
 class LocalSolver(Protocol):
     """One local NLP solver for one problem structure (grid, evaluation points, constraint
-    kinds); :meth:`solve` takes the numbers of the canonical constraints and a start z0."""
+    kinds); :meth:`solve` takes the numbers of the canonical constraints and a start z0,
+    and ``warm``: the ``LocalSolution.warm`` of an earlier solve of this solver kind (a
+    solver that cannot use it ignores it)."""
 
     name: str
 
-    def solve(self, constraints: list[CanonicalConstraint], z0: np.ndarray
-              ) -> LocalSolution:  # pragma: no cover - protocol
+    def solve(self, constraints: list[CanonicalConstraint], z0: np.ndarray,
+              warm: object | None = None) -> LocalSolution:  # pragma: no cover - protocol
         ...

@@ -111,7 +111,9 @@ class IpoptSolver:
                                     value=dict(ipopt_options or {})) from None
         self.n_x = nz + E
 
-    def solve(self, constraints: list[CanonicalConstraint], z0: np.ndarray) -> LocalSolution:
+    def solve(self, constraints: list[CanonicalConstraint], z0: np.ndarray,
+              warm: object | None = None) -> LocalSolution:
+        """Solve from z0 (``warm``: ignored; IPOPT starts from z0 alone)."""
         E = self.eval_u.size
         pvals, lbg, ubg = [], [np.zeros(self._n_eq)], [np.zeros(self._n_eq)]
         for c, (sqrt_b, n, mask) in zip(constraints, self.signature):

@@ -39,7 +39,7 @@ __all__ = ["fixed_count", "retimed_state", "boundary_rows", "state_on_retimed",
            "RobotState", "path_state_from_robot", "free_state_intervals", "END_NAMES",
            "end_state_violation", "admit_boundary", "plan_state_at", "BOUNDARY_TOLERANCE",
            "Ends", "resolve_boundary", "PARENT_S_TOLERANCE",
-           "SampledMotion", "remainder_problem", "REMAINDER_MIN_H", "motion_violation"]
+           "SampledMotion", "remainder_problem", "REMAINDER_MIN_H"]
 
 #: which end: the row label and where it is on the re-timed path
 END_NAMES = {"start": 0.0, "end": 1.0}
@@ -464,24 +464,6 @@ class SampledMotion:
 REMAINDER_MIN_H = 1e-9
 
 
-def motion_violation(tr: "Transcription", z: np.ndarray) -> float:
-    """The largest violation of the bound rows of ``tr`` by the motion z at its constraint
-    points, relative to each bound's half-width (0 within every bound)."""
-    from ..core.quantities import evaluate
-    st = PiecewiseQuartic(tr.grid, z).states(tr.u)
-    worst = 0.0
-    for c in tr.bound_rows:
-        v = evaluate(c.form, *st)
-        half = 0.5 * (c.upper - c.lower)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            r = np.maximum(v - c.upper, c.lower - v) / np.where(np.isfinite(half), half,
-                                                                 np.inf)
-        r = r[np.isfinite(r)]
-        if r.size:
-            worst = max(worst, float(r.max()))
-    return worst
-
-
 def remainder_problem(tr: "Transcription", stride: int = 1
                       ) -> tuple["Transcription", np.ndarray] | None:
     """The re-plan ``tr`` (a start in motion sampled from a plan, ``tr.start.origin`` a
@@ -493,7 +475,7 @@ def remainder_problem(tr: "Transcription", stride: int = 1
     motion's node states, not a C^3 quartic on that grid).  None when the state is not
     sampled from a plan, or that plan does not end where ``tr`` does."""
     from ..path.states import RemainderRetiming
-    from .problem import _canonical, eval_points
+    from .problem import _canonical, _dynamics, eval_points
     from .quartic import Grid
     motion = tr.start.origin
     if not isinstance(motion, SampledMotion) or tr.start.is_rest or not tr.end.is_rest:
@@ -527,5 +509,6 @@ def remainder_problem(tr: "Transcription", stride: int = 1
     z[4 * (N + 1):] = old.z[4 * (old.grid.N + 1):][j] * x_t ** 2
     path = RemainderRetiming(base, motion.path, x_t)
     u = eval_points(grid, tr.options)
-    canon = _canonical(tr.robot, path, tr.constraints, u, tr.start, tr.end)
-    return replace(tr, path=path, grid=grid, u=u, canon=canon), z
+    pd = _dynamics(tr.robot, path, tr.constraints, u)     # (tr.pd is of tr's path and u)
+    canon = _canonical(tr.robot, path, tr.constraints, u, tr.start, tr.end, pd)
+    return replace(tr, path=path, grid=grid, u=u, canon=canon, pd=pd), z

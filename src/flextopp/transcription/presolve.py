@@ -1,5 +1,5 @@
 """An exact presolve of the canonical rows: a bound that another bound implies at every
-constraint point is not passed to the solvers as a row.
+constraint point is made infinite (no constraint).
 
 The elastic torque tau_e = m a1/2 + c b + g (docs/formulation.md §3) enters three
 quantities of the same joint at the same point as an affine function of tau_e alone:
@@ -13,9 +13,9 @@ contains another's at every constraint point, the first bound holds whenever the
 does.  On the reference cases one of the two is implied for every joint: qb-2dof's
 deflection bound (±pi) by its motor angle bound, panda-sea's motor angle bounds by its
 deflection bound (±0.05 rad, while the path keeps more than 0.05 rad from every motor
-angle limit).  Dropping it takes one row family in six out of every ED solve (every solver
-skips a column whose bounds are infinite at all points, see ``solvers/banded.py``),
-without changing the feasible set, the optimum, or the infeasibility a solve reports:
+angle limit).  Its bounds become infinite there: the banded solver then skips the column
+(one row family in six of every ED solve), IPOPT and SCIP keep it as a free row.  This
+changes neither the feasible set, the optimum, nor the infeasibility a solve reports:
 the kept bound is the tighter one there.  The dense verification still checks every bound
 the user gave (it reads ``Transcription.bounds``, not the rows).
 """

@@ -218,7 +218,7 @@ class Transcription:
         speed as a function of the coordinate of the path that plan was given; a
         :class:`SubPath` base maps this path's coordinate to it), fitted by the closest C^3
         quartic.  Near an end at rest phi' -> 0 and b~ = (s_dot / phi')^2 is 0 / 0: the
-        last value where phi' is above 1e-9 of its largest is held there."""
+        last value where phi' is above 1e-5 of its largest is held there."""
         g = self.grid
         x = np.unique(np.concatenate([g.gauss(6)[0], g.u]))
         sig, f1 = self.path.phi(x), self.path.phi(x, 1)
