@@ -316,6 +316,29 @@ def test_replan_from_a_state_without_slack_is_planned_on_the_remainder(get_case,
     assert abs(t + p2.duration - p.duration) <= 2 * T_REL * p.duration
 
 
+def test_replan_reports_its_verification_in_s_of_the_path_given(get_case, get_plan):
+    # a re-plan from s0 > 0 is verified on its part; where peaks and active ranges lie is
+    # reported in s of the path given (they were in the part's coordinate), the same as a
+    # fresh verification of the returned plan, which reads its span
+    c = get_case("qb-2dof")
+    p = get_plan("qb-2dof", "ed")
+    st = p.state_at(0.4)
+    a = ft.plan(c.robot, c.path, c.bounds, "ed", start=st,
+                options=ft.PlanOptions(accuracy=False))
+    assert a.status is ft.Status.OPTIMAL and a.span[0] == st.s > 0.5
+    again = a.verify()
+    for k, w in a.verification.where_s.items():
+        # s0 + L s computed in two places: equal to round-off (atol 1e-15 on s <= 1)
+        np.testing.assert_allclose(w, again.where_s[k], rtol=0, atol=1e-15, err_msg=k)
+        assert np.all(w >= st.s)
+    # the same points and values: the ranges equal, up to the round-off of the two maps
+    for k, runs in a.verification.active.items():
+        assert [len(r) for r in runs] == [len(r) for r in again.active[k]], k
+        for r1, r2 in zip(runs, again.active[k]):
+            np.testing.assert_allclose(np.array(r1, float).ravel(),
+                                       np.array(r2, float).ravel(), rtol=0, atol=1e-15)
+
+
 def test_remainder_problem_rows_come_from_its_own_path(get_case, get_plan):
     # the remainder transcription has its own re-timing and points: the dynamics it keeps
     # for refinements and widenings are projected there (they once were the fresh

@@ -349,7 +349,12 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs:
     the local solver that produced ``b``."""
     if inf is not None and inf.quantity in {q.value for q in Quantity}:
         inf = replace(inf, quantity=_user_key(tr, Quantity(inf.quantity)))
-    p = Plan(method=tr.method, status=status, start=tr.start, end=tr.end,
+    if inf is not None and tr.span != (0.0, 1.0):
+        # found in s of the part planned; reported in s of the path given
+        s0, L = tr.span[0], tr.span[1] - tr.span[0]
+        inf = replace(inf, s=s0 + L * inf.s,
+                      s_end=None if inf.s_end is None else s0 + L * inf.s_end)
+    p = Plan(method=tr.method, status=status, start=tr.start, end=tr.end, span=tr.span,
              duration=float("nan") if b is None else b.duration, robot=tr.robot,
              path=tr.path, bounds=tr.bounds,
              constrained=tuple(c.quantity for c in tr.constraints), b=b,
@@ -441,9 +446,9 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         bounds = bounds.validated(robot).restricted(*span)
     t0 = time.perf_counter()
     if opts.grid == "auto":
-        p = _plan_auto(robot, path, bounds, method, extra, opts, ends)
+        p = _plan_auto(robot, path, bounds, method, extra, opts, ends, span)
     else:
-        p = _plan_grid(robot, path, bounds, method, extra, opts, ends)
+        p = _plan_grid(robot, path, bounds, method, extra, opts, ends, span)
     if isinstance(p.path, RemainderRetiming):
         # planned on the remainder of the plan its start was sampled from (on that plan's
         # grid, whatever N): the estimate is from every second of those nodes
@@ -454,7 +459,7 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     elif opts.grid != "auto" and opts.accuracy and p.status is Status.OPTIMAL:
         p = _with_error(p, *_coarse_duration(robot, path, bounds, method, extra, opts,
                                              t0 + opts.time_limit, ends))
-    return p if span == (0.0, 1.0) else replace(p, span=span)
+    return p
 
 
 #: first grid of grid="auto", and the largest it goes to
@@ -517,16 +522,17 @@ def _coarse_remainder(robot: Robot, path: Path, bounds: Bounds, method: Method |
 
 def _plan_auto(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                extra: Iterable[Quantity | str], opts: PlanOptions,
-               ends: Ends = (None, None)) -> Plan:
+               ends: Ends = (None, None), span: tuple[float, float] = (0.0, 1.0)) -> Plan:
     """Double the grid from AUTO_START until the error estimate is below the tolerance."""
     extra = tuple(extra)
     N = AUTO_START
-    prev = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N), ends)
+    prev = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N), ends, span)
     while True:
         if prev.status is not Status.OPTIMAL:
             return prev
         N *= 2
-        cur = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N), ends)
+        cur = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N), ends,
+                         span)
         cur = _with_error(cur, prev.duration)
         done = (cur.duration_error is not None
                 and cur.duration_error <= opts.tolerance * cur.duration)
@@ -595,10 +601,10 @@ def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
 
 def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                extra: Iterable[Quantity | str], options: PlanOptions,
-               ends: Ends = (None, None)) -> Plan:
-    """One plan on the grid ``options.grid``."""
-    tr = transcribe(robot, path, bounds, method, extra=extra, options=options,
-                    start=ends[0], end=ends[1])
+               ends: Ends = (None, None), span: tuple[float, float] = (0.0, 1.0)) -> Plan:
+    """One plan on the grid ``options.grid`` (``span``: :attr:`Transcription.span`)."""
+    tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=options,
+                            start=ends[0], end=ends[1]), span=span)
     inf = _static_check(tr) or _screened(tr)
     if inf is not None:
         return _finish(tr, Status.INFEASIBLE, None, 0.0, 0, "infeasible before solving", inf)

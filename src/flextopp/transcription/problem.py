@@ -163,6 +163,9 @@ class Transcription:
     #: the projected dynamics (or the path's jet) at ``u`` the rows were built from: a
     #: resampling or a widening reuses them and projects only at points it adds
     pd: ProjectedDynamics | None = field(default=None, repr=False, compare=False)
+    #: the part [s0, s1] of the path given to plan() that ``path.base`` covers (a re-plan
+    #: from s0 > 0): where the plan reports s
+    span: tuple[float, float] = (0.0, 1.0)
 
     @property
     def bound_rows(self) -> list[CanonicalConstraint]:
