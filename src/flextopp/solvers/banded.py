@@ -968,7 +968,10 @@ class BandedSolver:
                     kkt_switch = E0
                     mu = float(min(max(_MONO_INIT * avg, mu_min), mu_max))
                     filt = [(theta_max, -np.inf)]
-            elif E0 <= _KKT_RED_FACT * kkt_switch and mu <= _KAPPA_EPS * avg:
+            elif E0 <= _KKT_RED_FACT * kkt_switch and mu <= _KAPPA_EPS * avg and \
+                    E0 > acc_tol:
+                # (below acceptable_tol the monotone mode finishes: a new probe there
+                # raised the dual error by 1e4 on qb-2dof ED and took 3 more iterations)
                 free = True
                 refs = []
             if not free:
