@@ -4,7 +4,6 @@ continuous b(u) and fresh path-projected dynamics on a dense resampling."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable
 
 import numpy as np
 
@@ -128,14 +127,22 @@ def _bounded(bounds: Bounds, constrained: tuple[Quantity, ...]) -> list[Quantity
 class DenseSampling:
     """What :func:`resample_dense` needs at the points of :func:`_sampling` that does not
     depend on b(u): the points, the canonical form of every bounded quantity there (from
-    fresh projected dynamics) and its bounds.  It depends on the grid,
-    the robot, the re-timed path and the bounds alone, so the resamplings of several b(u)
-    on one grid (a refinement's solutions, the final verification) share it."""
+    fresh projected dynamics) and its bounds, the bounds also side by side (columns
+    quantity-major, joint-minor: one normalisation for all quantities).  It depends on the grid, the robot, the re-timed path and the bounds alone, so the
+    resamplings of several b(u) on one grid (a refinement's solutions, the final
+    verification) share it."""
 
     u: np.ndarray
     bounded: tuple[Quantity, ...]
     forms: tuple[LinearForm, ...]
     limits: tuple[tuple[np.ndarray, np.ndarray], ...]
+    lower: np.ndarray           #: (points, columns): the bounds side by side
+    upper: np.ndarray
+
+
+def _side_by_side(arrays: list[np.ndarray], n: int) -> np.ndarray:
+    """Arrays of shape (n, k_i) side by side, (n, sum k_i)."""
+    return np.concatenate(arrays, axis=1) if arrays else np.zeros((n, 0))
 
 
 def dense_sampling(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bounds,
@@ -147,10 +154,11 @@ def dense_sampling(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bou
     pd = (project_dynamics_sampled(robot, path, u) if needs_dynamics(bounded)
           else path_jet(robot, path, u))
     s = path.phi(u)
-    return DenseSampling(u=u, bounded=bounded,
-                         forms=tuple(linear_form(q, pd, robot.stiffness, robot.motor_inertia)
-                                     for q in bounded),
-                         limits=tuple(_limits(bounds, q, s) for q in bounded))
+    forms = tuple(linear_form(q, pd, robot.stiffness, robot.motor_inertia) for q in bounded)
+    limits = tuple(_limits(bounds, q, s) for q in bounded)
+    return DenseSampling(u=u, bounded=bounded, forms=forms, limits=limits,
+                         lower=_side_by_side([lo for lo, _ in limits], u.size),
+                         upper=_side_by_side([hi for _, hi in limits], u.size))
 
 
 def _limits(bounds: Bounds, q: Quantity, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -183,48 +191,44 @@ def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
     if sampling is None:
         sampling = dense_sampling(b.grid, robot, path, bounds, constrained)
     bounded = sampling.bounded
-    is_con = [q in constrained for q in bounded]
+    # per column (quantity-major, joint-minor): its quantity is constrained, and where each
+    # quantity's columns lie
+    widths = [f.coeffs.shape[1] for f in sampling.forms]
+    edges = np.concatenate([[0], np.cumsum(widths)]).astype(int)
+    con = np.concatenate([np.full(w, q in constrained) for q, w in zip(bounded, widths)]
+                         ) if widths else np.zeros(0, dtype=bool)
 
-    def usage(vals: list[np.ndarray], limits: Iterable[tuple[np.ndarray, np.ndarray]],
-              n: int) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
-        """Per point the worst constrained quantity; every bounded quantity normalised, and
-        which of their columns are constrained."""
-        rs, mask, worst = [], [], np.zeros(n)
-        for v, (lo, hi), con in zip(vals, limits, is_con):
-            r = normalised(v, lo, hi)
-            rs.append(r)
-            mask += [con] * r.shape[1]
-            if con:
-                worst = np.maximum(worst, r.max(axis=1))
-        return worst, rs, np.array(mask, dtype=bool)
+    def worst_of(r: np.ndarray) -> np.ndarray:
+        """Per point the largest normalised value of the constrained columns."""
+        return r[:, con].max(axis=1) if con.any() else np.zeros(r.shape[0])
 
     u = sampling.u
-    vals = evaluate_forms(sampling.forms, *b.states(u))
-    worst, rs, mask = usage(vals, sampling.limits, u.size)
-    cols = np.concatenate(rs, axis=1) if rs else np.zeros((u.size, 0))
+    vals = _side_by_side(evaluate_forms(sampling.forms, *b.states(u)), u.size)
+    cols = normalised(vals, sampling.lower, sampling.upper)
+    worst = worst_of(cols)
     # the peaks of the constrained quantities are checked; those of the others only
     # reported: their points carry no worst value (0), so the refinement, which adds the
     # points above a bound, depends on the constrained quantities alone
-    checked = _vertices(u, cols[:, mask])
-    new = np.setdiff1d(np.union1d(checked, _vertices(u, cols[:, ~mask])), u)
-    out = {q.value: v for q, v in zip(bounded, vals)}
-    norm = {q.value: r for q, r in zip(bounded, rs)}
+    checked = _vertices(u, cols[:, con])
+    new = np.setdiff1d(np.union1d(checked, _vertices(u, cols[:, ~con])), u)
     if new.size:
         pd = (project_dynamics(robot, path, new, stencil=CHECK_STENCIL)
               if needs_dynamics(bounded) else path_jet(robot, path, new))
-        vals_new = evaluate_signals(pd, robot.stiffness, robot.motor_inertia, *b.states(new),
-                                    quantities=bounded)
-        u_all = np.concatenate([u, new])
-        order = np.argsort(u_all, kind="stable")
-        u = u_all[order]
-        out = {k: np.concatenate([v, vals_new[k]])[order] for k, v in out.items()}
+        sig = evaluate_signals(pd, robot.stiffness, robot.motor_inertia, *b.states(new),
+                               quantities=bounded)
+        vals_new = _side_by_side([sig[q.value] for q in bounded], new.size)
         s_new = path.phi(new)
-        worst_new, rs_new, _ = usage([vals_new[q.value] for q in bounded],
-                                     [_limits(bounds, q, s_new) for q in bounded], new.size)
-        norm = {q.value: np.concatenate([norm[q.value], r])[order]
-                for q, r in zip(bounded, rs_new)}
-        worst_new = np.where(np.isin(new, checked), worst_new, 0.0)
+        lim = [_limits(bounds, q, s_new) for q in bounded]
+        cols_new = normalised(vals_new, _side_by_side([lo for lo, _ in lim], new.size),
+                              _side_by_side([hi for _, hi in lim], new.size))
+        worst_new = np.where(np.isin(new, checked), worst_of(cols_new), 0.0)
+        order = np.argsort(np.concatenate([u, new]), kind="stable")
+        u = np.concatenate([u, new])[order]
+        vals = np.concatenate([vals, vals_new])[order]
+        cols = np.concatenate([cols, cols_new])[order]
         worst = np.concatenate([worst, worst_new])[order]
+    out = {q.value: vals[:, a:e] for q, a, e in zip(bounded, edges[:-1], edges[1:])}
+    norm = {q.value: cols[:, a:e] for q, a, e in zip(bounded, edges[:-1], edges[1:])}
     return Resampling(u, out, worst, norm)
 
 
