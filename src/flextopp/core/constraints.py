@@ -74,19 +74,21 @@ class Bound:
                     raise InvalidInputError(f"{field_name}.{tag}", f"expected shape "
                                             f"{(rows, n)} for a tabulated bound",
                                             value=arr.shape)
-            for (r, j) in np.argwhere(np.isnan(arr)):
-                raise InvalidInputError(f"{field_name}.{tag}", "bound is NaN",
-                                        joint=joint_names[j], value=float(arr[r, j]))
-            for (r, j) in np.argwhere(np.isinf(arr)):
-                raise InvalidInputError(f"{field_name}.{tag}", "bound is infinite; leave the "
-                                        "quantity unbounded or give a finite value",
-                                        joint=joint_names[j], value=float(arr[r, j]))
+            if not np.all(np.isfinite(arr)):      # (the search only where one is bad)
+                for (r, j) in np.argwhere(np.isnan(arr)):
+                    raise InvalidInputError(f"{field_name}.{tag}", "bound is NaN",
+                                            joint=joint_names[j], value=float(arr[r, j]))
+                for (r, j) in np.argwhere(np.isinf(arr)):
+                    raise InvalidInputError(f"{field_name}.{tag}", "bound is infinite; leave "
+                                            "the quantity unbounded or give a finite value",
+                                            joint=joint_names[j], value=float(arr[r, j]))
             out.append(arr)
         lo2, hi2 = out
-        for (r, j) in np.argwhere(~(lo2 < hi2)):
-            raise InvalidInputError(field_name, "lower bound must be below upper bound",
-                                    joint=joint_names[j],
-                                    value=(float(lo2[r, j]), float(hi2[r, j])))
+        if not np.all(lo2 < hi2):
+            for (r, j) in np.argwhere(~(lo2 < hi2)):
+                raise InvalidInputError(field_name, "lower bound must be below upper bound",
+                                        joint=joint_names[j],
+                                        value=(float(lo2[r, j]), float(hi2[r, j])))
         return Bound(lower=lo2 if st is not None else lo2[0],
                      upper=hi2 if st is not None else hi2[0], s_table=st)
 
