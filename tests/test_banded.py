@@ -251,6 +251,34 @@ def test_phase_1_stationary_at_a_violation_is_infeasible_without_ipopt():
     assert ip.status is ft.Status.INFEASIBLE
 
 
+def test_infeasible_replan_names_its_range_in_s_of_the_path_given():
+    # the case above from rest at s = 0.1: the remainder [0.1, 1] is planned in its own
+    # coordinate, and the failing range, the point of the worst value in it and the message
+    # are reported in s of the path given (the message gave the worst point in the part's
+    # coordinate).  Where the static motor torque exceeds its bound, from Pinocchio as above;
+    # one grid interval of the part (0.9 / N in s) of slack at each end
+    import pinocchio as pin
+    c, method, grid, path, bounds = _bench_case(229)
+    p = ft.plan(c.robot, path, bounds, method, options=ft.PlanOptions(grid=grid),
+                start=ft.PathState(s=0.1))
+    assert p.status is ft.Status.INFEASIBLE and p.span == (0.1, 1.0)
+    inf = p.infeasibility
+    assert inf is not None and inf.quantity == "motor_torque" and inf.s_end is not None
+    assert inf.s_worst is not None
+    sf = np.linspace(0.1, 1, 1801)
+    data = c.robot.model.createData()
+    zero = np.zeros(c.robot.n)
+    g1 = np.array([pin.rnea(c.robot.model, data, q, zero, zero)[0] for q in path(sf)])
+    lo, hi = bounds.motor_torque.lower[0], bounds.motor_torque.upper[0]
+    over = sf[(g1 < lo) | (g1 > hi)]
+    h = 0.9 / grid
+    assert over.min() - h <= inf.s <= inf.s_worst <= inf.s_end <= over.max() + h
+    assert f"for s in [{inf.s:.4g}, {inf.s_end:.4g}]" in str(inf)
+    assert f"worst at s = {inf.s_worst:.4g}" in str(inf)
+    d = p.summary_dict()["infeasibility"]
+    assert (d["s"], d["s_end"], d["s_worst"]) == (inf.s, inf.s_end, inf.s_worst)
+
+
 def test_bound_continuation_where_phase_1_fails():
     # benchmark case 204 (qb-2dof-vertical ED): no constant b is feasible (the static motor
     # angle of J2 exceeds its bound by up to 3 % on s in [0.12, 0.15]).  Phase 2 from the

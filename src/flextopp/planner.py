@@ -125,8 +125,7 @@ def _worst_violation(canon: list[CanonicalConstraint], b: PiecewiseQuartic, u: n
                                            s_end=float(s[hi_e]) if hi_e > lo_e else None))
             if hi_e > lo_e:
                 # the range's start and end; the value is the worst one in it, at s[e]
-                best = (best[0], replace(best[1], s=float(s[lo_e]),
-                                         reason=f"{reason}; worst at s = {float(s[e]):.4g}"))
+                best = (best[0], replace(best[1], s=float(s[lo_e]), s_worst=float(s[e])))
     assert best is not None
     return best[1]
 
@@ -353,7 +352,8 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs:
         # found in s of the part planned; reported in s of the path given
         s0, L = tr.span[0], tr.span[1] - tr.span[0]
         inf = replace(inf, s=s0 + L * inf.s,
-                      s_end=None if inf.s_end is None else s0 + L * inf.s_end)
+                      s_end=None if inf.s_end is None else s0 + L * inf.s_end,
+                      s_worst=None if inf.s_worst is None else s0 + L * inf.s_worst)
     p = Plan(method=tr.method, status=status, start=tr.start, end=tr.end, span=tr.span,
              duration=float("nan") if b is None else b.duration, robot=tr.robot,
              path=tr.path, bounds=tr.bounds,

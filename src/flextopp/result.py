@@ -47,6 +47,7 @@ class Infeasibility:
     upper: float
     reason: str
     s_end: float | None = None          #: end of the range of s where it fails, if a range
+    s_worst: float | None = None        #: where in that range ``value`` is, if known
 
     @property
     def violated(self) -> bool:
@@ -54,9 +55,10 @@ class Infeasibility:
 
     def __str__(self) -> str:
         if self.s_end is not None:
+            worst = "" if self.s_worst is None else f"; worst at s = {self.s_worst:.4g}"
             return (f"{self.quantity} of joint {self.joint} cannot stay within "
                     f"[{self.lower:.6g}, {self.upper:.6g}] for s in [{self.s:.4g}, "
-                    f"{self.s_end:.4g}] ({self.reason})")
+                    f"{self.s_end:.4g}] ({self.reason}{worst})")
         where = "outside" if self.violated else "closest to (no bound violated) its bound"
         return (f"{self.quantity} of joint {self.joint} at s = {self.s:.4g} is "
                 f"{self.value:.6g}, {where} [{self.lower:.6g}, {self.upper:.6g}] "

@@ -125,6 +125,7 @@ def summary_dict(plan: Plan) -> dict[str, Any]:
     if plan.infeasibility is not None:
         inf = plan.infeasibility
         out["infeasibility"] = {"quantity": inf.quantity, "joint": inf.joint, "s": inf.s,
+                                "s_end": inf.s_end, "s_worst": inf.s_worst,
                                 "value": inf.value, "lower": inf.lower,
                                 "upper": inf.upper, "violated": inf.violated,
                                 "reason": inf.reason}
