@@ -10,7 +10,7 @@ import pytest
 import flextopp as ft
 from flextopp.transcription.boundary import path_state_from_robot
 from oracles import elastic_time_domain_ocp, toppra_r
-from tolerances import PEAK, T_REL
+from tolerances import PEAK, T_REL, T_REL_SAME_PROBLEM
 
 ED_BOUNDS = dict(link_velocity=6.0, link_acceleration=50.0, motor_angle=1.75,
                  motor_velocity=3.0, motor_torque=3.0, elastic_deflection=np.pi)
@@ -313,7 +313,7 @@ def test_replan_from_a_state_without_slack_is_planned_on_the_remainder(get_case,
     assert "widened" not in p2.message
     assert p2.verification.worst_constrained[1] <= PEAK     # the exact bounds, checked densely
     # principle of optimality, as above (measured -4.5e-10: the plan's own continuation)
-    assert abs(t + p2.duration - p.duration) <= 2 * T_REL * p.duration
+    assert abs(t + p2.duration - p.duration) <= T_REL_SAME_PROBLEM * p.duration
 
 
 def test_replan_reports_its_verification_in_s_of_the_path_given(get_case, get_plan):
@@ -455,9 +455,8 @@ def test_replan_on_the_final_braking_phase_continues_the_plan(get_case, get_plan
     # verified against the bounds themselves (the check's own tolerance, PEAK)
     assert p2.verification.worst_constrained[1] <= PEAK
     # the first part plus the re-plan take T: the re-plan can only improve on the plan's own
-    # continuation, which is optimal (principle of optimality) on that grid; 1e-3 of T (the
-    # brief's bound; measured 1e-9)
-    assert abs(t + p2.duration - p.duration) <= 1e-3 * p.duration
+    # continuation, which is optimal (principle of optimality) on that grid (measured 1e-9)
+    assert abs(t + p2.duration - p.duration) <= T_REL_SAME_PROBLEM * p.duration
     # the concatenated trajectory is continuous at t: every signal of order below p = 4 to
     # 1e-6 of its bound (the equality rows hold to 1e-8, state_at inverts t(u) to round-off)
     a, b = p.sample(1000.0), p2.sample(1000.0)

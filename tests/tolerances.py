@@ -40,3 +40,10 @@ PEAK_TIME_DOMAIN = 2e-3
 #: T with a bound that steps in s: the C^3 b(u) rounds the corners of the velocity profile
 #: over about one grid interval at each step (measured 5.9e-4 at N = 150, two steps)
 T_REL_STEP_BOUND = 1.5e-3
+
+#: T of two local solves of the same discretised problem (a plan's continuation and a
+#: re-plan of its remainder, the principle of optimality): each is a KKT point to tol 1e-9,
+#: whose barrier leaves a bias in T of ~1e-7 (docs/method.md, the banded solver); measured
+#: 4.5e-10 and 1e-9.  1e-6 leaves margin; a re-plan that stops early or at another point of
+#: the remainder is off by >= 1e-5.
+T_REL_SAME_PROBLEM = 1e-6
