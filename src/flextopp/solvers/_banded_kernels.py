@@ -430,8 +430,8 @@ def row_trial(rt, s, ds, alpha, sl, su, hasl, hasu, onlyl, onlyu):  # pragma: no
     False where a gap is not positive; theta = sum |r - s|; the barrier terms are
     -mu * logsum + kd * mu * dampsum.  The gaps are updated as gaps (sl + alpha ds,
     su - alpha ds), not recomputed from s, so that a gap of 1e-20 next to bounds of order
-    one survives the step.  log of a running product with its exponent split off
-    (frexp): one log per call instead of one per gap."""
+    one survives the step.  log of a running product whose exponent is split off (frexp)
+    whenever it leaves [1e-50, 1e50]: one log per call instead of one per gap."""
     th = 0.0
     damp = 0.0
     prod = 1.0
@@ -453,9 +453,10 @@ def row_trial(rt, s, ds, alpha, sl, su, hasl, hasu, onlyl, onlyu):  # pragma: no
             damp += st
         elif onlyu[i]:
             damp -= st
-        mant, e = math.frexp(prod)      # (two gaps of >= 1e-150 each cannot underflow)
-        prod = mant
-        expo += e
+        if not 1e-50 <= prod <= 1e50:   # (two gaps in [1e-125, 1e125] then cannot under-
+            mant, e = math.frexp(prod)  # or overflow it)
+            prod = mant
+            expo += e
     return True, th, math.log(prod) + expo * math.log(2.0), damp
 
 
@@ -480,9 +481,13 @@ def row_accept(s, ds, alpha, y, dy, zl, dzl, zu, dzu, az, hasl, hasu, mu, ksig, 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def affine_mu(jdc, rp, sl, su, il, iu, zl, zu, hasl, hasu):  # pragma: no cover - compiled
     """Mehrotra's probe: the average complementarity after the affine-scaling step (the
-    Newton step for mu = 0 with jdc = J dc, taken to the boundary, tau = 1)."""
+    Newton step for mu = 0 with jdc = J dc, taken to the boundary, tau = 1).  One pass:
+    the complementarity after steps (ap, ad) is S0 + ap S1 + ad S2 + ap ad S3, whose four
+    sums do not depend on the step lengths."""
     m = jdc.size
     ap = 1.0; ad = 1.0
+    s0 = 0.0; s1 = 0.0; s2 = 0.0; s3 = 0.0
+    nb = 0
     for i in range(m):
         d = jdc[i] + rp[i]
         if hasl[i]:
@@ -491,23 +496,19 @@ def affine_mu(jdc, rp, sl, su, il, iu, zl, zu, hasl, hasu):  # pragma: no cover 
                 ap = -sl[i] / d
             if dz < 0 and -zl[i] > ad * dz:
                 ad = -zl[i] / dz
+            # (sl + ap d)(zl + ad dz)
+            s0 += sl[i] * zl[i]; s1 += d * zl[i]; s2 += sl[i] * dz; s3 += d * dz
+            nb += 1
         if hasu[i]:
             dz = -zu[i] + zu[i] * iu[i] * d
             if d > 0 and su[i] < ap * d:
                 ap = su[i] / d
             if dz < 0 and -zu[i] > ad * dz:
                 ad = -zu[i] / dz
-    acc = 0.0
-    nb = 0
-    for i in range(m):
-        d = jdc[i] + rp[i]
-        if hasl[i]:
-            acc += (sl[i] + ap * d) * (zl[i] + ad * (-zl[i] - zl[i] * il[i] * d))
+            # (su - ap d)(zu + ad dz)
+            s0 += su[i] * zu[i]; s1 -= d * zu[i]; s2 += su[i] * dz; s3 -= d * dz
             nb += 1
-        if hasu[i]:
-            acc += (su[i] - ap * d) * (zu[i] + ad * (-zu[i] + zu[i] * iu[i] * d))
-            nb += 1
-    return acc / max(nb, 1)
+    return (s0 + ap * s1 + ad * s2 + ap * ad * s3) / max(nb, 1)
 
 
 # ----------------------------------------------------------------------------- fused steps
