@@ -272,7 +272,15 @@ def test_infeasible_replan_names_its_range_in_s_of_the_path_given():
     lo, hi = bounds.motor_torque.lower[0], bounds.motor_torque.upper[0]
     over = sf[(g1 < lo) | (g1 > hi)]
     h = 0.9 / grid
+    assert inf.joint == c.robot.joint_names[0]
     assert over.min() - h <= inf.s <= inf.s_worst <= inf.s_end <= over.max() + h
+    # the same problem posed on the part itself (its own coordinate sigma, s = 0.1 + 0.9
+    # sigma): the same solve, so the same points, mapped (to round-off)
+    sub = ft.plan(c.robot, ft.SubPath(path, 0.1), bounds, method,
+                  options=ft.PlanOptions(grid=grid)).infeasibility
+    assert sub is not None and sub.s_end is not None and sub.s_worst is not None
+    for full, part in ((inf.s, sub.s), (inf.s_end, sub.s_end), (inf.s_worst, sub.s_worst)):
+        assert full == pytest.approx(0.1 + 0.9 * part, abs=1e-12)
     assert f"for s in [{inf.s:.4g}, {inf.s_end:.4g}]" in str(inf)
     assert f"worst at s = {inf.s_worst:.4g}" in str(inf)
     d = p.summary_dict()["infeasibility"]

@@ -312,7 +312,9 @@ def test_replan_from_a_state_without_slack_is_planned_on_the_remainder(get_case,
     assert p2.status is ft.Status.OPTIMAL and "remainder" in p2.message
     assert "widened" not in p2.message
     assert p2.verification.worst_constrained[1] <= PEAK     # the exact bounds, checked densely
-    # principle of optimality, as above (measured -4.5e-10: the plan's own continuation)
+    # principle of optimality, as above (measured -4.5e-10: the plan's own continuation);
+    # both solves at the solver's tolerance (T_REL_SAME_PROBLEM's reason)
+    assert "acceptable" not in p.message + p2.message
     assert abs(t + p2.duration - p.duration) <= T_REL_SAME_PROBLEM * p.duration
 
 
@@ -455,7 +457,9 @@ def test_replan_on_the_final_braking_phase_continues_the_plan(get_case, get_plan
     # verified against the bounds themselves (the check's own tolerance, PEAK)
     assert p2.verification.worst_constrained[1] <= PEAK
     # the first part plus the re-plan take T: the re-plan can only improve on the plan's own
-    # continuation, which is optimal (principle of optimality) on that grid (measured 1e-9)
+    # continuation, which is optimal (principle of optimality) on that grid (measured 1e-9;
+    # both solves at the solver's tolerance, T_REL_SAME_PROBLEM's reason)
+    assert "acceptable" not in p.message + p2.message
     assert abs(t + p2.duration - p.duration) <= T_REL_SAME_PROBLEM * p.duration
     # the concatenated trajectory is continuous at t: every signal of order below p = 4 to
     # 1e-6 of its bound (the equality rows hold to 1e-8, state_at inverts t(u) to round-off)

@@ -42,8 +42,9 @@ PEAK_TIME_DOMAIN = 2e-3
 T_REL_STEP_BOUND = 1.5e-3
 
 #: T of two local solves of the same discretised problem (a plan's continuation and a
-#: re-plan of its remainder, the principle of optimality): each is a KKT point to tol 1e-9,
-#: whose barrier leaves a bias in T of ~1e-7 (docs/method.md, the banded solver); measured
+#: re-plan of its remainder, the principle of optimality): each is a KKT point to tol 1e-9
+#: (the tests assert that neither ended "solved to acceptable level", 1e-7), whose barrier
+#: leaves a bias in T of ~1e-7 (docs/method.md, the banded solver); measured
 #: 4.5e-10 and 1e-9.  1e-6 leaves margin; a re-plan that stops early or at another point of
 #: the remainder is off by >= 1e-5.
 T_REL_SAME_PROBLEM = 1e-6

@@ -127,15 +127,14 @@ def _bounded(bounds: Bounds, constrained: tuple[Quantity, ...]) -> list[Quantity
 class DenseSampling:
     """What :func:`resample_dense` needs at the points of :func:`_sampling` that does not
     depend on b(u): the points, the canonical form of every bounded quantity there (from
-    fresh projected dynamics) and its bounds, the bounds also side by side (columns
-    quantity-major, joint-minor: one normalisation for all quantities).  It depends on the grid, the robot, the re-timed path and the bounds alone, so the
-    resamplings of several b(u) on one grid (a refinement's solutions, the final
-    verification) share it."""
+    fresh projected dynamics) and the bounds, side by side (columns quantity-major,
+    joint-minor: one normalisation for all quantities).  It depends on the grid, the robot,
+    the re-timed path and the bounds alone, so the resamplings of several b(u) on one grid
+    (a refinement's solutions, the final verification) share it."""
 
     u: np.ndarray
     bounded: tuple[Quantity, ...]
     forms: tuple[LinearForm, ...]
-    limits: tuple[tuple[np.ndarray, np.ndarray], ...]
     lower: np.ndarray           #: (points, columns): the bounds side by side
     upper: np.ndarray
 
@@ -155,8 +154,8 @@ def dense_sampling(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bou
           else path_jet(robot, path, u))
     s = path.phi(u)
     forms = tuple(linear_form(q, pd, robot.stiffness, robot.motor_inertia) for q in bounded)
-    limits = tuple(_limits(bounds, q, s) for q in bounded)
-    return DenseSampling(u=u, bounded=bounded, forms=forms, limits=limits,
+    limits = [_limits(bounds, q, s) for q in bounded]
+    return DenseSampling(u=u, bounded=bounded, forms=forms,
                          lower=_side_by_side([lo for lo, _ in limits], u.size),
                          upper=_side_by_side([hi for _, hi in limits], u.size))
 

@@ -971,7 +971,8 @@ class BandedSolver:
             elif E0 <= _KKT_RED_FACT * kkt_switch and mu <= _KAPPA_EPS * avg and \
                     E0 > acc_tol:
                 # (below acceptable_tol the monotone mode finishes: a new probe there
-                # raised the dual error by 1e4 on qb-2dof ED and took 3 more iterations)
+                # raised the dual error from 1e-9 to 4e-5 on qb-2dof ED and took 3 more
+                # iterations)
                 free = True
                 refs = []
             if not free:
