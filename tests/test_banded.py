@@ -216,6 +216,17 @@ def _bench_case(index):
     return cases[name], method, grid, path, bounds
 
 
+def _static_torque_over(c, path, bounds, sf: np.ndarray) -> np.ndarray:
+    """The points of ``sf`` where J1's static motor torque, the gravity torque G(q(s)) from
+    Pinocchio directly, is outside its bound."""
+    import pinocchio as pin
+    data = c.robot.model.createData()
+    zero = np.zeros(c.robot.n)
+    g1 = np.array([pin.rnea(c.robot.model, data, q, zero, zero)[0] for q in path(sf)])
+    lo, hi = bounds.motor_torque.lower[0], bounds.motor_torque.upper[0]
+    return sf[(g1 < lo) | (g1 > hi)]
+
+
 def test_phase_1_stationary_at_a_violation_is_infeasible_without_ipopt():
     # benchmark case 229 (qb-2dof-vertical ED, N = 50): no constant b meets the bounds (the
     # static motor torque of J1 exceeds its bound on s in [0.25, 0.92]); phase 1 used to end
@@ -231,16 +242,10 @@ def test_phase_1_stationary_at_a_violation_is_infeasible_without_ipopt():
     # directly: at rest the motor torque is the gravity torque G(q(s)) (s in [0.244,
     # 0.925]; the plan named [0.252, 0.5]); one grid interval of slack at each end,
     # the rows being sampled on the grid
-    import pinocchio as pin
     inf = p.infeasibility
     assert inf is not None and inf.quantity == "motor_torque"
     assert inf.joint == c.robot.joint_names[0]
-    sf = np.linspace(0, 1, 2001)
-    data = c.robot.model.createData()
-    zero = np.zeros(c.robot.n)
-    g1 = np.array([pin.rnea(c.robot.model, data, q, zero, zero)[0] for q in path(sf)])
-    lo, hi = bounds.motor_torque.lower[0], bounds.motor_torque.upper[0]
-    over = sf[(g1 < lo) | (g1 > hi)]
+    over = _static_torque_over(c, path, bounds, np.linspace(0, 1, 2001))
     h = 1.0 / grid
     assert inf.s_end is not None and over.min() - h <= inf.s < inf.s_end <= over.max() + h
     # measured 97 iterations; 300 is a third of what the old path (phase 1 failure, then
@@ -257,7 +262,6 @@ def test_infeasible_replan_names_its_range_in_s_of_the_path_given():
     # are reported in s of the path given (the message gave the worst point in the part's
     # coordinate).  Where the static motor torque exceeds its bound, from Pinocchio as above;
     # one grid interval of the part (0.9 / N in s) of slack at each end
-    import pinocchio as pin
     c, method, grid, path, bounds = _bench_case(229)
     p = ft.plan(c.robot, path, bounds, method, options=ft.PlanOptions(grid=grid),
                 start=ft.PathState(s=0.1))
@@ -265,12 +269,7 @@ def test_infeasible_replan_names_its_range_in_s_of_the_path_given():
     inf = p.infeasibility
     assert inf is not None and inf.quantity == "motor_torque" and inf.s_end is not None
     assert inf.s_worst is not None
-    sf = np.linspace(0.1, 1, 1801)
-    data = c.robot.model.createData()
-    zero = np.zeros(c.robot.n)
-    g1 = np.array([pin.rnea(c.robot.model, data, q, zero, zero)[0] for q in path(sf)])
-    lo, hi = bounds.motor_torque.lower[0], bounds.motor_torque.upper[0]
-    over = sf[(g1 < lo) | (g1 > hi)]
+    over = _static_torque_over(c, path, bounds, np.linspace(0.1, 1, 1801))
     h = 0.9 / grid
     assert inf.joint == c.robot.joint_names[0]
     assert over.min() - h <= inf.s <= inf.s_worst <= inf.s_end <= over.max() + h
