@@ -4,8 +4,9 @@ every method, grids 50/100/150, each bound's half-width scaled by a random facto
 invalid input, none at a limit or failure), the worst dense peak of the optimal plans
 (<= 1.005), T against a converged reference (a grid 8x finer) on every REF_EVERY-th
 optimal case, the share of plans the banded solver returned without IPOPT (target
->= 99 %; the cases IPOPT solved are listed), the plan times and iterations and the five
-slowest cases.  Writes docs/bench/robustness.md.
+>= 99 %; the cases IPOPT solved are listed), the plan times and iterations, per robot
+and method against the built-in case (target: p90 <= 3x its time), and the five slowest
+cases.  Writes docs/bench/robustness.md.
 
     python bench/bench_robustness.py [CASES]     (default 300)
     python bench/bench_robustness.py --case K [--verbose]
@@ -97,6 +98,7 @@ def main(count: int = 300) -> None:
     fallbacks: list[str] = []
     iters: list[int] = []
     slowest: list[tuple[float, str]] = []
+    by_case: dict[tuple[str, str], list[float]] = {}     # plan() times per robot and method
     for k in range(count):
         name, method, grid, path, bounds, _ = random_case(rng, cases)
         c = cases[name]
@@ -111,6 +113,7 @@ def main(count: int = 300) -> None:
                 print(f"case {k}: invalid input: {exc}")
             continue
         times.append(time.perf_counter() - t0)
+        by_case.setdefault((name, method), []).append(times[-1])
         outcomes[p.status.value] += 1
         solvers[str(getattr(p, "solver", "ipopt"))] += 1
         label = f"case {k}: {name} {method} N = {grid}"
@@ -200,6 +203,24 @@ def main(count: int = 300) -> None:
     if iters:
         lines += [f"Iterations of the local solves (all phases, refinements, second grid): "
                   f"median {statistics.median(iters):.0f}, max {max(iters)}."]
+    lines += ["", "plan() per robot and method (the cases that were not rejected), against the "
+              "built-in case of that robot and method in this run (N = 150, default options "
+              "as in the cases; median of 5 after a warm-up); target: p90 <= 3x the built-in "
+              "case's time.", "",
+              "| robot | method | cases | median [s] | p90 [s] | built-in case [s] | "
+              "p90 / built-in |", "|---|---|---|---|---|---|---|"]
+    for (name, method), ts in sorted(by_case.items()):
+        c = cases[name]
+        ref_t = []
+        with threadpool_limits(1):
+            for _ in range(6):
+                t1 = time.perf_counter()
+                ft.plan(c.robot, c.path, c.bounds, method)
+                ref_t.append(time.perf_counter() - t1)
+        ref = statistics.median(ref_t[1:])
+        p90 = float(np.percentile(ts, 90))
+        lines.append(f"| {name} | {method} | {len(ts)} | {statistics.median(ts):.3f} | "
+                     f"{p90:.3f} | {ref:.3f} | {p90 / ref:.1f} |")
     lines += ["", "Slowest cases:"]
     lines += [f"- {t:.2f} s, {what}" for t, what in sorted(slowest, reverse=True)[:5]]
     write_section("robustness", lines)
