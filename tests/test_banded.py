@@ -28,8 +28,10 @@ REFERENCE = [("qb-2dof", "r"), ("qb-2dof", "ic"), ("qb-2dof", "ed"),
 
 #: T of banded vs IPOPT.  Both stop at a scaled KKT error of 1e-9, and the barrier leaves a
 #: bias in T of the order of the final complementarity (~1e-9 per active row): measured
-#: <= 4e-11 on the reference cases.  1e-6 is the contract of issue 11; a solver that stops
-#: early or at another point is off by >= 1e-5 (tol 1e-7 gives ~1e-6 already).
+#: <= 4e-11 on the reference cases but qb-2dof ED, 5.8e-8 there (its solve ends in the
+#: monotone mode at mu ~ 2e-10, docs/method.md §9).  1e-6 is the contract of issue 11; a
+#: solver that stops early or at another point is off by >= 1e-5 (tol 1e-7 gives ~1e-6
+#: already).
 T_REL = 1e-6
 
 #: largest normalised row violation of the returned plan at the evaluation points.  Both
