@@ -228,8 +228,8 @@ class _Solved:
 def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
                    z0: np.ndarray | None = None) -> _Solved:
     """Solve from the constant start (or ``z0``: a re-plan on the remainder of the plan its
-    start state was sampled from starts from that plan's motion); while the dense resampling of the solution exceeds a
-    bound by more than PEAK_TOLERANCE / 2, add those points to the constraint sampling and
+    start state was sampled from starts from that plan's motion); while the dense
+    resampling of the solution exceeds a bound by more than PEAK_TOLERANCE / 2, add those points to the constraint sampling and
     re-solve from the previous solution (at most ``options.refinements`` times); the
     banded solver's re-solve starts warm, from its own final iterate (multipliers and slacks
     of the rows it shares with the previous NLP, docs/method.md §9)."""
@@ -351,9 +351,12 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs:
     if inf is not None and tr.span != (0.0, 1.0):
         # found in s of the part planned; reported in s of the path given
         s0, L = tr.span[0], tr.span[1] - tr.span[0]
-        inf = replace(inf, s=s0 + L * inf.s,
-                      s_end=None if inf.s_end is None else s0 + L * inf.s_end,
-                      s_worst=None if inf.s_worst is None else s0 + L * inf.s_worst)
+
+        def given(x: float | None) -> float | None:
+            return None if x is None else s0 + L * x
+
+        inf = replace(inf, s=s0 + L * inf.s, s_end=given(inf.s_end),
+                      s_worst=given(inf.s_worst))
     p = Plan(method=tr.method, status=status, start=tr.start, end=tr.end, span=tr.span,
              duration=float("nan") if b is None else b.duration, robot=tr.robot,
              path=tr.path, bounds=tr.bounds,

@@ -12,9 +12,9 @@ from .core.quantities import Quantity
 from .model.robot import Robot
 from .path import EndClusteredPath
 from .result import PEAK_TOLERANCE, Plan, Verification
-from .core.dynamics import path_jet, project_dynamics, project_dynamics_sampled
-from .core.quantities import (LinearForm, evaluate_forms, evaluate_signals, linear_form,
-                              needs_dynamics)
+from .core.dynamics import (ProjectedDynamics, path_jet, project_dynamics,
+                            project_dynamics_sampled)
+from .core.quantities import LinearForm, evaluate_forms, linear_form, needs_dynamics
 from .transcription.quartic import Grid, PiecewiseQuartic
 
 __all__ = ["normalised", "resample_dense", "Resampling", "dense_sampling", "DenseSampling",
@@ -65,9 +65,9 @@ def normalised(value: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.nd
 #: (:func:`flextopp.core.dynamics.project_dynamics_sampled`); then, at every sampled local
 #: maximum of a bounded quantity above NEAR (the end samples included), the vertex of the
 #: parabola through it and its two neighbours, evaluated afresh where the parabola rises
-#: more than PEAK_GAIN above the sampled maximum.  A smooth peak between two points is then found to O(delta^3) (a
-#: sampled maximum alone misses it by up to delta^2 |f''| / 8), and the peaks at the kinks
-#: of the C^3 quartic (its nodes) are sample points.
+#: more than PEAK_GAIN above the sampled maximum.  A smooth peak between two points is then
+#: found to O(delta^3) (a sampled maximum alone misses it by up to delta^2 |f''| / 8), and
+#: the peaks at the kinks of the C^3 quartic (its nodes) are sample points.
 DENSE_POINTS = 6
 #: the first and last END_INTERVALS intervals, where a motion from rest changes fastest in
 #: the re-timed coordinate (the transcription samples them finely too), get END_POINTS
@@ -128,20 +128,37 @@ class DenseSampling:
     """What :func:`resample_dense` needs at the points of :func:`_sampling` that does not
     depend on b(u): the points, the canonical form of every bounded quantity there (from
     fresh projected dynamics) and the bounds, side by side (columns quantity-major,
-    joint-minor: one normalisation for all quantities).  It depends on the grid, the robot,
-    the re-timed path and the bounds alone, so the resamplings of several b(u) on one grid
-    (a refinement's solutions, the final verification) share it."""
+    joint-minor: one normalisation for all quantities), with the column layout.  It depends
+    on the grid, the robot, the re-timed path, the bounds and the constrained quantities
+    alone, so the resamplings of several b(u) on one grid (a refinement's solutions, the
+    final verification) share it."""
 
     u: np.ndarray
     bounded: tuple[Quantity, ...]
     forms: tuple[LinearForm, ...]
     lower: np.ndarray           #: (points, columns): the bounds side by side
     upper: np.ndarray
+    edges: np.ndarray           #: quantity k's columns are edges[k]:edges[k + 1]
+    constrained: np.ndarray     #: (columns,): the column's quantity is constrained
 
 
 def _side_by_side(arrays: list[np.ndarray], n: int) -> np.ndarray:
     """Arrays of shape (n, k_i) side by side, (n, sum k_i)."""
     return np.concatenate(arrays, axis=1) if arrays else np.zeros((n, 0))
+
+
+def _columns(bounded: tuple[Quantity, ...], robot: Robot, bounds: Bounds, pd: ProjectedDynamics,
+             s: np.ndarray, b: PiecewiseQuartic | None = None
+             ) -> tuple[tuple[LinearForm, ...], np.ndarray | None, np.ndarray, np.ndarray]:
+    """At the points of ``pd`` (``s``: their path coordinate): the forms of ``bounded``,
+    their values side by side for the motion ``b`` (None without it), and the bounds side
+    by side."""
+    n = pd.s.size
+    forms = tuple(linear_form(q, pd, robot.stiffness, robot.motor_inertia) for q in bounded)
+    vals = None if b is None else _side_by_side(evaluate_forms(forms, *b.states(pd.s)), n)
+    limits = [_limits(bounds, q, s) for q in bounded]
+    return (forms, vals, _side_by_side([lo for lo, _ in limits], n),
+            _side_by_side([hi for _, hi in limits], n))
 
 
 def dense_sampling(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bounds,
@@ -152,12 +169,13 @@ def dense_sampling(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bou
     u = _sampling(grid)
     pd = (project_dynamics_sampled(robot, path, u) if needs_dynamics(bounded)
           else path_jet(robot, path, u))
-    s = path.phi(u)
-    forms = tuple(linear_form(q, pd, robot.stiffness, robot.motor_inertia) for q in bounded)
-    limits = [_limits(bounds, q, s) for q in bounded]
-    return DenseSampling(u=u, bounded=bounded, forms=forms,
-                         lower=_side_by_side([lo for lo, _ in limits], u.size),
-                         upper=_side_by_side([hi for _, hi in limits], u.size))
+    forms, _, lower, upper = _columns(bounded, robot, bounds, pd, path.phi(u))
+    widths = [f.coeffs.shape[1] for f in forms]
+    con = (np.concatenate([np.full(w, q in constrained) for q, w in zip(bounded, widths)])
+           if widths else np.zeros(0, dtype=bool))
+    return DenseSampling(u=u, bounded=bounded, forms=forms, lower=lower, upper=upper,
+                         edges=np.concatenate([[0], np.cumsum(widths)]).astype(int),
+                         constrained=con)
 
 
 def _limits(bounds: Bounds, q: Quantity, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -189,13 +207,7 @@ def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
     already computed."""
     if sampling is None:
         sampling = dense_sampling(b.grid, robot, path, bounds, constrained)
-    bounded = sampling.bounded
-    # per column (quantity-major, joint-minor): its quantity is constrained, and where each
-    # quantity's columns lie
-    widths = [f.coeffs.shape[1] for f in sampling.forms]
-    edges = np.concatenate([[0], np.cumsum(widths)]).astype(int)
-    con = np.concatenate([np.full(w, q in constrained) for q, w in zip(bounded, widths)]
-                         ) if widths else np.zeros(0, dtype=bool)
+    bounded, con, edges = sampling.bounded, sampling.constrained, sampling.edges
 
     def worst_of(r: np.ndarray) -> np.ndarray:
         """Per point the largest normalised value of the constrained columns."""
@@ -213,13 +225,9 @@ def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
     if new.size:
         pd = (project_dynamics(robot, path, new, stencil=CHECK_STENCIL)
               if needs_dynamics(bounded) else path_jet(robot, path, new))
-        sig = evaluate_signals(pd, robot.stiffness, robot.motor_inertia, *b.states(new),
-                               quantities=bounded)
-        vals_new = _side_by_side([sig[q.value] for q in bounded], new.size)
-        s_new = path.phi(new)
-        lim = [_limits(bounds, q, s_new) for q in bounded]
-        cols_new = normalised(vals_new, _side_by_side([lo for lo, _ in lim], new.size),
-                              _side_by_side([hi for _, hi in lim], new.size))
+        _, vals_new, lo_new, hi_new = _columns(bounded, robot, bounds, pd, path.phi(new), b)
+        assert vals_new is not None
+        cols_new = normalised(vals_new, lo_new, hi_new)
         worst_new = np.where(np.isin(new, checked), worst_of(cols_new), 0.0)
         order = np.argsort(np.concatenate([u, new]), kind="stable")
         u = np.concatenate([u, new])[order]

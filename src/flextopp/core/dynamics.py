@@ -189,13 +189,13 @@ def project_dynamics_sampled(robot: Robot, path: Path, s: np.ndarray,
                            np.concatenate([zero, jet[1], jet[2]])).reshape(3, N, n)
     F = np.stack([tau[1] - tau[0], tau[2] - tau[0], tau[0]])         # m, c, g: (3, N, n)
     D1, D2 = np.zeros_like(F), np.zeros_like(F)
-    if N >= 5:
-        # the 5-point differences at every interior point from shifted views (kept at the
-        # points whose windows are equally spaced, the others from the stencil below)
-        h = d[2:N - 2, None]
-        views = [F[:, k:N - 4 + k] for k in range(5)]
-        D1[:, 2:N - 2] = sum(w * f for w, f in zip(_W1_5, views) if w) / h
-        D2[:, 2:N - 2] = sum(w * f for w, f in zip(_W2_5, views)) / h ** 2
+    # (N >= 5 here: a point can be differenced.)  The 5-point differences at every interior
+    # point from shifted views, kept at the points whose windows are equally spaced, the
+    # others from the stencil below
+    h = d[2:N - 2, None]
+    views = [F[:, k:N - 4 + k] for k in range(5)]
+    D1[:, 2:N - 2] = sum(w * f for w, f in zip(_W1_5, views) if w) / h
+    D2[:, 2:N - 2] = sum(w * f for w, f in zip(_W2_5, views)) / h ** 2
     out: dict[str, np.ndarray] = {}
     for i, name in enumerate(("m", "c", "g")):
         out[name], out[name + "1"], out[name + "2"] = F[i], D1[i], D2[i]

@@ -197,7 +197,9 @@ class Transcription:
             old = np.searchsorted(self.u, u).clip(0, self.u.size - 1)
             have = self.u[old] == u
             new = _dynamics(self.robot, self.path, self.constraints, u[~have])
-            pd = take_dynamics(self.pd, new, np.where(have, old, self.u.size + np.cumsum(~have) - 1))
+            # a kept point's index in self.pd, an added one's in new (after self.pd's)
+            index = np.where(have, old, self.u.size + np.cumsum(~have) - 1)
+            pd = take_dynamics(self.pd, new, index)
         return replace(self, u=u, pd=pd,
                        canon=_canonical(self.robot, self.path, self.constraints, u,
                                         self.start, self.end, pd))
