@@ -204,7 +204,11 @@ def test_boxes_given_a_box_on_b_hold_the_optimum_and_are_tighter(qb):
     node = linear_boxes(prog, cut, c, b_box=(st[0] / 1.1, st[0] * 1.1))
     # containment to the LP's feasibility tolerance (Boxes.contains: 1e-7 relative)
     assert node.contains(st)
+    # no wider: a node's LPs are the free ones with more rows; the margin (1e-9 relative
+    # and absolute) is HiGHS's round-off on box ends of order 1-100 (measured: every node
+    # box narrower, the median width 0.04-0.065 of the free one for b and a1..a3)
     assert np.all(node.hi - node.lo <= (free.hi - free.lo) * (1 + 1e-9) + 1e-9)
+    # tighter: measured 0.065 for a1; a node that ignored b's box would give 1
     assert np.median((node.hi[1] - node.lo[1]) / (free.hi[1] - free.lo[1])) < 0.9
 
 

@@ -7,9 +7,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import flextopp as ft
 import pytest
 
+import flextopp as ft
 from flextopp.core.monomials import FACTORS, INDEX, LINEAR, MONOMIALS, PRODUCTS, STATES, \
     monomial_values
 from flextopp.result import Status
@@ -236,7 +236,6 @@ def test_dense_check_finds_the_peaks_of_a_refined_sampling(get_case, name, metho
     # <= 1e-4 on these cases; peaks below 0.98 of a bound are read from the samples alone,
     # which misses them by up to ~1e-4); a sampled maximum alone misses narrow peaks at a
     # bound by up to ~1e-3
-    import flextopp as ft
     from flextopp.core.quantities import Quantity
     from flextopp.trajectory import signals_at
     from flextopp.verify import REPORTED, normalised, resample_dense
@@ -263,7 +262,6 @@ def test_kinematic_check_needs_no_dynamics_and_agrees_with_the_full_one(get_case
     # bounds on link quantities only: the dense check evaluates the path's jet without RNEA
     # (path_jet, dynamics NaN); its signals equal those from the full projected dynamics at
     # the same points (the link forms use the path's derivatives alone: round-off only)
-    import flextopp as ft
     from flextopp.core.dynamics import path_jet
     from flextopp.trajectory import signals_at
     from flextopp.verify import resample_dense
