@@ -1,15 +1,23 @@
 # Two commands on a fresh machine: `make demo` and `make test`.
+# The environment comes from the committed lock (requirements/lock.txt, hashes included):
+# `make lock` re-resolves it deliberately, `make test-latest` tries the newest releases.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
+UV := $(VENV)/bin/uv
+UV_VERSION := 0.13.8
+LOCK := requirements/lock.txt
 STAMP := $(VENV)/.installed
+# the platform the lock is resolved for (the wheels of every dependency exist for it)
+LOCK_FLAGS := --python-version 3.11 --python-platform x86_64-manylinux_2_28 --generate-hashes
 
-.PHONY: demo test test-slow bench clean
+.PHONY: demo test test-slow test-installed test-latest lock bench dist clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --upgrade pip
-	$(PY) -m pip install -e '.[test]'
+	$(PY) -m pip install --quiet uv==$(UV_VERSION)
+	$(UV) pip sync --quiet --python $(PY) --require-hashes $(LOCK)
+	$(UV) pip install --quiet --python $(PY) --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -24,8 +32,30 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
 
+# what users install: the sdist and the wheel, the wheel in a clean environment from the
+# lock, its command line and the unpacked sdist's tests run outside the checkout
+test-installed: $(STAMP)
+	bash tools/test_installed.sh $(PY) $(LOCK)
+
+dist: $(STAMP)
+	rm -rf dist
+	$(PY) -m build --no-isolation --outdir dist .
+
+# drift seen on purpose: the newest releases in a separate environment, then the suite
+test-latest: $(STAMP)
+	rm -rf .venv-latest
+	$(PYTHON) -m venv .venv-latest
+	$(UV) pip install --quiet --python .venv-latest/bin/python --upgrade -e '.[test]'
+	.venv-latest/bin/python -m mypy
+	.venv-latest/bin/python -m pytest -q
+
+# re-resolve the lock to the newest releases (then `make test`, and commit the lock)
+lock:
+	$(UV) pip compile --quiet --upgrade $(LOCK_FLAGS) pyproject.toml --extra test \
+	    requirements/build.in -o $(LOCK)
+
 bench: $(STAMP)
 	cd bench && ../$(PY) run_all.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info src/*.egg-info
+	rm -rf $(VENV) .venv-latest build dist *.egg-info src/*.egg-info

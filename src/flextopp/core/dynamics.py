@@ -126,7 +126,8 @@ def project_dynamics(robot: Robot, path: Path, s: np.ndarray, *,
     Q = sum(jet[k][:, None, :] * (e[:, :, None] ** k) / fact[k] for k in range(5))
     Q1 = sum(jet[k][:, None, :] * (e[:, :, None] ** (k - 1)) / fact[k - 1] for k in range(1, 5))
     Q2 = sum(jet[k][:, None, :] * (e[:, :, None] ** (k - 2)) / fact[k - 2] for k in range(2, 5))
-    Qf, Q1f, Q2f = (x.reshape(N * P, n) for x in (Q, Q1, Q2))
+    # (np.asarray: the sums are arrays, not sum()'s start value 0)
+    Qf, Q1f, Q2f = (np.asarray(x).reshape(N * P, n) for x in (Q, Q1, Q2))
     zero = np.zeros_like(Qf)
     # one batched RNEA call for the three functions at every stencil point
     tau = robot.rnea_batch(np.concatenate([Qf, Qf, Qf]), np.concatenate([zero, zero, Q1f]),
