@@ -4,11 +4,11 @@ joint waypoints, bounds per joint, and the trajectory at 1 kHz for a controller.
 import numpy as np
 
 import flextopp as ft
-from flextopp.model.robot import example_robot_data_dir
 
-urdf = example_robot_data_dir() / "asr_twodof_description/urdf/TwoDofs.urdf"
-robot = ft.Robot.from_urdf(urdf, stiffness=[3.7, 2.1], motor_inertia=[0.023, 0.023],
-                           gravity=[0.0, -9.81, 0.0])
+# a URDF of the example-robot-data package; ft.Robot.from_urdf(path, ...) reads any other
+robot = ft.Robot.from_example_robot_data("asr_twodof_description/urdf/TwoDofs.urdf",
+                                         stiffness=[3.7, 2.1], motor_inertia=[0.023, 0.023],
+                                         gravity=[0.0, -9.81, 0.0])
 u = np.linspace(0.0, 1.0, 9)
 path = ft.SplinePath(np.column_stack([-0.8 + 1.6 * u, 0.6 * np.sin(np.pi * u) - 0.3]))
 bounds = ft.Bounds(
