@@ -155,17 +155,43 @@ def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
     return float(sol.value(T))
 
 
+def _toppra_path(path):
+    """The flextopp path itself as a toppra geometric path (its own derivatives)."""
+    from toppra.interpolator import AbstractGeometricPath
+
+    class Exact(AbstractGeometricPath):
+        def __call__(self, ss, order=0):
+            ss = np.atleast_1d(np.asarray(ss, dtype=float))
+            return np.asarray(path(np.clip(ss, 0.0, 1.0), order))
+
+        @property
+        def dof(self):
+            return path.n
+
+        @property
+        def path_interval(self):
+            return np.array([0.0, 1.0])
+
+        @property
+        def waypoints(self):
+            return None
+
+    return Exact()
+
+
 def toppra_r(robot, path, bounds, gridpoints: int, sd_start: float = 0.0,
-             sd_end: float = 0.0) -> float:
+             sd_end: float = 0.0, exact: bool = False) -> float:
     """Method R by toppra on ``gridpoints`` + 1 points, from path speed ``sd_start`` to
-    ``sd_end`` (toppra's own boundary velocities; rest to rest by default)."""
+    ``sd_end`` (toppra's own boundary velocities; rest to rest by default).  ``exact``:
+    toppra evaluates the flextopp path itself; otherwise its cubic spline through 11
+    samples of it (the same path for the straight reference paths)."""
     import pinocchio as pin
     import toppra as ta
     import toppra.algorithm as algo
     import toppra.constraint as constraint
     ta.setup_logging("WARNING")
     s = np.linspace(0, 1, 11)
-    tpath = ta.SplineInterpolator(s, path(s))
+    tpath = _toppra_path(path) if exact else ta.SplineInterpolator(s, path(s))
     data = robot.model.createData()
     Bm = robot.motor_inertia
 

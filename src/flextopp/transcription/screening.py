@@ -27,8 +27,20 @@ from ..path import Path
 
 __all__ = ["check_path", "screen", "Screened"]
 
-#: samples of the path per grid interval for the geometry checks
+#: samples of the path per grid interval for the joint-limit check
 PATH_SAMPLES = 8
+#: samples of the path for its regularity check (the minima of |q'| between them are
+#: located; independent of the grid, so a plan and its half-grid estimate agree)
+REGULARITY_SAMPLES = 2048
+#: golden-section steps on a bracket of two sample spacings: 0.618^60 ~ 3e-13 of it
+REGULARITY_STEPS = 60
+#: |q'(s)| below VANISH of its largest value: q' vanishes there (round-off of a path
+#: built to stop, e.g. the turn of an out-and-back spline: ~1e-12 at its turn)
+VANISH = 1e-6
+#: |q'(s)| below CUSP of its largest value with the direction of motion reversed across
+#: that point: a cusp (a regular turn this sharp would need ~1e4 times the path's largest
+#: q'' to turn; a regular path's minima are above 1e-3 on the randomized campaign)
+CUSP = 1e-4
 
 #: a joint counts as outside its limit beyond this margin (rad or m; round-off of splines
 #: that interpolate a waypoint at the limit itself)
@@ -49,7 +61,7 @@ _OTHER = [k for k in range(len(INDEX)) if k not in _ACC]
 
 def check_path(robot: Robot, path: Path, N: int, *, joint_limits: bool = True) -> None:
     """Raise :class:`PathError` if the path leaves a finite URDF joint limit (when
-    ``joint_limits``) or is singular (q'(s) = 0 or the tangent reverses)."""
+    ``joint_limits``) or is singular (q'(s) vanishes, see :func:`_check_regular`)."""
     s = np.linspace(0.0, 1.0, PATH_SAMPLES * int(N) + 1)
     q = np.asarray(path(s, 0), dtype=float)
     names = robot.joint_names
@@ -66,21 +78,64 @@ def check_path(robot: Robot, path: Path, N: int, *, joint_limits: bool = True) -
                                     f"s = {s[k]:.4g}); pass check_joint_limits=False "
                                     f"(case file: plan.check_joint_limits = false) to plan "
                                     f"anyway", joint=names[i], value=float(q[k, i]))
-    d = np.asarray(path(s, 1), dtype=float)
-    norm = np.linalg.norm(d, axis=1)
+    _check_regular(path)
+
+
+def _speed(path: Path, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    d = np.asarray(path(np.clip(s, 0.0, 1.0), 1), dtype=float)
+    return d, np.linalg.norm(d, axis=1)
+
+
+def _check_regular(path: Path) -> None:
+    """A path is singular only where |q'(s)| vanishes: below VANISH of its largest value,
+    or below CUSP while the direction of motion reverses across that point (a cusp, an
+    out-and-back).  The minima of |q'| are located between the REGULARITY_SAMPLES samples
+    (a golden-section search on the bracket of every sampled local minimum and of every
+    sample pair whose tangents point apart), so a tight but regular turn, whose tangent
+    rotates by more than 90 degrees between two samples, is not one; the samples do not
+    depend on the grid, so every grid of one path gets the same verdict."""
+    s = np.linspace(0.0, 1.0, REGULARITY_SAMPLES + 1)
+    d, norm = _speed(path, s)
     scale = float(norm.max())
+    if not np.isfinite(scale):
+        raise PathError("path", "q'(s) is not finite", value=scale)
     if scale == 0.0:
         raise PathError("path", "the path does not move (q'(s) = 0 everywhere)")
-    tiny = norm < 1e-8 * scale
-    rev = np.flatnonzero(np.einsum("ij,ij->i", d[:-1], d[1:]) < 0)
-    if tiny.any() or rev.size:
-        k = int(np.flatnonzero(tiny)[0]) if tiny.any() else int(rev[0])
-        if not tiny.any():
-            k = k if norm[k] <= norm[k + 1] else k + 1
-        raise PathError("path", f"the path is singular near s = {s[k]:.4g}: q'(s) vanishes "
-                        f"(|q'| = {norm[k]:.3g}, max {scale:.3g}) or the direction of motion "
-                        f"reverses there; split it into two paths at that point",
-                        value=float(s[k]))
+    inner = np.arange(1, s.size - 1)
+    local = inner[(norm[inner] <= norm[inner - 1]) & (norm[inner] <= norm[inner + 1])]
+    apart = np.flatnonzero(np.einsum("ij,ij->i", d[:-1], d[1:]) < 0)
+    centre = np.unique(np.concatenate([local, apart, apart + 1, [0, s.size - 1]]))
+    h = s[1] - s[0]
+    lo, hi = np.maximum(s[centre] - h, 0.0), np.minimum(s[centre] + h, 1.0)
+    # golden-section search for the minimum of |q'|^2 on each bracket, all at once
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1, f2 = _speed(path, x1)[1], _speed(path, x2)[1]
+    for _ in range(REGULARITY_STEPS):
+        left = f1 <= f2
+        hi = np.where(left, x2, hi)
+        lo = np.where(left, lo, x1)
+        x2n = np.where(left, x1, lo + g * (hi - lo))
+        x1n = np.where(left, hi - g * (hi - lo), x2)
+        fn = _speed(path, np.where(left, x1n, x2n))[1]
+        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
+        x1, x2 = x1n, x2n
+    sm = np.where(f1 <= f2, x1, x2)
+    # the bracket's ends and samples count too (a minimum at s = 0 or 1, say)
+    cand_s = np.concatenate([sm, s[centre]])
+    cand_f = np.concatenate([np.minimum(f1, f2), norm[centre]])
+    # the direction on either side of each minimum: reversed if they point apart
+    w = 2.0 * h
+    da, db = _speed(path, cand_s - w)[0], _speed(path, cand_s + w)[0]
+    reverses = np.einsum("ij,ij->i", da, db) < 0
+    bad = (cand_f < VANISH * scale) | ((cand_f < CUSP * scale) & reverses)
+    if bad.any():
+        k = int(np.argmin(np.where(bad, cand_s, np.inf)))      # the first along the path
+        raise PathError("path", f"the path is singular near s = {cand_s[k]:.4g}: q'(s) "
+                        f"vanishes there (|q'| = {cand_f[k]:.3g}, max {scale:.3g})"
+                        + (" and the direction of motion reverses" if reverses[k] else "")
+                        + "; split it into two paths at that point",
+                        value=float(cand_s[k]))
 
 
 @dataclass(frozen=True)
