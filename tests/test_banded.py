@@ -185,7 +185,9 @@ def test_blas_threads_restored():
 
 def test_planner_uses_banded_and_falls_back_to_ipopt(monkeypatch):
     c = ft.load_case("qb-2dof")
-    opts = ft.PlanOptions(grid=20, refinements=0, accuracy=False)
+    # one NLP for both solvers (no refinement); the dense peak of that coarse grid between
+    # its points is 1.0043 of the motor-torque bound, so the contract is widened to 1 %
+    opts = ft.PlanOptions(grid=20, refinements=0, accuracy=False, dense_tolerance=0.01)
     p = ft.plan(c.robot, c.path, c.bounds, "ed", options=opts)
     assert p.status is ft.Status.OPTIMAL and p.solver == "banded"
     assert p.summary_dict()["solver"] == "banded" and "banded iterations" in p.summary()

@@ -7,6 +7,7 @@ import sys
 import pytest
 
 from flextopp.app.cli import EXIT_INVALID, load_case_file, main
+from tolerances import PEAK
 
 
 def run(*args):
@@ -94,9 +95,10 @@ def test_case_file_errors(tmp_path, capsys, text, match):
 
 def test_plan_bound_and_global_flags():
     # --bound: the relaxation's certificate in the JSON (R is convex: gap ~ 0, within the
-    # LP and IPOPT tolerances of 1e-6, see test_global.CONVEX_EXACT)
+    # LP and IPOPT tolerances of 1e-6, see test_global.CONVEX_EXACT; on the problem before
+    # refinement, which a contract of 5 % keeps the plan on)
     r = run("plan", "--robot", "qb-2dof", "--method", "r", "--grid", "20", "--bound",
-            "--json")
+            "--dense-tolerance", "0.05", "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["certificate"]["solver"] == "relaxation"
@@ -104,13 +106,13 @@ def test_plan_bound_and_global_flags():
     # --solver global with a short limit: SCIP stops at its limit (exit code 4), the plan
     # is the verified local one, with a lower bound below it and a live progress line
     r = run("plan", "--robot", "qb-2dof", "--grid", "8", "--solver", "global",
-            "--time-limit", "3", "--json")
+            "--time-limit", "6", "--json")
     d = json.loads(r.stdout)
     assert r.returncode in (0, 4), r.stderr
     assert d["certificate"]["solver"] == "global" and "global:" in r.stderr
     assert d["status"] in ("optimal", "time_limit")
     assert d["lower_bound"] <= d["duration"] * (1 + 1e-6)
-    assert max(d["peaks"][k] for k in d["constrained"]) <= 1.005
+    assert max(d["peaks"][k] for k in d["constrained"]) <= PEAK
 
 
 @pytest.mark.parametrize("args,key", [

@@ -86,8 +86,9 @@ def test_failure_while_writing_leaves_no_file(tmp_path, get_plan):
     out = Output(rate=200.0, csv=str(tmp_path / "a.csv"), plot=str(gone / "f.png"))
     check_outputs(out)
     gone.rmdir()
-    with pytest.raises(OSError):
+    with pytest.raises(InvalidInputError) as e:         # typed: exit 2, naming the file
         write_outputs(p, out)
+    assert "gone" in str(e.value) and "no output was written" in str(e.value)
     assert list(tmp_path.iterdir()) == []
 
 

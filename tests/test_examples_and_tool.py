@@ -2,6 +2,9 @@
 
 import runpy
 import shutil
+import subprocess
+import sys
+import tarfile
 from pathlib import Path
 
 import pytest
@@ -33,8 +36,10 @@ def test_simulate_robots_plot_yaml(tmp_path, capsys):
     text = yml.read_text()
     assert text.count("time_from_start") == text.count("positions:") > 100
     assert "joint_names: ['J1', 'J2']" in text
+    # (a 5 % stiffness error makes the executed torque exceed its bound: exit 5, see
+    # test_cli_promises; friction alone is within the contract)
     assert main(["simulate", "--robot", "qb-2dof", "--method", "ed", "--grid", "60",
-                 "--viscous-friction", "0.005", "--stiffness-error", "5"]) == 0
+                 "--viscous-friction", "0.005"]) == 0
     assert "executed: T =" in capsys.readouterr().out
     assert main(["robots"]) == 0
     out = capsys.readouterr().out
@@ -51,3 +56,84 @@ def test_case_file_error_names_line(tmp_path, capsys):
     f.write_text("[robot]\nbuiltin = 'qb-2dof'\n[plan]\ngrid = 'many'\n")
     assert main(["plan", str(f)]) == EXIT_INVALID
     assert "plan.grid (line 4): expected int" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ what users install
+
+ROOT = EXAMPLES.parent
+CASES = sorted(p.name for p in EXAMPLES.glob("*.toml"))
+
+
+def _flextopp(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    """The installed command (the console script next to this interpreter)."""
+    script = Path(sys.executable).with_name("flextopp")
+    argv = [str(script)] if script.exists() else [sys.executable, "-m", "flextopp"]
+    return subprocess.run([*argv, *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=600)
+
+
+def test_examples_command_lists_copies_and_refuses_overwrite(tmp_path):
+    assert len(CASES) == 5
+    r = _flextopp("examples", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    listed = [line.split()[0] for line in r.stdout.splitlines() if line.startswith("  ")]
+    assert set(CASES) <= set(listed)
+    for name in CASES:                       # one line each, with its description
+        line = next(ln for ln in r.stdout.splitlines() if ln.split()[:1] == [name])
+        assert len(line.split()) > 3, line
+
+    r = _flextopp("examples", "--copy", "cases", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    copied = tmp_path / "cases"
+    for name in CASES:
+        assert (copied / name).read_bytes() == (EXAMPLES / name).read_bytes()
+    assert not (copied / "__init__.py").exists()
+
+    before = {p.name: p.stat().st_mtime_ns for p in copied.iterdir()}
+    r = _flextopp("examples", "--copy", "cases", cwd=tmp_path)
+    assert r.returncode == EXIT_INVALID
+    assert "refusing to overwrite" in r.stderr and "panda-sea.toml" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    assert {p.name: p.stat().st_mtime_ns for p in copied.iterdir()} == before
+
+    r = _flextopp("plan", "cases/qb-2dof.toml", "--grid", "40", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "status optimal" in r.stdout
+    assert (tmp_path / "qb-2dof-ed.csv").stat().st_size > 0     # the file's [output]
+
+
+def test_examples_found_as_package_data():
+    """importlib.resources finds the same case files in this install (editable or wheel)."""
+    from flextopp.app.examples import case_files, scripts
+    assert [f.name for f in case_files()] == CASES
+    assert [f.name for f in scripts()] == sorted(p.name for p in EXAMPLES.glob("0*.py"))
+
+
+def test_pyproject_lists_every_subpackage():
+    """pyproject.toml lists the packages (examples/ is mapped in, so no `packages.find`): a
+    subpackage of src/flextopp missing there would be missing from the wheel."""
+    tomllib = pytest.importorskip("tomllib")
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    src = ROOT / "src"
+    found = {".".join(p.parent.relative_to(src).parts)
+             for p in (src / "flextopp").rglob("__init__.py")}
+    assert found | {"flextopp.examples_data"} == set(config["packages"])
+    assert config["package-dir"]["flextopp.examples_data"] == "examples"
+
+
+def test_sdist_carries_what_its_tests_need(tmp_path):
+    pytest.importorskip("build", reason="the `build` package is not installed")
+    r = subprocess.run([sys.executable, "-m", "build", "--no-isolation", "--sdist",
+                        "--outdir", str(tmp_path), str(ROOT)], capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    (sdist,) = tmp_path.glob("flextopp-*.tar.gz")
+    with tarfile.open(sdist) as tar:
+        names = {n.split("/", 1)[1] for n in tar.getnames() if "/" in n}
+    for need in ("tests/conftest.py", "tests/oracles.py", "tests/tolerances.py",
+                 "examples/qb-2dof.toml", "LICENSE", "README.md", "requirements/lock.txt",
+                 "src/flextopp/app/examples.py"):
+        assert need in names, need
+    assert {f"examples/{c}" for c in CASES} <= names
+    assert any(n.startswith("docs/") for n in names) and any(n.startswith("bench/")
+                                                               for n in names)

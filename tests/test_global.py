@@ -47,9 +47,13 @@ def test_quartic_basis_spans_the_continuous_quartics():
 
 
 def test_relaxation_is_exact_for_the_convex_rigid_problem(qb):
-    # R is convex in (b, a1): no products, so the relaxation's bound equals the optimum
+    # R is convex in (b, a1): no products, so the relaxation's bound equals the optimum of
+    # the problem it relaxes.  The relaxation is of the transcription before refinement
+    # (planner._certify), so the plan is kept on it: no refinement, and a contract of 1 %
+    # for the peaks between its points (measured 1.0024 at N = 30)
     p = ft.plan(qb.robot, qb.path, qb.bounds, "r",
-                options=ft.PlanOptions(grid=30, bound=True))
+                options=ft.PlanOptions(grid=30, bound=True, refinements=0,
+                                       dense_tolerance=0.01))
     assert p.ok and p.certificate is not None
     assert abs(p.lower_bound - p.objective) <= CONVEX_EXACT * p.objective
     assert p.gap <= CONVEX_EXACT

@@ -86,7 +86,7 @@ def test_every_solver_outcome_maps_to_a_plan_status():
 
 
 #: each layer and the layers it may import (the pipeline order of the README)
-LAYERS = ["errors", "options", "model", "path", "core", "transcription", "solvers", "result",
+LAYERS = ["errors", "progress", "options", "model", "path", "core", "transcription", "solvers", "result",
           "trajectory", "verify", "planner", "cases", "io", "app"]
 
 
@@ -174,8 +174,8 @@ def test_product_box_is_the_interval_product():
 def test_check_stencil_agrees_with_the_fine_one(get_case, name):
     # the dense check's 3-point stencil against the 7-point one (itself checked against
     # analytic Pinocchio derivatives in test_dynamics): truncation h^2 f(3)/6 with a motion
-    # of 2e-3 rad is ~1e-6 relative (measured <= 6e-6 on panda-sea); 2e-5 is still 250x
-    # below the check's tolerance of 5e-3
+    # of 2e-3 rad is ~1e-6 relative (measured <= 6e-6 on panda-sea); 2e-5 is still 50x
+    # below the contract's default tolerance of 1e-3
     from flextopp.core.dynamics import project_dynamics
     c = get_case(name)
     s = np.linspace(0, 1, 301)
@@ -232,7 +232,7 @@ def test_dense_check_finds_the_peaks_of_a_refined_sampling(get_case, name, metho
     # the dense check (6 points an interval, 24 in the end intervals, and the parabola
     # vertices of the sampled maxima) against 200 points an interval with the 7-point
     # stencil: the peak of every bounded quantity agrees to 5e-4 of its bound plus 5e-4 of
-    # itself, 10x below the check's tolerance PEAK_TOLERANCE = 5e-3 of the bound (measured
+    # itself, 2x below the contract's default PEAK_TOLERANCE = 1e-3 of the bound (measured
     # <= 1e-4 on these cases; peaks below 0.98 of a bound are read from the samples alone,
     # which misses them by up to ~1e-4); a sampled maximum alone misses narrow peaks at a
     # bound by up to ~1e-3

@@ -24,8 +24,9 @@ PATH_FD_REL = 1e-4
 #: regression (the contract is 0.3 %).
 T_REL = 5e-4
 
-#: the dense verification threshold of every plan (1 + 0.5 %).
-PEAK = 1.005
+#: the dense contract of every optimal plan at the default PlanOptions.dense_tolerance
+#: (1 + 0.1 %): the refinement adds constraint points until the dense peaks meet it.
+PEAK = 1.001
 
 #: true duration vs an adaptive quadrature of int du / sqrt(b): both integrate a smooth
 #: positive function; scipy's quad reaches ~1e-12, the 16-point Gauss rule better.
@@ -48,3 +49,11 @@ T_REL_STEP_BOUND = 1.5e-3
 #: 4.5e-10 and 1e-9.  1e-6 leaves margin; a re-plan that stops early or at another point of
 #: the remainder is off by >= 1e-5.
 T_REL_SAME_PROBLEM = 1e-6
+
+#: T of method R on a curved path vs toppra on the same path (its own derivatives),
+#: Richardson-extrapolated from 8000 and 16000 intervals (toppra converges at first order:
+#: its T moved 6.9e-4 and 3.6e-4 s between 4000, 8000, 16000; the extrapolation leaves
+#: ~1e-5); flextopp at N = 1200 is ~2e-5 from its own limit (second order).  Measured
+#: 2.0e-5 relative; 1e-4 catches a flextopp T that undercuts the optimum by the 0.1-0.25 %
+#: a loose dense check allowed.
+T_REL_TOPPRA_CURVED = 1e-4

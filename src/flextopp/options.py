@@ -9,7 +9,11 @@ import numpy as np
 
 from .errors import InvalidInputError
 
-__all__ = ["PlanOptions", "MAX_GRID", "SOLVERS"]
+__all__ = ["PlanOptions", "MAX_GRID", "SOLVERS", "DENSE_TOLERANCE_RANGE"]
+
+#: accepted values of PlanOptions.dense_tolerance: below 1e-5 the dense check's own
+#: accuracy (its 3-point stencil, ~1e-6 of a bound) is no longer small against it
+DENSE_TOLERANCE_RANGE = (1e-5, 0.05)
 
 #: accepted values of PlanOptions.solver ("local" is the old name of "ipopt")
 SOLVERS = ("banded", "ipopt", "local", "global")
@@ -35,12 +39,15 @@ class PlanOptions:
     #: "ipopt" (IPOPT alone; "local" is an alias) or "global" (IPOPT, then SCIP)
     solver: str = "banded"
     bound: bool = False             #: also certify a lower bound on T (convex relaxation)
-    time_limit: float = 60.0        #: s, SCIP's time limit with solver="global"
+    time_limit: float = 60.0        #: s, the whole plan's time limit (every solver's)
     gap: float = 1e-3               #: relative gap at which SCIP stops
     progress: bool = False          #: live progress line of SCIP on stderr
     check_joint_limits: bool = True  #: reject a path that leaves the URDF position limits
     accuracy: bool = True           #: estimate the error of T by a second solve on N / 2
     tolerance: float = 1e-3         #: relative error of T at which grid="auto" stops
+    #: dense contract: an optimal plan's dense peaks are within 1 + dense_tolerance of
+    #: every bound of its method (the refinement adds constraint points until they are)
+    dense_tolerance: float = 1e-3
 
     @property
     def intervals(self) -> int:
@@ -54,6 +61,12 @@ class PlanOptions:
         if not (isinstance(self.tolerance, (int, float)) and 0 < self.tolerance < 1):
             raise InvalidInputError("tolerance", "relative tolerance must be in (0, 1)",
                                     value=self.tolerance)
+        lo, hi = DENSE_TOLERANCE_RANGE
+        if not (isinstance(self.dense_tolerance, (int, float))
+                and not isinstance(self.dense_tolerance, bool)
+                and lo <= self.dense_tolerance <= hi):
+            raise InvalidInputError("dense_tolerance", f"must be a number in [{lo:g}, {hi:g}] "
+                                    "(a fraction of each bound)", value=self.dense_tolerance)
         if self.grid == "auto":
             return self
         if isinstance(self.grid, bool) or not isinstance(self.grid, (int, np.integer)) \

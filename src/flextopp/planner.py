@@ -15,7 +15,7 @@ Strategy of the local solve (documented in docs/method.md):
    interval midpoints and (because the coefficients of the higher derivatives of b vanish
    at the ends of the re-timed path) on a finer sampling of the first and last intervals;
 5. the plan is verified on a dense resampling; points where a bound is exceeded by more than
-   ``PEAK_TOLERANCE`` are added to the constraint sampling and the NLP is re-solved from
+   ``REFINE_SHARE`` of ``options.dense_tolerance`` are added to the constraint sampling and the NLP is re-solved from
    the previous solution (at most ``refinements`` times).
 """
 
@@ -30,6 +30,8 @@ import numpy as np
 
 from .core.constraints import Bounds, CanonicalConstraint, Method
 from .core.quantities import Quantity, evaluate
+from .errors import FlexToppError
+from .progress import logger
 from .model.robot import Robot
 from .options import PlanOptions
 from .path import Path
@@ -42,8 +44,7 @@ from .transcription.boundary import (Ends, RobotState, end_state_violation,
 from .transcription.problem import Transcription, scaled_constraints, transcribe
 from .transcription.quartic import PiecewiseQuartic
 from .transcription.screening import screen
-from .verify import (PEAK_TOLERANCE, DenseSampling, Resampling, dense_sampling, resample_dense,
-                     normalised)
+from .verify import DenseSampling, Resampling, dense_sampling, resample_dense, normalised
 
 __all__ = ["PlanOptions", "plan", "transcribe", "Transcription"]
 
@@ -161,7 +162,8 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
     SCIP's dual bound.  The relaxation is built on ``base``, the transcription before
     verification-driven refinement: it has a subset of the constraint points of ``tr``, so
     its bound holds for ``tr`` too, and it leaves out the clusters of added points that
-    make the LP badly conditioned."""
+    make the LP badly conditioned and its boxes and LP 10-25x slower (qb-2dof ED, N = 8:
+    0.5 s against 5.8 s); SCIP's branch-and-bound runs on it too."""
     from .solvers.scip import solve_global_isolated
     from .solvers.lifted import lift
     from .solvers.relaxation import Boxes, linear_boxes, lower_bound
@@ -186,13 +188,15 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
                            if solved else "relaxation LP failed")
         return cert, None, Status.OPTIMAL, f"lower bound by convex relaxation " \
             f"{root:.6g} s"
-    if tr.u.size == base.u.size:          # no refinement points: the same program
-        prog, boxes = prog0, boxes0
-    else:
-        prog = lift(tr.grid, tr.u, tr.canon)
-        boxes = linear_boxes(prog, cut, prog.coefficients(z))
+    # SCIP branches on the same program: its bound holds for tr, and an incumbent better
+    # than z is polished on tr below (the refined program's boxes alone took 1.7 s of a
+    # 5 s limit on qb-2dof ED at N = 8)
+    prog, boxes = prog0, boxes0
+    # SCIP stops in time for what comes after it (a polish of a better incumbent, the
+    # dense verification): the plan's time limit is the whole plan's
+    left = tr.deadline - time.perf_counter() - AFTER_SCIP
     g = solve_global_isolated(prog, boxes, z, time_limit=opts.time_limit, gap=opts.gap,
-                              progress=opts.progress)
+                              progress=opts.progress, deadline=time.time() + left)
     lb = max(root, g.lower_bound if abs(g.lower_bound) < 1e19 else -np.inf)
     # an incumbent of SCIP's less than 1e-6 below the local objective is the same point
     # to SCIP's feasibility tolerance; only a clearly better one replaces the local plan
@@ -212,6 +216,15 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
     return cert, g.z if better else None, status, msg
 
 
+#: the refinement re-solves while a dense peak exceeds 1 + REFINE_SHARE * dense_tolerance:
+#: the added points then hold the bound to well inside the contract at the next peaks
+REFINE_SHARE = 0.5
+
+
+#: s of the plan's time limit kept for the work after SCIP (polish, verification, outputs)
+AFTER_SCIP = 0.3
+
+
 @dataclass
 class _Solved:
     """The outcome of the local solve with verification-driven refinement."""
@@ -229,8 +242,8 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
                    z0: np.ndarray | None = None) -> _Solved:
     """Solve from the constant start (or ``z0``: a re-plan on the remainder of the plan its
     start state was sampled from starts from that plan's motion); while the dense
-    resampling of the solution exceeds a bound by more than PEAK_TOLERANCE / 2, add those points to the constraint sampling and
-    re-solve from the previous solution (at most ``options.refinements`` times); the
+    resampling of the solution exceeds a bound by more than REFINE_SHARE of the dense
+    tolerance, add those points to the constraint sampling and re-solve from the previous solution (at most ``options.refinements`` times); the
     banded solver's re-solve starts warm, from its own final iterate (multipliers and slacks
     of the rows it shares with the previous NLP, docs/method.md §9)."""
     opts, grid = tr.options, tr.grid
@@ -256,7 +269,9 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
         dense = resample_dense(PiecewiseQuartic(grid, z), tr.robot, tr.path, tr.bounds,
                                constrained, sampled)
         ud, worst = dense.u, dense.worst
-        bad = worst > 1.0 + PEAK_TOLERANCE / 2
+        bad = (worst > 1.0 + REFINE_SHARE * opts.dense_tolerance) & dense.steers
+        # a point that fails the contract itself is added wherever it was located
+        bad |= worst > 1.0 + opts.dense_tolerance
         if not bad.any() or it == opts.refinements:
             break      # (tr stays the transcription this solution was computed on)
         extra_u = ud[bad] if extra_u is None else np.concatenate([extra_u, ud[bad]])
@@ -362,14 +377,14 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs:
              path=tr.path, bounds=tr.bounds,
              constrained=tuple(c.quantity for c in tr.constraints), b=b,
              solve_seconds=secs, iterations=iters, message=msg, infeasibility=inf,
-             objective=obj, solver=solver)
+             objective=obj, solver=solver, dense_tolerance=tr.options.dense_tolerance)
     if b is None:
         return p
     ver = p.verify(resampled)
     if not ver.ok:
         q, r = ver.worst_constrained
         status = Status.BOUND_EXCEEDED if status is Status.OPTIMAL else status
-        msg = f"{msg}; dense peak of {q} is {r:.4f} > 1 + {PEAK_TOLERANCE}"
+        msg = f"{msg}; dense peak of {q} is {r:.5f} > 1 + {ver.tolerance:g}"
     return replace(p, status=status, message=msg, verification=ver)
 
 
@@ -442,6 +457,8 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     if opts.ipopt:
         from .solvers.ipopt import check_options
         check_options(dict(opts.ipopt))
+        if opts.solver == "banded":
+            logger.warning(IPOPT_UNUSED)
     # a start with s > 0 plans the rest of the path: the sub-path from s, its part of path
     path, ends, span = resolve_boundary(robot, path, start, end)
     if span != (0.0, 1.0):
@@ -452,17 +469,32 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         p = _plan_auto(robot, path, bounds, method, extra, opts, ends, span)
     else:
         p = _plan_grid(robot, path, bounds, method, extra, opts, ends, span)
+    coarse: Callable[..., tuple[float | None, float, int]] | None = None
     if isinstance(p.path, RemainderRetiming):
         # planned on the remainder of the plan its start was sampled from (on that plan's
         # grid, whatever N): the estimate is from every second of those nodes
         p = replace(p, duration_error=None)
-        if (opts.accuracy or opts.grid == "auto") and p.status is Status.OPTIMAL:
-            p = _with_error(p, *_coarse_remainder(robot, path, bounds, method, extra, opts,
-                                                  t0 + opts.time_limit, ends))
-    elif opts.grid != "auto" and opts.accuracy and p.status is Status.OPTIMAL:
-        p = _with_error(p, *_coarse_duration(robot, path, bounds, method, extra, opts,
-                                             t0 + opts.time_limit, ends))
+        if opts.accuracy or opts.grid == "auto":
+            coarse = _coarse_remainder
+    elif opts.grid != "auto" and opts.accuracy:
+        coarse = _coarse_duration
+    if opts.ipopt and p.solver == "banded":
+        p = replace(p, message=f"{p.message}; {IPOPT_UNUSED} (unused here)")
+    if coarse is not None and p.status is Status.OPTIMAL:
+        try:
+            p = _with_error(p, *coarse(robot, path, bounds, method, extra, opts,
+                                       t0 + opts.time_limit, ends))
+        except FlexToppError as exc:
+            # the estimate is an addition to the plan: its failure leaves the plan as it is
+            p = replace(p, duration_error_note=f"the second grid could not be planned "
+                        f"({type(exc).__name__}: {exc})")
     return p
+
+
+#: what is said (a warning, and the message of a plan the banded solver returned) when IPOPT
+#: options are given with the banded solver
+IPOPT_UNUSED = ("plan.ipopt options apply to IPOPT alone: with solver 'banded' (the "
+                "default) IPOPT runs only as its fallback; solver 'ipopt' uses them throughout")
 
 
 #: first grid of grid="auto", and the largest it goes to
@@ -477,7 +509,7 @@ def _with_error(p: Plan, coarse: float | None, secs: float = 0.0, iters: int = 0
     |T_N - T_N/2| / 3, so the undivided difference is the estimate (docs/bench/robustness.md)."""
     p = replace(p, solve_seconds=p.solve_seconds + secs, iterations=p.iterations + iters)
     if coarse is None:
-        return p
+        return replace(p, duration_error_note="the second grid's solve was not optimal")
     return replace(p, duration_error=abs(p.duration - coarse))
 
 
@@ -530,6 +562,7 @@ def _plan_auto(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
     extra = tuple(extra)
     N = AUTO_START
     prev = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N), ends, span)
+    logger.info("grid=auto: N = %d, %s, T = %.6g s", N, prev.status.value, prev.duration)
     while True:
         if prev.status is not Status.OPTIMAL:
             return prev
@@ -539,6 +572,11 @@ def _plan_auto(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
         cur = _with_error(cur, prev.duration)
         done = (cur.duration_error is not None
                 and cur.duration_error <= opts.tolerance * cur.duration)
+        logger.info("grid=auto: N = %d, %s, T = %.6g s, |T_N - T_N/2| = %s (tolerance "
+                    "%.3g %%)", N, cur.status.value, cur.duration,
+                    "-" if cur.duration_error is None
+                    else f"{100 * cur.duration_error / cur.duration:.3g} %",
+                    100 * opts.tolerance)
         if cur.status is not Status.OPTIMAL or done or N >= AUTO_MAX:
             return cur
         prev = cur
@@ -575,7 +613,8 @@ def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
     solved = _solve_refined(tr, constrained)
     secs, iters = solved.seconds, solved.iterations
     held = solved.status is Status.OPTIMAL and (
-        solved.dense is None or float(solved.dense.worst.max()) <= 1.0 + PEAK_TOLERANCE)
+        solved.dense is None
+        or float(solved.dense.worst.max()) <= 1.0 + tr.options.dense_tolerance)
     if held or not moving or time.perf_counter() >= tr.deadline:
         return solved, ""
     remainder = remainder_problem(tr)

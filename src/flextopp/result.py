@@ -22,12 +22,13 @@ from .transcription.quartic import PiecewiseQuartic
 __all__ = ["Status", "Infeasibility", "Verification", "SampledTrajectory", "Plan", "Certificate",
            "PEAK_TOLERANCE"]
 
-#: a plan whose dense peaks exceed 1 + PEAK_TOLERANCE of a bound of its method is flagged
-PEAK_TOLERANCE = 0.005
+#: the default dense contract (``PlanOptions.dense_tolerance``): a plan whose dense peaks
+#: exceed 1 + its tolerance of a bound of its method is flagged BOUND_EXCEEDED
+PEAK_TOLERANCE = 1e-3
 
 
 class Status(str, Enum):
-    OPTIMAL = "optimal"                    #: solved, dense check within 1 + PEAK_TOLERANCE
+    OPTIMAL = "optimal"                    #: solved, dense peaks within 1 + dense_tolerance
     BOUND_EXCEEDED = "bound_exceeded"      #: solved, but a dense peak exceeds a bound
     INFEASIBLE = "infeasible"
     ITERATION_LIMIT = "iteration_limit"
@@ -75,6 +76,8 @@ class Verification:
     points: int
     #: quantity -> per joint, the s-intervals where the bound is active (|x|/bound >= 0.995)
     active: dict[str, list[list[tuple[float, float]]]] = field(default_factory=dict)
+    #: the contract checked: ``ok`` when every constrained peak is <= 1 + tolerance
+    tolerance: float = PEAK_TOLERANCE
 
     def peak(self, quantity: Quantity | str) -> float:
         return float(np.max(self.peaks[Quantity(quantity).value]))
@@ -88,7 +91,7 @@ class Verification:
 
     @property
     def ok(self) -> bool:
-        return self.worst_constrained[1] <= 1.0 + PEAK_TOLERANCE
+        return self.worst_constrained[1] <= 1.0 + self.tolerance
 
 
 @dataclass(frozen=True)
@@ -174,6 +177,10 @@ class Plan:
     #: the part [s0, s1] of the path given to :func:`flextopp.plan` that ``path.base``
     #: covers ((0, 1) but for a re-plan from a state with s > 0)
     span: tuple[float, float] = (0.0, 1.0)
+    #: the dense contract of :meth:`verify` (``PlanOptions.dense_tolerance``)
+    dense_tolerance: float = PEAK_TOLERANCE
+    #: why ``duration_error`` is None when the second grid was tried and gave no estimate
+    duration_error_note: str | None = None
 
     @property
     def lower_bound(self) -> float | None:

@@ -30,8 +30,9 @@ REPORTED = (Quantity.LINK_VELOCITY, Quantity.LINK_ACCELERATION, Quantity.LINK_JE
 #: a bound counts as active where |x|/bound >= ACTIVE
 ACTIVE = 0.995
 
-#: the dense check's projected dynamics: a 3-point stencil, ~1e-6 relative (its tolerance
-#: is PEAK_TOLERANCE = 5e-3) at less than half the cost of the 7-point one
+#: the dense check's projected dynamics: a 3-point stencil, ~1e-6 relative (the contract's
+#: default tolerance is PEAK_TOLERANCE = 1e-3, the smallest accepted 1e-5) at less than
+#: half the cost of the 7-point one
 CHECK_STENCIL = 3
 
 
@@ -78,9 +79,10 @@ PEAK_GAIN = 1e-5
 
 def _vertices(u: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Vertices of the parabolas through each sampled local maximum of the columns of ``r``
-    (points x columns) above NEAR and its two neighbours (at an end sample: the first or
-    last three samples), where the vertex lies within a sample of the maximum and the
-    parabola's peak exceeds the sampled value by more than PEAK_GAIN."""
+    (points x columns) above NEAR and its two neighbours, or it and two neighbours on one
+    side (at an end sample: the first or last three samples), where the vertex lies within a
+    sample of the maximum and the parabola's peak exceeds the sampled value by more than
+    PEAK_GAIN."""
     n = u.size
     if n < 3:
         return np.empty(0)
@@ -95,15 +97,21 @@ def _vertices(u: np.ndarray, r: np.ndarray) -> np.ndarray:
     peak[0], peak[-1] = r[0] >= r[1], r[-1] >= r[-2]
     peak &= r > NEAR
     i, col = np.nonzero(peak)
-    c = np.clip(i, 1, n - 2) - 1                                # row of the parabola
-    cv, gv = curv[c, col], g[c, col]
-    ok = cv < 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x = u[c + 1] - gv / (2 * cv)
-        top = r[c + 1, col] - gv * gv / (4 * cv)
     lo, hi = u[np.maximum(i - 1, 0)], u[np.minimum(i + 1, n - 1)]
-    ok &= (x >= lo) & (x <= hi) & (top > r[i, col] + PEAK_GAIN)
-    return np.unique(x[ok])
+    found = []
+    # the parabola centred on the maximum, and the two one-sided ones (through it and two
+    # samples on one side): at a node of the quartic, where a3 has a kink, the maximum of a
+    # quantity may lie beside the node, which only the one-sided parabola sees
+    for shift in (0, -1, 1):
+        c = np.clip(i + shift, 1, n - 2) - 1                    # row of the parabola
+        cv, gv = curv[c, col], g[c, col]
+        ok = cv < 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = u[c + 1] - gv / (2 * cv)
+            top = r[c + 1, col] - gv * gv / (4 * cv)
+        ok &= (x >= lo) & (x <= hi) & (top > r[i, col] + PEAK_GAIN)
+        found.append(x[ok])
+    return np.unique(np.concatenate(found))
 
 
 def _sampling(g: Grid) -> np.ndarray:
@@ -187,21 +195,23 @@ def _limits(bounds: Bounds, q: Quantity, s: np.ndarray) -> tuple[np.ndarray, np.
 @dataclass(frozen=True)
 class Resampling:
     """A dense resampling of one b(u) (:func:`resample_dense`): the points u, every bounded
-    signal there, per point the worst normalised constrained value (0 at points that locate
-    only a reported quantity's peak), and every bounded quantity normalised by its bound."""
+    signal there, per point the worst normalised constrained value, and every bounded
+    quantity normalised by its bound."""
 
     u: np.ndarray
     vals: dict[str, np.ndarray]
     worst: np.ndarray
     norm: dict[str, np.ndarray]
+    #: the points that steer the refinement first: the samples and the constrained
+    #: quantities' vertices (not those located for a reported quantity alone)
+    steers: np.ndarray
 
 
 def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
                    bounds: Bounds, constrained: tuple[Quantity, ...],
                    sampling: DenseSampling | None = None) -> Resampling:
     """Points u, every signal there, and per point the largest normalised value of the
-    constrained quantities (0 at the points that locate only the peak of a quantity that is
-    reported, not constrained): :func:`_sampling`, plus the peaks between its points
+    constrained quantities: :func:`_sampling`, plus the peaks between its points
     (:func:`_vertices`), every signal recomputed from fresh projected dynamics.
     ``sampling``: :func:`dense_sampling` of this grid, robot, path and bounds, when
     already computed."""
@@ -217,26 +227,32 @@ def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
     vals = _side_by_side(evaluate_forms(sampling.forms, *b.states(u)), u.size)
     cols = normalised(vals, sampling.lower, sampling.upper)
     worst = worst_of(cols)
-    # the peaks of the constrained quantities are checked; those of the others only
-    # reported: their points carry no worst value (0), so the refinement, which adds the
-    # points above a bound, depends on the constrained quantities alone
+    # the peaks of every bounded quantity are located, and at each located point the
+    # constrained quantities are measured too: the verdict reads them all (a reported
+    # quantity's peak may fall where a constrained one is higher than at its own located
+    # vertex).  The refinement's points are the samples and the constrained vertices (a
+    # reported quantity that is not time-scale covariant, e.g. the motor torque under IC,
+    # would otherwise steer it), see Resampling.steers
     checked = _vertices(u, cols[:, con])
     new = np.setdiff1d(np.union1d(checked, _vertices(u, cols[:, ~con])), u)
+    steers = np.ones(u.size, dtype=bool)
     if new.size:
         pd = (project_dynamics(robot, path, new, stencil=CHECK_STENCIL)
               if needs_dynamics(bounded) else path_jet(robot, path, new))
         _, vals_new, lo_new, hi_new = _columns(bounded, robot, bounds, pd, path.phi(new), b)
         assert vals_new is not None
         cols_new = normalised(vals_new, lo_new, hi_new)
-        worst_new = np.where(np.isin(new, checked), worst_of(cols_new), 0.0)
+        worst_new = worst_of(cols_new)
+        steers = np.concatenate([steers, np.isin(new, checked)])
         order = np.argsort(np.concatenate([u, new]), kind="stable")
         u = np.concatenate([u, new])[order]
         vals = np.concatenate([vals, vals_new])[order]
         cols = np.concatenate([cols, cols_new])[order]
         worst = np.concatenate([worst, worst_new])[order]
+        steers = steers[order]
     out = {q.value: vals[:, a:e] for q, a, e in zip(bounded, edges[:-1], edges[1:])}
     norm = {q.value: cols[:, a:e] for q, a, e in zip(bounded, edges[:-1], edges[1:])}
-    return Resampling(u, out, worst, norm)
+    return Resampling(u, out, worst, norm, steers)
 
 
 def verify_plan(plan: Plan, resampled: Resampling | None = None) -> Verification:
@@ -261,4 +277,4 @@ def verify_plan(plan: Plan, resampled: Resampling | None = None) -> Verification
     return Verification(peaks=peaks, where_s=where,
                         constrained=tuple(q.value for q in plan.constrained
                                           if q.value in peaks), points=u.size,
-                        active=active)
+                        active=active, tolerance=plan.dense_tolerance)

@@ -50,6 +50,7 @@ from ..core.constraints import Bounds, Method
 from ..core.quantities import Quantity
 from ..errors import InvalidInputError, SolverError, import_extra
 from ..path.states import PathState
+from ..progress import Progress, ProgressLike, logger
 from .casefile import (BuiltinRobotSpec, CaseFile, CaseSpec, build_case, parse_data,
                        read_case_data)
 from .sweep import Sweep, spec_states
@@ -74,6 +75,10 @@ STATUSES = ("optimal", "bound_exceeded", "infeasible", "iteration_limit", "time_
 ROBOT_CACHE_SIZE = 16
 #: the output is rewritten when this many seconds or rows have passed since the last write
 FLUSH_SECONDS = 2.0
+#: without a client or a number of workers, a batch of at most this many cases to run plans
+#: in this process: a local cluster takes ~5-9 s to start on a 2-core machine, while a case
+#: takes 0.1-1 s, so two workers pay for their start only from a few dozen cases on
+IN_PROCESS_MAX = 16
 FLUSH_ROWS = 50
 #: exit codes of ``flextopp batch`` besides 0 (all optimal) and 2 (invalid input)
 EXIT_NOT_ALL_OPTIMAL = 6
@@ -761,42 +766,21 @@ def read_results(path: str | os.PathLike[str]) -> "pandas.DataFrame":
 
 # =============================================================================== progress
 class _Progress:
-    """One line on stderr, rewritten in place: done/total, failed, rate and ETA."""
+    """The batch's progress (:class:`flextopp.progress.Progress`): done/total, not optimal,
+    rate and ETA, counted from the rows a resumed batch already had."""
 
-    def __init__(self, total: int, done: int, failed: int, enabled: bool) -> None:
-        self.total, self.done, self.failed = total, done, failed
-        self.enabled = enabled and sys.stderr.isatty()
-        self.start, self.first, self.shown = time.monotonic(), done, 0.0
-        self._draw(force=True)
+    def __init__(self, total: int, done: int, failed: int, progress: ProgressLike) -> None:
+        self.line = Progress("batch", total, progress)
+        self.done, self.failed = done, failed
+        self.line.update(done, failed)
 
     def update(self, status: str | None) -> None:
         self.done += 1
         self.failed += status != "optimal"
-        self._draw()
-
-    def _draw(self, force: bool = False) -> None:
-        if not self.enabled:
-            return
-        now = time.monotonic()
-        if not force and now - self.shown < 0.2 and self.done < self.total:
-            return
-        self.shown = now
-        ran, dt = self.done - self.first, now - self.start
-        rate = ran / dt if dt > 0 else 0.0
-        eta = ""
-        if rate > 0 and self.done < self.total:
-            s = int(round((self.total - self.done) / rate))
-            eta = f", ETA {s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
-        line = (f"[flextopp] batch: {self.done}/{self.total} done, {self.failed} not optimal"
-                + (f", {rate:.2f} cases/s" if ran else "") + eta)
-        sys.stderr.write("\r" + line.ljust(78))
-        sys.stderr.flush()
+        self.line.update(self.done, self.failed)
 
     def close(self) -> None:
-        if self.enabled:
-            self._draw(force=True)
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        self.line.close()
 
 
 # =============================================================================== running
@@ -934,7 +918,7 @@ def _run_serial(items: Sequence[_Item], results: _Results, prog: _Progress,
 
 
 def run_batch(batch: Batch, *, client: Any = None, workers: int | None = None,
-              out: str | os.PathLike[str] | None = None, progress: bool = False,
+              out: str | os.PathLike[str] | None = None, progress: ProgressLike = False,
               flush_seconds: float = FLUSH_SECONDS,
               task: Callable[[CaseTask], dict[str, Any]] = execute) -> "pandas.DataFrame":
     """Run a prepared batch (see :func:`plan_many`); ``task`` is what each case runs
@@ -965,7 +949,11 @@ def run_batch(batch: Batch, *, client: Any = None, workers: int | None = None,
     prog = _Progress(len(batch), resumed, failed, progress)
     try:
         with _Interrupt() as stop:
-            if todo and workers == 0 and client is None:
+            serial = client is None and (workers == 0 or (workers is None
+                                                          and len(todo) <= IN_PROCESS_MAX))
+            logger.info("batch: %d cases, %d to run %s", len(batch), len(todo),
+                        "in this process" if serial else "on a Dask cluster")
+            if todo and serial:
                 _run_serial(todo, results, prog, task, stop)
             elif todo:
                 with _client(client, workers) as c:
@@ -982,7 +970,7 @@ def run_batch(batch: Batch, *, client: Any = None, workers: int | None = None,
 def plan_many(cases: Any, *, client: Any = None, workers: int | None = None,
               time_limit: float | None = None,
               trajectories: str | os.PathLike[str] | None = None,
-              out: str | os.PathLike[str] | None = None, progress: bool = False,
+              out: str | os.PathLike[str] | None = None, progress: ProgressLike = False,
               flush_seconds: float = FLUSH_SECONDS) -> "pandas.DataFrame":
     """Plan many cases; one row per case, in the input order (columns: docs/batch.md).
 
@@ -992,15 +980,19 @@ def plan_many(cases: Any, *, client: Any = None, workers: int | None = None,
     raises :class:`~flextopp.errors.InvalidInputError`).
 
     Where: ``client`` (a ``distributed.Client``) runs the cases on its cluster; else
-    ``workers`` = N > 0 starts a local cluster of N processes with one thread each (default:
-    one per CPU); ``workers=0`` plans in this process, without Dask.  The rows are the same
-    (times and worker aside) either way.
+    ``workers`` = N > 0 starts a local cluster of N processes with one thread each;
+    ``workers=0`` plans in this process, without Dask.  By default (neither given) a batch
+    of at most IN_PROCESS_MAX cases left to run plans in this process, a larger one on a
+    local cluster of one worker per CPU: starting that cluster costs seconds, more than a
+    few cases gain from it.  The rows are the same (times and worker aside) either way.
 
     ``time_limit``: s of wall time per case (its row then has status ``time_limit``);
     ``trajectories``: a folder (reachable by the workers) for one NPZ per planned case,
     ``<id>.npz``; ``out``: the Parquet file, written every ``flush_seconds`` while the batch
     runs; if it exists, its rows of this batch are kept and not run again.  ``progress``:
-    a progress line on stderr (only if stderr is a terminal).  Ctrl-C raises
+    True for a progress line on stderr (live on a terminal, else a plain line every few
+    seconds), or a callable that gets a :class:`flextopp.progress.ProgressUpdate` per case;
+    the ``flextopp`` logger has the same records either way.  Ctrl-C raises
     :class:`BatchInterrupted` after writing the finished rows.
     """
     batch = prepare(cases, time_limit=time_limit, trajectories=trajectories)

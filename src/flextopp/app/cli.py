@@ -11,17 +11,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import sys
 import time
+
+#: when this command began (before the planner's imports, ~0.9 s): a time limit is the
+#: whole command's
+_STARTED = time.perf_counter()
+
+from contextlib import contextmanager  # noqa: E402 - after the clock starts
 from dataclasses import replace
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 from ..cases import BUILTIN_NAMES, load_case
 from ..core.constraints import Bounds, Method
 from ..errors import FlexToppError, InvalidInputError, SolverError
 from ..path.states import PathState
 from ..planner import plan
+from ..progress import logger
 from ..result import Plan, Status
 from .casefile import CaseFile, Output, load_case_file
 from .outputs import check_outputs, targets, with_out, write_outputs
@@ -34,6 +42,9 @@ EXIT_INVALID = 2
 EXIT_SOLVER = 4
 EXIT_INTERNAL = 1
 EXIT_INTERRUPTED = 130
+#: s of a command's time limit kept for what follows the plan (summary, output files), and
+#: the least a plan gets however long the start took
+AFTER_PLAN, MIN_PLAN_SECONDS = 0.2, 0.5
 
 
 # ---------------------------------------------------------------------- commands
@@ -45,7 +56,7 @@ def _resolve(args: argparse.Namespace) -> CaseFile:
          else CaseFile.from_builtin(args.robot))
     method = Method.parse(args.method) if getattr(args, "method", None) else c.method
     opts: dict[str, Any] = {key: getattr(args, key) for key in ("grid", "solver", "time_limit",
-                                                                 "gap")
+                                                                 "gap", "dense_tolerance")
                             if getattr(args, key, None) is not None}
     if getattr(args, "bound", False):
         opts["bound"] = True
@@ -78,7 +89,12 @@ def _resolve(args: argparse.Namespace) -> CaseFile:
 def _plan_from(c: CaseFile) -> tuple[Plan, float]:
     progress(f"planning {c.method.name} on {c.robot.name}, N = {c.options.grid} ...")
     t0 = time.perf_counter()
-    p = plan(c.robot, c.path, c.bounds, c.method, extra=c.extra, options=c.options,
+    # the time limit counts from the start of the command (its imports, the robot's load),
+    # less what follows the plan; a plan gets at least MIN_PLAN_SECONDS of it
+    left = c.options.time_limit - (t0 - _STARTED) - AFTER_PLAN
+    opts = replace(c.options, time_limit=max(left, min(c.options.time_limit,
+                                                       MIN_PLAN_SECONDS)))
+    p = plan(c.robot, c.path, c.bounds, c.method, extra=c.extra, options=opts,
              start=c.start, end=c.end)
     wall = time.perf_counter() - t0
     progress(f"done in {wall:.2f} s: {p.status.value}"
@@ -133,6 +149,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from ..io.plots import plot_executed
         plot_executed(p, r.signals, r.t, args.plot)
         print(f"  wrote plot: {args.plot}")
+    if r.exceeded and p.status is Status.OPTIMAL:
+        # the plan holds its bounds, the execution on the mismatched robot does not
+        worst = max(r.exceeded, key=lambda k: r.exceeded[k])
+        progress(f"the executed {worst} peaks at {r.exceeded[worst]:.4f} of its bound")
+        return EXIT[Status.BOUND_EXCEEDED]
     return EXIT[p.status]
 
 
@@ -193,13 +214,17 @@ def _grid_arg(text: str) -> int | str:
 
 
 def _add_case_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("case", nargs="?", help="TOML case file (see examples/)")
+    p.add_argument("case", nargs="?", help="TOML case file (`flextopp examples --copy .` "
+                   "gives the examples)")
     p.add_argument("--robot", default="qb-2dof", choices=BUILTIN_NAMES,
                    help="built-in robot with its default path and bounds (default qb-2dof)")
     p.add_argument("--method", choices=["r", "ic", "ed", "bounds"], help="planning method "
                    "(default ed; bounds: exactly the bounds given)")
     p.add_argument("--grid", type=_grid_arg, help="grid intervals N (default 150), or "
                    "auto: doubled from 50 until the accuracy estimate is below 0.1 %%")
+    p.add_argument("--dense-tolerance", dest="dense_tolerance", type=float, metavar="X",
+                   help="an optimal plan's dense peaks are within 1 + X of every bound "
+                   "(default 0.001; 1e-5 to 0.05)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -255,6 +280,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_reproduce)
     b = sub.add_parser("robots", help="list the built-in robots with their parameters")
     b.set_defaults(func=cmd_robots)
+    from .examples import cmd_examples
+    ex = sub.add_parser("examples", help="list the example case files and scripts shipped "
+                        "with flextopp, or copy them (--copy DIR)")
+    ex.add_argument("--copy", metavar="DIR", help="copy the case files and scripts into DIR "
+                    "(created if missing; nothing is copied if one exists there already)")
+    ex.set_defaults(func=cmd_examples)
     _add_batch_parser(sub)
     return ap
 
@@ -280,7 +311,8 @@ def _add_batch_parser(sub: Any) -> None:
     bt.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. "
                     "tcp://host:8786 (default: a local cluster)")
     bt.add_argument("--workers", type=int, metavar="N", help="local cluster of N worker "
-                    "processes (default: one per CPU); 0: in this process, without Dask")
+                    "processes; 0: in this process, without Dask (default: in this process "
+                    "for at most 16 cases to run, else one worker per CPU)")
     bt.add_argument("--trajectories", metavar="DIR", help="write each planned case's "
                     "trajectory as DIR/<id>.npz (a folder the workers can reach)")
     bt.add_argument("--time-limit", dest="time_limit", type=float, metavar="S",
@@ -295,8 +327,37 @@ def _add_batch_parser(sub: Any) -> None:
     bt.set_defaults(func=cmd_batch)
 
 
+class _NotProgress(logging.Filter):
+    """Drops the log records that copy a progress line (the line itself is on stderr)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not getattr(record, "flextopp_progress", False)
+
+
+@contextmanager
+def _log_to_stderr() -> Iterator[None]:
+    """The ``flextopp`` logger's INFO records on stderr, as "[flextopp] ..." lines, for the
+    duration of one command."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("[flextopp] %(message)s"))
+    handler.addFilter(_NotProgress())
+    previous = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(previous)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    with _log_to_stderr():
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args))
     except SolverError as exc:

@@ -10,7 +10,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path as FsPath
 from typing import Callable
 
-from ..errors import InvalidInputError
+from ..errors import InvalidInputError, import_extra
 from ..result import Plan
 from .casefile import Output
 
@@ -18,7 +18,7 @@ from .casefile import Output
 PLOT_FORMATS = {"png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp"}
 
 __all__ = ["FORMATS", "PLOT_FORMATS", "format_of", "with_out", "targets", "check_outputs",
-           "write_outputs"]
+           "write_outputs", "check_plots_extra"]
 
 #: the formats of ``--out`` by file extension
 FORMATS = {".csv": "csv", ".npz": "npz", ".json": "json", ".yaml": "yaml", ".yml": "yaml"}
@@ -72,10 +72,24 @@ def check_outputs(output: Output) -> None:
         if key == "plot" and p.suffix.lower().lstrip(".") not in PLOT_FORMATS:
             raise InvalidInputError(field, f"unknown figure format {p.suffix or '(none)'!r}; "
                                     f"use one of {sorted(PLOT_FORMATS)}", value=name)
+        if key == "plot":
+            check_plots_extra()
+        # the folder's permission bits are not the whole story (a read-only or special
+        # file system, e.g. /proc): create and remove the temporary file the writer will use
+        try:
+            os.unlink(_temp_beside(name))
+        except OSError as exc:
+            raise InvalidInputError(field, f"cannot create a file in folder {str(parent)!r}: "
+                                    f"{exc.strerror or exc}", value=name) from None
         real = os.path.realpath(p)
         if real in seen:
             raise InvalidInputError(field, f"same file as output.{seen[real]}", value=name)
         seen[real] = key
+
+
+def check_plots_extra() -> None:
+    """A figure needs matplotlib (the ``plots`` extra): say so before any planning."""
+    import_extra("matplotlib", "a figure (--plot)", "plots")
 
 
 @dataclass
@@ -127,6 +141,11 @@ def write_outputs(plan: Plan, output: Output) -> list[str]:
             os.replace(p.temp, p.target)
         pending.clear()
         return lines
+    except OSError as exc:
+        # (the folders were checked before planning; a disk that fills up, say)
+        raise InvalidInputError("output", f"cannot write {exc.filename or 'an output'}: "
+                                f"{exc.strerror or exc}; no output was written",
+                                value=str(exc.filename)) from None
     finally:
         for p in pending:
             try:

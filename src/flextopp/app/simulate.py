@@ -84,14 +84,25 @@ class SimulationResult:
     settled: bool = True                      #: within SETTLE_TOL of the goal at the end
     peaks: dict[str, float] = field(default_factory=dict)   #: executed max |x|/bound
     tracking_error: float = float("nan")      #: max |q_exec - q_plan| over the motion, rad
+    #: the plan's bounded quantities among ``peaks`` and its dense contract: ``exceeded``
+    #: lists the executed peaks above 1 + tolerance of a bound the plan was made to hold
+    constrained: tuple[str, ...] = ()
+    tolerance: float = 1e-3
+
+    @property
+    def exceeded(self) -> dict[str, float]:
+        return {k: v for k, v in self.peaks.items()
+                if k in self.constrained and v > 1.0 + self.tolerance}
 
     def summary(self) -> str:
         T = (f"T = {self.duration:.4f} s" if self.settled else
              f"not settled within {SETTLE_TOL:g} rad by t = {self.t[-1]:.3f} s")
         lines = [f"executed: {T} (planned {self.planned_duration:.4f} s), "
                  f"max link tracking error {self.tracking_error:.3g} rad"]
+        over = self.exceeded
         for k, v in self.peaks.items():
-            lines.append(f"   {k:<20s} executed peak |x|/bound {v:8.3f}")
+            flag = f"  > 1 + {self.tolerance:g}: exceeds its bound" if k in over else ""
+            lines.append(f"   {k:<20s} executed peak |x|/bound {v:8.3f}{flag}")
         return "\n".join(lines)
 
 
@@ -241,7 +252,9 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
         peaks[key.value] = float(normalised(sig[key.value], lo, hi).max())
     return SimulationResult(t=t, signals=sig, planned_duration=plan.duration,
                             duration=duration, stiffness=K, settled=settled, peaks=peaks,
-                            tracking_error=track)
+                            tracking_error=track,
+                            constrained=tuple(q.value for q in plan.constrained),
+                            tolerance=plan.dense_tolerance)
 
 
 def locked_motor_energy(plan: Plan, result: SimulationResult) -> np.ndarray:

@@ -8,6 +8,7 @@ ED) is just a set of quantities.
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field, fields
 from enum import Enum
 from typing import Iterable, Mapping, Sequence
@@ -122,8 +123,38 @@ class Bounds:
     """Bounds per quantity (SI units); ``None`` means unbounded.
 
     ``rigid_torque`` is the bound of method R on (M + B) q'' + C q' + G; when it is not given,
-    R uses ``motor_torque``.
+    R uses ``motor_torque``.  As in a case file, a number or a per-joint list x stands for
+    the symmetric bound [-x, x]; an unknown quantity is an error at construction.
     """
+
+    def __new__(cls, *args: object, **kwargs: object) -> "Bounds":
+        names = [f for f in cls.__dataclass_fields__]
+        for key in kwargs:
+            if key not in names:
+                near = difflib.get_close_matches(key, names, n=1)
+                hint = f"did you mean {near[0]!r}? " if near else ""
+                raise InvalidInputError(f"bounds.{key}", f"unknown quantity; {hint}known: "
+                                        f"{names}", value=key)
+        return super().__new__(cls)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None or isinstance(v, Bound):
+                continue
+            try:
+                arr = np.asarray(v, dtype=float)
+            except (TypeError, ValueError):
+                arr = None
+            if arr is None or arr.ndim > 1:
+                raise InvalidInputError(f"bounds.{f.name}", "expected a Bound, a number or a "
+                                        "list of numbers, one per joint (x: the symmetric "
+                                        "bound [-x, x])", value=repr(v))
+            if np.any(arr <= 0):
+                raise InvalidInputError(f"bounds.{f.name}", "a symmetric bound [-x, x] needs "
+                                        "x > 0 (give ft.Bound(lower, upper) for another "
+                                        "range)", value=arr.tolist())
+            object.__setattr__(self, f.name, Bound.symmetric(arr))
 
     link_velocity: Bound | None = None
     link_acceleration: Bound | None = None

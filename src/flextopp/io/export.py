@@ -111,6 +111,8 @@ def summary_dict(plan: Plan) -> dict[str, Any]:
         "duration_error": plan.duration_error,
         "duration_error_rel": (None if plan.duration_error is None
                                else plan.duration_error / plan.duration),
+        "duration_error_note": plan.duration_error_note,
+        "dense_tolerance": plan.dense_tolerance,
         **boundary_states(plan),
     }
     if plan.verification is not None:
@@ -142,6 +144,8 @@ def write_json(plan: Plan, path: str | FsPath | None = None) -> str:
 
 def _error_text(plan: Plan) -> str:
     if plan.duration_error is None:
+        if plan.duration_error_note is not None and plan.status.value == "optimal":
+            return f" (error estimate unknown: {plan.duration_error_note})"
         return ""
     return (f" ± {plan.duration_error:.2g} s ({100 * plan.duration_error / plan.duration:.2g} % "
             f"estimated from a second grid)")
@@ -174,6 +178,10 @@ def summary_text(plan: Plan) -> str:
                else "convex relaxation, no branching")
         lines.append(f"  lower bound {c.lower_bound:.6g} s, gap {100 * c.gap:.3g} % "
                      f"({how}: {c.nodes} nodes, {c.seconds:.1f} s, {c.status})")
+        if np.isfinite(plan.objective):
+            lines.append(f"  objective {plan.objective:.6f} s: T by the grid's quadrature, "
+                         f"which the bound, the gap and the live line's incumbent are of "
+                         f"(T above is integrated exactly)")
     if plan.infeasibility is not None:
         lines.append(f"  infeasible: {plan.infeasibility}")
     if plan.verification is not None:

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..core.monomials import LINEAR, MONOMIALS, PRODUCTS
 from ..errors import import_extra
+from ..progress import PLAIN_EVERY
 from .base import SolveOutcome
 from .lifted import LiftedProgram
 from .relaxation import B_FLOOR, Boxes
@@ -59,6 +60,11 @@ class GlobalSolution:
 #: fix one 120 s run at N = 150 with the start did not abort: too little to lift the limit
 MAX_VARS_WITH_START = 6000
 
+#: SCIP gets at least this long, also when the plan's time limit is (nearly) used up
+MIN_SCIP_SECONDS = 0.1
+#: the child process is stopped this long after its deadline if SCIP has not returned
+CHILD_GRACE = 2.0
+
 _STATUS = {"optimal": SolveOutcome.OPTIMAL, "gaplimit": SolveOutcome.OPTIMAL,
            "infeasible": SolveOutcome.INFEASIBLE, "timelimit": SolveOutcome.TIME_LIMIT,
            "nodelimit": SolveOutcome.ITERATION_LIMIT, "totalnodelimit":
@@ -71,11 +77,18 @@ def _linear(row, cols):
     return quicksum(float(v) * cols[int(j)] for j, v in zip(row.indices, row.data))
 
 
-def _progress_line(m, seconds: float) -> str:
+def _progress_line(m, seconds: float, live: bool = True) -> str:
+    """SCIP's state in one line (its objective: T by the grid's quadrature); rewritten in
+    place on a terminal (``live``), a plain line elsewhere."""
     p, d = m.getPrimalbound(), m.getDualbound()
     gap = (p - d) / abs(p) if abs(p) < 1e19 else float("inf")
-    return (f"\r  global: {seconds:7.1f} s  incumbent {p:.6f} s  bound {d:.6f} s  "
+    text = (f"  global: {seconds:7.1f} s  incumbent {p:.6f} s  bound {d:.6f} s  "
             f"gap {100 * gap:8.3f} %  nodes {m.getNNodes()}   ")
+    return f"\r{text}" if live else f"{text.rstrip()}\n"
+
+
+def _is_terminal(stream: Any) -> bool:
+    return bool(getattr(stream, "isatty", lambda: False)())
 
 
 def _progress_handler(stream: TextIO | None, every: float, trace: list | None):
@@ -88,6 +101,9 @@ def _progress_handler(stream: TextIO | None, every: float, trace: list | None):
         def __init__(self) -> None:
             self.t0 = time.perf_counter()
             self.last = -np.inf
+            # off a terminal (a log, a pipe): a plain line at most every PLAIN_EVERY s
+            self.live = _is_terminal(stream)
+            self.every = every if self.live else max(every, PLAIN_EVERY)
 
         def eventinit(self) -> None:
             self.model.catchEvent(SCIP_EVENTTYPE.NODESOLVED | SCIP_EVENTTYPE.BESTSOLFOUND,
@@ -101,9 +117,9 @@ def _progress_handler(stream: TextIO | None, every: float, trace: list | None):
             now = time.perf_counter() - self.t0
             if trace is not None:
                 trace.append((now, self.model.getPrimalbound(), self.model.getDualbound()))
-            if stream is not None and now - self.last >= every:
+            if stream is not None and now - self.last >= self.every:
                 self.last = now
-                stream.write(_progress_line(self.model, now))
+                stream.write(_progress_line(self.model, now, self.live))
                 stream.flush()
             return {}
 
@@ -261,9 +277,13 @@ def _set_start(mod: _Model, prog: LiftedProgram, z0: np.ndarray) -> tuple[float,
 
 def _run(mod: _Model, *, time_limit: float, gap: float, node_limit: int, stream: Any,
          every: float, scip_params: dict | None, on_model: Callable | None,
-         trace: list | None) -> float:
-    """Set the limits and options, optimise; returns the seconds spent in SCIP."""
+         trace: list | None, deadline: float | None = None) -> float:
+    """Set the limits and options, optimise; returns the seconds spent in SCIP.
+    ``deadline``: a ``time.time()`` at which SCIP must have stopped (the plan's time limit
+    less what comes after SCIP), whatever ``time_limit`` says."""
     m = mod.m
+    if deadline is not None:
+        time_limit = min(time_limit, max(MIN_SCIP_SECONDS, deadline - time.time()))
     m.setParam("limits/time", float(time_limit))
     m.setParam("limits/gap", float(gap))
     if node_limit > 0:
@@ -291,7 +311,8 @@ def _run(mod: _Model, *, time_limit: float, gap: float, node_limit: int, stream:
         os.unlink(optfile)
     secs = time.perf_counter() - t0
     if stream is not None:
-        stream.write(f"{_progress_line(m, secs)}({m.getStatus()})\n")
+        live = _is_terminal(stream)
+        stream.write(f"{_progress_line(m, secs, live).rstrip()} ({m.getStatus()})\n")
         stream.flush()
     return secs
 
@@ -323,19 +344,21 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
                  progress: bool | TextIO = False, every: float = 1.0,
                  scip_params: dict | None = None,
                  on_model: Callable | None = None,
-                 trace: list | None = None) -> GlobalSolution:
+                 trace: list | None = None, deadline: float | None = None) -> GlobalSolution:
     """Branch-and-bound on ``prog`` within ``boxes`` (see the module docstring).
 
     ``z0`` (the local solution) becomes SCIP's first incumbent; ``gap`` is the relative gap
     at which SCIP stops; ``node_limit = 1`` stops after the root node.  ``trace`` (a list)
     receives (seconds, incumbent, bound) at every solved node and new incumbent.
+    ``deadline``: a ``time.time()`` by which SCIP stops (see :func:`_run`).
     """
     mod = _build_model(prog, boxes)
     T0, accepted = _set_start(mod, prog, z0) if z0 is not None else (None, None)
     stream: Any = (progress if hasattr(progress, "write") else sys.stderr) if progress \
         else None
     secs = _run(mod, time_limit=time_limit, gap=gap, node_limit=node_limit, stream=stream,
-                every=every, scip_params=scip_params, on_model=on_model, trace=trace)
+                every=every, scip_params=scip_params, on_model=on_model, trace=trace,
+                deadline=deadline)
     return _result(mod, prog, secs, T0, accepted)
 
 
@@ -365,13 +388,22 @@ def solve_global_isolated(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | No
     script without a ``__main__`` guard); arguments and result go through temporary files,
     the child's stderr (the progress line) is the caller's."""
     t0 = time.perf_counter()
+    deadline = kwargs.get("deadline")
+    # past its deadline (and a grace for writing its result) the child is stopped
+    timeout = None if deadline is None else max(0.0, deadline - time.time()) + CHILD_GRACE
     with tempfile.TemporaryDirectory(prefix="flextopp_scip_") as d:
         inp, out = os.path.join(d, "in.pkl"), os.path.join(d, "out.pkl")
         with open(inp, "wb") as fh:
             pickle.dump(((prog, boxes, z0), kwargs), fh)
         code = f"from flextopp.solvers.scip import _child_main; _child_main({inp!r}, {out!r})"
-        proc = subprocess.run([sys.executable, "-c", code], stdin=subprocess.DEVNULL,
-                              stdout=subprocess.DEVNULL, check=False)
+        try:
+            proc = subprocess.run([sys.executable, "-c", code], stdin=subprocess.DEVNULL,
+                                  stdout=subprocess.DEVNULL, check=False, timeout=timeout)
+            code_text = f"exit code {proc.returncode}"
+            outcome = SolveOutcome.FAILURE
+        except subprocess.TimeoutExpired:
+            code_text = f"stopped {CHILD_GRACE:g} s after the time limit"
+            outcome = SolveOutcome.TIME_LIMIT
         result = None
         if os.path.exists(out):
             with open(out, "rb") as fh:
@@ -380,9 +412,8 @@ def solve_global_isolated(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | No
         return result
     if isinstance(result, BaseException):
         raise result
-    return GlobalSolution(outcome=SolveOutcome.FAILURE, z=None, objective=float("nan"),
+    return GlobalSolution(outcome=outcome, z=None, objective=float("nan"),
                           lower_bound=float("-inf"), gap=float("inf"),
                           root_bound=float("-inf"), nodes=0,
                           seconds=time.perf_counter() - t0,
-                          message=f"SCIP process ended without a result (exit code "
-                                  f"{proc.returncode})")
+                          message=f"SCIP process ended without a result ({code_text})")

@@ -267,7 +267,7 @@ def path_state_from_robot(robot: Robot, path: Path, state: RobotState, *,
 
 #: a boundary state this close to a bound (relative to the bound's half-width) is accepted:
 #: a state sampled from a plan whose bound is active lies on the bound up to the plan's own
-#: accuracy between its constraint points (the dense check allows PEAK_TOLERANCE = 5e-3)
+#: accuracy between its constraint points (the dense contract's default, PEAK_TOLERANCE)
 BOUNDARY_TOLERANCE = 1e-3
 
 
