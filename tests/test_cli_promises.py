@@ -170,6 +170,7 @@ def test_grid_auto_from_the_command_line_prints_every_grid():
     assert r.stderr.count("grid=auto: N =") >= 2, r.stderr
 
 
+@pytest.mark.slow           # the docs' 36-case sweep on a local cluster of 2 workers, ~17 s
 def test_the_batch_script_of_the_docs_runs_as_written(tmp_path):
     """docs/batch.md's script, at a script's top level (no __main__ guard), on a small batch
     (in this process by the rule) and with the guard the docs show for a local cluster."""

@@ -130,6 +130,11 @@ def test_sdist_carries_what_its_tests_need(tmp_path):
     (sdist,) = tmp_path.glob("flextopp-*.tar.gz")
     with tarfile.open(sdist) as tar:
         names = {n.split("/", 1)[1] for n in tar.getnames() if "/" in n}
+        info = next(m for m in tar.getmembers() if m.name.count("/") == 1
+                    and m.name.endswith("/PKG-INFO"))
+        pkg_info = tar.extractfile(info).read().decode()
+    # the SPDX license expression (not the deprecated table) and its file
+    assert "License-Expression: BSD-3-Clause" in pkg_info and "License-File: LICENSE" in pkg_info
     for need in ("tests/conftest.py", "tests/oracles.py", "tests/tolerances.py",
                  "examples/qb-2dof.toml", "LICENSE", "README.md", "requirements/lock.txt",
                  "src/flextopp/app/examples.py"):
@@ -137,3 +142,23 @@ def test_sdist_carries_what_its_tests_need(tmp_path):
     assert {f"examples/{c}" for c in CASES} <= names
     assert any(n.startswith("docs/") for n in names) and any(n.startswith("bench/")
                                                                for n in names)
+
+
+@pytest.mark.parametrize("script", sorted(EXAMPLES.glob("0*.py")), ids=lambda p: p.name)
+def test_example_scripts_use_the_public_api_only(script):
+    """Every import is `import flextopp as ft` (or of another package); every ft.X names an
+    export of flextopp (its __all__ or a public submodule), none begins with an underscore."""
+    import ast
+    import flextopp
+    tree = ast.parse(script.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            assert not (node.module or "").startswith("flextopp"), \
+                f"{script.name}:{node.lineno} imports from {node.module}"
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                assert a.name == "flextopp" or not a.name.startswith("flextopp"), a.name
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+                and node.value.id == "ft"):
+            assert not node.attr.startswith("_"), f"{script.name}:{node.lineno} ft.{node.attr}"
+            assert node.attr in flextopp.__all__, f"{script.name}:{node.lineno} ft.{node.attr}"
