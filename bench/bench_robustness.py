@@ -175,6 +175,7 @@ def main(count: int = 300) -> None:
     finest: list[tuple[float, float, int, int]] = []      # 1e-5 vs 1e-3: time and iterations
     r_cases: list[tuple[float, float]] = []               # R: (T - ref) / ref at 1e-3, 5e-3
     old_refused = 0
+    singular_ratios: list[float] = []        # smallest |q'| / max of the paths refused
     for k in range(count):
         name, method, grid, path, bounds, _ = random_case(rng, cases)
         c = cases[name]
@@ -187,6 +188,9 @@ def main(count: int = 300) -> None:
             outcomes["invalid input"] += 1
             invalid[f"{type(exc).__name__} on {exc.field}"
                     + (" (singular)" if "singular" in str(exc) else "")] += 1
+            if "singular" in str(exc):
+                sp = np.linalg.norm(path(np.linspace(0.0, 1.0, 200_001), 1), axis=1)
+                singular_ratios.append(float(sp.min() / sp.max()))
             times.append(time.perf_counter() - t0)
             if k < 5:
                 print(f"case {k}: invalid input: {exc}")
@@ -270,7 +274,10 @@ def main(count: int = 300) -> None:
     lines += ["", "| invalid input | cases |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in sorted(invalid.items())]
     lines += ["", f"The singularity check before this one (the tangent turning by more than 90 "
-              f"degrees between two of 8 N samples) refused {old_refused} of these paths."]
+              f"degrees between two of 8 N samples) refused {old_refused} of these paths; "
+              f"this one {len(singular_ratios)}, whose smallest |q'| on 200,001 points is "
+              + (", ".join(f"{r:.1e}" for r in sorted(singular_ratios)) or "-")
+              + " of its largest (a regular path: >= 1e-3)."]
     lines += ["", "| solver of the returned plan | cases |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in sorted(solvers.items())]
     ran = sum(v for k, v in solvers.items() if k != "none")
