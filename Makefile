@@ -50,7 +50,7 @@ test-latest: $(STAMP)
 	.venv-latest/bin/python -m pytest -q
 
 # re-resolve the lock to the newest releases (then `make test`, and commit the lock)
-lock:
+lock: $(STAMP)
 	$(UV) pip compile --quiet --upgrade $(LOCK_FLAGS) pyproject.toml --extra test \
 	    requirements/build.in -o $(LOCK)
 
