@@ -34,7 +34,7 @@ def one_case(name: str, method: str, N: int, repeat: int = REPEAT) -> dict:
     ip_setup = time.perf_counter() - t
     banded._CACHE.clear()                   # time the banded solver's structure too
     t = time.perf_counter()
-    bd = BandedSolver(grid, u, canon)
+    bd = BandedSolver(grid, u)
     bd_setup = time.perf_counter() - t
     ti, tb, si, sb = [], [], None, None
     for _ in range(repeat):                 # alternating, so both see the same load
@@ -54,7 +54,7 @@ def main(cases: list[tuple[str, str, int]] = CASES) -> None:
     rows = []
     with threadpool_limits(1):
         warm = first_nlp("qb-2dof", "ed", 20)     # loads (or compiles) the numba kernels
-        BandedSolver(warm.grid, warm.u, warm.canon).solve(warm.canon, warm.constant_guess())
+        BandedSolver(warm.grid, warm.u).solve(warm.canon, warm.constant_guess())
         for name, method, N in cases:
             rows.append(one_case(name, method, N))
             print(rows[-1], file=sys.stderr, flush=True)

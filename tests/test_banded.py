@@ -61,7 +61,7 @@ def solved():
     for name, method in REFERENCE:
         tr, z0 = _problem(name, method)
         ip = solver_for(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
-        bd = BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
+        bd = BandedSolver(tr.grid, tr.u).solve(tr.canon, z0)
         out[name, method] = (tr, ip, bd)
     return out
 
@@ -110,7 +110,7 @@ def test_infeasible_velocity_floor():
     lo[2:4, 0] = 5.0
     bounds = replace(c.bounds, link_velocity=Bound(lower=lo, upper=hi, s_table=st))
     tr = transcribe(c.robot, c.path, bounds, "ed", options=ft.PlanOptions(grid=150))
-    sol = BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, tr.constant_guess())
+    sol = BandedSolver(tr.grid, tr.u).solve(tr.canon, tr.constant_guess())
     assert sol.outcome is SolveOutcome.INFEASIBLE, sol.message
     # the last point is finite and has b > 0, so the planner can name the worst bound
     assert np.all(np.isfinite(sol.z))
@@ -119,17 +119,17 @@ def test_infeasible_velocity_floor():
 
 def test_iteration_and_time_limits():
     tr, z0 = _problem("qb-2dof", "ed", N=40)
-    it = BandedSolver(tr.grid, tr.u, tr.canon, {"max_iter": 3}).solve(tr.canon, z0)
+    it = BandedSolver(tr.grid, tr.u, {"max_iter": 3}).solve(tr.canon, z0)
     assert it.outcome is SolveOutcome.ITERATION_LIMIT
     assert it.iterations <= 4 and np.all(np.isfinite(it.z))
-    tl = BandedSolver(tr.grid, tr.u, tr.canon, {"max_wall_time": 0.0}).solve(tr.canon, z0)
+    tl = BandedSolver(tr.grid, tr.u, {"max_wall_time": 0.0}).solve(tr.canon, z0)
     assert tl.outcome is SolveOutcome.TIME_LIMIT
 
 
 def test_unknown_option_is_an_input_error():
     tr, _ = _problem("qb-2dof", "r", N=20)
     with pytest.raises(InvalidInputError):
-        BandedSolver(tr.grid, tr.u, tr.canon, {"max_iterations": 3})
+        BandedSolver(tr.grid, tr.u, {"max_iterations": 3})
 
 
 def test_equal_bounds(solved):
@@ -148,7 +148,7 @@ def test_equal_bounds(solved):
     lo[idx, 0] = hi[idx, 0] = target
     canon = tr.canon + [CanonicalConstraint(lv.form, lo, hi)]
     z0 = tr.constant_guess()
-    bd = BandedSolver(tr.grid, tr.u, canon).solve(canon, z0)
+    bd = BandedSolver(tr.grid, tr.u).solve(canon, z0)
     assert bd.outcome is SolveOutcome.OPTIMAL, bd.message
     got = evaluate(lv.form, *PiecewiseQuartic(tr.grid, bd.z).states(tr.u))[idx, 0]
     assert np.max(np.abs(got - target)) <= 1e-7 * np.max(np.abs(target))
@@ -169,7 +169,7 @@ def test_non_uniform_grid():
     tr = replace(tr, grid=g).resample(None)
     z0 = tr.constant_guess()
     ip = solver_for(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
-    bd = BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
+    bd = BandedSolver(tr.grid, tr.u).solve(tr.canon, z0)
     assert ip.outcome is SolveOutcome.OPTIMAL and bd.outcome is SolveOutcome.OPTIMAL
     assert abs(bd.objective - ip.objective) <= T_REL * ip.objective
     assert _max_violation(tr.grid, tr.u, tr.canon, bd.z) <= VIOLATION
@@ -179,7 +179,7 @@ def test_blas_threads_restored():
     # the solve pins BLAS to one thread (threadpoolctl) and leaves the caller's setting
     before = {(i["filepath"], i["num_threads"]) for i in threadpool_info()}
     tr, z0 = _problem("qb-2dof", "r", N=20)
-    BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
+    BandedSolver(tr.grid, tr.u).solve(tr.canon, z0)
     assert {(i["filepath"], i["num_threads"]) for i in threadpool_info()} == before
 
 
@@ -304,7 +304,7 @@ def test_bound_continuation_where_phase_1_fails():
     c, method, _, path, bounds = _bench_case(204)
     tr = transcribe(c.robot, path, bounds, method, options=ft.PlanOptions(grid=150))
     assert tr.kappa() == 0.0                       # no constant start is feasible
-    solver = BandedSolver(tr.grid, tr.u, tr.canon)
+    solver = BandedSolver(tr.grid, tr.u)
     bd = solver.solve(tr.canon, tr.constant_guess())
     assert bd.outcome is SolveOutcome.OPTIMAL, bd.message
     main = banded._MainNLP(solver._st, banded._Rows(solver._st, tr.canon))
@@ -332,7 +332,7 @@ def test_warm_start_of_a_refined_nlp():
     from flextopp.transcription.quartic import PiecewiseQuartic as PQ
     from flextopp.verify import PEAK_TOLERANCE, resample_dense
     tr, z0 = _problem("qb-2dof", "r")
-    first = BandedSolver(tr.grid, tr.u, tr.canon).solve(tr.canon, z0)
+    first = BandedSolver(tr.grid, tr.u).solve(tr.canon, z0)
     assert first.outcome is SolveOutcome.OPTIMAL and first.warm is not None
     dense = resample_dense(PQ(tr.grid, first.z), tr.robot, tr.path, tr.bounds,
                            tuple(c.quantity for c in tr.constraints))
@@ -340,8 +340,8 @@ def test_warm_start_of_a_refined_nlp():
     bad = worst > 1.0 + PEAK_TOLERANCE / 2
     assert bad.any()
     ref_tr = tr.resample(ud[bad])
-    warm = BandedSolver(ref_tr.grid, ref_tr.u, ref_tr.canon).solve(ref_tr.canon, first.z,
-                                                                 warm=first.warm)
+    warm = BandedSolver(ref_tr.grid, ref_tr.u).solve(ref_tr.canon, first.z,
+                                                     warm=first.warm)
     assert warm.outcome is SolveOutcome.OPTIMAL and "warm start" in warm.message
     ip = solver_for(ref_tr.grid, ref_tr.u, ref_tr.canon).solve(ref_tr.canon, first.z)
     assert ip.outcome is SolveOutcome.OPTIMAL
@@ -349,10 +349,10 @@ def test_warm_start_of_a_refined_nlp():
     assert _max_violation(ref_tr.grid, ref_tr.u, ref_tr.canon, warm.z) <= VIOLATION
     # measured 22 iterations warm against 24 cold; a warm start that made it worse than
     # a cold start would be a regression of the method (not a timing)
-    cold = BandedSolver(ref_tr.grid, ref_tr.u, ref_tr.canon).solve(ref_tr.canon, first.z)
+    cold = BandedSolver(ref_tr.grid, ref_tr.u).solve(ref_tr.canon, first.z)
     assert warm.iterations <= cold.iterations
     # a warm start of another grid does not match and is ignored (a cold solve)
     other, z_other = _problem("qb-2dof", "r", N=100)
-    sol = BandedSolver(other.grid, other.u, other.canon).solve(other.canon, z_other,
-                                                             warm=first.warm)
+    sol = BandedSolver(other.grid, other.u).solve(other.canon, z_other,
+                                                  warm=first.warm)
     assert sol.outcome is SolveOutcome.OPTIMAL and "warm start" not in sol.message

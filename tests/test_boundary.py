@@ -347,7 +347,7 @@ def test_remainder_problem_rows_come_from_its_own_path(get_case, get_plan):
     # transcription's, 61 points against its 25 on qb-2dof IC at N = 12), and its widened
     # rows equal rows built from scratch at its points (the same arithmetic: exact)
     from flextopp.transcription import transcribe
-    from flextopp.transcription.boundary import remainder_problem
+    from flextopp.transcription.problem import remainder_problem
     from flextopp.transcription.problem import _canonical
     c = get_case("qb-2dof")
     p = get_plan("qb-2dof", "ic")

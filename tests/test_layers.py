@@ -1,9 +1,12 @@
 """Each layer alone: the monomial table, the grid and spline, the solvers' outcome mapping,
-the import layering and what ``import flextopp`` loads."""
+the bounded cache, the import layering (no cycle, no private name imported across modules)
+and what ``import flextopp`` loads."""
 
 import ast
 import subprocess
 import sys
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -86,8 +89,8 @@ def test_every_solver_outcome_maps_to_a_plan_status():
 
 
 #: each layer and the layers it may import (the pipeline order of the README)
-LAYERS = ["errors", "progress", "options", "model", "path", "core", "transcription", "solvers", "result",
-          "trajectory", "verify", "planner", "cases", "io", "app"]
+LAYERS = ["errors", "progress", "cache", "options", "model", "path", "core", "transcription",
+          "solvers", "result", "trajectory", "verify", "planner", "cases", "io", "app"]
 
 
 def _layer(module: str) -> str:
@@ -117,6 +120,142 @@ def test_modules_import_only_layers_below(file):
         if top_level:
             assert LAYERS.index(other) < LAYERS.index(me), \
                 f"{rel}: {me} imports {target} ({other} is not below {me})"
+
+
+# ------------------------------------------------------------------ import graph of a package
+def _modules(root: Path) -> dict[str, Path]:
+    """Every module below the package folder ``root`` by its dotted name (a package by its
+    folder's, e.g. ``flextopp.transcription``)."""
+    out = {}
+    for f in sorted(root.rglob("*.py")):
+        parts = (root.name, *f.relative_to(root).with_suffix("").parts)
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = f
+    return out
+
+
+def _module_level(tree: ast.Module) -> set[ast.stmt]:
+    """The statements that run on import: the module's own and those of its top-level
+    ``if`` (``TYPE_CHECKING`` too) and ``try`` blocks; not those inside a function."""
+    out: set[ast.stmt] = set()
+    for n in tree.body:
+        out.add(n)
+        if isinstance(n, (ast.If, ast.Try)):
+            out.update(n.body, n.orelse, *(h.body for h in getattr(n, "handlers", [])))
+    return out
+
+
+def _package_imports(root: Path) -> Iterator[tuple[str, str, str, bool, bool]]:
+    """(importer, imported module, imported name, module-level?, the name is that module?)
+    of every ``from ... import`` in the modules below ``root`` that names a module of the
+    same package: ``from .x import n`` gives the module ``x``, or ``x.n`` when that is a
+    module itself."""
+    mods = _modules(root)
+    for me, file in mods.items():
+        here = me.split(".") if file.name == "__init__.py" else me.split(".")[:-1]
+        tree = ast.parse(file.read_text())
+        top = _module_level(tree)
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            if node.level:
+                up = here[: len(here) - node.level + 1]
+                target = ".".join(up + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target not in mods:
+                continue                              # another distribution's module
+            for alias in node.names:
+                sub = f"{target}.{alias.name}"
+                yield me, sub if sub in mods else target, alias.name, node in top, sub in mods
+
+
+def import_cycles(root: Path) -> list[list[str]]:
+    """The strongly connected components of more than one module in the graph of the
+    module-level imports below ``root`` (Tarjan's algorithm): each is an import cycle."""
+    graph: dict[str, set[str]] = {m: set() for m in _modules(root)}
+    for me, target, _, top, _ in _package_imports(root):
+        if top and target != me:
+            graph[me].add(target)
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = stack[stack.index(v):]
+            del stack[stack.index(v):]
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return cycles
+
+
+def private_imports(root: Path) -> list[str]:
+    """Every private name (a leading ``_``, not a dunder) one module below ``root`` imports
+    from another, at any depth (a function's lazy import too).  A private submodule is
+    private to its package: the modules inside that package may import it."""
+    found = []
+    for me, target, name, _, is_module in _package_imports(root):
+        private = name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+        package = target.rpartition(".")[0]
+        inside = is_module and (me == package or me.startswith(f"{package}."))
+        if private and not inside:
+            found.append(f"{me} imports {name} from {target}")
+    return found
+
+
+def test_no_import_cycle_inside_a_layer():
+    # across layers the module-level imports point down (above): a cycle is inside a layer
+    assert import_cycles(SRC) == []
+
+
+def test_no_private_name_is_imported_from_another_module():
+    assert private_imports(SRC) == []
+
+
+def test_the_import_checks_catch_a_mutant_package(tmp_path):
+    # a package with what the checks forbid (the mutant): a cycle a <-> b (one side under
+    # TYPE_CHECKING), a private name of another module, a private submodule imported from
+    # outside its package; and what they allow: a dunder name, a private submodule imported
+    # inside its package, a lazy import inside a function that would close a cycle
+    pkg = tmp_path / "mutant"
+    (pkg / "sub").mkdir(parents=True)
+    files = {
+        "__init__.py": "from .a import f\n",
+        "a.py": "from __future__ import annotations\nfrom .b import g, _helper\n"
+                "def f():\n    from .c import h\n    return h\n",
+        "b.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .a import f\n"
+                "from . import _kernels\ndef g(): pass\ndef _helper(): pass\n",
+        "_kernels.py": "__all__ = []\n",
+        "c.py": "from .a import f\nfrom .sub.d import __version__\nfrom .sub import _impl\n"
+                "def h(): pass\n",
+        "sub/__init__.py": "",
+        "sub/_impl.py": "",
+        "sub/d.py": "from .. import _kernels\nfrom . import _impl\n__version__ = '1'\n",
+    }
+    for name, text in files.items():
+        (pkg / name).write_text(text)
+    assert import_cycles(pkg) == [["mutant.a", "mutant.b"]]
+    assert private_imports(pkg) == ["mutant.a imports _helper from mutant.b",
+                                    "mutant.c imports _impl from mutant.sub._impl"]
+    # without the cycle and the private import the checks pass
+    (pkg / "b.py").write_text("from . import _kernels\ndef g(): pass\n")
+    (pkg / "a.py").write_text("from .b import g\ndef f():\n    from .c import h\n    return h\n")
+    (pkg / "c.py").write_text("from .a import f\nfrom .sub.d import __version__\n"
+                              "def h(): pass\n")
+    assert import_cycles(pkg) == [] and private_imports(pkg) == []
 
 
 def test_import_flextopp_loads_no_heavy_dependency():
@@ -285,3 +424,71 @@ def test_a_missing_extra_names_the_extra_to_install():
         import_extra("flextopp_no_such_module", "global mode", "global")
     assert isinstance(e.value, ImportError) and e.value.extra == "global"
     assert import_extra("math", "x", "y").sqrt(4.0) == 2.0
+
+
+def test_bounded_cache_drops_the_least_recently_used():
+    from flextopp.cache import BoundedCache
+    c: BoundedCache[str, int] = BoundedCache(2)
+    c["a"], c["b"] = 1, 2
+    assert c["a"] == 1                               # a read makes "a" the most recent
+    c["c"] = 3
+    assert list(c) == ["a", "c"] and "b" not in c
+    assert c.get_or_create("a", lambda: -1) == 1     # a hit: no build, "a" most recent
+    assert c.get_or_create("d", lambda: 4) == 4
+    assert list(c) == ["a", "d"]
+    for i in range(50):
+        c.get_or_create(str(i), lambda: i)
+        assert len(c) <= 2
+    assert list(c) == ["48", "49"] and c.maxsize == 2
+    c.clear()
+    assert len(c) == 0
+    with pytest.raises(ValueError):
+        BoundedCache(0)
+
+
+def test_bounded_cache_builds_a_key_once_across_threads():
+    from flextopp.cache import BoundedCache
+    c: BoundedCache[int, object] = BoundedCache(8)
+    calls: dict[int, int] = {}
+    count = threading.Lock()
+    start = threading.Barrier(16)
+
+    def factory(key: int) -> object:
+        with count:
+            calls[key] = calls.get(key, 0) + 1
+        threading.Event().wait(0.05)                 # a slow build: the others wait for it
+        return object()
+
+    got: list[tuple[int, object]] = []
+
+    def worker(i: int) -> None:
+        start.wait()
+        key = i % 4
+        got.append((key, c.get_or_create(key, lambda: factory(key))))
+
+    threads = [threading.Thread(target=worker, args=(i,)) for i in range(16)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30)
+    assert calls == {0: 1, 1: 1, 2: 1, 3: 1}
+    assert len(got) == 16 and all(v is c[k] for k, v in got)
+    # a build runs outside the cache's lock: one for another key completes meanwhile
+    other = threading.Event()
+
+    def waits_for_other() -> object:
+        threading.Thread(target=lambda: (c.get_or_create(11, object), other.set())).start()
+        assert other.wait(timeout=30)
+        return object()
+
+    c.get_or_create(10, waits_for_other)
+    assert 10 in c and 11 in c
+
+    # a factory that raises stores nothing; the next call builds
+    def fails() -> object:
+        raise RuntimeError("no")
+
+    with pytest.raises(RuntimeError):
+        c.get_or_create(12, fails)
+    assert 12 not in c and c.get_or_create(12, lambda: "built") == "built"
+    assert c._building == {}                         # nothing left of the builds

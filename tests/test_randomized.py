@@ -142,7 +142,7 @@ def test_banded_matches_ipopt_on_random_cases(get_case, seed):
     k = tr.time_scale()
     canon = scaled_constraints(tr.canon, k)
     z0 = tr.constant_guess() / k
-    bd = BandedSolver(tr.grid, tr.u, canon).solve(canon, z0)
+    bd = BandedSolver(tr.grid, tr.u).solve(canon, z0)
     ip = solver_for(tr.grid, tr.u, canon).solve(canon, z0)
     if ip.outcome is not SolveOutcome.OPTIMAL:
         pytest.skip(f"IPOPT ends {ip.outcome.value}: no reference")

@@ -5,7 +5,8 @@ The pipeline, one layer per folder, each importing only the layers before it:
 * :mod:`flextopp.model` (robot) -> :mod:`flextopp.path` (paths, re-timing) ->
   :mod:`flextopp.core` (path-projected dynamics, monomials, quantities, constraints) ->
   :mod:`flextopp.transcription` (b(u) on a grid, the problem data) ->
-  :mod:`flextopp.solvers` (IPOPT; lifted program, relaxation, SCIP) ->
+  :mod:`flextopp.solvers` (the banded interior-point solver, the default; IPOPT; lifted
+  program, relaxation, SCIP) ->
   :mod:`flextopp.result`, :mod:`flextopp.trajectory`, :mod:`flextopp.verify` ->
   :mod:`flextopp.planner` (``plan``) -> :mod:`flextopp.io` (exports, plots) ->
   :mod:`flextopp.app` (command line, case files, reproduction, simulation).

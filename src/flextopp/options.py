@@ -34,6 +34,8 @@ class PlanOptions:
     end_points: int = 8             #: sub-intervals of each of those
     refinements: int = 8            #: verification-driven re-solves at most
     midpoints: bool = True          #: also constrain the interval midpoints
+    #: IPOPT's options (``plan.ipopt``): used by solver "ipopt" and "global", and by the
+    #: banded solver's IPOPT fallback; checked before any solve
     ipopt: Mapping[str, object] = field(default_factory=dict)
     #: "banded" (flextopp's banded interior-point solver, IPOPT as automatic fallback),
     #: "ipopt" (IPOPT alone; "local" is an alias) or "global" (IPOPT, then SCIP)

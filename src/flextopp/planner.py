@@ -37,11 +37,11 @@ from .options import PlanOptions
 from .path import Path
 from .result import Certificate, Infeasibility, Plan, Status
 from .solvers import local_solver
-from .solvers.base import LocalSolution, SolveOutcome
+from .solvers.base import Effort, LocalSolution, SolveOutcome
 from .path.states import PathState, RemainderRetiming
-from .transcription.boundary import (Ends, RobotState, end_state_violation,
-                                     remainder_problem, resolve_boundary)
-from .transcription.problem import Transcription, scaled_constraints, transcribe
+from .transcription.boundary import Ends, RobotState, end_state_violation, resolve_boundary
+from .transcription.problem import (Transcription, remainder_problem, scaled_constraints,
+                                    transcribe)
 from .transcription.quartic import PiecewiseQuartic
 from .transcription.screening import screen
 from .verify import DenseSampling, Resampling, dense_sampling, resample_dense, normalised
@@ -233,8 +233,7 @@ class _Solved:
     base: Transcription                    #: the transcription before refinement
     sol: LocalSolution                     #: the last solve
     status: Status
-    seconds: float
-    iterations: int
+    effort: Effort                         #: of every solve, the refinements' too
     dense: Resampling | None
 
 
@@ -250,15 +249,14 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
     base = tr
     scale = tr.time_scale()
     z = tr.constant_guess() if z0 is None else z0
-    secs, iters = 0.0, 0
+    effort = Effort()
     extra_u: np.ndarray | None = None
     dense = None
     warm: object | None = None
     sampled: DenseSampling | None = None     # what the dense checks of this grid share
     for it in range(opts.refinements + 1):
         sol = _local_solve(tr, z, scale, warm)
-        secs += sol.seconds
-        iters += sol.iterations
+        effort += sol.effort
         status = _OUTCOME_STATUS[sol.outcome]
         if status is not Status.OPTIMAL:
             break
@@ -281,7 +279,7 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
         sol = replace(sol, message=f"{sol.message}; after {it} refinement(s) of the constraint "
                       "sampling on this grid, whose first solution exceeded a bound between "
                       "its points: a finer grid may be feasible")
-    return _Solved(tr, base, sol, status, secs, iters, dense)
+    return _Solved(tr, base, sol, status, effort, dense)
 
 
 def _local_solve(tr: Transcription, z0: np.ndarray, scale: float,
@@ -321,8 +319,7 @@ def _local_solve(tr: Transcription, z0: np.ndarray, scale: float,
             return sol
         # the banded solver gave up (not: proved infeasibility): IPOPT from the same start
         alt = run(k, "ipopt")
-        return replace(alt, seconds=alt.seconds + sol.seconds,
-                       iterations=alt.iterations + sol.iterations,
+        return replace(alt.with_effort(alt.effort + sol.effort),
                        message=f"{alt.message} (IPOPT after the banded solver's "
                        f"{sol.outcome.value}: {sol.message})")
 
@@ -334,8 +331,7 @@ def _local_solve(tr: Transcription, z0: np.ndarray, scale: float,
         # by kappa then sometimes fails where the unscaled problem does not (and the other
         # way round): retry in the original units and keep the better outcome
         alt = solve(1.0)
-        alt = replace(alt, seconds=alt.seconds + sol.seconds,
-                      iterations=alt.iterations + sol.iterations)
+        alt = alt.with_effort(alt.effort + sol.effort)
         if alt.outcome is SolveOutcome.OPTIMAL or sol.outcome is not SolveOutcome.OPTIMAL:
             sol = alt
     return sol
@@ -353,8 +349,8 @@ _FALLBACK = (SolveOutcome.FAILURE, SolveOutcome.ITERATION_LIMIT)
 _SOLVER_NAMES = {"banded": "banded solver", "ipopt": "IPOPT"}
 
 
-def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs: float,
-            iters: int, msg: str, inf: Infeasibility | None = None,
+def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, effort: Effort,
+            msg: str, inf: Infeasibility | None = None,
             obj: float = float("nan"),
             resampled: Resampling | None = None,
             solver: str = "none") -> Plan:
@@ -376,8 +372,9 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, secs:
              duration=float("nan") if b is None else b.duration, robot=tr.robot,
              path=tr.path, bounds=tr.bounds,
              constrained=tuple(c.quantity for c in tr.constraints), b=b,
-             solve_seconds=secs, iterations=iters, message=msg, infeasibility=inf,
-             objective=obj, solver=solver, dense_tolerance=tr.options.dense_tolerance)
+             solve_seconds=effort.seconds, iterations=effort.iterations, message=msg,
+             infeasibility=inf, objective=obj, solver=solver,
+             dense_tolerance=tr.options.dense_tolerance)
     if b is None:
         return p
     ver = p.verify(resampled)
@@ -392,22 +389,21 @@ def _certified(solved: _Solved, opts: PlanOptions) -> Plan:
     """The optimal local plan with its certificate (lower bound, or SCIP's branch-and-bound,
     whose better incumbent is polished by the local solver and kept if better)."""
     tr, sol = solved.tr, solved.sol
-    secs, iters, dense = solved.seconds, solved.iterations, solved.dense
+    effort, dense = solved.effort, solved.dense
     bq = PiecewiseQuartic(tr.grid, sol.z)
     cert, z_glob, gstatus, gmsg = _certify(tr, solved.base, sol.z, sol.objective, opts)
     obj, msg = sol.objective, f"{sol.message}; {gmsg}"
     solver = sol.solver
     if z_glob is not None:
         pol = _local_solve(tr, z_glob, tr.time_scale())
-        secs += pol.seconds
-        iters += pol.iterations
+        effort += pol.effort
         if pol.outcome is SolveOutcome.OPTIMAL and pol.objective < sol.objective:
             bq = PiecewiseQuartic(tr.grid, pol.z)
             obj = pol.objective
             msg += "; incumbent improved by branch-and-bound"
             dense = None
             solver = pol.solver
-    p = _finish(tr, gstatus, bq, secs, iters, msg, obj=obj,
+    p = _finish(tr, gstatus, bq, effort, msg, obj=obj,
                 resampled=dense, solver=solver)
     if np.isfinite(obj) and obj > 0:
         cert = replace(cert, gap=max(0.0, (obj - cert.lower_bound) / obj))
@@ -469,7 +465,7 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         p = _plan_auto(robot, path, bounds, method, extra, opts, ends, span)
     else:
         p = _plan_grid(robot, path, bounds, method, extra, opts, ends, span)
-    coarse: Callable[..., tuple[float | None, float, int]] | None = None
+    coarse: Callable[..., tuple[float | None, Effort]] | None = None
     if isinstance(p.path, RemainderRetiming):
         # planned on the remainder of the plan its start was sampled from (on that plan's
         # grid, whatever N): the estimate is from every second of those nodes
@@ -501,13 +497,14 @@ IPOPT_UNUSED = ("plan.ipopt options apply to IPOPT alone: with solver 'banded' (
 AUTO_START, AUTO_MAX = 50, 3200
 
 
-def _with_error(p: Plan, coarse: float | None, secs: float = 0.0, iters: int = 0) -> Plan:
+def _with_error(p: Plan, coarse: float | None, effort: Effort = Effort()) -> Plan:
     """``p`` with the estimate |T_N - T_N/2| of its error, given the coarse grid's T (None:
     not optimal there, no estimate).  At second order the error is a third of that
     difference (the reference cases), but on harder paths, where active sets change between
     grids, convergence is slower: on the randomized benchmark the true error reached twice
     |T_N - T_N/2| / 3, so the undivided difference is the estimate (docs/bench/robustness.md)."""
-    p = replace(p, solve_seconds=p.solve_seconds + secs, iterations=p.iterations + iters)
+    total = Effort(p.solve_seconds, p.iterations) + effort
+    p = replace(p, solve_seconds=total.seconds, iterations=total.iterations)
     if coarse is None:
         return replace(p, duration_error_note="the second grid's solve was not optimal")
     return replace(p, duration_error=abs(p.duration - coarse))
@@ -522,24 +519,24 @@ COARSE_TOL = 1e-7
 
 def _coarse_duration(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                      extra: Iterable[Quantity | str], opts: PlanOptions, deadline: float,
-                     ends: Ends = (None, None)) -> tuple[float | None, float, int]:
+                     ends: Ends = (None, None)) -> tuple[float | None, Effort]:
     """T on half the grid (one local solve, no refinement or verification: only T is
-    needed), the seconds and iterations it took."""
+    needed), the effort it took."""
     o = replace(opts, grid=max(8, opts.intervals // 2), bound=False,
                 solver="local" if opts.solver == "global" else opts.solver)
     tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=o,
                             start=ends[0], end=ends[1]), deadline=deadline)
     sol = _local_solve(tr, tr.constant_guess(), tr.time_scale(), tol=COARSE_TOL)
     if sol.outcome is not SolveOutcome.OPTIMAL:
-        return None, sol.seconds, sol.iterations
-    return PiecewiseQuartic(tr.grid, sol.z).duration, sol.seconds, sol.iterations
+        return None, sol.effort
+    return PiecewiseQuartic(tr.grid, sol.z).duration, sol.effort
 
 
 def _coarse_remainder(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                       extra: Iterable[Quantity | str], opts: PlanOptions, deadline: float,
-                      ends: Ends) -> tuple[float | None, float, int]:
+                      ends: Ends) -> tuple[float | None, Effort]:
     """T of a re-plan on the remainder of its start's plan with every second node of that
-    remainder (one local solve from the start's motion), the seconds and iterations."""
+    remainder (one local solve from the start's motion), the effort it took."""
     # (the grid of this transcription is not used: the remainder has the old plan's nodes)
     o = replace(opts, grid=AUTO_START, bound=False,
                 solver="local" if opts.solver == "global" else opts.solver)
@@ -547,12 +544,12 @@ def _coarse_remainder(robot: Robot, path: Path, bounds: Bounds, method: Method |
                             start=ends[0], end=ends[1]), deadline=deadline)
     rem = remainder_problem(tr, stride=2)
     if rem is None:
-        return None, 0.0, 0
+        return None, Effort()
     ctr = rem[0]
     sol = _local_solve(ctr, ctr.constant_guess(), ctr.time_scale(), tol=COARSE_TOL)
     if sol.outcome is not SolveOutcome.OPTIMAL:
-        return None, sol.seconds, sol.iterations
-    return PiecewiseQuartic(ctr.grid, sol.z).duration, sol.seconds, sol.iterations
+        return None, sol.effort
+    return PiecewiseQuartic(ctr.grid, sol.z).duration, sol.effort
 
 
 def _plan_auto(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
@@ -611,7 +608,7 @@ def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
     docs/method.md §11)."""
     moving = not (tr.start.is_rest and tr.end.is_rest)
     solved = _solve_refined(tr, constrained)
-    secs, iters = solved.seconds, solved.iterations
+    effort = solved.effort
     held = solved.status is Status.OPTIMAL and (
         solved.dense is None
         or float(solved.dense.worst.max()) <= 1.0 + tr.options.dense_tolerance)
@@ -633,12 +630,12 @@ def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
         if time.perf_counter() >= tr.deadline:
             break
         retry = _solve_refined(make(), constrained, z0)
-        secs, iters = secs + retry.seconds, iters + retry.iterations
+        effort += retry.effort
         if retry.status is Status.OPTIMAL:
             solved, note = retry, why
             break
     # (not solved: the fresh transcription's verdict, against the exact bounds, is reported)
-    return replace(solved, seconds=secs, iterations=iters), note
+    return replace(solved, effort=effort), note
 
 
 def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
@@ -649,7 +646,7 @@ def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                             start=ends[0], end=ends[1]), span=span)
     inf = _static_check(tr) or _screened(tr)
     if inf is not None:
-        return _finish(tr, Status.INFEASIBLE, None, 0.0, 0, "infeasible before solving", inf)
+        return _finish(tr, Status.INFEASIBLE, None, Effort(), "infeasible before solving", inf)
     constrained = tuple(c.quantity for c in tr.constraints)
     solved, note = _solve_boundary(tr, constrained)
     tr, sol = solved.tr, solved.sol
@@ -657,8 +654,8 @@ def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
         if tr.options.solver == "global" or tr.options.bound:
             return _certified(solved, tr.options)
         # an optimal exit always comes right after the dense resampling of this solution
-        return _finish(tr, Status.OPTIMAL, PiecewiseQuartic(tr.grid, sol.z), solved.seconds,
-                       solved.iterations, sol.message + note, obj=sol.objective,
+        return _finish(tr, Status.OPTIMAL, PiecewiseQuartic(tr.grid, sol.z), solved.effort,
+                       sol.message + note, obj=sol.objective,
                        resampled=solved.dense,
                        solver=sol.solver)
     # every non-optimal status names the most violated bound at the solver's last iterate
@@ -675,5 +672,5 @@ def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                    f"bounds only to that plan's discretisation error)")
     inf = _worst_violation(tr.bound_rows, bq, tr.u, tr.s, tr.robot.joint_names, reason)
     ok_b = bool(np.all(bq.states(tr.grid.gauss(16)[0])[0] > 0))
-    return _finish(tr, solved.status, bq if ok_b else None, solved.seconds,
-                   solved.iterations, sol.message, inf, solver=sol.solver)
+    return _finish(tr, solved.status, bq if ok_b else None, solved.effort, sol.message, inf,
+                   solver=sol.solver)

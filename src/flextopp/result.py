@@ -14,6 +14,7 @@ import numpy as np
 
 from .core.constraints import Bounds, Method
 from .core.quantities import Quantity
+from .errors import InvalidInputError
 from .model.robot import Robot
 from .path import EndClusteredPath
 from .path.states import REST, PathState
@@ -202,7 +203,8 @@ class Plan:
         """The solution at the grid nodes: re-timed coordinate u and its b~, a1..a3, and the
         paper's variables on the original path, s, b = s_dot^2 and alpha1 = 2 s_ddot."""
         if self.b is None:
-            raise ValueError(f"plan has no trajectory (status {self.status.value})")
+            raise InvalidInputError("plan", f"plan has no trajectory (status "
+                                    f"{self.status.value})")
         u = self.b.grid.u
         bt, a1, a2, a3 = self.b.states(u)
         f1, f2 = self.path.phi(u, 1), self.path.phi(u, 2)
@@ -233,7 +235,8 @@ class Plan:
         (:func:`flextopp.transcription.boundary.plan_state_at`)."""
         from .transcription.boundary import SampledMotion, plan_state_at
         if self.b is None:
-            raise ValueError(f"plan has no trajectory (status {self.status.value})")
+            raise InvalidInputError("plan", f"plan has no trajectory (status "
+                                    f"{self.status.value})")
         s, sd, sdd, sddd = plan_state_at(self.b, self.path, t, self.duration)
         s0, s1 = self.span
         L = s1 - s0

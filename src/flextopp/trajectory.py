@@ -28,7 +28,8 @@ def signals_at(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
 def sample_plan(plan: Plan, rate: float = 1000.0) -> SampledTrajectory:
     """The trajectory on a uniform time grid at ``rate`` Hz (last sample at T)."""
     if plan.b is None:
-        raise ValueError(f"plan has no trajectory (status {plan.status.value})")
+        raise InvalidInputError("plan", f"plan has no trajectory (status "
+                                f"{plan.status.value})")
     if not np.isfinite(rate) or rate <= 0:
         raise InvalidInputError("rate", "sampling rate must be positive (Hz)", value=rate)
     T = plan.duration

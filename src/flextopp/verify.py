@@ -9,6 +9,7 @@ import numpy as np
 
 from .core.constraints import Bounds
 from .core.quantities import Quantity
+from .errors import InvalidInputError
 from .model.robot import Robot
 from .path import EndClusteredPath
 from .result import PEAK_TOLERANCE, Plan, Verification
@@ -261,7 +262,8 @@ def verify_plan(plan: Plan, resampled: Resampling | None = None) -> Verification
     report peak normalised values per quantity and joint.  ``resampled`` passes a
     resampling already computed for this plan's b."""
     if plan.b is None:
-        raise ValueError("plan has no trajectory")
+        raise InvalidInputError("plan", f"plan has no trajectory (status "
+                                f"{plan.status.value})")
     if resampled is None:
         resampled = resample_dense(plan.b, plan.robot, plan.path, plan.bounds,
                                    plan.constrained)

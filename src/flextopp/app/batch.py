@@ -38,14 +38,14 @@ import sys
 import threading
 import time
 import uuid
-from collections import OrderedDict
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path as FsPath
-from typing import TYPE_CHECKING, Any, Callable, Iterator, Mapping, MutableMapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from ..cache import BoundedCache
 from ..core.constraints import Bounds, Method
 from ..core.quantities import Quantity
 from ..errors import InvalidInputError, SolverError, import_extra
@@ -129,41 +129,8 @@ class CaseTask:
     trajectories: str | None = None          #: folder of the NPZ trajectories, or None
 
 
-class _LRU(MutableMapping[str, "tuple[Robot, BuiltinCase | None]"]):
-    """A bounded mapping: the least recently used entry goes when ``maxsize`` is exceeded;
-    a lock makes it safe for a worker with several threads."""
-
-    def __init__(self, maxsize: int) -> None:
-        self.maxsize = maxsize
-        self._data: OrderedDict[str, tuple[Robot, BuiltinCase | None]] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def __getitem__(self, key: str) -> "tuple[Robot, BuiltinCase | None]":
-        with self._lock:
-            value = self._data[key]
-            self._data.move_to_end(key)
-            return value
-
-    def __setitem__(self, key: str, value: "tuple[Robot, BuiltinCase | None]") -> None:
-        with self._lock:
-            self._data[key] = value
-            self._data.move_to_end(key)
-            while len(self._data) > self.maxsize:
-                self._data.popitem(last=False)
-
-    def __delitem__(self, key: str) -> None:
-        with self._lock:
-            del self._data[key]
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(list(self._data))
-
-    def __len__(self) -> int:
-        return len(self._data)
-
-
 #: robots built in this process (policy: :data:`ROBOT_CACHE_SIZE`, least recently used out)
-_ROBOTS = _LRU(ROBOT_CACHE_SIZE)
+_ROBOTS: BoundedCache[str, tuple[Robot, BuiltinCase | None]] = BoundedCache(ROBOT_CACHE_SIZE)
 
 
 def _message(exc: BaseException) -> str:

@@ -962,8 +962,10 @@ def _build_robot(spec: BuiltinRobotSpec | UrdfRobotSpec, base_dir: FsPath,
                  lines: Mapping[KeyPath, int],
                  robots: RobotCache | None = None) -> tuple[Robot, BuiltinCase | None]:
     key = robot_key(spec, base_dir) if robots is not None else ""
-    if robots is not None and key in robots:
-        return robots[key]
+    # one look-up (``in`` then ``[]`` could miss an entry another thread evicts between)
+    hit = robots.get(key) if robots is not None else None
+    if hit is not None:
+        return hit
     built: tuple[Robot, BuiltinCase | None]
     if isinstance(spec, BuiltinRobotSpec):
         with _located(lines, lambda f: "robot.builtin"):

@@ -35,6 +35,6 @@ def local_solver(name: str, grid: Grid, eval_u: np.ndarray,
         return solver_for(grid, eval_u, constraints, dict(options or {}))
     if name == "banded":
         from .banded import banded_solver_for
-        return banded_solver_for(grid, eval_u, constraints, dict(options or {}))
+        return banded_solver_for(grid, eval_u, dict(options or {}))
     raise InvalidInputError("solver", f"unknown local solver; use one of {LOCAL_SOLVERS}",
                             value=name)

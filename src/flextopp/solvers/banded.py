@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import copy
 import time
-from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,6 +51,7 @@ import scipy.sparse as sp
 from scipy.interpolate import BSpline
 from scipy.linalg import lapack
 
+from ..cache import BoundedCache
 from ..core.constraints import CanonicalConstraint
 from ..errors import InvalidInputError
 from ..transcription.quartic import Grid, state_maps
@@ -200,21 +200,13 @@ def _structure(grid: Grid, eval_u: np.ndarray) -> _Structure:
 
 #: structures by (grid nodes, evaluation points); bounded: at most _CACHE_MAX entries, the
 #: least recently used one is dropped (a plan() uses 1 + its refinements)
-_CACHE: "OrderedDict[bytes, _Structure]" = OrderedDict()
 _CACHE_MAX = 16
+_CACHE: BoundedCache[bytes, _Structure] = BoundedCache(_CACHE_MAX)
 
 
 def _cached_structure(grid: Grid, eval_u: np.ndarray) -> _Structure:
     key = grid.u.tobytes() + b"|" + np.asarray(eval_u, float).tobytes()
-    st = _CACHE.get(key)
-    if st is None:
-        st = _structure(grid, np.asarray(eval_u, float))
-        _CACHE[key] = st
-        while len(_CACHE) > _CACHE_MAX:
-            _CACHE.popitem(last=False)
-    else:
-        _CACHE.move_to_end(key)
-    return st
+    return _CACHE.get_or_create(key, lambda: _structure(grid, np.asarray(eval_u, float)))
 
 
 class _Rows:
@@ -556,21 +548,10 @@ class WarmStart:
 #: mu at the first iteration); the carried-over rows keep their slacks and multipliers
 _WARM_MU = 1e-9
 #: the added rows start at the usual slacks (pushed inside their bounds) with multipliers
-#: centred for _WARM_NEW_MU, z = _WARM_NEW_MU / gap.  Measured on the refinement re-solves
-#: of panda-sea ED and qb-2dof R (N = 150; cold: 32 and 24 iterations): z = 1 (IPOPT's
-#: initial value) 48 and 40; centred for 1e-2: 41 / 35, 1e-4: 23 / 24, 3e-5: 21 / 21,
-#: 1e-6: 19 / 16, 1e-8: the warm start fails (then a cold solve); on the 300 randomized
-#: cases of bench/bench_robustness.py (many points added at once) iterations per plan in
-#: all, cold 22 707: 1e-6 22 216 (median up from 84 to 90), 1e-4 20 941, 3e-5 20 223
+#: centred for _WARM_NEW_MU, z = _WARM_NEW_MU / gap (why this value, measured: docs/method.md §9)
 _WARM_NEW_MU = 3e-5
 #: the slacks of the carried rows start at least this far (scaled rows: bound half-width 1)
-#: inside their bounds.  Measured on the refinement re-solves of panda-sea ED, qb-2dof R and
-#: qb-2dof-vertical R (N = 150): kept at the previous optimum 21 / 21 / 23 iterations;
-#: pushed to 1e-6: 20 / 19 / 21, 1e-5: 17 / 17 / 19, 1e-4: 14 / 16 / 13, 1e-3: 14 / 13 / 13,
-#: 1e-2: 16 / 11 / 11 (with the multipliers rescaled to keep z * gap: worse, 18-25).  On the
-#: 300 randomized cases of bench/bench_robustness.py, iterations in all 22 198 -> 20 705 at
-#: 1e-3 (median per plan 81 -> 72), the same statuses, T within 1.5e-7 of the plans
-#: without the push; 1e-2 moved one case's T by 9e-6
+#: inside their bounds (why this value, measured: docs/method.md §9)
 _WARM_PUSH = 1e-3
 
 
@@ -582,13 +563,13 @@ class BandedSolver:
 
     name = "banded"
 
-    def __init__(self, grid: Grid, eval_u: np.ndarray,
-                 constraints: list[CanonicalConstraint] | None = None,
-                 options: dict | None = None) -> None:
+    def __init__(self, grid: Grid, eval_u: np.ndarray, options: dict | None = None) -> None:
         unknown = set(options or {}) - set(DEFAULT_OPTIONS)
         if unknown:
-            raise InvalidInputError("plan.banded", f"unknown option(s) {sorted(unknown)}; "
-                                    f"known: {sorted(DEFAULT_OPTIONS)}",
+            # (no case-file key or PlanOptions field reaches these: plan.ipopt goes to IPOPT,
+            # which plan.solver = "ipopt" uses throughout)
+            raise InvalidInputError("options", f"unknown banded-solver option(s) "
+                                    f"{sorted(unknown)}; known: {sorted(DEFAULT_OPTIONS)}",
                                     value=dict(options or {}))
         self.options = {**DEFAULT_OPTIONS, **(options or {})}
         self.grid = grid
@@ -1096,7 +1077,7 @@ class BandedSolver:
                     refs.pop(0)
 
 
-def banded_solver_for(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstraint],
+def banded_solver_for(grid: Grid, eval_u: np.ndarray,
                       options: dict | None = None) -> BandedSolver:
     """A :class:`BandedSolver` for this structure (its structure is cached, see _CACHE)."""
-    return BandedSolver(grid, eval_u, constraints, options)
+    return BandedSolver(grid, eval_u, options)

@@ -3,7 +3,7 @@ the planner, and the piecewise-quartic state vector z of :mod:`flextopp.transcri
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 from typing import TYPE_CHECKING, Protocol
 
@@ -12,7 +12,7 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from ..core.constraints import CanonicalConstraint
 
-__all__ = ["SolveOutcome", "LocalSolution", "LocalSolver", "B_MIN"]
+__all__ = ["SolveOutcome", "Effort", "LocalSolution", "LocalSolver", "B_MIN"]
 
 #: floor on b = (du/dt)^2 at evaluation and quadrature points (keeps 1/sqrt(b) finite); far
 #: below any b of a real motion (u' >= 1e-4 / s would mean a 10^4 s motion).
@@ -25,6 +25,18 @@ class SolveOutcome(str, Enum):
     ITERATION_LIMIT = "iteration_limit"
     TIME_LIMIT = "time_limit"
     FAILURE = "solver_failure"
+
+
+@dataclass(frozen=True)
+class Effort:
+    """What solving took: solver seconds and iterations; the planner's stages add theirs
+    (``a + b``) into the plan's ``solve_seconds`` and ``iterations``."""
+
+    seconds: float = 0.0
+    iterations: int = 0
+
+    def __add__(self, other: Effort) -> Effort:
+        return Effort(self.seconds + other.seconds, self.iterations + other.iterations)
 
 
 @dataclass(frozen=True)
@@ -44,6 +56,14 @@ class LocalSolution:
     message: str
     solver: str = ""
     warm: object | None = None
+
+    @property
+    def effort(self) -> Effort:
+        return Effort(self.seconds, self.iterations)
+
+    def with_effort(self, effort: Effort) -> LocalSolution:
+        """This solution with ``effort`` as its seconds and iterations."""
+        return replace(self, seconds=effort.seconds, iterations=effort.iterations)
 
 
 class LocalSolver(Protocol):

@@ -13,13 +13,13 @@ the paper's beta_7, with sigma^2 = b) so velocity-level bounds keep their sign.
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
 from typing import Any
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
+from ..cache import BoundedCache
 from ..core.constraints import CanonicalConstraint
 from ..core.monomials import monomial_values
 from ..errors import InvalidInputError, SolverError
@@ -146,9 +146,10 @@ class IpoptSolver:
 #: entry costs ~1-10 MB and 0.4-2 s to build; a refinement re-solve or a sweep over bounds
 #: on the same grid reuses it)
 CACHE_SIZE = 16
-_CACHE: OrderedDict[tuple, IpoptSolver] = OrderedDict()
-#: option sets IPOPT accepted (cleared beyond CACHE_SIZE: a set costs ~10 ms to re-check)
-_CHECKED: set[tuple] = set()
+_CACHE: BoundedCache[tuple, IpoptSolver] = BoundedCache(CACHE_SIZE)
+#: option sets IPOPT accepted (least recently used first out beyond CACHE_SIZE: a set costs
+#: ~10 ms to re-check)
+_CHECKED: BoundedCache[tuple, bool] = BoundedCache(CACHE_SIZE)
 
 
 def check_options(ipopt_options: dict) -> None:
@@ -158,8 +159,11 @@ def check_options(ipopt_options: dict) -> None:
     if not ipopt_options:
         return
     key = tuple(sorted((k, repr(v)) for k, v in ipopt_options.items()))
-    if key in _CHECKED:
-        return
+    _CHECKED.get_or_create(key, lambda: _accepted(ipopt_options))
+
+
+def _accepted(ipopt_options: dict) -> bool:
+    """True if IPOPT accepts the options, else InvalidInputError (see check_options)."""
     x = ca.SX.sym("x")
     opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
     opts.update({k if k.startswith("ipopt.") else f"ipopt.{k}": v
@@ -170,9 +174,7 @@ def check_options(ipopt_options: dict) -> None:
         raise InvalidInputError("plan.ipopt", f"IPOPT rejected the options: "
                                 f"{str(exc).strip().splitlines()[-1]}",
                                 value=dict(ipopt_options)) from None
-    if len(_CHECKED) >= CACHE_SIZE:
-        _CHECKED.clear()
-    _CHECKED.add(key)
+    return True
 
 
 def solver_for(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstraint],
@@ -181,11 +183,4 @@ def solver_for(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstr
     sig = tuple((c.form.sqrt_b, c.form.coeffs.shape[1], _mask(c)) for c in constraints)
     key = (grid.u.tobytes(), eval_u.tobytes(), sig,
            tuple(sorted((ipopt_options or {}).items())))
-    if key in _CACHE:
-        _CACHE.move_to_end(key)
-        return _CACHE[key]
-    solver = IpoptSolver(grid, eval_u, sig, ipopt_options)
-    _CACHE[key] = solver
-    while len(_CACHE) > CACHE_SIZE:
-        _CACHE.popitem(last=False)
-    return solver
+    return _CACHE.get_or_create(key, lambda: IpoptSolver(grid, eval_u, sig, ipopt_options))

@@ -1,5 +1,6 @@
 """The NLP data of one planning problem: inputs validated, the re-timed path, the grid, the
-constraint sampling points and the canonical constraints there (:class:`Transcription`)."""
+constraint sampling points and the canonical constraints there (:class:`Transcription`);
+a re-plan's problem on the remainder of the plan it starts from (:func:`remainder_problem`)."""
 
 from __future__ import annotations
 
@@ -20,14 +21,15 @@ from ..errors import InvalidInputError, PathError
 from ..model.robot import Robot
 from ..options import PlanOptions
 from ..path import EndClusteredPath, Path, check_s
-from ..path.states import REST, PathState, SubPath
+from ..path.states import REST, PathState, RemainderRetiming, SubPath
 from .presolve import drop_implied
-from .boundary import admit_boundary, boundary_rows, fixed_count, retimed_state
+from .boundary import (SampledMotion, admit_boundary, boundary_rows, fixed_count,
+                       retimed_state)
 from .quartic import Grid
 from .screening import check_path
 
 __all__ = ["Transcription", "transcribe", "TIME_DERIVATIVE_ORDER", "eval_points",
-           "scaled_constraints"]
+           "scaled_constraints", "remainder_problem", "REMAINDER_MIN_H"]
 
 
 #: highest time derivative of q each quantity involves; the largest over the bounded ones is
@@ -335,6 +337,58 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
                          constraints=cons, path=rpath, grid=grid, u=u,
                          canon=_canonical(robot, rpath, cons, u, st, en, pd),
                          deadline=t0 + opts.time_limit, start=st, end=en, pd=pd)
+
+
+#: old nodes closer than this (in u) to the start of a remainder are dropped (the first
+#: interval would be degenerate; the old motion is then C^3 across it to round-off)
+REMAINDER_MIN_H = 1e-9
+
+
+def remainder_problem(tr: Transcription, stride: int = 1
+                      ) -> tuple[Transcription, np.ndarray] | None:
+    """The re-plan ``tr`` (a start in motion sampled from a plan, ``tr.start.origin`` a
+    :class:`~flextopp.transcription.boundary.SampledMotion`) transcribed on the remainder of
+    that plan instead: the re-timing :class:`~flextopp.path.states.RemainderRetiming` and a grid whose nodes are the
+    old plan's nodes after the state (and the state's point), so that the old motion is a
+    point of this problem (returned as the second element, z).  ``stride`` = 2 keeps every
+    second of those nodes (the coarse grid of the accuracy estimate; z is then only the old
+    motion's node states, not a C^3 quartic on that grid).  None when the state is not
+    sampled from a plan, or that plan does not end where ``tr`` does."""
+    motion = tr.start.origin
+    if not isinstance(motion, SampledMotion) or tr.start.is_rest or not tr.end.is_rest:
+        return None
+    base = tr.path.base
+    s0 = float(base.s0) if isinstance(base, SubPath) else 0.0
+    if motion.span[1] != 1.0 or (isinstance(base, SubPath) and base.s1 != 1.0) \
+            or motion.path.order != tr.path.order or not motion.span[0] <= s0 < 1.0:
+        return None
+    x_t = motion.remainder_start(s0)
+    old = motion.b
+    uo = old.grid.u
+    keep = np.flatnonzero((1.0 - uo) < x_t - REMAINDER_MIN_H)        # nodes after u_t
+    if keep.size == 0 or keep[-1] != uo.size - 1:
+        return None
+    if stride > 1:
+        keep = keep[::-1][::stride][::-1]                   # every stride-th, the end kept
+    u_nodes = np.concatenate([[1.0 - x_t], uo[keep]])
+    v = np.concatenate([[0.0], 1.0 - (1.0 - uo[keep]) / x_t])
+    v[-1] = 1.0
+    if np.any(np.diff(v) <= 0):
+        return None
+    grid = Grid(v)
+    # the old motion in v: b_v = b_u / x_t^2, its k-th v-derivative x_t^(k-2) b_u^(k)
+    st = old.states(u_nodes)
+    N = grid.N
+    z = np.zeros(grid.n_z)
+    for k in range(4):
+        z[k * (N + 1):(k + 1) * (N + 1)] = st[k] * x_t ** (k - 2)
+    j, _ = old.grid.locate(0.5 * (u_nodes[:-1] + u_nodes[1:]))
+    z[4 * (N + 1):] = old.z[4 * (old.grid.N + 1):][j] * x_t ** 2
+    path = RemainderRetiming(base, motion.path, x_t)
+    u = eval_points(grid, tr.options)
+    pd = _dynamics(tr.robot, path, tr.constraints, u)     # (tr.pd is of tr's path and u)
+    canon = _canonical(tr.robot, path, tr.constraints, u, tr.start, tr.end, pd)
+    return replace(tr, path=path, grid=grid, u=u, canon=canon, pd=pd), z
 
 
 #: grid of the fallback estimate of u' at the ends (:func:`_moving_retiming`)
