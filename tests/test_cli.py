@@ -106,7 +106,7 @@ def test_plan_bound_and_global_flags():
     # --solver global with a short limit: SCIP stops at its limit (exit code 4), the plan
     # is the verified local one, with a lower bound below it and a live progress line
     r = run("plan", "--robot", "qb-2dof", "--grid", "8", "--solver", "global",
-            "--time-limit", "6", "--json")
+            "--time-limit", "10", "--json")
     d = json.loads(r.stdout)
     assert r.returncode in (0, 4), r.stderr
     assert d["certificate"]["solver"] == "global" and "global:" in r.stderr

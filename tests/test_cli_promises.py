@@ -78,23 +78,31 @@ def test_ipopt_options_with_the_banded_solver_are_said_to_be_unused(tmp_path):
 
 #: the whole process may run over its time limit by the interpreter's start before the
 #: clock (~0.05 s), SCIP's last node and the child's exit; the issue's contract is one
-#: second, measured here on an otherwise idle machine at 5.3 s for a 5 s limit
+#: second (measured here: 4.8 s for a 5 s limit, 5.4 s for 8, 10.6 s for 10)
 TIME_LIMIT_SLACK = 1.0
 
 
 @pytest.mark.slow
-def test_global_time_limit_is_the_whole_process():
+@pytest.mark.parametrize("limit", [5.0, 10.0])
+def test_global_time_limit_is_the_whole_process(limit):
     t0 = time.perf_counter()
     r = run("plan", "--robot", "qb-2dof", "--grid", "8", "--solver", "global",
-            "--time-limit", "5")
+            "--time-limit", f"{limit:g}")
     wall = time.perf_counter() - t0
     assert r.returncode in (0, 4), r.stderr
-    assert wall <= 5.0 + TIME_LIMIT_SLACK, wall
-    # the live line's incumbent is the quadrature objective the summary names
+    assert wall <= limit + TIME_LIMIT_SLACK, wall
+    summary = [ln.strip() for ln in r.stdout.splitlines()]
+    assert any(ln.startswith("objective") for ln in summary)
     live = [ln for ln in r.stderr.replace("\r", "\n").splitlines() if "incumbent" in ln]
+    if not live:
+        # no time left for SCIP's process to start (5 s: the CLI's start, the local plan
+        # and the relaxation use ~4 s of it): the summary says so
+        assert limit < 10 and "SCIP not started" in r.stdout, r.stdout
+        return
+    # the live line's last incumbent is the one the summary names, and says of which problem
     inc = float(live[-1].split("incumbent")[1].split()[0])
-    obj = [ln for ln in r.stdout.splitlines() if ln.strip().startswith("objective")]
-    assert obj and abs(float(obj[0].split()[1]) - inc) <= 1e-6 * inc, (obj, live[-1])
+    scip = [ln for ln in summary if ln.startswith("SCIP's incumbent")]
+    assert scip and abs(float(scip[0].split()[2]) - inc) <= 1e-6 * inc, (scip, live[-1])
 
 
 def test_simulate_exits_5_when_an_executed_peak_exceeds_a_bound():

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from typing import Callable, Iterable
+from typing import TYPE_CHECKING, Callable, Iterable
 
 import numpy as np
 
@@ -45,6 +45,9 @@ from .transcription.problem import (Transcription, remainder_problem, scaled_con
 from .transcription.quartic import PiecewiseQuartic
 from .transcription.screening import screen
 from .verify import DenseSampling, Resampling, dense_sampling, resample_dense, normalised
+
+if TYPE_CHECKING:
+    from .solvers.scip import GlobalSolution
 
 __all__ = ["PlanOptions", "plan", "transcribe", "Transcription"]
 
@@ -163,7 +166,7 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
     verification-driven refinement: it has a subset of the constraint points of ``tr``, so
     its bound holds for ``tr`` too, and it leaves out the clusters of added points that
     make the LP badly conditioned and its boxes and LP 10-25x slower (qb-2dof ED, N = 8:
-    0.5 s against 5.8 s); SCIP's branch-and-bound runs on it too."""
+    0.5 s against 5.8 s)."""
     from .solvers.scip import solve_global_isolated
     from .solvers.lifted import lift
     from .solvers.relaxation import Boxes, linear_boxes, lower_bound
@@ -188,15 +191,16 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
                            if solved else "relaxation LP failed")
         return cert, None, Status.OPTIMAL, f"lower bound by convex relaxation " \
             f"{root:.6g} s"
-    # SCIP branches on the same program: its bound holds for tr, and an incumbent better
-    # than z is polished on tr below (the refined program's boxes alone took 1.7 s of a
-    # 5 s limit on qb-2dof ED at N = 8)
-    prog, boxes = prog0, boxes0
-    # SCIP stops in time for what comes after it (a polish of a better incumbent, the
-    # dense verification): the plan's time limit is the whole plan's
-    left = tr.deadline - time.perf_counter() - AFTER_SCIP
-    g = solve_global_isolated(prog, boxes, z, time_limit=opts.time_limit, gap=opts.gap,
-                              progress=opts.progress, deadline=time.time() + left)
+    # SCIP branches on the same program as the relaxation, the one before refinement: its
+    # bound holds for tr, an incumbent better than z is polished on tr below, and the
+    # summary says which problem the live line's incumbent is of (the refined program's
+    # boxes alone took 2.5 s of a 5 s limit on qb-2dof ED at N = 8).  SCIP stops in time
+    # for what comes after it (a polish, the dense verification): the plan's time limit is
+    # the whole plan's
+    left = _seconds_left(tr)
+    g = (_no_time_for_scip(tr) if left < SCIP_START else
+         solve_global_isolated(prog0, boxes0, z, time_limit=opts.time_limit, gap=opts.gap,
+                               progress=opts.progress, deadline=time.time() + left))
     lb = max(root, g.lower_bound if abs(g.lower_bound) < 1e19 else -np.inf)
     # an incumbent of SCIP's less than 1e-6 below the local objective is the same point
     # to SCIP's feasibility tolerance; only a clearly better one replaces the local plan
@@ -206,7 +210,9 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
                        gap=float(max(0.0, (ref - lb) / ref)) if np.isfinite(lb) else 1.0,
                        root_bound=float(max(root, g.root_bound if abs(g.root_bound) < 1e19
                                             else -np.inf)),
-                       nodes=g.nodes, seconds=time.perf_counter() - t0, status=g.message)
+                       nodes=g.nodes, seconds=time.perf_counter() - t0, status=g.message,
+                       incumbent=float(g.objective) if g.z is not None else float("nan"),
+                       before_refinement=tr.u.size != base.u.size)
     status = _GLOBAL_STATUS[g.outcome]
     if g.outcome is SolveOutcome.INFEASIBLE:
         # the local optimum is feasible, so "infeasible" can only be numerical trouble
@@ -223,6 +229,25 @@ REFINE_SHARE = 0.5
 
 #: s of the plan's time limit kept for the work after SCIP (polish, verification, outputs)
 AFTER_SCIP = 0.3
+#: s SCIP's child process needs before it branches (a fresh interpreter importing NumPy,
+#: SciPy, PySCIPOpt and the lifted program, then building the model: 1.9 s for the imports
+#: alone here); with less of the time limit left SCIP is not started
+SCIP_START = 2.5
+
+
+def _seconds_left(tr: Transcription) -> float:
+    """Of the plan's time limit, what SCIP may use."""
+    return tr.deadline - time.perf_counter() - AFTER_SCIP
+
+
+def _no_time_for_scip(tr: Transcription) -> "GlobalSolution":
+    from .solvers.scip import GlobalSolution
+    left = max(0.0, _seconds_left(tr))
+    return GlobalSolution(outcome=SolveOutcome.TIME_LIMIT, z=None, objective=float("nan"),
+                          lower_bound=float("-inf"), gap=float("inf"),
+                          root_bound=float("-inf"), nodes=0, seconds=0.0,
+                          message=f"SCIP not started: {left:.1f} s of the time limit left, "
+                                  f"less than its process needs to start (~{SCIP_START:g} s)")
 
 
 @dataclass

@@ -141,11 +141,17 @@ class Certificate:
     nodes: int
     seconds: float
     status: str
+    #: SCIP's last incumbent (its objective, as the live line shows it; NaN: none)
+    incumbent: float = float("nan")
+    #: SCIP ran on the transcription before the dense check's refinement points
+    before_refinement: bool = False
 
     def as_dict(self) -> dict[str, Any]:
         return {"solver": self.solver, "lower_bound": self.lower_bound, "gap": self.gap,
                 "root_bound": self.root_bound, "nodes": self.nodes,
-                "seconds": self.seconds, "status": self.status}
+                "seconds": self.seconds, "status": self.status,
+                "incumbent": None if self.incumbent != self.incumbent else self.incumbent,
+                "before_refinement": self.before_refinement}
 
 
 @dataclass(frozen=True, eq=False)

@@ -180,8 +180,12 @@ def summary_text(plan: Plan) -> str:
                      f"({how}: {c.nodes} nodes, {c.seconds:.1f} s, {c.status})")
         if np.isfinite(plan.objective):
             lines.append(f"  objective {plan.objective:.6f} s: T by the grid's quadrature, "
-                         f"which the bound, the gap and the live line's incumbent are of "
-                         f"(T above is integrated exactly)")
+                         f"which the bound and the gap are of (T above is integrated "
+                         f"exactly)")
+        if np.isfinite(c.incumbent):
+            where = (" of the problem before the dense check added its points (the plan "
+                     "solves it with them)" if c.before_refinement else "")
+            lines.append(f"  SCIP's incumbent {c.incumbent:.6f} s (the live line's){where}")
     if plan.infeasibility is not None:
         lines.append(f"  infeasible: {plan.infeasibility}")
     if plan.verification is not None:
