@@ -76,8 +76,9 @@ ROBOT_CACHE_SIZE = 16
 #: the output is rewritten when this many seconds or rows have passed since the last write
 FLUSH_SECONDS = 2.0
 #: without a client or a number of workers, a batch of at most this many cases to run plans
-#: in this process: a local cluster takes ~5-9 s to start on a 2-core machine, while a case
-#: takes 0.1-1 s, so two workers pay for their start only from a few dozen cases on
+#: in this process: starting a local cluster costs seconds on a 2-core machine (a 4-case
+#: batch: 13-15 s on 2 workers against 9 s in-process, docs/batch.md), so two workers pay
+#: for their start only from a few dozen cases on
 IN_PROCESS_MAX = 16
 FLUSH_ROWS = 50
 #: exit codes of ``flextopp batch`` besides 0 (all optimal) and 2 (invalid input)
