@@ -38,8 +38,9 @@ REGULARITY_STEPS = 60
 #: built to stop, e.g. the turn of an out-and-back spline: ~1e-12 at its turn)
 VANISH = 1e-6
 #: |q'(s)| below CUSP of its largest value with the direction of motion reversed across
-#: that point: a cusp (a regular turn this sharp would need ~1e4 times the path's largest
-#: q'' to turn; a regular path's minima are above 1e-3 on the randomized campaign)
+#: that point: a cusp, numerically (a path counts as regular from 1e-3 on, which the tests
+#: hold to; the near-cusps of the randomized benchmark were at 6e-6 to 7e-5,
+#: docs/bench/robustness.md)
 CUSP = 1e-4
 
 #: a joint counts as outside its limit beyond this margin (rad or m; round-off of splines
