@@ -54,7 +54,7 @@ def test_a_plan_above_its_tolerance_is_bound_exceeded_and_says_by_how_much(get_c
                 options=ft.PlanOptions(grid=20, refinements=0, accuracy=False))
     peak = p.verification.worst_constrained[1]
     assert peak > 1.001 and p.status is ft.Status.BOUND_EXCEEDED
-    assert f"> 1 + 0.001" in p.message
+    assert "> 1 + 0.001" in p.message
     # the same plan within a looser contract is optimal, its peaks unchanged
     q = ft.plan(c.robot, c.path, c.bounds, "ed",
                 options=ft.PlanOptions(grid=20, refinements=0, accuracy=False,

@@ -15,8 +15,8 @@ Strategy of the local solve (documented in docs/method.md):
    interval midpoints and (because the coefficients of the higher derivatives of b vanish
    at the ends of the re-timed path) on a finer sampling of the first and last intervals;
 5. the plan is verified on a dense resampling; points where a bound is exceeded by more than
-   ``REFINE_SHARE`` of ``options.dense_tolerance`` are added to the constraint sampling and the NLP is re-solved from
-   the previous solution (at most ``refinements`` times).
+   ``REFINE_SHARE`` of ``options.dense_tolerance`` are added to the constraint sampling
+   and the NLP is re-solved from the previous solution (at most ``refinements`` times).
 """
 
 
@@ -198,7 +198,7 @@ def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: f
     # for what comes after it (a polish, the dense verification): the plan's time limit is
     # the whole plan's
     left = _seconds_left(tr)
-    g = (_no_time_for_scip(tr) if left < SCIP_START else
+    g = (_no_time_for_scip(left) if left < SCIP_START else
          solve_global_isolated(prog0, boxes0, z, time_limit=opts.time_limit, gap=opts.gap,
                                progress=opts.progress, deadline=time.time() + left))
     lb = max(root, g.lower_bound if abs(g.lower_bound) < 1e19 else -np.inf)
@@ -240,9 +240,10 @@ def _seconds_left(tr: Transcription) -> float:
     return tr.deadline - time.perf_counter() - AFTER_SCIP
 
 
-def _no_time_for_scip(tr: Transcription) -> "GlobalSolution":
+def _no_time_for_scip(left: float) -> "GlobalSolution":
+    """SCIP's outcome when ``left`` s are too few to start its process."""
     from .solvers.scip import GlobalSolution
-    left = max(0.0, _seconds_left(tr))
+    left = max(0.0, left)
     return GlobalSolution(outcome=SolveOutcome.TIME_LIMIT, z=None, objective=float("nan"),
                           lower_bound=float("-inf"), gap=float("inf"),
                           root_bound=float("-inf"), nodes=0, seconds=0.0,
@@ -267,7 +268,8 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
     """Solve from the constant start (or ``z0``: a re-plan on the remainder of the plan its
     start state was sampled from starts from that plan's motion); while the dense
     resampling of the solution exceeds a bound by more than REFINE_SHARE of the dense
-    tolerance, add those points to the constraint sampling and re-solve from the previous solution (at most ``options.refinements`` times); the
+    tolerance, add those points to the constraint sampling and re-solve from the previous
+    solution (at most ``options.refinements`` times); the
     banded solver's re-solve starts warm, from its own final iterate (multipliers and slacks
     of the rows it shares with the previous NLP, docs/method.md §9)."""
     opts, grid = tr.options, tr.grid

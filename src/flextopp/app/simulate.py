@@ -27,7 +27,7 @@ import pinocchio as pin
 
 from ..errors import InvalidInputError
 from ..core.quantities import Quantity
-from ..result import Plan, SampledTrajectory
+from ..result import PEAK_TOLERANCE, Plan, SampledTrajectory
 from ..verify import normalised
 
 #: rad: the link counts as arrived once it stays this close to the goal
@@ -87,7 +87,7 @@ class SimulationResult:
     #: the plan's bounded quantities among ``peaks`` and its dense contract: ``exceeded``
     #: lists the executed peaks above 1 + tolerance of a bound the plan was made to hold
     constrained: tuple[str, ...] = ()
-    tolerance: float = 1e-3
+    tolerance: float = PEAK_TOLERANCE
 
     @property
     def exceeded(self) -> dict[str, float]:

@@ -348,8 +348,8 @@ def remainder_problem(tr: Transcription, stride: int = 1
                       ) -> tuple[Transcription, np.ndarray] | None:
     """The re-plan ``tr`` (a start in motion sampled from a plan, ``tr.start.origin`` a
     :class:`~flextopp.transcription.boundary.SampledMotion`) transcribed on the remainder of
-    that plan instead: the re-timing :class:`~flextopp.path.states.RemainderRetiming` and a grid whose nodes are the
-    old plan's nodes after the state (and the state's point), so that the old motion is a
+    that plan instead: the re-timing :class:`~flextopp.path.states.RemainderRetiming` and a
+    grid whose nodes are the old plan's nodes after the state (and the state's point), so that the old motion is a
     point of this problem (returned as the second element, z).  ``stride`` = 2 keeps every
     second of those nodes (the coarse grid of the accuracy estimate; z is then only the old
     motion's node states, not a C^3 quartic on that grid).  None when the state is not
