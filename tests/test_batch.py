@@ -55,8 +55,9 @@ plan.method = ["r", "ed"]
 SLOW = {"robot": {"builtin": "qb-2dof"}, "plan": {"grid": 150, "bound": True}}
 
 
-def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([PY, "-m", "flextopp", "batch", *args], cwd=cwd,
+def cli(*args: str, cwd: Path, timeout: float = 300,
+        env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([PY, "-m", "flextopp", "batch", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -438,6 +439,20 @@ def test_failure_injection_on_the_cluster(cluster, tmp_path):
     assert list(df["status"]) == ["optimal", "invalid_input", "infeasible", "time_limit"]
     assert "the path has 3 joints, the robot 2" in df["error_message"][1]
     assert list(df["source"]) == ["good.toml", "path.toml", "infeasible.toml", "slow.toml"]
+
+
+@pytest.mark.slow
+def test_the_time_limit_does_not_count_compiling_the_kernels(tmp_path):
+    # a fresh install: numba's cache is empty, so the planning child compiles the banded
+    # solver's kernels (16 s here) before its first case; a 3 s limit is the case's alone
+    (tmp_path / "good.toml").write_text("[robot]\nbuiltin = 'qb-2dof'\n[plan]\nmethod = 'r'\n"
+                                        "grid = 20\n")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    r = cli("good.toml", "--time-limit", "3", cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stderr
+    df = ft.read_results(tmp_path / "results.parquet")
+    assert list(df["status"]) == ["optimal"]
+    assert any((tmp_path / "numba-cache").rglob("*.nbi"))       # it did compile afresh
 
 
 def test_a_worker_killed_mid_batch(cluster, sweep_dir, serial):

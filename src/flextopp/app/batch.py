@@ -199,7 +199,9 @@ def run_case(task: CaseTask) -> dict[str, Any]:
 
 # ------------------------------------------------------------- time-limited cases: a child
 _FRAME = struct.Struct(">Q")
-_READY_SECONDS = 300.0          # a child's start (imports); generous on a busy machine
+#: a child's start: imports and the warm-up plan, which on a fresh install compiles the
+#: solver's numba kernels (~6 s on a quiet 2-core machine, several times that under load)
+_READY_SECONDS = 300.0
 
 
 def _send(fd: int, obj: object) -> None:
@@ -246,12 +248,23 @@ def _die_with_parent() -> None:
         pass
 
 
+def _warm_up() -> None:
+    """A small plan before the clock of the first case starts: it imports the planner and
+    loads the banded solver's compiled kernels (compiles them, on a fresh install, which
+    alone can take longer than a case's time limit)."""
+    from ..cases import load_case
+    from ..options import PlanOptions
+    from ..planner import plan
+    case = load_case("qb-2dof")
+    plan(case.robot, case.path, case.bounds, "ed", options=PlanOptions(grid=8, accuracy=False))
+
+
 def _child_main() -> None:
     """The loop of a planning child: cases in, rows out, until its input closes."""
     rfd, wfd = int(sys.argv[1]), int(sys.argv[2])
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)      # the parent handles Ctrl-C
-    from .. import planner  # noqa: F401  (imported before the clock of the first case)
+    _warm_up()
     _send(wfd, "ready")
     while True:
         try:
