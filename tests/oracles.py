@@ -94,12 +94,15 @@ def snap_limited_lp(distance: float, v: float, a: float, j: float, snap: float,
 
 def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
                             T_guess: float = 2.0, x0=(0.0, 0.0, 0.0, 0.0),
-                            x1=(1.0, 0.0, 0.0, 0.0)) -> float:
+                            x1=(1.0, 0.0, 0.0, 0.0), inverse=None) -> float:
     """Minimum time of the ED problem on the straight path q0 -> q1 for the 2R arm.
 
     Piecewise constant snap on ``steps`` equal time intervals, exact integration, bounds
     at every node (motor torque on both sides of each snap switch).  ``x0``, ``x1``: the
-    initial and final state (s, s_dot, s_ddot, s_dddot); rest to rest by default."""
+    initial and final state (s, s_dot, s_ddot, s_dddot); rest to rest by default.
+    ``inverse``: per joint a function tau -> theta - q of CasADi expressions (a nonlinear
+    spring's inverse written out, e.g. asinh); theta's time derivatives then come from
+    CasADi's own differentiation of theta = q + h(tau) along the state."""
     q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
     D = q1 - q0
     K = np.asarray(K, float)
@@ -114,12 +117,17 @@ def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
     rate = ca.vertcat(sd, sdd, sddd, sdddd)
     taud = ca.jtimes(tau, state, rate)
     taudd = ca.jtimes(taud, ca.vertcat(state, sdddd), ca.vertcat(rate, 0))
-    theta = q + tau / ca.DM(K)
-    thetad = qd + taud / ca.DM(K)
-    thetadd = qdd + taudd / ca.DM(K)
+    if inverse is None:
+        theta = q + tau / ca.DM(K)
+        thetad = qd + taud / ca.DM(K)
+        thetadd = qdd + taudd / ca.DM(K)
+    else:
+        theta = q + ca.vertcat(*[h(tau[i]) for i, h in enumerate(inverse)])
+        thetad = ca.jtimes(theta, state, rate)
+        thetadd = ca.jtimes(thetad, ca.vertcat(state, sdddd), ca.vertcat(rate, 0))
     taum = ca.DM(Bm) * thetadd + tau
     sig = ca.Function("sig", [state, sdddd],
-                      [ca.vertcat(qd, qdd, theta, thetad, taum, -tau / ca.DM(K))])
+                      [ca.vertcat(qd, qdd, theta, thetad, taum, q - theta)])
     lim = np.concatenate([np.full(2, bounds[k]) for k in
                           ("link_velocity", "link_acceleration", "motor_angle",
                            "motor_velocity", "motor_torque", "elastic_deflection")])
@@ -246,9 +254,21 @@ def time_domain_signals(plan, rate: float = 20000.0) -> dict:
     robot = plan.robot
     taudd = np.gradient(taud, t, axis=0, edge_order=2)
     K, B = robot.stiffness, robot.motor_inertia
-    thdd = qdd + taudd / K
+    if robot.linear_springs:
+        thdd = qdd + taudd / K
+        return {"link_velocity": qd, "link_acceleration": qdd, "link_jerk": qddd,
+                "link_snap": qdddd,
+                "motor_angle": q + tau / K, "motor_velocity": qd + taud / K,
+                "motor_torque": B * thdd + tau, "elastic_torque": tau,
+                "elastic_deflection": -tau / K, "rigid_torque": tau + B * qdd, "s": s}
+    # nonlinear springs: the deflection from the spring's inverse, theta_dot by the chain
+    # rule with Pinocchio's d tau / dt, theta_ddot by central differences of theta_dot
+    h = np.stack([sp.inverse(tau[:, i]) for i, sp in enumerate(robot.springs)], axis=1)
+    h1 = np.stack([sp.jet(tau[:, i], 1)[1] for i, sp in enumerate(robot.springs)], axis=1)
+    thd = qd + h1 * taud
+    thdd = np.gradient(thd, t, axis=0, edge_order=2)
     return {"link_velocity": qd, "link_acceleration": qdd, "link_jerk": qddd,
-            "link_snap": qdddd,
-            "motor_angle": q + tau / K, "motor_velocity": qd + taud / K,
-            "motor_torque": B * thdd + tau, "elastic_torque": tau,
-            "elastic_deflection": -tau / K, "rigid_torque": tau + B * qdd, "s": s}
+            "link_snap": qdddd, "motor_angle": q + h, "motor_velocity": thd,
+            "motor_acceleration": thdd, "motor_torque": B * thdd + tau,
+            "elastic_torque": tau, "elastic_deflection": -h,
+            "rigid_torque": tau + B * qdd, "s": s}

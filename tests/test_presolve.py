@@ -100,7 +100,7 @@ def test_equal_intervals_keep_the_first_and_elastic_torque_joins_the_family(get_
     assert kept == [first]
     # drop_implied itself never touches other quantities or boundary rows
     rows = _rows(tr)
-    out = drop_implied(rows, np.zeros((tr.u.size, 2)), K)
+    out = drop_implied(rows, np.zeros((tr.u.size, 2)), c.robot.springs)
     for r0, r1 in zip(rows, out):
         if r0.quantity not in (Quantity.ELASTIC_TORQUE, Quantity.ELASTIC_DEFLECTION,
                                Quantity.MOTOR_ANGLE):

@@ -29,7 +29,8 @@ from typing import TYPE_CHECKING, Callable, Iterable
 import numpy as np
 
 from .core.constraints import Bounds, CanonicalConstraint, Method
-from .core.quantities import Quantity, evaluate
+from .core.elastic import SpringForm, evaluate_any
+from .core.quantities import LinearForm, Quantity
 from .errors import FlexToppError
 from .progress import logger
 from .model.robot import Robot
@@ -52,6 +53,15 @@ if TYPE_CHECKING:
 __all__ = ["PlanOptions", "plan", "transcribe", "Transcription"]
 
 
+def _static_value(c: CanonicalConstraint, e: int) -> np.ndarray:
+    """The row's value per joint at point e at rest (b = a1 = a2 = a3 = 0)."""
+    f = c.form
+    if isinstance(f, SpringForm):
+        z = np.zeros(1)
+        return f.points(slice(e, e + 1)).evaluate(z, z, z, z)[0]
+    return 0.0 * f.coeffs[e, :, 0] if f.sqrt_b else f.coeffs[e, :, 0]
+
+
 def _static_check(tr: Transcription) -> Infeasibility | None:
     """Before solving, at both ends.  At rest every quantity takes its static value (the
     constant coefficient).  At an end in motion the boundary state fixes (b, a1, a2) up to
@@ -63,7 +73,7 @@ def _static_check(tr: Transcription) -> Infeasibility | None:
     for which, state, e in (("start", tr.start, 0), ("end", tr.end, u.size - 1)):
         if state.is_rest:
             for c in tr.bound_rows:
-                static = 0.0 * c.form.coeffs[e, :, 0] if c.form.sqrt_b else c.form.coeffs[e, :, 0]
+                static = _static_value(c, e)
                 for i, v in enumerate(static):
                     if not (c.lower[e, i] <= v <= c.upper[e, i]):
                         return Infeasibility(c.quantity.value, names[i], float(s[e]),
@@ -90,6 +100,7 @@ def _screened(tr: Transcription) -> Infeasibility | None:
     if bad is None:
         return None
     c, j, e, s = bad.constraint, bad.joint, bad.first, tr.s
+    assert isinstance(c.form, LinearForm)           # screen() reads the linear rows
     value = 0.0 if c.form.sqrt_b else bad.value
     return Infeasibility(c.quantity.value, tr.robot.joint_names[j], float(s[e]), value,
                          float(c.lower[e, j]), float(c.upper[e, j]),
@@ -112,7 +123,7 @@ def _worst_violation(canon: list[CanonicalConstraint], b: PiecewiseQuartic, u: n
     st = b.states(u)
     best = None
     for c in canon:
-        v = evaluate(c.form, *st)
+        v = evaluate_any([c.form], *st)[0]
         r = normalised(v, c.lower, c.upper)
         e, i = np.unravel_index(np.argmax(r), r.shape)
         if best is None or r[e, i] > best[0]:

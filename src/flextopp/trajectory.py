@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .core.dynamics import ProjectedDynamics, project_dynamics
-from .core.quantities import evaluate_signals
+from .core.elastic import robot_signals
 from .errors import InvalidInputError
 from .model.robot import Robot
 from .path import EndClusteredPath
@@ -22,7 +22,7 @@ def signals_at(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
     path-projected dynamics (and those dynamics; ``stencil`` of their derivatives: 7 points
     for ~1e-10, 3 for ~1e-6 relative, :data:`flextopp.core.dynamics.STENCILS`)."""
     pd = project_dynamics(robot, path, u, stencil=stencil)
-    return evaluate_signals(pd, robot.stiffness, robot.motor_inertia, *b.states(u)), pd
+    return robot_signals(pd, robot, *b.states(u)), pd
 
 
 def sample_plan(plan: Plan, rate: float = 1000.0) -> SampledTrajectory:

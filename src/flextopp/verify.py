@@ -15,7 +15,8 @@ from .path import EndClusteredPath
 from .result import PEAK_TOLERANCE, Plan, Verification
 from .core.dynamics import (ProjectedDynamics, path_jet, project_dynamics,
                             project_dynamics_sampled)
-from .core.quantities import LinearForm, evaluate_forms, linear_form, needs_dynamics
+from .core.elastic import SpringForm, evaluate_any, signal_form
+from .core.quantities import LinearForm, needs_dynamics
 from .transcription.quartic import Grid, PiecewiseQuartic
 
 __all__ = ["normalised", "resample_dense", "Resampling", "dense_sampling", "DenseSampling",
@@ -144,7 +145,7 @@ class DenseSampling:
 
     u: np.ndarray
     bounded: tuple[Quantity, ...]
-    forms: tuple[LinearForm, ...]
+    forms: tuple[LinearForm | SpringForm, ...]
     lower: np.ndarray           #: (points, columns): the bounds side by side
     upper: np.ndarray
     edges: np.ndarray           #: quantity k's columns are edges[k]:edges[k + 1]
@@ -158,13 +159,13 @@ def _side_by_side(arrays: list[np.ndarray], n: int) -> np.ndarray:
 
 def _columns(bounded: tuple[Quantity, ...], robot: Robot, bounds: Bounds, pd: ProjectedDynamics,
              s: np.ndarray, b: PiecewiseQuartic | None = None
-             ) -> tuple[tuple[LinearForm, ...], np.ndarray | None, np.ndarray, np.ndarray]:
+             ) -> tuple[tuple[LinearForm | SpringForm, ...], np.ndarray | None, np.ndarray, np.ndarray]:
     """At the points of ``pd`` (``s``: their path coordinate): the forms of ``bounded``,
     their values side by side for the motion ``b`` (None without it), and the bounds side
     by side."""
     n = pd.s.size
-    forms = tuple(linear_form(q, pd, robot.stiffness, robot.motor_inertia) for q in bounded)
-    vals = None if b is None else _side_by_side(evaluate_forms(forms, *b.states(pd.s)), n)
+    forms = tuple(signal_form(q, pd, robot) for q in bounded)
+    vals = None if b is None else _side_by_side(evaluate_any(forms, *b.states(pd.s)), n)
     limits = [_limits(bounds, q, s) for q in bounded]
     return (forms, vals, _side_by_side([lo for lo, _ in limits], n),
             _side_by_side([hi for _, hi in limits], n))
@@ -179,7 +180,7 @@ def dense_sampling(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bou
     pd = (project_dynamics_sampled(robot, path, u) if needs_dynamics(bounded)
           else path_jet(robot, path, u))
     forms, _, lower, upper = _columns(bounded, robot, bounds, pd, path.phi(u))
-    widths = [f.coeffs.shape[1] for f in forms]
+    widths = [f.width for f in forms]
     con = (np.concatenate([np.full(w, q in constrained) for q, w in zip(bounded, widths)])
            if widths else np.zeros(0, dtype=bool))
     return DenseSampling(u=u, bounded=bounded, forms=forms, lower=lower, upper=upper,
@@ -225,7 +226,7 @@ def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
         return r[:, con].max(axis=1) if con.any() else np.zeros(r.shape[0])
 
     u = sampling.u
-    vals = _side_by_side(evaluate_forms(sampling.forms, *b.states(u)), u.size)
+    vals = _side_by_side(evaluate_any(sampling.forms, *b.states(u)), u.size)
     cols = normalised(vals, sampling.lower, sampling.upper)
     worst = worst_of(cols)
     # the peaks of every bounded quantity are located, and at each located point the

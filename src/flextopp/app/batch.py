@@ -451,8 +451,10 @@ def _fingerprint(c: CaseFile) -> dict[str, Any]:
 
     opts = asdict(c.options)
     opts["ipopt"] = dict(sorted((str(k), v) for k, v in dict(c.options.ipopt).items()))
+    # nonlinear springs enter the id (the ids of linear robots' cases stay as they were)
+    springs = [] if r.linear_springs else [[s.to_spec() for s in r.springs]]
     return {"robot": [r.name, r.source, r.joint_names, r.stiffness.tolist(),
-                      r.motor_inertia.tolist(), r.gravity.tolist()],
+                      r.motor_inertia.tolist(), r.gravity.tolist()] + springs,
             "path": [type(c.path).__name__, np.asarray(c.path(s, 0)).tolist(),
                      np.asarray(c.path(s, 1)).tolist()],
             "bounds": {f.name: bound(getattr(c.bounds, f.name)) for f in fields(Bounds)},

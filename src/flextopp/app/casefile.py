@@ -14,6 +14,10 @@ Tables and keys::
               urdf = "arm.urdf"  (relative to the case file's folder), stiffness, motor_inertia,
               locked_joints, gravity, name; with either: stiffness_scale, motor_inertia_scale
               (a number or one per joint, > 0, multiplying K and B)
+    [robot.spring]  law = "linear" | "polynomial" | "sinh" | "qbmove" | "table" and its
+              parameters, for every joint; or [robot.spring.<joint>] tables, one per joint
+              named (the others keep their linear K): :func:`flextopp.model.springs.
+              spring_from_spec`; a joint's spring replaces its ``stiffness``
     [path]    type = "builtin" (the built-in robot's path; the default)
               type = "straight":  start, end
               type = "spline" (or "waypoints"):  waypoints, degree
@@ -49,6 +53,7 @@ from ..core.constraints import Bound, Bounds, Method
 from ..core.quantities import Quantity
 from ..errors import InvalidInputError
 from ..model.robot import Robot, check_joint_vector
+from ..model.springs import LinearSpring, spring_from_spec
 from ..options import PlanOptions
 from ..path import CartesianPath, Path, SplinePath, StraightPath
 from ..path.states import PathState
@@ -474,6 +479,7 @@ class BuiltinRobotSpec(_Table):
     builtin: BuiltinName
     stiffness_scale: Scale | None = None        #: K of the built-in robot times this
     motor_inertia_scale: Scale | None = None    #: B of the built-in robot times this
+    spring: dict[str, Any] | None = None        #: the joints' springs (see the docstring)
 
 
 class UrdfRobotSpec(_Table):
@@ -485,6 +491,7 @@ class UrdfRobotSpec(_Table):
     name: str | None = None
     stiffness_scale: Scale | None = None
     motor_inertia_scale: Scale | None = None
+    spring: dict[str, Any] | None = None
 
 
 def _robot_tag(v: object) -> str | None:
@@ -954,8 +961,39 @@ def _scaled(robot: Robot, spec: BuiltinRobotSpec | UrdfRobotSpec,
                                 positive=True)
         bs = check_joint_vector("motor_inertia_scale", 1.0 if b is None else b, names,
                                 positive=True)
+    if not robot.linear_springs:
+        robot = robot.with_springs([s.scaled(float(f)) for s, f in zip(robot.springs, ks)])
+        return replace(robot, motor_inertia=robot.motor_inertia * bs, _pool_cache={})
     return replace(robot, stiffness=robot.stiffness * ks,
                    motor_inertia=robot.motor_inertia * bs, _pool_cache={})
+
+
+def _with_springs(robot: Robot, spec: BuiltinRobotSpec | UrdfRobotSpec,
+                  lines: Mapping[KeyPath, int]) -> Robot:
+    """``robot`` with the springs of ``[robot.spring]``: one table with ``law`` for every
+    joint, or one table per joint named."""
+    table = spec.spring
+    if table is None:
+        return robot
+    names = robot.joint_names
+    with _located(lines, lambda f: f or "robot.spring"):
+        if "law" in table:
+            springs = [spring_from_spec(dict(table), joint=nm) for nm in names]
+        else:
+            for key, val in table.items():
+                if key not in names:
+                    near = difflib.get_close_matches(str(key), names, n=1)
+                    hint = f"did you mean {near[0]!r}? " if near else ""
+                    raise InvalidInputError("robot.spring", f"give law = ... for every "
+                                            f"joint, or a table per joint; {key!r} is no "
+                                            f"joint of the robot; {hint}joints: {names}",
+                                            value=key)
+                if not isinstance(val, dict):
+                    raise InvalidInputError("robot.spring", "expected a table (law = ...)",
+                                            joint=key, value=val)
+            springs = [spring_from_spec(dict(table[nm]), joint=nm) if nm in table
+                       else LinearSpring(float(k)) for nm, k in zip(names, robot.stiffness)]
+        return robot.with_springs(springs)
 
 
 def _build_robot(spec: BuiltinRobotSpec | UrdfRobotSpec, base_dir: FsPath,
@@ -970,7 +1008,7 @@ def _build_robot(spec: BuiltinRobotSpec | UrdfRobotSpec, base_dir: FsPath,
     if isinstance(spec, BuiltinRobotSpec):
         with _located(lines, lambda f: "robot.builtin"):
             case = load_case(spec.builtin)
-        built = _scaled(case.robot, spec, lines), case
+        built = _scaled(_with_springs(case.robot, spec, lines), spec, lines), case
     else:
         urdf = FsPath(spec.urdf)
         if not urdf.is_absolute():
@@ -980,7 +1018,7 @@ def _build_robot(spec: BuiltinRobotSpec | UrdfRobotSpec, base_dir: FsPath,
                                     locked_joints=tuple(spec.locked_joints),
                                     gravity=None if spec.gravity is None
                                     else spec.gravity.tolist(), name=spec.name)
-        built = _scaled(robot, spec, lines), None
+        built = _scaled(_with_springs(robot, spec, lines), spec, lines), None
     if robots is not None:
         robots[key] = built
     return built

@@ -2,8 +2,12 @@
 
 Plant (Spong's reduced model, link dynamics by Pinocchio's ABA)::
 
-    M(q) q'' + C(q, q') q' + G(q) = K_true (theta - q)
-    B_true theta'' = tau_m - K_true (theta - q) - tau_friction(theta')
+    M(q) q'' + C(q, q') q' + G(q) = psi_true(theta - q)
+    B_true theta'' = tau_m - psi_true(theta - q) - tau_friction(theta')
+
+psi_true: the plant's springs (``SimulationOptions.springs``, default the plan's robot's, linear
+K (theta - q) in Spong's model, :mod:`flextopp.model.springs` otherwise), every torque scaled
+by 1 + ``stiffness_error``.
 
 Controller, as on the paper's robot: the motors are position controlled, tracking the planned
 motor angles with a stiff PD loop plus the planned motor torque as feed-forward::
@@ -27,6 +31,7 @@ import pinocchio as pin
 
 from ..errors import InvalidInputError
 from ..core.quantities import Quantity
+from ..model.springs import Spring, check_springs
 from ..result import PEAK_TOLERANCE, Plan, SampledTrajectory
 from ..verify import normalised
 
@@ -52,6 +57,9 @@ class SimulationOptions:
     torque_limit: np.ndarray | float | None = None   #: motor torque saturation, N*m
     lock_motors: bool = False         #: hold theta fixed (for energy checks)
     initial_link_offset: np.ndarray | float = 0.0    #: rad added to the initial link angles
+    #: the plant's springs, one per joint (None: the plan's robot's), e.g. the nonlinear
+    #: actuator a plan made for linear springs runs on
+    springs: tuple[Spring, ...] | None = None
 
     def validated(self) -> "SimulationOptions":
         for name in ("control_rate", "bandwidth_hz", "damping_ratio"):
@@ -80,7 +88,7 @@ class SimulationResult:
     signals: dict[str, np.ndarray]            #: q, link_velocity, motor_angle, ...
     planned_duration: float
     duration: float                           #: time when the link settles (NaN: never)
-    stiffness: np.ndarray                     #: the plant's (true) K
+    stiffness: np.ndarray                     #: the plant's (true) K at rest
     settled: bool = True                      #: within SETTLE_TOL of the goal at the end
     peaks: dict[str, float] = field(default_factory=dict)   #: executed max |x|/bound
     tracking_error: float = float("nan")      #: max |q_exec - q_plan| over the motion, rad
@@ -88,6 +96,7 @@ class SimulationResult:
     #: lists the executed peaks above 1 + tolerance of a bound the plan was made to hold
     constrained: tuple[str, ...] = ()
     tolerance: float = PEAK_TOLERANCE
+    springs: tuple[Spring, ...] = ()          #: the plant's springs
 
     @property
     def exceeded(self) -> dict[str, float]:
@@ -113,18 +122,28 @@ class _Plant:
 
     model: Any
     data: Any
-    K: np.ndarray
+    springs: tuple[Spring, ...]
     B: np.ndarray
     opts: SimulationOptions
+
+    @property
+    def n(self) -> int:
+        return len(self.springs)
+
+    def elastic(self, x: np.ndarray) -> np.ndarray:
+        """psi_i(x_i) per joint (x = theta - q, one row or (samples, n))."""
+        if all(s.is_linear for s in self.springs):
+            return np.array([s.rest_stiffness for s in self.springs]) * x
+        return _spring_torques(self.springs, x)
 
     def friction(self, thd: np.ndarray) -> np.ndarray:
         o = self.opts
         return o.viscous_friction * thd + o.coulomb_friction * np.tanh(thd / 1e-3)
 
     def rhs(self, x: np.ndarray, tau_m: np.ndarray) -> np.ndarray:
-        n = self.K.size
+        n = self.n
         q, qd, th, thd = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
-        tau_e = self.K * (th - q)
+        tau_e = self.elastic(th - q)
         qdd = pin.aba(self.model, self.data, q, qd, tau_e)
         locked = self.opts.lock_motors
         thdd = np.zeros(n) if locked else (tau_m - tau_e - self.friction(thd)) / self.B
@@ -157,9 +176,12 @@ def _controller(plan: Plan, ref: SampledTrajectory, opts: SimulationOptions) -> 
     n = robot.n
     w = 2 * np.pi * opts.bandwidth_hz
     # after the planned end the references are the rest state at the goal: motor angle
-    # q_end + K^-1 g(q_end), zero velocity, feed-forward the static gravity torque
+    # q_end + h(g(q_end)) (K^-1 g(q_end) for linear springs), zero velocity, feed-forward
+    # the static gravity torque
     tau_rest = robot.static_elastic_torque(ref.q[-1][None, :])[0]
-    th_rest = ref.q[-1] + tau_rest / robot.stiffness
+    th_rest = ref.q[-1] + (tau_rest / robot.stiffness if robot.linear_springs else
+                           np.array([s.inverse(np.array([t]))[0]
+                                     for s, t in zip(robot.springs, tau_rest)]))
     t_ref = np.concatenate([ref.t, [ref.t[-1] + 1e-9, ref.t[-1] + 10 * (plan.duration + 1)]])
     sig = ref.signals
     R = np.concatenate([np.hstack([sig[Quantity.MOTOR_ANGLE.value],
@@ -184,7 +206,7 @@ def _integrate(plant: _Plant, control: _Controller, x: np.ndarray, steps: int,
         return plant.rhs(x, tau), tau
 
     X = np.empty((steps + 1, x.size))
-    TAU = np.empty((steps + 1, plant.K.size))
+    TAU = np.empty((steps + 1, plant.n))
     X[0] = x
     for k in range(steps):
         for m in range(opts.substeps):
@@ -213,8 +235,12 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
                                 value=plan.end.derivatives())
     robot = plan.robot
     n = robot.n
-    K = robot.stiffness * (1 + opts.stiffness_error)
-    plant = _Plant(model=robot.model, data=robot.model.createData(), K=K,
+    springs = robot.springs if opts.springs is None else check_springs(opts.springs,
+                                                                        robot.joint_names)
+    if opts.stiffness_error:
+        springs = tuple(s.scaled(1 + opts.stiffness_error) for s in springs)
+    K = np.array([s.rest_stiffness for s in springs])
+    plant = _Plant(model=robot.model, data=robot.model.createData(), springs=springs,
                    B=robot.motor_inertia * (1 + opts.inertia_error), opts=opts)
     ref = plan.sample(opts.control_rate)
     control = _controller(plan, ref, opts)
@@ -228,7 +254,7 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
     X, TAU = _integrate(plant, control, np.concatenate([q_init, qd0, th0, thd0]), steps, opts)
     t = np.arange(steps + 1) * dt
     q, qd, th, thd = X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:]
-    tau_e = K * (th - q)
+    tau_e = plant.elastic(th - q)
     sig = {"q": q, Quantity.LINK_VELOCITY.value: qd, Quantity.MOTOR_ANGLE.value: th,
            Quantity.MOTOR_VELOCITY.value: thd, Quantity.MOTOR_TORQUE.value: TAU,
            Quantity.ELASTIC_TORQUE.value: tau_e, Quantity.ELASTIC_DEFLECTION.value: q - th}
@@ -254,7 +280,7 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
                             duration=duration, stiffness=K, settled=settled, peaks=peaks,
                             tracking_error=track,
                             constrained=tuple(q.value for q in plan.constrained),
-                            tolerance=plan.dense_tolerance)
+                            tolerance=plan.dense_tolerance, springs=springs)
 
 
 def locked_motor_energy(plan: Plan, result: SimulationResult) -> np.ndarray:
@@ -269,5 +295,15 @@ def locked_motor_energy(plan: Plan, result: SimulationResult) -> np.ndarray:
     for k in range(len(result.t)):
         M = pin.crba(model, data, q[k])
         pot = pin.computePotentialEnergy(model, data, q[k])
-        E[k] = 0.5 * qd[k] @ M @ qd[k] + pot + 0.5 * np.sum(result.stiffness * (q[k] - th[k]) ** 2)
+        spring = sum(s.energy(np.array([th[k, i] - q[k, i]]))[0]
+                     for i, s in enumerate(result.springs))
+        E[k] = 0.5 * qd[k] @ M @ qd[k] + pot + spring
     return E
+
+
+def _spring_torques(springs: tuple[Spring, ...], x: np.ndarray) -> np.ndarray:
+    """psi_i(x[..., i]) per joint."""
+    out = np.empty_like(x, dtype=float)
+    for i, s in enumerate(springs):
+        out[..., i] = s.psi(x[..., i])
+    return out

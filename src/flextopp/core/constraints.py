@@ -17,7 +17,8 @@ import numpy as np
 
 from .dynamics import ProjectedDynamics
 from ..errors import InvalidInputError
-from .quantities import LinearForm, Quantity, linear_form
+from .elastic import SpringForm, signal_form
+from .quantities import LinearForm, Quantity
 from ..model.robot import Robot
 
 __all__ = ["Bound", "Bounds", "Method", "METHOD_QUANTITIES", "METHOD_OPTIONAL",
@@ -254,12 +255,15 @@ def method_quantities(method: Method, bounds: Bounds) -> tuple[Quantity, ...]:
 class CanonicalConstraint:
     """lower <= form(b, a) <= upper on a grid; arrays of shape (len(s), n).
 
+    ``form`` is a :class:`LinearForm`, or for a motor-side quantity of a robot with
+    nonlinear springs a :class:`~flextopp.core.elastic.SpringForm` (``linear`` tells).
+
     ``boundary`` marks the equality rows of a boundary state in motion
     (:mod:`flextopp.transcription.boundary`): their columns are the fixed time derivatives
     of s (not joints), they are finite only at the end points, and ``form.quantity`` is only
     nominal there.  Every solver consumes them as any other row."""
 
-    form: LinearForm
+    form: LinearForm | SpringForm
     lower: np.ndarray
     upper: np.ndarray
     boundary: str | None = None
@@ -268,13 +272,28 @@ class CanonicalConstraint:
     def quantity(self) -> Quantity:
         return self.form.quantity
 
+    @property
+    def linear(self) -> bool:
+        """Whether the row is a :class:`LinearForm` (affine in the monomials)."""
+        return isinstance(self.form, LinearForm)
+
+    def _half(self) -> np.ndarray:
+        width = self.upper - self.lower
+        # equal bounds (an equality row) keep their own scale
+        return np.where(np.isfinite(width) & (width > 0), 0.5 * width, 1.0)
+
+    def scaled_spring(self) -> tuple[SpringForm, np.ndarray, np.ndarray]:
+        """:meth:`scaled` of a spring row: the form divided by the half-width."""
+        assert isinstance(self.form, SpringForm)
+        half = self._half()
+        return self.form.divided(half), self.lower / half, self.upper / half
+
     def scaled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(coefficients, lower, upper) divided by the bound's half-width where both bounds
         are finite, so that every row reads -1 <= . <= 1 up to a shift: the rows of all
         quantities and joints equally scaled for the solvers."""
-        width = self.upper - self.lower
-        # equal bounds (an equality row) keep their own scale
-        half = np.where(np.isfinite(width) & (width > 0), 0.5 * width, 1.0)
+        assert isinstance(self.form, LinearForm)
+        half = self._half()
         return self.form.coeffs / half[:, :, None], self.lower / half, self.upper / half
 
 
@@ -290,8 +309,7 @@ class Constraint:
         """``s_of_grid`` is the original path coordinate of each grid point (where bounds
         tabulated in s are read; ``pd.s`` is the re-timed coordinate u)."""
         lo, hi = self.bound.at(np.asarray(s_of_grid, dtype=float))
-        return CanonicalConstraint(linear_form(self.quantity, pd, robot.stiffness,
-                                               robot.motor_inertia), lo, hi)
+        return CanonicalConstraint(signal_form(self.quantity, pd, robot), lo, hi)
 
 
 def constraints_for(quantities: Iterable[Quantity | str], bounds: Bounds,

@@ -65,6 +65,11 @@ class LinearForm:
     sqrt_b: bool
     coeffs: np.ndarray
 
+    @property
+    def width(self) -> int:
+        """Number of joints (columns)."""
+        return int(self.coeffs.shape[1])
+
 
 def linear_form(quantity: Quantity, pd: ProjectedDynamics, stiffness: np.ndarray,
                 motor_inertia: np.ndarray) -> LinearForm:

@@ -7,13 +7,15 @@ docs/formulation.md §1)::
     M(q) q'' + C(q, q') q' + G(q) + K (q - theta) = 0        (link side)
     B theta'' + K (theta - q) = tau_m                          (motor side)
 
-Units are SI: rad, N*m/rad for ``K``, kg*m^2 for ``B``.
+Units are SI: rad, N*m/rad for ``K``, kg*m^2 for ``B``.  A joint's spring may be nonlinear,
+K (q - theta) replaced by -psi(theta - q) (:mod:`flextopp.model.springs`; ``springs``); ``K``
+is then its stiffness at rest, psi'(0).
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import metadata
 from pathlib import Path
 from typing import Sequence
@@ -22,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InvalidInputError, RobotModelError
+from .springs import LinearSpring, Spring, check_springs
 
 __all__ = ["Robot", "example_robot_data_dir", "check_joint_vector"]
 
@@ -84,6 +87,9 @@ class Robot:
     motor_inertia: np.ndarray      #: B, kg*m^2 (reflected through the gear), one per joint
     name: str = "robot"
     source: str = ""
+    #: the joints' springs (default, or empty: linear, K = stiffness); with nonlinear ones
+    #: ``stiffness`` must be their stiffness at rest (:meth:`with_springs` sets both)
+    springs: tuple[Spring, ...] = ()
     _pool_cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -98,6 +104,32 @@ class Robot:
                                               positive=True))
         self.stiffness.setflags(write=False)
         self.motor_inertia.setflags(write=False)
+        K = self.stiffness
+        springs = self.springs
+        if not springs or all(sp.is_linear for sp in check_springs(springs, names)):
+            # linear springs follow ``stiffness`` (a replace() of it keeps them in step)
+            springs = tuple(LinearSpring(float(k)) for k in K)
+        else:
+            for i, sp in enumerate(springs):
+                if abs(sp.rest_stiffness - K[i]) > 1e-9 * K[i]:
+                    raise InvalidInputError("stiffness", f"must be the spring's stiffness "
+                                            f"at rest, {sp.rest_stiffness:.12g} N*m/rad "
+                                            "(Robot.with_springs sets it)", joint=names[i],
+                                            value=float(K[i]))
+        object.__setattr__(self, "springs", tuple(springs))
+
+    def with_springs(self, springs: "Spring | list[Spring] | tuple[Spring, ...]") -> "Robot":
+        """This robot with other springs (one for every joint, or one per joint), the
+        stiffness at rest taken from them."""
+        sp = (springs,) * self.n if isinstance(springs, Spring) else tuple(springs)
+        sp = check_springs(sp, self.joint_names)
+        return replace(self, springs=sp,
+                       stiffness=np.array([s.rest_stiffness for s in sp], dtype=float))
+
+    @property
+    def linear_springs(self) -> bool:
+        """Whether every spring is linear (Spong's model exactly)."""
+        return all(s.is_linear for s in self.springs)
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -182,7 +214,10 @@ class Robot:
         lines = [f"robot {self.name}: {self.n} elastic joints, gravity {self.gravity.tolist()}"]
         lo, hi = self.position_limits
         for i, nm in enumerate(self.joint_names):
-            lines.append(f"  {nm:>14s}: K = {self.stiffness[i]:g} N*m/rad, "
+            spring = self.springs[i]
+            what = (f"K = {self.stiffness[i]:g} N*m/rad" if spring.is_linear
+                    else f"spring {spring.describe()}")
+            lines.append(f"  {nm:>14s}: {what}, "
                          f"B = {self.motor_inertia[i]:g} kg*m^2, "
                          f"limits [{lo[i]:.4g}, {hi[i]:.4g}] rad")
         return "\n".join(lines)

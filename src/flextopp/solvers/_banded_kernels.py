@@ -34,7 +34,8 @@ from numba import njit
 _FAST = {"reassoc", "contract"}
 
 __all__ = ["blas_single_thread", "point_states", "gauss_b", "family_values", "family_grads",
-           "objective_derivs", "jt_vec", "j_vec", "assemble", "band_gauss", "scatter_gauss",
+           "objective_derivs", "jt_vec", "j_vec", "assemble", "add_point_blocks", "band_gauss",
+           "scatter_gauss", "spring_jet", "spring_blocks",
            "main_values", "linearize", "band_factor", "band_solve", "newton_step",
            "newton_pair", "combine"]
 
@@ -296,6 +297,30 @@ def assemble(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gauss_h, n):  # pr
             sa = cg * SG[gg, aa]
             for bb in range(aa + 1):
                 ab[aa - bb, j + bb] += sa * SG[gg, bb]
+    return ab
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def add_point_blocks(colE, SE, A, ab):  # pragma: no cover - compiled
+    """ab += the lower band of sum_e SE[e]' A[e] SE[e] (A: (E, 4, 4) symmetric per-point
+    blocks in the states, e.g. the Hessians and outer products of the rows of nonlinear
+    springs)."""
+    T = np.zeros((4, 5))
+    for e in range(colE.size):
+        S = SE[e]
+        j = colE[e]
+        for x in range(4):
+            for bb in range(5):
+                acc = 0.0
+                for yy in range(4):
+                    acc += A[e, x, yy] * S[yy, bb]
+                T[x, bb] = acc
+        for aa in range(5):
+            for bb in range(aa + 1):
+                acc = 0.0
+                for x in range(4):
+                    acc += S[x, aa] * T[x, bb]
+                ab[aa - bb, j + bb] += acc
     return ab
 
 
@@ -740,3 +765,106 @@ def combine(a0, a1, mu):  # pragma: no cover - compiled
     for i in range(a0.size):
         out[i] = a0[i] + mu * a1[i]
     return out
+
+
+# ------------------------------------------------------------ rows of nonlinear springs
+# A spring row is x = base + w0 h(E) + w1 h'(E) L1 + w2 h''(E) L2^2 (core/elastic.py) with
+# inner linear forms base, E, L1, L2 among the inner families (C, sq) and h's derivatives
+# at E given (numpy computes them: each spring law its own); idx[f] = (base, E, L1, L2),
+# -1 for an absent L1 or L2.
+@njit(cache=True, inline="always", error_model="numpy", fastmath=_FAST)
+def _inner_jet(Cf, sq, b, a1, a2, a3, g, H):  # pragma: no cover - compiled
+    """Value of one inner form; its gradient into g (4,) and Hessian into H (4, 4)."""
+    p = _poly(Cf, b, a1, a2, a3)
+    _grad(Cf, b, a1, a2, a3, g)
+    for i in range(4):
+        for j in range(4):
+            H[i, j] = 0.0
+    H[0, 0] = 2 * Cf[5]; H[1, 0] = Cf[6]; H[2, 0] = Cf[7]; H[3, 0] = Cf[8]
+    H[1, 1] = 2 * Cf[9]; H[2, 1] = Cf[10]
+    H[0, 1] = H[1, 0]; H[0, 2] = H[2, 0]; H[0, 3] = H[3, 0]; H[1, 2] = H[2, 1]
+    if not sq:
+        return p
+    sb = math.sqrt(b)
+    for i in range(4):
+        for j in range(4):
+            H[i, j] *= sb
+    for i in range(4):
+        H[0, i] += g[i] / (2 * sb)
+        H[i, 0] += g[i] / (2 * sb)
+    H[0, 0] -= p / (4 * b * sb)
+    for i in range(4):
+        g[i] *= sb
+    g[0] += p / (2 * sb)
+    return p * sb
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def spring_jet(C, sq, idx, W, h, X):  # pragma: no cover - compiled
+    """Values (P, F), gradients (P, F, 4) and Hessians (P, F, 4, 4) in the states of the
+    spring rows; C (P, Fi, 11) and sq (Fi,) the inner forms, W (P, F, 3) the weights,
+    h (5, P, F) the inverse's derivatives at each row's E."""
+    P, F, Fi = X.shape[0], idx.shape[0], C.shape[1]
+    val = np.zeros((P, F))
+    grad = np.zeros((P, F, 4))
+    hess = np.zeros((P, F, 4, 4))
+    iv = np.zeros(Fi)
+    ig = np.zeros((Fi, 4))
+    iH = np.zeros((Fi, 4, 4))
+    g = np.zeros(4)
+    H = np.zeros((4, 4))
+    for p in range(P):
+        b, a1, a2, a3 = X[p, 0], X[p, 1], X[p, 2], X[p, 3]
+        for k in range(Fi):
+            iv[k] = _inner_jet(C[p, k], sq[k], b, a1, a2, a3, g, H)
+            for i in range(4):
+                ig[k, i] = g[i]
+                for j in range(4):
+                    iH[k, i, j] = H[i, j]
+        for f in range(F):
+            kb, kE, k1, k2 = idx[f, 0], idx[f, 1], idx[f, 2], idx[f, 3]
+            w0, w1, w2 = W[p, f, 0], W[p, f, 1], W[p, f, 2]
+            h0, h1, h2, h3, h4 = h[0, p, f], h[1, p, f], h[2, p, f], h[3, p, f], h[4, p, f]
+            l1 = iv[k1] if k1 >= 0 else 0.0
+            l2 = iv[k2] if k2 >= 0 else 0.0
+            val[p, f] = iv[kb] + w0 * h0 + w1 * h1 * l1 + w2 * h2 * l2 * l2
+            dE = w0 * h1 + w1 * h2 * l1 + w2 * h3 * l2 * l2
+            d1 = w1 * h1
+            d2 = 2.0 * w2 * h2 * l2
+            eEE = w0 * h2 + w1 * h3 * l1 + w2 * h4 * l2 * l2
+            eE1 = w1 * h2
+            eE2 = 2.0 * w2 * h3 * l2
+            e22 = 2.0 * w2 * h2
+            for i in range(4):
+                gi = ig[kb, i] + dE * ig[kE, i]
+                if k1 >= 0:
+                    gi += d1 * ig[k1, i]
+                if k2 >= 0:
+                    gi += d2 * ig[k2, i]
+                grad[p, f, i] = gi
+                for j in range(4):
+                    v = iH[kb, i, j] + dE * iH[kE, i, j] + eEE * ig[kE, i] * ig[kE, j]
+                    if k1 >= 0:
+                        v += d1 * iH[k1, i, j] + eE1 * (ig[kE, i] * ig[k1, j]
+                                                        + ig[k1, i] * ig[kE, j])
+                    if k2 >= 0:
+                        v += (d2 * iH[k2, i, j] + eE2 * (ig[kE, i] * ig[k2, j]
+                                                          + ig[k2, i] * ig[kE, j])
+                              + e22 * ig[k2, i] * ig[k2, j])
+                    hess[p, f, i, j] = v
+    return val, grad, hess
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def spring_blocks(ys, ss, grad, hess):  # pragma: no cover - compiled
+    """(E, 4, 4): sum over the spring rows f of a point of y Hess + sig grad grad'."""
+    E, F = ys.shape[0], ys.shape[1]
+    A = np.zeros((E, 4, 4))
+    for e in range(E):
+        for f in range(F):
+            y, s = ys[e, f], ss[e, f]
+            for i in range(4):
+                gi = s * grad[e, f, i]
+                for j in range(4):
+                    A[e, i, j] += y * hess[e, f, i, j] + gi * grad[e, f, j]
+    return A

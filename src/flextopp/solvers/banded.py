@@ -53,6 +53,8 @@ from scipy.linalg import lapack
 
 from ..cache import BoundedCache
 from ..core.constraints import CanonicalConstraint
+from ..core.elastic import SpringForm, SpringRows
+from ..core.quantities import LinearForm
 from ..errors import InvalidInputError
 from ..transcription.quartic import Grid, state_maps
 from . import _banded_kernels as K
@@ -217,7 +219,19 @@ class _Rows:
     def __init__(self, st: _Structure, constraints: list[CanonicalConstraint]) -> None:
         E = st.colE.size
         C, sq, lo, hi = [], [], [], []
+        spring: list[tuple[SpringForm, int]] = []
+        slo, shi = [], []
         for c in constraints:
+            if isinstance(c.form, SpringForm):
+                form, lower, upper = c.scaled_spring()
+                for i in range(form.width):
+                    if np.isfinite(lower[:, i]).any() or np.isfinite(upper[:, i]).any():
+                        spring.append((form, i)); slo.append(lower[:, i])
+                        shi.append(upper[:, i])
+                if lower.shape[0] != E:
+                    raise InvalidInputError("constraints", "rows do not match the solver's "
+                                            "evaluation points", value=lower.shape)
+                continue
             coeffs, lower, upper = _scaled(c)
             if coeffs.shape[0] != E:
                 raise InvalidInputError("constraints", "coefficient arrays do not match the "
@@ -227,16 +241,27 @@ class _Rows:
                     continue        # no bound at any point (transcription/presolve.py)
                 C.append(coeffs[:, i, :]); lo.append(lower[:, i]); hi.append(upper[:, i])
                 sq.append(bool(c.form.sqrt_b))
+        #: the rows of nonlinear springs (families after the linear ones at every point),
+        #: or None: a robot with linear springs is solved exactly as before
+        self.spring = SpringRows(spring) if spring else None
+        self.R_lin = len(C)
+        self.kinds = np.array([int(v) for v in sq] + [2] * len(spring), dtype=np.int64)
         R = len(C)
-        self.R, self.E, self.G = R, E, st.colG.size
+        lo, hi = lo + slo, hi + shi
+        R_all = R + len(spring)
+        self.R, self.E, self.G = R_all, E, st.colG.size
         self.C = np.ascontiguousarray(np.array(C).reshape(R, E, 11))
         self.sq = np.array(sq, dtype=np.bool_)
-        lo_f = np.array(lo).reshape(R, E) if R else np.zeros((0, E))
-        hi_f = np.array(hi).reshape(R, E) if R else np.zeros((0, E))
+        lo_f = np.array(lo).reshape(R_all, E) if R_all else np.zeros((0, E))
+        hi_f = np.array(hi).reshape(R_all, E) if R_all else np.zeros((0, E))
         free = ~np.isfinite(lo_f) & ~np.isfinite(hi_f)
         if free.any():            # a row without bounds: a zero row inside (-1, 1)
-            self.C[free] = 0.0
+            self.C[free[:R]] = 0.0
+            if self.spring is not None:
+                self.spring_free = np.ascontiguousarray(free[R:].T)
             lo_f = np.where(free, -1.0, lo_f); hi_f = np.where(free, 1.0, hi_f)
+        elif self.spring is not None:
+            self.spring_free = np.zeros((E, R_all - R), dtype=bool)
         # point-major: the kernels' inner loops over the families run over contiguous memory
         self.C = np.ascontiguousarray(self.C.transpose(1, 0, 2))
         lo_f, hi_f = lo_f.T, hi_f.T
@@ -245,7 +270,7 @@ class _Rows:
         hi_all = np.concatenate([hi_f.ravel(), np.full(nb, np.inf)])
         self.hasl = np.isfinite(lo_all)
         self.hasu = np.isfinite(hi_all)
-        nl = R * E
+        nl = R_all * E
         rl = np.zeros(lo_all.size); ru = np.zeros(hi_all.size)
         rl[:nl] = _BOUND_RELAX * np.maximum(1.0, np.abs(np.where(self.hasl, lo_all, 0.0)))[:nl]
         ru[:nl] = _BOUND_RELAX * np.maximum(1.0, np.abs(np.where(self.hasu, hi_all, 0.0)))[:nl]
@@ -254,6 +279,11 @@ class _Rows:
         self.lo_orig, self.hi_orig = lo_all, hi_all
         self.m = lo_all.size
         self.nl = nl
+        #: the linear families' rows within all rows (a nonlinear spring's robot)
+        if self.spring is not None:
+            grid_rows = np.arange(nl).reshape(E, R_all)
+            self.lin_rows = np.concatenate([grid_rows[:, :R].ravel(), np.arange(nl, self.m)])
+            self.spring_rows = grid_rows[:, R:]
         self.onlyl = self.hasl & ~self.hasu
         self.onlyu = self.hasu & ~self.hasl
 
@@ -261,6 +291,7 @@ class _Rows:
 def _scaled(c: CanonicalConstraint) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:meth:`CanonicalConstraint.scaled`, and for rows with equal bounds (where that
     divides by a zero half-width) the unscaled row."""
+    assert isinstance(c.form, LinearForm)
     width = c.upper - c.lower
     if np.all(~np.isfinite(width) | (width > 0)):
         return c.scaled()
@@ -340,9 +371,29 @@ class _MainNLP:
     def values(self, x: np.ndarray) -> tuple[np.ndarray, float] | None:
         """Row values and T at x; None where b <= 0 at some point."""
         st, rw = self.st, self.rw
+        if rw.spring is not None:
+            return self._spring_values(x)
         ok, r, X, bg, f = K.main_values(st.colE, st.SE, st.colG, st.SG, st.wG, rw.C, rw.sq,
                                         x, rw.m)
         v = (r, float(f)) if ok else None
+        self._last_values = (x, v, X, bg)
+        return v
+
+    def _spring_values(self, x: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """values() with the rows of nonlinear springs: the linear rows by the kernel, the
+        spring rows from the point states (:class:`~flextopp.core.elastic.SpringRows`)."""
+        st, rw = self.st, self.rw
+        assert rw.spring is not None
+        ok, r_lin, X, bg, f = K.main_values(st.colE, st.SE, st.colG, st.SG, st.wG, rw.C,
+                                            rw.sq, x, rw.lin_rows.size)
+        v = None
+        if ok:
+            r = np.empty(rw.m)
+            r[rw.lin_rows] = r_lin
+            with np.errstate(all="ignore"):
+                sv = rw.spring.jet(X, derivatives=False)[0]
+            r[rw.spring_rows] = np.where(rw.spring_free, 0.0, sv)
+            v = (r, float(f)) if np.all(np.isfinite(sv)) else None
         self._last_values = (x, v, X, bg)
         return v
 
@@ -359,9 +410,34 @@ class _MainNLP:
                 raise _Failure("linearisation at a point with b <= 0")
         self.X, self.bg, self.r = X, bg, lv[0]
         yy = np.zeros(rw.m) if y is None else y
+        if rw.spring is not None:
+            return self._spring_linearize(yy)
         self.gr, self.gf, self.gauss_h, rd, mx = K.linearize(
             st.colE, st.SE, st.colG, st.SG, st.wG, rw.C, rw.sq, X, bg, yy, st.n)
         return rd, float(mx)
+
+    def _spring_linearize(self, y: np.ndarray) -> tuple[np.ndarray, float]:
+        """linearize() with the rows of nonlinear springs: their gradients and Hessians in
+        the states from :class:`~flextopp.core.elastic.SpringRows`, next to the kernel's
+        linear rows."""
+        st, rw = self.st, self.rw
+        assert rw.spring is not None
+        y_lin = np.zeros(rw.lin_rows.size)
+        self.gr_lin, self.gf, self.gauss_h, _, _ = K.linearize(
+            st.colE, st.SE, st.colG, st.SG, st.wG, rw.C, rw.sq, self.X, self.bg, y_lin, st.n)
+        sr = rw.spring
+        inner = np.empty(self.X.shape[0] * sr.C.shape[1])
+        K.family_values(sr.C, sr.sq, self.X, inner)
+        h = sr.inverse_jets(inner.reshape(self.X.shape[0], -1), 4)
+        _, g, H = K.spring_jet(sr.C, sr.sq, sr.idx, sr.weights, h, self.X)
+        free = rw.spring_free
+        g = np.where(free[:, :, None], 0.0, g)
+        self.spring_hess = np.where(free[:, :, None, None], 0.0, H)
+        self.spring_grad = g
+        self.gr = np.ascontiguousarray(np.concatenate([self.gr_lin, g], axis=1))
+        self.r_lin = self.r[rw.lin_rows]
+        rd = self.gf + self.jt(y)
+        return rd, float(np.max(np.abs(rd)))
 
     def jt(self, v: np.ndarray) -> np.ndarray:
         st = self.st
@@ -374,8 +450,16 @@ class _MainNLP:
     def band(self, y: np.ndarray, sig: np.ndarray, with_objective: bool = True) -> np.ndarray:
         st, rw = self.st, self.rw
         gh = self.gauss_h if with_objective else np.zeros(st.colG.size)
-        return K.assemble(st.colE, st.SE, st.colG, st.SG, rw.C, rw.sq, self.X, self.bg,
-                          self.gr, self.r, y, sig, gh, st.n)
+        if rw.spring is None:
+            return K.assemble(st.colE, st.SE, st.colG, st.SG, rw.C, rw.sq, self.X, self.bg,
+                              self.gr, self.r, y, sig, gh, st.n)
+        li = rw.lin_rows
+        ab = K.assemble(st.colE, st.SE, st.colG, st.SG, rw.C, rw.sq, self.X, self.bg,
+                        np.ascontiguousarray(self.gr_lin), self.r_lin, y[li], sig[li], gh,
+                        st.n)
+        ys, ss = y[rw.spring_rows], sig[rw.spring_rows]           # (E, families)
+        A = K.spring_blocks(ys, ss, self.spring_grad, self.spring_hess)
+        return K.add_point_blocks(st.colE, st.SE, A, ab)
 
     def factor(self, y: np.ndarray, sig: np.ndarray) -> float:
         self._cb, self._delta = _factor_band(self.band(y, sig), self._delta_last)
@@ -619,7 +703,7 @@ class BandedSolver:
         if outcome is SolveOutcome.OPTIMAL and self._final is not None and \
                 self._final[0] is main:
             rw = main.rw
-            ws = WarmStart(self.grid.u, self.eval_u, rw.sq, rw.lo, rw.hi,
+            ws = WarmStart(self.grid.u, self.eval_u, rw.kinds, rw.lo, rw.hi,
                            *self._final[1:])
         return LocalSolution(outcome, z, obj, self._iters, time.perf_counter() - t0, msg,
                              self.name, ws)
@@ -631,7 +715,7 @@ class BandedSolver:
         differ."""
         rw = main.rw
         if not (w.grid_u.shape == self.grid.u.shape and np.array_equal(w.grid_u, self.grid.u)
-                and np.array_equal(w.sq, rw.sq) and w.c.size == main.n_x):
+                and np.array_equal(w.sq, rw.kinds) and w.c.size == main.n_x):
             return None
         Eo, R, E = w.eval_u.size, rw.R, rw.E
         order = np.argsort(w.eval_u, kind="stable")

@@ -21,7 +21,9 @@ import scipy.sparse as sp
 
 from ..cache import BoundedCache
 from ..core.constraints import CanonicalConstraint
+from ..core.elastic import SpringForm
 from ..core.monomials import monomial_values
+from ..core.quantities import LinearForm
 from ..errors import InvalidInputError, SolverError
 from ..transcription.quartic import Grid, continuity_matrix, state_maps
 from .base import B_MIN, LocalSolution, SolveOutcome
@@ -44,9 +46,30 @@ def _to_dm(m: sp.spmatrix) -> ca.DM:
                  m.data)
 
 
-def _mask(c: CanonicalConstraint) -> tuple[int, ...]:
-    used = np.any(c.form.coeffs != 0, axis=(0, 1))
+def _coeff_mask(coeffs: np.ndarray) -> tuple[int, ...]:
+    used = np.any(coeffs != 0, axis=(0, 1))
     return tuple(int(k) for k in np.flatnonzero(used))
+
+
+def _mask(c: CanonicalConstraint) -> tuple[int, ...]:
+    assert isinstance(c.form, LinearForm)
+    return _coeff_mask(c.form.coeffs)
+
+
+def _signature(c: CanonicalConstraint) -> tuple:
+    """The structure of a row set: (sqrt_b, n, mask) of a linear one; for a nonlinear
+    spring's rows ("spring", n, ((sqrt_b, mask) of base, E, L1, L2 or None), springs)."""
+    f = c.form
+    if isinstance(f, SpringForm):
+        inner = tuple(None if g is None else (bool(g.sqrt_b), _coeff_mask(g.coeffs))
+                      for g in f.inner)
+        return ("spring", f.width, inner, f.springs)
+    return (f.sqrt_b, f.coeffs.shape[1], _mask(c))
+
+
+def _monomials_at(X: list[np.ndarray]) -> list[np.ndarray]:
+    """The monomials of the states X = (b, a1, a2, a3) (arrays) in table order."""
+    return monomial_values(X, np.ones_like(X[0]))
 
 
 class IpoptSolver:
@@ -55,7 +78,7 @@ class IpoptSolver:
     name = "ipopt"
 
     def __init__(self, grid: Grid, eval_u: np.ndarray,
-                 signature: tuple[tuple[bool, int, tuple[int, ...]], ...],
+                 signature: tuple[tuple[Any, ...], ...],
                  ipopt_options: dict | None = None) -> None:
         self.grid = grid
         self.eval_u = eval_u
@@ -76,18 +99,49 @@ class IpoptSolver:
         params = []
         g = [ca.mtimes(_to_dm(continuity_matrix(grid)), z), sig * sig - b]
         self._n_eq = grid.N * 4 + E
-        for sqrt_b, n, mask in signature:
+
+        def linear(sqrt_b: bool, n: int, mask: tuple[int, ...]) -> list[Any]:
+            """The n rows of one linear form, its coefficients a new parameter."""
             P = ca.SX.sym("P", E, n * len(mask))
             params.append(ca.vec(P))
+            out = []
             for i in range(n):
-                val: Any = 0
+                val: Any = ca.DM.zeros(E)
                 for kk, k in enumerate(mask):
                     val = val + P[:, i * len(mask) + kk] * mono[k]
-                g.append(sig * val if sqrt_b else val)
-        g += [bg, b]
+                out.append(sig * val if sqrt_b else val)
+            return out
+
+        # a nonlinear spring's rows: d = h(E) lifted (psi(d) = E, an equality), so that
+        # h' = 1 / psi'(d), h'' = -psi''(d) / psi'(d)^3 (docs/formulation.md §7)
+        lifted, spring_eq = [], []
+        for entry in signature:
+            if entry[0] != "spring":
+                g.extend(linear(*entry))
+                continue
+            _, n, inner, springs = entry
+            forms = [None if spec is None else linear(spec[0], n, spec[1]) for spec in inner]
+            W = ca.SX.sym("W", E, 3 * n)
+            params.append(ca.vec(W))
+            base, tor, L1, L2 = forms
+            assert base is not None and tor is not None
+            for i in range(n):
+                d = ca.SX.sym(f"d{i}", E)
+                lifted.append(d)
+                psi1 = springs[i].psi_expr(d, 1)
+                row = base[i] + W[:, 3 * i] * d
+                if L1 is not None:
+                    row = row + W[:, 3 * i + 1] * L1[i] / psi1
+                if L2 is not None:
+                    row = row - W[:, 3 * i + 2] * springs[i].psi_expr(d, 2) / psi1 ** 3 \
+                        * L2[i] * L2[i]
+                g.append(row)
+                spring_eq.append(springs[i].psi_expr(d, 0) - tor[i])
+        g += [bg, b] + spring_eq
         self._n_bfloor = ug.size + E
+        self._n_spring_eq = E * len(spring_eq)
         p = ca.vertcat(*params) if params else ca.SX.sym("p", 0)
-        x = ca.vertcat(z, sig)
+        x = ca.vertcat(z, sig, *lifted)
         # MUMPS ordering AMF (2): on R at N = 1500 AMD's fill made one iteration ~6x dearer
         # (16 s vs 2.4 s a solve); at N = 150 the two are within the machine's noise
         # (docs/method.md section 7).  acceptable_iter 3: where IPOPT cannot reach tol (R at
@@ -109,24 +163,43 @@ class IpoptSolver:
             raise InvalidInputError("plan.ipopt", f"IPOPT rejected the options: "
                                     f"{str(exc).strip().splitlines()[-1]}",
                                     value=dict(ipopt_options or {})) from None
-        self.n_x = nz + E
+        self.n_x = nz + E + E * len(lifted)
 
     def solve(self, constraints: list[CanonicalConstraint], z0: np.ndarray,
               warm: object | None = None) -> LocalSolution:
         """Solve from z0 (``warm``: ignored; IPOPT starts from z0 alone)."""
         E = self.eval_u.size
         pvals, lbg, ubg = [], [np.zeros(self._n_eq)], [np.zeros(self._n_eq)]
-        for c, (sqrt_b, n, mask) in zip(constraints, self.signature):
-            coeffs, lower, upper = c.scaled()
-            coeffs = coeffs[:, :, list(mask)]
-            pvals.append(coeffs.reshape(E, n * len(mask)).ravel(order="F"))
+        maps = state_maps(self.grid, self.eval_u)
+        X0 = [m @ z0 for m in maps]
+        d0: list[np.ndarray] = []
+
+        def put(coeffs: np.ndarray, n: int, mask: tuple[int, ...]) -> None:
+            pvals.append(coeffs[:, :, list(mask)].reshape(E, n * len(mask)).ravel(order="F"))
+
+        for c, entry in zip(constraints, self.signature):
+            if entry[0] == "spring":
+                form, lower, upper = c.scaled_spring()
+                n = entry[1]
+                for g, spec in zip(form.inner, entry[2]):
+                    if g is not None and spec is not None:
+                        put(g.coeffs, n, spec[1])
+                pvals.append(form.weights.reshape(E, 3 * n).ravel(order="F"))
+                E0 = np.einsum("eik,ek->ei", form.torque.coeffs,
+                               np.stack(_monomials_at(X0), axis=1))
+                d0.extend(form.springs[i].inverse(E0[:, i]) for i in range(n))
+            else:
+                sqrt_b, n, mask = entry
+                coeffs, lower, upper = c.scaled()
+                put(coeffs, n, mask)
             lbg.append(lower.ravel(order="F"))
             ubg.append(upper.ravel(order="F"))
         lbg.append(np.full(self._n_bfloor, B_MIN)); ubg.append(np.full(self._n_bfloor, np.inf))
-        b0 = state_maps(self.grid, self.eval_u)[0] @ z0
-        x0 = np.concatenate([z0, np.sqrt(np.maximum(b0, B_MIN))])
+        lbg.append(np.zeros(self._n_spring_eq)); ubg.append(np.zeros(self._n_spring_eq))
+        b0 = X0[0]
+        x0 = np.concatenate([z0, np.sqrt(np.maximum(b0, B_MIN))] + d0)
         lbx = np.full(self.n_x, -np.inf)
-        lbx[self.grid.n_z:] = 0.0
+        lbx[self.grid.n_z:self.grid.n_z + E] = 0.0
         t0 = time.perf_counter()
         try:
             res = self._solver(x0=x0, p=np.concatenate(pvals) if pvals else [],
@@ -180,7 +253,7 @@ def _accepted(ipopt_options: dict) -> bool:
 def solver_for(grid: Grid, eval_u: np.ndarray, constraints: list[CanonicalConstraint],
                ipopt_options: dict | None = None) -> IpoptSolver:
     """A cached :class:`IpoptSolver` for this structure."""
-    sig = tuple((c.form.sqrt_b, c.form.coeffs.shape[1], _mask(c)) for c in constraints)
+    sig = tuple(_signature(c) for c in constraints)
     key = (grid.u.tobytes(), eval_u.tobytes(), sig,
            tuple(sorted((ipopt_options or {}).items())))
     return _CACHE.get_or_create(key, lambda: IpoptSolver(grid, eval_u, sig, ipopt_options))

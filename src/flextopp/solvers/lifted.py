@@ -25,6 +25,8 @@ import scipy.sparse as sp
 
 from ..core.constraints import CanonicalConstraint
 from ..core.monomials import MONOMIALS, PRODUCTS
+from ..core.quantities import LinearForm
+from ..errors import InvalidInputError
 from ..transcription.quartic import Grid, quartic_basis, state_maps
 
 __all__ = ["LiftedProgram", "lift", "PRODUCTS"]
@@ -80,6 +82,10 @@ def lift(grid: Grid, u: np.ndarray, canon: list[CanonicalConstraint]) -> LiftedP
     rows = []
     used: set[str] = set()
     for c in canon:
+        if not isinstance(c.form, LinearForm):
+            raise InvalidInputError("plan.solver", "the global solver takes linear springs "
+                                    "only; use the local solver (banded or ipopt) for "
+                                    "nonlinear ones", value=c.quantity.value)
         C, lower, upper = c.scaled()
         rows.append(LiftedRow(c.quantity.value, c.form.sqrt_b, C, lower, upper))
         for k, name in enumerate(MONOMIALS):

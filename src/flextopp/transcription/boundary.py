@@ -117,6 +117,8 @@ def free_state_intervals(c: CanonicalConstraint, e: int, fixed: dict[int, float]
     state i: (joint, i, slope, offset), row = offset + slope x_i.  Rows with a product of
     free states are left out (the solver decides them); (None, []) for a velocity-level row
     when b~ itself is free."""
+    if not isinstance(c.form, LinearForm):
+        return None, []                       # a nonlinear spring's row: the solver's
     coeffs = c.form.coeffs[e]                 # (n, 11)
     n = coeffs.shape[0]
     values = np.full(n, np.nan)
@@ -382,6 +384,13 @@ def resolve_boundary(robot: Robot, path: Path, start: PathState | RobotState | N
     state is one of the parent path (``plan.state_at`` on the parent, then
     ``plan(SubPath(parent, state.s), start=state)``), converted by :meth:`SubPath.state`
     and planned from the sub-path's start (``end`` stays in the coordinate of ``path``)."""
+    if not robot.linear_springs:
+        for field, st in (("start", start), ("end", end)):
+            if isinstance(st, RobotState) or (isinstance(st, PathState)
+                                              and not st.validated(field).is_rest):
+                raise InvalidInputError(field, "a boundary state in motion needs linear "
+                                        "springs (a robot with nonlinear springs plans from "
+                                        "rest to rest)", value=type(st).__name__)
     if isinstance(start, RobotState):
         start = path_state_from_robot(robot, path, start, field="start")
     if start is not None and not isinstance(start, PathState):

@@ -5,10 +5,10 @@ The elastic torque tau_e = m a1/2 + c b + g (docs/formulation.md §3) enters thr
 quantities of the same joint at the same point as an affine function of tau_e alone:
 
     elastic torque       x = tau_e
-    elastic deflection   x = -tau_e / K
-    motor angle          x = q + tau_e / K
+    elastic deflection   x = -tau_e / K            (-h(tau_e) for a spring psi, h = psi^-1)
+    motor angle          x = q + tau_e / K         (q + h(tau_e))
 
-so each of their bounds is an interval of tau_e there, and where one quantity's interval
+so each of their bounds is an interval of tau_e there (psi is increasing), and where one quantity's interval
 contains another's at every constraint point, the first bound holds whenever the second
 does.  On the reference cases one of the two is implied for every joint: qb-2dof's
 deflection bound (±pi) by its motor angle bound, panda-sea's motor angle bounds by its
@@ -23,11 +23,13 @@ the user gave (it reads ``Transcription.bounds``, not the rows).
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Sequence
 
 import numpy as np
 
 from ..core.constraints import CanonicalConstraint
 from ..core.quantities import Quantity
+from ..model.springs import Spring
 
 __all__ = ["drop_implied"]
 
@@ -39,27 +41,40 @@ MARGIN = 1e-9
 _TAU_FAMILY = (Quantity.ELASTIC_TORQUE, Quantity.ELASTIC_DEFLECTION, Quantity.MOTOR_ANGLE)
 
 
+def _psi(springs: Sequence[Spring], x: np.ndarray) -> np.ndarray:
+    """psi_i(x[:, i]) per joint; infinite x stays infinite (psi increases without bound)."""
+    out = np.array(x, dtype=float, copy=True)
+    for i, s in enumerate(springs):
+        col = x[:, i]
+        fin = np.isfinite(col)
+        out[fin, i] = s.psi(col[fin])
+    return out
+
+
 def _tau_interval(quantity: Quantity, lo: np.ndarray, hi: np.ndarray, q: np.ndarray,
-                  stiffness: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                  springs: Sequence[Spring]) -> tuple[np.ndarray, np.ndarray]:
     """The interval of tau_e (points x joints) that ``lo <= x <= hi`` allows."""
-    K = stiffness[None, :]
     if quantity is Quantity.ELASTIC_TORQUE:
         return lo, hi
-    if quantity is Quantity.ELASTIC_DEFLECTION:               # x = -tau_e / K
-        return -K * hi, -K * lo
-    return K * (lo - q), K * (hi - q)                         # x = q + tau_e / K
+    if all(s.is_linear for s in springs):           # Spong's model: exactly as before
+        K = np.array([s.rest_stiffness for s in springs])[None, :]
+        if quantity is Quantity.ELASTIC_DEFLECTION:           # x = -tau_e / K
+            return -K * hi, -K * lo
+        return K * (lo - q), K * (hi - q)                     # x = q + tau_e / K
+    if quantity is Quantity.ELASTIC_DEFLECTION:               # x = -h(tau_e)
+        return _psi(springs, -hi), _psi(springs, -lo)
+    return _psi(springs, lo - q), _psi(springs, hi - q)       # x = q + h(tau_e)
 
 
 def drop_implied(canon: list[CanonicalConstraint], q: np.ndarray,
-                 stiffness: np.ndarray) -> list[CanonicalConstraint]:
+                 springs: Sequence[Spring]) -> list[CanonicalConstraint]:
     """``canon`` with the bounds of the elastic-torque family (see the module docstring)
     that another of them implies at every point made infinite, per joint; ``q``: the path
     at the rows' points (points x joints).  The first of two equal intervals is kept."""
     idx = [i for i, c in enumerate(canon) if c.boundary is None and c.quantity in _TAU_FAMILY]
     if len(idx) < 2:
         return canon
-    K = np.asarray(stiffness, dtype=float)
-    iv = {i: _tau_interval(canon[i].quantity, canon[i].lower, canon[i].upper, q, K)
+    iv = {i: _tau_interval(canon[i].quantity, canon[i].lower, canon[i].upper, q, springs)
           for i in idx}
     n = q.shape[1]
     dropped = {i: np.zeros(n, dtype=bool) for i in idx}

@@ -16,7 +16,8 @@ from ..core.constraints import (Bound, Bounds, CanonicalConstraint, Constraint, 
 from ..core.dynamics import (ProjectedDynamics, path_jet, project_dynamics_sampled,
                              take_dynamics)
 from ..core.monomials import FACTORS, INDEX
-from ..core.quantities import Quantity, needs_dynamics
+from ..core.elastic import SpringForm
+from ..core.quantities import LinearForm, Quantity, needs_dynamics
 from ..errors import InvalidInputError, PathError
 from ..model.robot import Robot
 from ..options import PlanOptions
@@ -80,7 +81,7 @@ def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
         pd = _dynamics(robot, path, cons, u)
     s = path.phi(u)              # bounds tabulated in s are read at the original coordinate
     out = admit_boundary([c.canonical(pd, robot, s) for c in cons], path, start, end)
-    out = drop_implied(out, pd.q, robot.stiffness)
+    out = drop_implied(out, pd.q, robot.springs)
     rows = boundary_rows(path, u, start, end)
     return out if rows is None else out + [rows]
 
@@ -114,15 +115,27 @@ def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
     # arithmetic element by element as row by row)
     if not canon:
         return KAPPA_MAX
-    c0, c1, c2, lower, upper = (np.concatenate([a.ravel() for a in arrs]) for arrs in zip(
-        *[(c.form.coeffs[:, :, INDEX["1"]], c.form.coeffs[:, :, INDEX["b"]],
-           c.form.coeffs[:, :, INDEX["b*b"]], c.lower, c.upper) for c in canon]))
-    sq = np.concatenate([np.full(c.lower.size, c.form.sqrt_b) for c in canon])
+    springs = [c for c in canon if isinstance(c.form, SpringForm)]
+    lin = [(c.form, c) for c in canon if isinstance(c.form, LinearForm)]
+    if lin:
+        c0, c1, c2, lower, upper = (np.concatenate([a.ravel() for a in arrs]) for arrs in zip(
+            *[(f.coeffs[:, :, INDEX["1"]], f.coeffs[:, :, INDEX["b"]],
+               f.coeffs[:, :, INDEX["b*b"]], c.lower, c.upper) for f, c in lin]))
+        sq = np.concatenate([np.full(c.lower.size, f.sqrt_b) for f, c in lin])
+    zero = np.zeros(springs[0].lower.shape[0]) if springs else None
 
     def feasible(k: float) -> bool:
-        v = c0 + k * (c1 + k * c2)
-        v = np.where(sq, v * np.sqrt(k), v)
-        return bool(np.all(v >= lower) and np.all(v <= upper))
+        if lin:
+            v = c0 + k * (c1 + k * c2)
+            v = np.where(sq, v * np.sqrt(k), v)
+            if not (np.all(v >= lower) and np.all(v <= upper)):
+                return False
+        for c in springs:           # a nonlinear spring's row, evaluated at (k, 0, 0, 0)
+            assert isinstance(c.form, SpringForm) and zero is not None
+            v = c.form.evaluate(zero + k, zero, zero, zero)
+            if not (np.all(v >= c.lower) and np.all(v <= c.upper)):
+                return False
+        return True
 
     k = 1.0
     if feasible(k):
@@ -289,6 +302,9 @@ def scaled_constraints(canon: list[CanonicalConstraint], scale: float
     f = np.array([float(scale) ** len(fac) for fac in FACTORS])
     out = []
     for c in canon:
+        if isinstance(c.form, SpringForm):
+            out.append(replace(c, form=c.form.time_scaled(f, float(np.sqrt(scale)))))
+            continue
         C = c.form.coeffs * f * (np.sqrt(scale) if c.form.sqrt_b else 1.0)
         out.append(replace(c, form=replace(c.form, coeffs=C)))
     return out
@@ -421,7 +437,9 @@ def _moving_retiming(robot: Robot, rest: EndClusteredPath, cons: list[Constraint
     ends = _canonical(robot, rest, cons, np.array([0.0, 1.0]))
     cs = []
     for e in (0, 1):
-        rows = [replace(c, form=replace(c.form, coeffs=c.form.coeffs[e:e + 1]),
+        rows = [replace(c, form=(c.form.points(slice(e, e + 1))
+                                 if isinstance(c.form, SpringForm)
+                                 else replace(c.form, coeffs=c.form.coeffs[e:e + 1])),
                         lower=c.lower[e:e + 1], upper=c.upper[e:e + 1]) for c in ends]
         k = _constant_guess(rows, np.array([float(e)]))
         if not 0 < k < KAPPA_MAX:            # the end point alone does not bound b~

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..core.constraints import CanonicalConstraint
 from ..core.monomials import INDEX
+from ..core.quantities import LinearForm
 from ..errors import PathError
 from ..model.robot import Robot
 from ..path import Path
@@ -158,10 +159,13 @@ def _rows(canon: list[CanonicalConstraint]) -> tuple[np.ndarray, np.ndarray, np.
     0 in its bounds becomes the linear row c0^2 b <= max bound^2."""
     cs, los, his, who = [], [], [], []
     for ci, c in enumerate(canon):
+        if not isinstance(c.form, LinearForm):
+            continue            # a nonlinear spring's row: the solver decides it
         C, lo, hi = c.scaled()
         other = np.any(C[:, :, _OTHER] != 0, axis=(0, 2))       # (n,) at any point
+        sqrt_b = c.form.sqrt_b
         for j in range(C.shape[1]):
-            if c.form.sqrt_b:
+            if sqrt_b:
                 if other[j] or np.any(C[:, j, 1:] != 0):
                     continue
                 c0 = C[:, j, 0]
@@ -253,4 +257,5 @@ def screen(canon: list[CanonicalConstraint]) -> Screened | None:
     r = int(np.argmax(at_rest)) if np.max(at_rest) > 0 else int(np.argmax(np.abs(ca[e])))
     ci, j = who[r]
     c = canon[ci]
+    assert isinstance(c.form, LinearForm)
     return Screened(c, j, first, last, float(c.form.coeffs[e, j, 0]))

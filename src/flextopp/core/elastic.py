@@ -1,0 +1,337 @@
+"""The signals of a robot with nonlinear springs (docs/formulation.md §7): the motor side as
+smooth functions of linear forms.
+
+With a spring tau_e = psi(theta - q) and its inverse h, along the path the elastic torque
+tau_e is still the link dynamics m a1/2 + c b + g (a :class:`LinearForm`), and so are its
+time derivatives V = d tau_e/dt = sqrt(b) tau_e' and A = d^2 tau_e/dt^2 =
+b tau_e'' + a1 tau_e'/2.  The motor side follows by the chain rule:
+
+    theta       = q + h(tau_e)
+    theta_dot   = q_dot + h'(tau_e) V
+    theta_ddot  = q_ddot + h'(tau_e) A + h''(tau_e) V^2
+    tau_m       = B theta_ddot + tau_e
+    delta       = q - theta = -h(tau_e)
+
+Each is one :class:`SpringForm`, x = base + w0 h(E) + w1 h'(E) L1 + w2 h''(E) L2^2 with
+linear forms base, E = tau_e, L1, L2 and weights w per point and joint.  With h(E) = E / K
+these are exactly the linear forms of :func:`~flextopp.core.quantities.linear_form`.
+:class:`SpringRows` gives the values, gradients and Hessians of many such rows with respect
+to the states (b, a1, a2, a3) at once, for the banded solver.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+
+from ..model.robot import Robot
+from ..model.springs import Spring
+from .dynamics import ProjectedDynamics
+from .monomials import FACTORS, INDEX, MONOMIALS
+from .quantities import LinearForm, Quantity, evaluate_forms, linear_form
+
+__all__ = ["SpringForm", "SPRING_QUANTITIES", "spring_form", "signal_form", "evaluate_any",
+           "robot_signals", "SpringRows", "form_jet"]
+
+#: the quantities whose value depends on the springs' characteristic
+SPRING_QUANTITIES = frozenset({Quantity.MOTOR_ANGLE, Quantity.MOTOR_VELOCITY,
+                               Quantity.MOTOR_ACCELERATION, Quantity.MOTOR_TORQUE,
+                               Quantity.ELASTIC_DEFLECTION})
+
+
+@dataclass(frozen=True)
+class SpringForm:
+    """x = base + w0 h(E) + w1 h'(E) L1 + w2 h''(E) L2^2 per point and joint (h: the inverse
+    of joint i's spring); ``rate`` = L1 and ``square`` = L2 may be None (zero)."""
+
+    quantity: Quantity
+    base: LinearForm
+    torque: LinearForm
+    rate: LinearForm | None
+    square: LinearForm | None
+    weights: np.ndarray            #: (points, n, 3): w0, w1, w2
+    springs: tuple[Spring, ...]
+
+    @property
+    def width(self) -> int:
+        return int(self.weights.shape[1])
+
+    @property
+    def inner(self) -> tuple[LinearForm | None, ...]:
+        return (self.base, self.torque, self.rate, self.square)
+
+    def _map(self, fn: Callable[[LinearForm], LinearForm]) -> "SpringForm":
+        return replace(self, base=fn(self.base), torque=fn(self.torque),
+                       rate=None if self.rate is None else fn(self.rate),
+                       square=None if self.square is None else fn(self.square))
+
+    def divided(self, half: np.ndarray) -> "SpringForm":
+        """The form divided by ``half`` (points x joints), e.g. a bound's half-width."""
+        out = replace(self, base=replace(self.base, coeffs=self.base.coeffs / half[:, :, None]),
+                      weights=self.weights / half[:, :, None])
+        return out
+
+    def time_scaled(self, factors: np.ndarray, root: float) -> "SpringForm":
+        """The form in the states b~ = b / scale: each inner form's coefficient of a
+        monomial of degree d times scale^d (``factors``), a velocity-level one's times
+        ``root`` = sqrt(scale) more; values unchanged."""
+        return self._map(lambda f: replace(f, coeffs=f.coeffs * factors
+                                           * (root if f.sqrt_b else 1.0)))
+
+    def points(self, sel: slice | np.ndarray) -> "SpringForm":
+        """The form at a subset of its points."""
+        return replace(self._map(lambda f: replace(f, coeffs=f.coeffs[sel])),
+                       weights=self.weights[sel])
+
+    def evaluate(self, b: np.ndarray, a1: np.ndarray, a2: np.ndarray,
+                 a3: np.ndarray) -> np.ndarray:
+        """Values (points, n) for the states (b, a1, a2, a3) per point."""
+        forms = [f for f in self.inner if f is not None]
+        vals = iter(evaluate_forms(forms, b, a1, a2, a3))
+        base, E = next(vals), next(vals)
+        L1 = next(vals) if self.rate is not None else None
+        L2 = next(vals) if self.square is not None else None
+        H = _inverse_jets(self.springs, E, 2)
+        w = self.weights
+        out = base + w[:, :, 0] * H[0]
+        if L1 is not None:
+            out = out + w[:, :, 1] * H[1] * L1
+        if L2 is not None:
+            out = out + w[:, :, 2] * H[2] * L2 * L2
+        return out
+
+
+def _inverse_jets(springs: Sequence[Spring], E: np.ndarray, order: int) -> np.ndarray:
+    """(order + 1, points, n): h_i and its derivatives at E[:, i] for joint i."""
+    out = np.empty((order + 1,) + E.shape)
+    for i, s in enumerate(springs):
+        out[:, :, i] = s.jet(E[:, i], order)
+    return out
+
+
+def _empty(N: int, n: int) -> np.ndarray:
+    return np.zeros((N, n, len(MONOMIALS)))
+
+
+def _torque_rate_forms(pd: ProjectedDynamics) -> tuple[LinearForm, LinearForm, LinearForm]:
+    """E = tau_e, V = sqrt(b) tau_e' and A = b tau_e'' + a1 tau_e' / 2 (docs/formulation.md
+    §3 and §7)."""
+    N, n = pd.q.shape
+    E, V, A = _empty(N, n), _empty(N, n), _empty(N, n)
+    I = INDEX
+    E[:, :, I["1"]] = pd.g; E[:, :, I["b"]] = pd.c; E[:, :, I["a1"]] = pd.m / 2
+    V[:, :, I["1"]] = pd.g1; V[:, :, I["b"]] = pd.c1
+    V[:, :, I["a1"]] = pd.m1 / 2 + pd.c; V[:, :, I["a2"]] = pd.m / 2
+    A[:, :, I["b"]] = pd.g2; A[:, :, I["b*b"]] = pd.c2
+    A[:, :, I["a1*b"]] = pd.m2 / 2 + 2.5 * pd.c1; A[:, :, I["a2*b"]] = pd.m1 + pd.c
+    A[:, :, I["a3*b"]] = pd.m / 2; A[:, :, I["a1"]] = pd.g1 / 2
+    A[:, :, I["a1*a1"]] = pd.m1 / 4 + pd.c / 2; A[:, :, I["a1*a2"]] = pd.m / 4
+    Q = Quantity
+    return (LinearForm(Q.ELASTIC_TORQUE, False, E), LinearForm(Q.ELASTIC_TORQUE, True, V),
+            LinearForm(Q.ELASTIC_TORQUE, False, A))
+
+
+def spring_form(quantity: Quantity, pd: ProjectedDynamics, robot: Robot) -> SpringForm:
+    """The :class:`SpringForm` of a quantity of :data:`SPRING_QUANTITIES` on ``pd``'s grid."""
+    quantity = Quantity(quantity)
+    if quantity not in SPRING_QUANTITIES:
+        raise ValueError(f"{quantity.value} does not depend on the springs")
+    N, n = pd.q.shape
+    E, V, A = _torque_rate_forms(pd)
+    B = np.asarray(robot.motor_inertia, dtype=float)
+    K, Bz = np.ones(n), np.zeros(n)
+    lf = {q: linear_form(q, pd, K, Bz) for q in (Quantity.LINK_VELOCITY,
+                                                 Quantity.LINK_ACCELERATION)}
+    w = np.zeros((N, n, 3))
+    Q = Quantity
+    rate = square = None
+    if quantity is Q.MOTOR_ANGLE:
+        C = _empty(N, n); C[:, :, INDEX["1"]] = pd.q
+        base = LinearForm(quantity, False, C); w[:, :, 0] = 1.0
+    elif quantity is Q.ELASTIC_DEFLECTION:
+        base = LinearForm(quantity, False, _empty(N, n)); w[:, :, 0] = -1.0
+    elif quantity is Q.MOTOR_VELOCITY:
+        base = replace(lf[Q.LINK_VELOCITY], quantity=quantity)
+        rate = V; w[:, :, 1] = 1.0
+    else:
+        acc = lf[Q.LINK_ACCELERATION]
+        if quantity is Q.MOTOR_ACCELERATION:
+            base = replace(acc, quantity=quantity)
+            w[:, :, 1] = w[:, :, 2] = 1.0
+        else:                                   # tau_m = B theta_ddot + tau_e
+            base = LinearForm(quantity, False, acc.coeffs * B[None, :, None] + E.coeffs)
+            w[:, :, 1] = w[:, :, 2] = B[None, :]
+        rate, square = A, V
+    return SpringForm(quantity, base, E, rate, square, w, tuple(robot.springs))
+
+
+def signal_form(quantity: Quantity, pd: ProjectedDynamics, robot: Robot
+                ) -> LinearForm | SpringForm:
+    """The canonical form of ``quantity``: linear unless a nonlinear spring enters it."""
+    quantity = Quantity(quantity)
+    if robot.linear_springs or quantity not in SPRING_QUANTITIES:
+        return linear_form(quantity, pd, robot.stiffness, robot.motor_inertia)
+    return spring_form(quantity, pd, robot)
+
+
+def robot_signals(pd: ProjectedDynamics, robot: Robot, b: np.ndarray, a1: np.ndarray,
+                  a2: np.ndarray, a3: np.ndarray,
+                  quantities: Iterable[Quantity] | None = None) -> dict[str, np.ndarray]:
+    """:func:`~flextopp.core.quantities.evaluate_signals` with the robot's springs: every
+    signal (or those of ``quantities``) keyed by name, arrays (points, n), SI units."""
+    qs = list(Quantity if quantities is None else quantities)
+    vals = evaluate_any([signal_form(q, pd, robot) for q in qs], b, a1, a2, a3)
+    return {q.value: v for q, v in zip(qs, vals)}
+
+
+def evaluate_any(forms: Iterable[LinearForm | SpringForm], b: np.ndarray, a1: np.ndarray,
+                 a2: np.ndarray, a3: np.ndarray) -> list[np.ndarray]:
+    """Values of linear and spring forms on the same points (the linear ones together)."""
+    forms = list(forms)
+    lin = [f for f in forms if isinstance(f, LinearForm)]
+    vals = iter(evaluate_forms(lin, b, a1, a2, a3))
+    return [next(vals) if isinstance(f, LinearForm) else f.evaluate(b, a1, a2, a3)
+            for f in forms]
+
+
+# ----------------------------------------------------------------- derivatives in the states
+def _monomial_derivatives(X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """mu (P, 11), d mu / dX (P, 11, 4) and the constant d^2 mu / dX^2 (11, 4, 4)."""
+    P = X.shape[0]
+    mu = np.ones((P, len(FACTORS)))
+    d1 = np.zeros((P, len(FACTORS), 4))
+    d2 = np.zeros((len(FACTORS), 4, 4))
+    for k, f in enumerate(FACTORS):
+        if len(f) == 1:
+            mu[:, k] = X[:, f[0]]
+            d1[:, k, f[0]] = 1.0
+        elif len(f) == 2:
+            i, j = f
+            mu[:, k] = X[:, i] * X[:, j]
+            d1[:, k, i] += X[:, j]
+            d1[:, k, j] += X[:, i]
+            d2[k, i, j] += 1.0
+            d2[k, j, i] += 1.0
+    return mu, d1, d2
+
+
+def form_jet(C: np.ndarray, sqrt_b: np.ndarray, X: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Values (P, F), gradients (P, F, 4) and Hessians (P, F, 4, 4) in the states
+    X = (b, a1, a2, a3) (P, 4) of the forms with coefficients C (P, F, 11); ``sqrt_b``
+    (F,) marks the velocity-level ones (times sqrt(b))."""
+    mu, d1, d2 = _monomial_derivatives(X)
+    val = np.einsum("pfk,pk->pf", C, mu)
+    grad = np.einsum("pfk,pkd->pfd", C, d1)
+    hess = np.einsum("pfk,kde->pfde", C, d2)
+    if np.any(sqrt_b):
+        s = np.flatnonzero(sqrt_b)
+        b = X[:, 0:1]
+        rb = np.sqrt(b)
+        P, g, H = val[:, s], grad[:, s], hess[:, s]
+        Hn = rb[:, :, None, None] * H
+        Hn[:, :, 0, :] += g / (2 * rb[:, :, None])
+        Hn[:, :, :, 0] += g / (2 * rb[:, :, None])
+        Hn[:, :, 0, 0] -= P / (4 * b * rb)
+        gn = rb[:, :, None] * g
+        gn[:, :, 0] += P / (2 * rb)
+        val[:, s], grad[:, s], hess[:, s] = P * rb, gn, Hn
+    return val, grad, hess
+
+
+class SpringRows:
+    """Many spring rows at the same P points, flattened to families f (a row's joint):
+    their inner forms stacked once, the weights (P, F, 3) and each family's spring."""
+
+    def __init__(self, forms: Sequence[tuple[SpringForm, int]]) -> None:
+        """``forms``: (form, joint) per family, the forms already scaled as the solver sees
+        them (every form on the same points)."""
+        inner: list[np.ndarray] = []
+        sq: list[bool] = []
+        index: dict[tuple[int, int, int], int] = {}
+
+        def slot(f: LinearForm | None, joint: int) -> int:
+            if f is None:
+                return -1
+            key = (id(f.coeffs), joint, int(f.sqrt_b))
+            if key not in index:
+                index[key] = len(inner)
+                inner.append(f.coeffs[:, joint, :])
+                sq.append(bool(f.sqrt_b))
+            return index[key]
+
+        self._keep = [form for form, _ in forms]         # the ids above stay valid
+        idx = np.array([[slot(g, j) for g in form.inner] for form, j in forms],
+                       dtype=np.int64).reshape(len(forms), 4)
+        self.F = len(forms)
+        self.idx = idx
+        self.C = np.ascontiguousarray(np.stack(inner, axis=1)) if inner else np.zeros((0, 0, 11))
+        self.sq = np.array(sq, dtype=bool)
+        self.weights = (np.ascontiguousarray(np.stack([form.weights[:, j, :] for form, j in forms], axis=1))
+                        if forms else np.zeros((0, 0, 3)))
+        self.springs = [form.springs[j] for form, j in forms]
+        groups: dict[int, tuple[Spring, list[int]]] = {}
+        for f, s in enumerate(self.springs):
+            groups.setdefault(id(s), (s, []))[1].append(f)
+        self._groups = [(s, np.array(fs, dtype=np.int64)) for s, fs in groups.values()]
+
+    def jet(self, X: np.ndarray, derivatives: bool = True
+            ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Values (P, F), and with ``derivatives`` gradients (P, F, 4) and Hessians
+        (P, F, 4, 4) in the states X (P, 4)."""
+        v, g, H = form_jet(self.C, self.sq, X) if derivatives else (
+            self._values_only(X), None, None)
+        base, E, L1, L2 = (self.idx[:, k] for k in range(4))
+        h = self.inverse_jets(v, 4 if derivatives else 2)
+        w = self.weights
+        has1, has2 = L1 >= 0, L2 >= 0
+        l1 = np.where(has1[None, :], v[:, np.maximum(L1, 0)], 0.0)
+        l2 = np.where(has2[None, :], v[:, np.maximum(L2, 0)], 0.0)
+        w0, w1, w2 = w[:, :, 0], w[:, :, 1], w[:, :, 2]
+        val = v[:, base] + w0 * h[0] + w1 * h[1] * l1 + w2 * h[2] * l2 * l2
+        if not derivatives:
+            return val, None, None
+        assert g is not None and H is not None
+        gE = g[:, E]
+        g1 = np.where(has1[None, :, None], g[:, np.maximum(L1, 0)], 0.0)
+        g2 = np.where(has2[None, :, None], g[:, np.maximum(L2, 0)], 0.0)
+        # d val / d E, d val / d L1, d val / d L2
+        dE = w0 * h[1] + w1 * h[2] * l1 + w2 * h[3] * l2 * l2
+        d1 = w1 * h[1]
+        d2 = 2.0 * w2 * h[2] * l2
+        grad = g[:, base] + dE[:, :, None] * gE + d1[:, :, None] * g1 + d2[:, :, None] * g2
+        # second derivatives of val in (E, L1, L2)
+        eEE = w0 * h[2] + w1 * h[3] * l1 + w2 * h[4] * l2 * l2
+        eE1 = w1 * h[2]
+        eE2 = 2.0 * w2 * h[3] * l2
+        e22 = 2.0 * w2 * h[2]
+        H1 = np.where(has1[None, :, None, None], H[:, np.maximum(L1, 0)], 0.0)
+        H2 = np.where(has2[None, :, None, None], H[:, np.maximum(L2, 0)], 0.0)
+
+        def outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            return a[:, :, :, None] * b[:, :, None, :]
+
+        hess = (H[:, base] + dE[:, :, None, None] * H[:, E] + d1[:, :, None, None] * H1
+                + d2[:, :, None, None] * H2 + eEE[:, :, None, None] * outer(gE, gE)
+                + eE1[:, :, None, None] * (outer(gE, g1) + outer(g1, gE))
+                + eE2[:, :, None, None] * (outer(gE, g2) + outer(g2, gE))
+                + e22[:, :, None, None] * outer(g2, g2))
+        return val, grad, hess
+
+    def inverse_jets(self, inner: np.ndarray, order: int = 4) -> np.ndarray:
+        """(5, P, F): h and its derivatives up to ``order`` (the rest 0) at each row's E,
+        from the inner forms' values ``inner`` (P, Fi)."""
+        vE = inner[:, self.idx[:, 1]]
+        h = np.zeros((5,) + vE.shape)
+        for s, fs in self._groups:
+            h[:order + 1, :, fs] = s.jet(vE[:, fs], order)
+        return h
+
+    def _values_only(self, X: np.ndarray) -> np.ndarray:
+        mu, _, _ = _monomial_derivatives(X)
+        v = np.einsum("pfk,pk->pf", self.C, mu)
+        if np.any(self.sq):
+            v[:, self.sq] *= np.sqrt(X[:, 0:1])
+        return v
