@@ -242,6 +242,15 @@ BAD = [
      "plan.gird (line 9)", "did you mean 'grid'?", "1"),
     (R + "[plan] # [x] = 1\n# grid = 3\nsolver = \"local\" # ]]\nmethod = 'e[d'\n",
      "plan.method (line 6)", "unknown method", "'e[d'"),
+    # [robot.spring]: a joint it names, the law's parameters, a monotone characteristic
+    (R + "[robot.spring.J3]\nlaw = 'sinh'\ngain = 0.2\nrate = 9\n", "robot.spring (line 3)",
+     "'J3' is no joint of the robot", "'J3'"),
+    (R + "[robot.spring]\nlaw = 'sinh'\ngain = -0.2\nrate = 9\n",
+     "robot.spring.gain (line 5) (joint J1)", "positive finite", "-0.2"),
+    (R + "[robot.spring.J2]\nlaw = 'polynomial'\ncoefficients = [2.0, 0.0, -1.0]\n",
+     "robot.spring.J2.coefficients (line 5) (joint J2)", "must increase on all of R", None),
+    (R + "[robot.spring]\nlaw = 'qbmove'\nk = 0.0019\na = 9\n", "robot.spring (line 3) "
+     "(joint J1)", "missing ['preset']", None),
 ]
 
 
@@ -253,6 +262,19 @@ def test_malformed_input_names_key_line_and_value(text, where, fragment, value):
     assert fragment in msg, msg
     if value is not None:
         assert msg.endswith(f"[got {value}]"), msg
+
+
+def test_spring_tables_arrive_and_scale():
+    from flextopp.model.springs import LinearSpring, PolynomialSpring, SinhSpring
+    text = (R + "stiffness_scale = [1.0, 2.0]\n[robot.spring.J2]\nlaw = 'polynomial'\n"
+            "coefficients = [2.0, 0.0, 30.0]\n")
+    r = load_case_text(text).robot
+    assert r.springs[0] == LinearSpring(3.7092 * 1.0)          # J1 keeps its linear K
+    assert r.springs[1] == PolynomialSpring((4.0, 0.0, 60.0))  # scaled torques
+    assert list(r.stiffness) == [3.7092, 4.0]
+    every = load_case_text(R + "[robot.spring]\nlaw = 'qbmove'\nk = 0.0019\na = 8.9992\n"
+                           "preset = 0.5\n").robot
+    assert every.springs == (SinhSpring.antagonistic(0.0019, 8.9992, 0.5),) * 2
 
 
 def test_errors_are_typed_with_field_and_value():

@@ -249,14 +249,19 @@ def _die_with_parent() -> None:
 
 
 def _warm_up() -> None:
-    """A small plan before the clock of the first case starts: it imports the planner and
-    loads the banded solver's compiled kernels (compiles them, on a fresh install, which
-    alone can take longer than a case's time limit)."""
+    """Two small plans before the clock of the first case starts: they import the planner
+    and load the banded solver's compiled kernels (compile them, on a fresh install, which
+    alone can take longer than a case's time limit), those of nonlinear springs too."""
     from ..cases import load_case
     from ..options import PlanOptions
     from ..planner import plan
+    from ..model.springs import PolynomialSpring
     case = load_case("qb-2dof")
-    plan(case.robot, case.path, case.bounds, "ed", options=PlanOptions(grid=8, accuracy=False))
+    opts = PlanOptions(grid=8, accuracy=False)
+    plan(case.robot, case.path, case.bounds, "ed", options=opts)
+    # and the kernels of nonlinear springs' rows (a degree-1 polynomial takes their path)
+    springs = [PolynomialSpring((float(k),)) for k in case.robot.stiffness]
+    plan(case.robot.with_springs(springs), case.path, case.bounds, "ed", options=opts)
 
 
 def _child_main() -> None:

@@ -53,7 +53,7 @@ from ..core.constraints import Bound, Bounds, Method
 from ..core.quantities import Quantity
 from ..errors import InvalidInputError
 from ..model.robot import Robot, check_joint_vector
-from ..model.springs import LinearSpring, spring_from_spec
+from ..model.springs import LinearSpring, Spring, spring_from_spec
 from ..options import PlanOptions
 from ..path import CartesianPath, Path, SplinePath, StraightPath
 from ..path.states import PathState
@@ -976,24 +976,32 @@ def _with_springs(robot: Robot, spec: BuiltinRobotSpec | UrdfRobotSpec,
     if table is None:
         return robot
     names = robot.joint_names
+    if "law" in table:
+        with _located(lines, lambda f: f or "robot.spring"):
+            return robot.with_springs([spring_from_spec(dict(table), joint=nm)
+                                       for nm in names])
     with _located(lines, lambda f: f or "robot.spring"):
-        if "law" in table:
-            springs = [spring_from_spec(dict(table), joint=nm) for nm in names]
-        else:
-            for key, val in table.items():
-                if key not in names:
-                    near = difflib.get_close_matches(str(key), names, n=1)
-                    hint = f"did you mean {near[0]!r}? " if near else ""
-                    raise InvalidInputError("robot.spring", f"give law = ... for every "
-                                            f"joint, or a table per joint; {key!r} is no "
-                                            f"joint of the robot; {hint}joints: {names}",
-                                            value=key)
-                if not isinstance(val, dict):
-                    raise InvalidInputError("robot.spring", "expected a table (law = ...)",
-                                            joint=key, value=val)
-            springs = [spring_from_spec(dict(table[nm]), joint=nm) if nm in table
-                       else LinearSpring(float(k)) for nm, k in zip(names, robot.stiffness)]
-        return robot.with_springs(springs)
+        for key, val in table.items():
+            if key not in names:
+                near = difflib.get_close_matches(str(key), names, n=1)
+                hint = f"did you mean {near[0]!r}? " if near else ""
+                raise InvalidInputError("robot.spring", f"give law = ... for every joint, "
+                                        f"or a table per joint; {key!r} is no joint of the "
+                                        f"robot; {hint}joints: {names}", value=key)
+            if not isinstance(val, dict):
+                raise InvalidInputError("robot.spring", "expected a table (law = ...)",
+                                        joint=key, value=val)
+    springs: list[Spring] = []
+    for nm, k in zip(names, robot.stiffness):
+        if nm not in table:
+            springs.append(LinearSpring(float(k)))      # a joint not named keeps its K
+            continue
+
+        def key_of(f: str, nm: str = nm) -> str:
+            return (f or "robot.spring").replace("robot.spring", f"robot.spring.{nm}", 1)
+        with _located(lines, key_of):
+            springs.append(spring_from_spec(dict(table[nm]), joint=nm))
+    return robot.with_springs(springs)
 
 
 def _build_robot(spec: BuiltinRobotSpec | UrdfRobotSpec, base_dir: FsPath,
