@@ -14,7 +14,7 @@ from flextopp.core.elastic import SPRING_QUANTITIES, SpringRows, signal_form, sp
 from flextopp.core.quantities import evaluate_forms, linear_form
 from flextopp.errors import InvalidInputError
 from flextopp.model.springs import (LinearSpring, PolynomialSpring, SinhSpring,
-                                    TabulatedSpring, spring_from_spec)
+                                    TabulatedSpring, inverse_jet, spring_from_spec)
 from flextopp.path import EndClusteredPath
 
 from oracles import elastic_time_domain_ocp, time_domain_signals
@@ -47,11 +47,13 @@ def test_sinh_inverse_and_its_derivatives_match_the_closed_form():
     r = g * g + tau * tau
     closed = [np.arcsinh(tau / g) / a, 1 / (a * np.sqrt(r)), -tau / (a * r ** 1.5),
               (2 * tau ** 2 - g * g) / (a * r ** 2.5), (9 * g * g * tau - 6 * tau ** 3) / (a * r ** 3.5)]
-    jet = s.jet(tau)
-    for k in range(5):
-        # the inverse-function rule from psi's derivatives: round-off only (~1e-15
-        # relative, a few operations on terms of one sign)
-        np.testing.assert_allclose(jet[k], closed[k], rtol=1e-12, atol=1e-15 * np.abs(closed[k]).max())
+    # the spring's own closed form, and the generic inverse-function rule from psi's
+    # derivatives (what the polynomial and tabulated laws use): round-off only (a few
+    # operations on terms of one sign, ~1e-15 relative)
+    for jet in (s.jet(tau), inverse_jet(s, tau)):
+        for k in range(5):
+            np.testing.assert_allclose(jet[k], closed[k], rtol=1e-12,
+                                       atol=1e-15 * np.abs(closed[k]).max())
 
 
 @pytest.mark.parametrize("spring", [

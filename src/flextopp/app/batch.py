@@ -260,7 +260,7 @@ def _warm_up() -> None:
     opts = PlanOptions(grid=8, accuracy=False)
     plan(case.robot, case.path, case.bounds, "ed", options=opts)
     # and the kernels of nonlinear springs' rows (a degree-1 polynomial takes their path)
-    springs = [PolynomialSpring((float(k),)) for k in case.robot.stiffness]
+    springs = tuple(PolynomialSpring((float(k),)) for k in case.robot.stiffness)
     plan(case.robot.with_springs(springs), case.path, case.bounds, "ed", options=opts)
 
 

@@ -250,19 +250,21 @@ class SpringRows:
         them (every form on the same points)."""
         inner: list[np.ndarray] = []
         sq: list[bool] = []
-        index: dict[tuple[int, int, int], int] = {}
+        index: dict[tuple[bytes, int], int] = {}
 
         def slot(f: LinearForm | None, joint: int) -> int:
+            """The inner form's index; equal forms (the elastic torque E of one joint in
+            every row of that joint, ...) share one."""
             if f is None:
                 return -1
-            key = (id(f.coeffs), joint, int(f.sqrt_b))
+            col = np.ascontiguousarray(f.coeffs[:, joint, :])
+            key = (col.tobytes(), int(f.sqrt_b))
             if key not in index:
                 index[key] = len(inner)
-                inner.append(f.coeffs[:, joint, :])
+                inner.append(col)
                 sq.append(bool(f.sqrt_b))
             return index[key]
 
-        self._keep = [form for form, _ in forms]         # the ids above stay valid
         idx = np.array([[slot(g, j) for g in form.inner] for form, j in forms],
                        dtype=np.int64).reshape(len(forms), 4)
         self.F = len(forms)
@@ -272,17 +274,20 @@ class SpringRows:
         self.weights = (np.ascontiguousarray(np.stack([form.weights[:, j, :] for form, j in forms], axis=1))
                         if forms else np.zeros((0, 0, 3)))
         self.springs = [form.springs[j] for form, j in forms]
-        groups: dict[int, tuple[Spring, list[int]]] = {}
+        # h is evaluated once per distinct (E, spring): its slot and the families using it
+        pairs: dict[tuple[int, int], tuple[Spring, list[int]]] = {}
         for f, s in enumerate(self.springs):
-            groups.setdefault(id(s), (s, []))[1].append(f)
-        self._groups = [(s, np.array(fs, dtype=np.int64)) for s, fs in groups.values()]
+            pairs.setdefault((int(idx[f, 1]), id(s)), (s, []))[1].append(f)
+        self._pairs = [(k[0], s, np.array(fs, dtype=np.int64))
+                       for k, (s, fs) in pairs.items()]
 
     def jet(self, X: np.ndarray, derivatives: bool = True
             ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         """Values (P, F), and with ``derivatives`` gradients (P, F, 4) and Hessians
         (P, F, 4, 4) in the states X (P, 4)."""
-        v, g, H = form_jet(self.C, self.sq, X) if derivatives else (
-            self._values_only(X), None, None)
+        if not derivatives:
+            return self.values_from_inner(self._values_only(X)), None, None
+        v, g, H = form_jet(self.C, self.sq, X)
         base, E, L1, L2 = (self.idx[:, k] for k in range(4))
         h = self.inverse_jets(v, 4 if derivatives else 2)
         w = self.weights
@@ -291,9 +296,6 @@ class SpringRows:
         l2 = np.where(has2[None, :], v[:, np.maximum(L2, 0)], 0.0)
         w0, w1, w2 = w[:, :, 0], w[:, :, 1], w[:, :, 2]
         val = v[:, base] + w0 * h[0] + w1 * h[1] * l1 + w2 * h[2] * l2 * l2
-        if not derivatives:
-            return val, None, None
-        assert g is not None and H is not None
         gE = g[:, E]
         g1 = np.where(has1[None, :, None], g[:, np.maximum(L1, 0)], 0.0)
         g2 = np.where(has2[None, :, None], g[:, np.maximum(L2, 0)], 0.0)
@@ -323,11 +325,25 @@ class SpringRows:
     def inverse_jets(self, inner: np.ndarray, order: int = 4) -> np.ndarray:
         """(5, P, F): h and its derivatives up to ``order`` (the rest 0) at each row's E,
         from the inner forms' values ``inner`` (P, Fi)."""
-        vE = inner[:, self.idx[:, 1]]
-        h = np.zeros((5,) + vE.shape)
-        for s, fs in self._groups:
-            h[:order + 1, :, fs] = s.jet(vE[:, fs], order)
+        h = np.zeros((5, inner.shape[0], self.F))
+        for e, s, fs in self._pairs:
+            h[:order + 1, :, fs] = s.jet(inner[:, e], order)[:, :, None]
         return h
+
+    def values_from_inner(self, inner: np.ndarray) -> np.ndarray:
+        """The rows' values (P, F) from the inner forms' values (P, Fi)."""
+        h = self.inverse_jets(inner, 2)
+        base, L1, L2 = self.idx[:, 0], self.idx[:, 2], self.idx[:, 3]
+        w = self.weights
+        val = inner[:, base] + w[:, :, 0] * h[0]
+        has1, has2 = L1 >= 0, L2 >= 0
+        if has1.any():
+            l1 = np.where(has1[None, :], inner[:, np.maximum(L1, 0)], 0.0)
+            val = val + w[:, :, 1] * h[1] * l1
+        if has2.any():
+            l2 = np.where(has2[None, :], inner[:, np.maximum(L2, 0)], 0.0)
+            val = val + w[:, :, 2] * h[2] * l2 * l2
+        return val
 
     def _values_only(self, X: np.ndarray) -> np.ndarray:
         mu, _, _ = _monomial_derivatives(X)

@@ -193,6 +193,14 @@ class LinearSpring(Spring):
     def inverse(self, tau: np.ndarray) -> np.ndarray:
         return np.asarray(tau, dtype=float) / self.K
 
+    def jet(self, tau: np.ndarray, order: int = 4) -> np.ndarray:
+        t = np.asarray(tau, dtype=float)
+        out = np.zeros((order + 1,) + t.shape)
+        out[0] = t / self.K
+        if order >= 1:
+            out[1] = 1.0 / self.K
+        return out
+
     def describe(self) -> str:
         return f"linear, K = {self.K:g} N*m/rad"
 
@@ -301,6 +309,28 @@ class SinhSpring(Spring):
 
     def inverse(self, tau: np.ndarray) -> np.ndarray:
         return np.arcsinh(np.asarray(tau, dtype=float) / self.gain) / self.rate
+
+    def jet(self, tau: np.ndarray, order: int = 4) -> np.ndarray:
+        """h = asinh(tau / g) / a and, with r = sqrt(g^2 + tau^2): h1 = 1 / (a r),
+        h2 = -tau / (a r^3), h3 = (2 tau^2 - g^2) / (a r^5), h4 = (9 g^2 tau - 6 tau^3) /
+        (a r^7) (the k-th derivative hk)."""
+        t = np.asarray(tau, dtype=float)
+        g, a = self.gain, self.rate
+        out = np.empty((order + 1,) + t.shape)
+        out[0] = np.arcsinh(t / g) / a
+        if order == 0:
+            return out
+        r2 = g * g + t * t
+        w = 1.0 / (a * np.sqrt(r2))                    # 1 / (a r)
+        out[1] = w
+        ir2 = 1.0 / r2
+        if order >= 2:
+            out[2] = -t * w * ir2
+        if order >= 3:
+            out[3] = (2.0 * t * t - g * g) * w * ir2 * ir2
+        if order >= 4:
+            out[4] = (9.0 * g * g * t - 6.0 * t ** 3) * w * ir2 ** 3
+        return out
 
     def describe(self) -> str:
         return (f"sinh, tau = {self.gain:g} sinh({self.rate:g} x) N*m (K at rest "

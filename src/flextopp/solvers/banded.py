@@ -390,8 +390,11 @@ class _MainNLP:
         if ok:
             r = np.empty(rw.m)
             r[rw.lin_rows] = r_lin
+            sr = rw.spring
+            inner = np.empty(X.shape[0] * sr.C.shape[1])
+            K.family_values(sr.C, sr.sq, X, inner)
             with np.errstate(all="ignore"):
-                sv = rw.spring.jet(X, derivatives=False)[0]
+                sv = sr.values_from_inner(inner.reshape(X.shape[0], -1))
             r[rw.spring_rows] = np.where(rw.spring_free, 0.0, sv)
             v = (r, float(f)) if np.all(np.isfinite(sv)) else None
         self._last_values = (x, v, X, bg)

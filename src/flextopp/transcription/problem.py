@@ -16,7 +16,7 @@ from ..core.constraints import (Bound, Bounds, CanonicalConstraint, Constraint, 
 from ..core.dynamics import (ProjectedDynamics, path_jet, project_dynamics_sampled,
                              take_dynamics)
 from ..core.monomials import FACTORS, INDEX
-from ..core.elastic import SpringForm
+from ..core.elastic import SpringForm, SpringRows
 from ..core.quantities import LinearForm, Quantity, needs_dynamics
 from ..errors import InvalidInputError, PathError
 from ..model.robot import Robot
@@ -122,7 +122,16 @@ def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
             *[(f.coeffs[:, :, INDEX["1"]], f.coeffs[:, :, INDEX["b"]],
                f.coeffs[:, :, INDEX["b*b"]], c.lower, c.upper) for f, c in lin]))
         sq = np.concatenate([np.full(c.lower.size, f.sqrt_b) for f, c in lin])
-    zero = np.zeros(springs[0].lower.shape[0]) if springs else None
+    if springs:
+        # the spring rows at b = k, a = 0: each inner form is c0 + k c1 + k^2 c2 (times
+        # sqrt(k)), then h once per joint's elastic torque (core/elastic.SpringRows)
+        fams = [(f, j) for f in (c.form for c in springs) if isinstance(f, SpringForm)
+                for j in range(f.width)]
+        srows = SpringRows(fams)
+        s_lo = np.stack([c.lower[:, j] for c in springs for j in range(c.form.width)], axis=1)
+        s_hi = np.stack([c.upper[:, j] for c in springs for j in range(c.form.width)], axis=1)
+        i0, i1, i2 = INDEX["1"], INDEX["b"], INDEX["b*b"]
+        sc0, sc1, sc2 = (srows.C[:, :, i] for i in (i0, i1, i2))
 
     def feasible(k: float) -> bool:
         if lin:
@@ -130,10 +139,11 @@ def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
             v = np.where(sq, v * np.sqrt(k), v)
             if not (np.all(v >= lower) and np.all(v <= upper)):
                 return False
-        for c in springs:           # a nonlinear spring's row, evaluated at (k, 0, 0, 0)
-            assert isinstance(c.form, SpringForm) and zero is not None
-            v = c.form.evaluate(zero + k, zero, zero, zero)
-            if not (np.all(v >= c.lower) and np.all(v <= c.upper)):
+        if springs:
+            inner = sc0 + k * (sc1 + k * sc2)
+            inner = np.where(srows.sq[None, :], inner * np.sqrt(k), inner)
+            v = srows.values_from_inner(inner)
+            if not (np.all(v >= s_lo) and np.all(v <= s_hi)):
                 return False
         return True
 
