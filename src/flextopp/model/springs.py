@@ -78,6 +78,10 @@ class Spring:
         """x = h(tau), the motor-minus-link angle that gives the elastic torque tau."""
         return _newton_inverse(self, np.asarray(tau, dtype=float))
 
+    def guess(self, tau: np.ndarray) -> np.ndarray:
+        """A first x for the Newton inverse: tau / psi'(0)."""
+        return np.asarray(tau, dtype=float) / self.rest_stiffness
+
     def jet(self, tau: np.ndarray, order: int = 4) -> np.ndarray:
         """h and its derivatives at tau, shape (order + 1,) + tau.shape."""
         return inverse_jet(self, np.asarray(tau, dtype=float), order)
@@ -112,39 +116,31 @@ def inverse_jet(spring: Spring, tau: np.ndarray, order: int = 4) -> np.ndarray:
 
 
 def _newton_inverse(spring: Spring, tau: np.ndarray) -> np.ndarray:
-    """Safeguarded Newton for psi(x) = tau, elementwise: a bracket [lo, hi] with
-    psi(lo) <= tau <= psi(hi) found by doubling from the linear guess tau / psi'(0), then
-    Newton steps, a bisection where a step would leave the bracket."""
+    """Safeguarded Newton for psi(x) = tau, elementwise, from ``spring.guess(tau)``: every
+    iterate tightens the bracket [lo, hi] (psi(lo) <= tau <= psi(hi), found from the signs
+    of the residuals, psi being increasing), a step that would leave a known bracket is
+    replaced by its midpoint; it stops when no step moves x by more than NEWTON_TOL
+    relative.  From the guesses below it takes 3-6 steps."""
     t = np.asarray(tau, dtype=float)
     flat = t.ravel()
     if not np.all(np.isfinite(flat)):
         raise InvalidInputError("elastic_torque", "torque is not finite",
                                 value=float(flat[~np.isfinite(flat)][0]))
-    k0 = spring.rest_stiffness
-    x = flat / k0
-    lo, hi = x.copy(), x.copy()
-    span = np.maximum(1.0, np.abs(x))
-    for _ in range(200):              # psi grows at least linearly: doubling terminates
-        f_lo = spring.psi(lo) - flat
-        f_hi = spring.psi(hi) - flat
-        low_bad, high_bad = f_lo > 0, f_hi < 0
-        if not (low_bad.any() or high_bad.any()):
-            break
-        lo = np.where(low_bad, lo - span, lo)
-        hi = np.where(high_bad, hi + span, hi)
-        span = np.where(low_bad | high_bad, 2.0 * span, span)
+    x = spring.guess(flat)
+    lo = np.full(flat.shape, -np.inf)
+    hi = np.full(flat.shape, np.inf)
     for _ in range(_NEWTON_MAX):
         f = spring.psi(x) - flat
         lo = np.where(f <= 0, x, lo)
         hi = np.where(f >= 0, x, hi)
-        d = spring.psi(x, 1)
-        step = f / d
-        xn = x - step
-        out = ~((xn > lo) & (xn < hi)) | ~np.isfinite(xn)
-        xn = np.where(out, 0.5 * (lo + hi), xn)
+        xn = x - f / spring.psi(x, 1)
+        bad = (xn < lo) | (xn > hi) | ~np.isfinite(xn)
+        if bad.any():                # (monotone psi: only where both sides are known)
+            mid = 0.5 * (lo + hi)
+            xn = np.where(bad & np.isfinite(mid), mid, np.where(bad, x, xn))
         done = np.abs(xn - x) <= NEWTON_TOL * np.maximum(1.0, np.abs(x))
         x = xn
-        if np.all(done | (hi - lo <= NEWTON_TOL * np.maximum(1.0, np.abs(x)))):
+        if np.all(done):
             break
     return x.reshape(t.shape)
 
@@ -215,6 +211,8 @@ class PolynomialSpring(Spring):
 
     coefficients: tuple[float, ...]
     kind: str = field(default="polynomial", init=False)
+    _high_first: Any = field(default=None, init=False, repr=False, compare=False)
+    _guide: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         c = tuple(float(v) for v in self.coefficients)
@@ -236,12 +234,31 @@ class PolynomialSpring(Spring):
                                     "all of R (odd degree, positive leading coefficient, "
                                     "psi' > 0)", value=list(c))
         object.__setattr__(self, "coefficients", c)
+        object.__setattr__(self, "_high_first",
+                           [self._poly(k).coef[::-1].copy() for k in range(5)])
+        xs = np.linspace(-self.GUIDE, self.GUIDE, 257)
+        object.__setattr__(self, "_guide", (xs, self.psi(xs)))
 
     def _poly(self, order: int) -> np.polynomial.Polynomial:
         return np.polynomial.Polynomial((0.0,) + self.coefficients).deriv(order)
 
     def psi(self, x: np.ndarray, order: int = 0) -> np.ndarray:
-        return np.asarray(self._poly(order)(np.asarray(x, dtype=float)), dtype=float)
+        c = self._high_first[order]
+        return np.polyval(c, np.asarray(x, dtype=float)) if c.size else \
+            np.zeros_like(np.asarray(x, dtype=float))
+
+    def guess(self, tau: np.ndarray) -> np.ndarray:
+        """Linear interpolation in a table of psi on [-GUIDE, GUIDE] rad, psi's end slopes
+        beyond it (above the root where psi hardens: Newton then descends monotonically)."""
+        xs, ts = self._guide
+        t = np.asarray(tau, dtype=float)
+        x = np.interp(t, ts, xs)
+        s0, s1 = (xs[1] - xs[0]) / (ts[1] - ts[0]), (xs[-1] - xs[-2]) / (ts[-1] - ts[-2])
+        return np.where(t < ts[0], xs[0] + (t - ts[0]) * s0,
+                        np.where(t > ts[-1], xs[-1] + (t - ts[-1]) * s1, x))
+
+    #: half-width of the guide table of the Newton inverse, rad
+    GUIDE = 2.0
 
     def psi_expr(self, x: Any, order: int = 0) -> Any:
         coef = self._poly(order).coef
@@ -437,6 +454,14 @@ class TabulatedSpring(Spring):
             return (F(np.clip(v, x0, x1)) + self.torque[0] * lo + 0.5 * s0 * lo ** 2
                     + self.torque[-1] * hi + 0.5 * s1 * hi ** 2)
         return np.asarray(G(np.asarray(x, dtype=float)) - G(np.zeros(1))[0], dtype=float)
+
+    def guess(self, tau: np.ndarray) -> np.ndarray:
+        """Linear interpolation in the table (its end slopes beyond it)."""
+        x, t = np.asarray(self.deflection), np.asarray(self.torque)
+        tt = np.asarray(tau, dtype=float)
+        s0, s1 = (x[1] - x[0]) / (t[1] - t[0]), (x[-1] - x[-2]) / (t[-1] - t[-2])
+        return np.where(tt < t[0], x[0] + (tt - t[0]) * s0,
+                        np.where(tt > t[-1], x[-1] + (tt - t[-1]) * s1, np.interp(tt, t, x)))
 
     def scaled(self, factor: float) -> "TabulatedSpring":
         return TabulatedSpring(self.deflection, tuple(factor * v for v in self.torque))
