@@ -73,7 +73,7 @@ def _flextopp(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 
 
 def test_examples_command_lists_copies_and_refuses_overwrite(tmp_path):
-    assert len(CASES) == 5
+    assert len(CASES) == 6
     r = _flextopp("examples", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     listed = [line.split()[0] for line in r.stdout.splitlines() if line.startswith("  ")]
