@@ -201,3 +201,15 @@ def test_the_batch_script_of_the_docs_runs_as_written(tmp_path):
     r = subprocess.run([sys.executable, str(small)], capture_output=True, text=True,
                        cwd=tmp_path, timeout=300)
     assert r.returncode == 0 and "['optimal', 'optimal']" in r.stdout, r.stderr[-2000:]
+
+
+def test_a_closed_pipe_is_no_internal_error():
+    # `flextopp robots | head -1`: the reader leaves after one line
+    p = subprocess.Popen([sys.executable, "-m", "flextopp", "robots"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, bufsize=0)
+    assert p.stdout is not None and p.stderr is not None
+    p.stdout.read(10)
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == 0, err
+    assert "internal error" not in err and "Traceback" not in err, err

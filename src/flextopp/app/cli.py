@@ -42,6 +42,7 @@ EXIT_INVALID = 2
 EXIT_SOLVER = 4
 EXIT_INTERNAL = 1
 EXIT_INTERRUPTED = 130
+EXIT_OK = 0                 #: also when the reader of stdout closed it early (a broken pipe)
 #: s of a command's time limit kept for what follows the plan (summary, output files), and
 #: the least a plan gets however long the start took
 AFTER_PLAN, MIN_PLAN_SECONDS = 0.2, 0.5
@@ -369,6 +370,12 @@ def _run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("flextopp: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # the reader of stdout went away (`flextopp robots | head`): stop quietly, as
+        # POSIX tools do; stdout is pointed at /dev/null so the exit flush cannot fail
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except MemoryError:
         if args.debug:
             raise

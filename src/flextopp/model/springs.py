@@ -61,6 +61,11 @@ class Spring:
         """The potential energy stored at x, int_0^x psi (J)."""
         raise NotImplementedError
 
+    def inverse_expr(self, tau: Any, order: int = 0) -> Any:
+        """h^(order)(tau) (order 0..2) as a CasADi expression where h has a closed form,
+        else None (the IPOPT NLP then lifts h(tau) as a variable)."""
+        return None
+
     @property
     def rest_stiffness(self) -> float:
         """psi'(0), N*m/rad."""
@@ -174,6 +179,10 @@ class LinearSpring(Spring):
 
     def energy(self, x: np.ndarray) -> np.ndarray:
         return 0.5 * self.K * np.asarray(x, dtype=float) ** 2
+
+    def inverse_expr(self, tau: Any, order: int = 0) -> Any:
+        return tau / self.K if order == 0 else (1.0 / self.K + 0 * tau if order == 1
+                                                else 0 * tau)
 
     @property
     def rest_stiffness(self) -> float:
@@ -316,6 +325,14 @@ class SinhSpring(Spring):
 
     def energy(self, x: np.ndarray) -> np.ndarray:
         return self.gain / self.rate * (np.cosh(self.rate * np.asarray(x, dtype=float)) - 1.0)
+
+    def inverse_expr(self, tau: Any, order: int = 0) -> Any:
+        import casadi as ca
+        g, a = self.gain, self.rate
+        if order == 0:
+            return ca.asinh(tau / g) / a
+        r2 = g * g + tau * tau
+        return 1.0 / (a * ca.sqrt(r2)) if order == 1 else -tau / (a * r2 * ca.sqrt(r2))
 
     @property
     def rest_stiffness(self) -> float:

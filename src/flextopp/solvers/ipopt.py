@@ -126,17 +126,21 @@ class IpoptSolver:
             base, tor, L1, L2 = forms
             assert base is not None and tor is not None
             for i in range(n):
-                d = ca.SX.sym(f"d{i}", E)
-                lifted.append(d)
-                psi1 = springs[i].psi_expr(d, 1)
-                row = base[i] + W[:, 3 * i] * d
+                sp = springs[i]
+                if sp.inverse_expr(tor[i], 0) is not None:     # h written out (sinh, linear)
+                    H = [sp.inverse_expr(tor[i], k) for k in range(3)]
+                else:                                          # d = h(E) lifted
+                    d = ca.SX.sym(f"d{i}", E)
+                    lifted.append(d)
+                    psi1 = sp.psi_expr(d, 1)
+                    H = [d, 1 / psi1, -sp.psi_expr(d, 2) / psi1 ** 3]
+                    spring_eq.append(sp.psi_expr(d, 0) - tor[i])
+                row = base[i] + W[:, 3 * i] * H[0]
                 if L1 is not None:
-                    row = row + W[:, 3 * i + 1] * L1[i] / psi1
+                    row = row + W[:, 3 * i + 1] * H[1] * L1[i]
                 if L2 is not None:
-                    row = row - W[:, 3 * i + 2] * springs[i].psi_expr(d, 2) / psi1 ** 3 \
-                        * L2[i] * L2[i]
+                    row = row + W[:, 3 * i + 2] * H[2] * L2[i] * L2[i]
                 g.append(row)
-                spring_eq.append(springs[i].psi_expr(d, 0) - tor[i])
         g += [bg, b] + spring_eq
         self._n_bfloor = ug.size + E
         self._n_spring_eq = E * len(spring_eq)
@@ -187,7 +191,8 @@ class IpoptSolver:
                 pvals.append(form.weights.reshape(E, 3 * n).ravel(order="F"))
                 E0 = np.einsum("eik,ek->ei", form.torque.coeffs,
                                np.stack(_monomials_at(X0), axis=1))
-                d0.extend(form.springs[i].inverse(E0[:, i]) for i in range(n))
+                d0.extend(sp.inverse(E0[:, i]) for i, sp in enumerate(form.springs)
+                          if sp.inverse_expr(ca.SX.sym("t"), 0) is None)
             else:
                 sqrt_b, n, mask = entry
                 coeffs, lower, upper = c.scaled()
