@@ -11,8 +11,18 @@ from common import first_nlp, write_section
 STARTS = 20
 
 
-def study(name: str, method: str, N: int = 150, seed: int = 1) -> tuple[str, list[float]]:
-    nlp = first_nlp(name, method, N)
+def study(name: str, method: str, N: int = 150, seed: int = 1,
+          robot: object = None) -> tuple[str, list[float]]:
+    """T from the default start and from STARTS random ones (IPOPT, one solve each);
+    ``robot``: another robot on the built-in case's path and bounds (e.g. other springs)."""
+    if robot is None:
+        nlp = first_nlp(name, method, N)
+    else:
+        import flextopp as ft
+        from flextopp.transcription import transcribe
+        c = ft.load_case(name)
+        nlp = transcribe(robot, c.path, c.bounds, method,  # type: ignore[arg-type]
+                         options=ft.PlanOptions(grid=N))
     grid, u, canon, kappa = nlp.grid, nlp.u, nlp.canon, nlp.kappa()
     solver = solver_for(grid, u, canon)
     rng = np.random.default_rng(seed)

@@ -105,6 +105,27 @@ def main(repeat: int = 7) -> None:
         k0 = 2 * QB_K * QB_A * np.cosh(QB_A * p)
         lines.append(f"| {p:.3f} | {k0:.3f} | {T:.4f}{' (best)' if p == ps[best] else ''} | "
                      f"{pk:.3f} |")
+    # local optima: with sinh springs the problem is no longer one with a single optimum
+    lines += ["", "## Local optima (IPOPT from the default and 20 random starts, N = 150, no "
+              "refinement; bench_multistart's study)", "",
+              "| case | springs | default start T [s] | best T [s] | default - best [rel] | "
+              "starts within 0.05 % of best | plan() T, banded [s] | plan() T, IPOPT [s] |",
+              "|---|---|---|---|---|---|---|---|"]
+    from bench_multistart import study
+    for name in ("qb-2dof", "qb-2dof-vertical"):
+        c = ft.load_case(name)
+        for label, rob in (("linear", c.robot), ("qbmove sinh", c.robot.with_springs(
+                [SinhSpring.antagonistic(QB_K, QB_A, p) for p in presets(c.robot.stiffness)]))):
+            res = np.array(study(name, "ed", robot=rob)[1])
+            fin = res[np.isfinite(res)]
+            best = fin.min()
+            pb = ft.plan(rob, c.path, c.bounds, "ed").duration
+            pi = ft.plan(rob, c.path, c.bounds, "ed",
+                         options=ft.PlanOptions(solver="ipopt")).duration
+            lines.append(f"| {name} | {label} | {res[0]:.6f} | {best:.6f} | "
+                         f"{(res[0] - best) / best:+.1e} | "
+                         f"{int(np.sum(res <= best * (1 + 5e-4)))}/{res.size} | {pb:.6f} | "
+                         f"{pi:.6f} |")
     write_section("springs", lines)
     _figure(case, lin, own, on_nl, on_own, ps, Ts)
 

@@ -287,3 +287,21 @@ def test_simulated_nonlinear_actuator_follows_the_nonlinear_plan_only(case, qbmo
     # the executed peaks of the own plan: within the dense contract and the PD loop's
     # transient (measured 1.000)
     assert not own.exceeded, own.summary()
+
+
+def test_a_preset_sweep_through_batch_plans_each_preset(case, tmp_path):
+    # the real command line over "robot.spring.preset": each row is the plan of its preset
+    import subprocess
+    import sys
+    (tmp_path / "sweep.toml").write_text(
+        "[robot]\nbuiltin = 'qb-2dof'\n[robot.spring]\nlaw = 'qbmove'\nk = 0.0019\n"
+        "a = 8.9992\npreset = 0.6\n[plan]\nmethod = 'ed'\ngrid = 40\n"
+        "[sweep]\n'robot.spring.preset' = [0.45, 0.6]\n")
+    r = subprocess.run([sys.executable, "-m", "flextopp", "batch", "sweep.toml", "--workers",
+                        "0"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    df = ft.read_results(tmp_path / "results.parquet")
+    for p, T in zip(df["robot.spring.preset"], df["T"]):
+        robot = case.robot.with_springs([SinhSpring.antagonistic(QB_K, QB_A, p)] * 2)
+        ref = ft.plan(robot, case.path, case.bounds, "ed", options=ft.PlanOptions(grid=40))
+        assert T == pytest.approx(ref.duration, rel=1e-12)        # the same computation

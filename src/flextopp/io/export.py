@@ -107,6 +107,7 @@ def summary_dict(plan: Plan) -> dict[str, Any]:
         "solve_seconds": plan.solve_seconds, "iterations": plan.iterations,
         "solver": plan.solver,
         "robot": plan.robot.name, "joints": plan.robot.joint_names,
+        "springs": [s.to_spec() for s in plan.robot.springs],
         "message": plan.message,
         "duration_error": plan.duration_error,
         "duration_error_rel": (None if plan.duration_error is None
@@ -157,6 +158,9 @@ _ITERATIONS_OF = {"banded": "banded", "ipopt": "IPOPT"}
 
 def summary_text(plan: Plan) -> str:
     lines = [f"method {plan.method.name} on {plan.robot.name}: status {plan.status.value}"]
+    if not plan.robot.linear_springs:
+        lines.append("  springs: " + "; ".join(f"{nm} {s.describe()}" for nm, s in
+                                               zip(plan.robot.joint_names, plan.robot.springs)))
     if plan.b is None and plan.iterations == 0:
         lines.append("  no trajectory: decided before solving")
     else:
