@@ -13,8 +13,7 @@ import pytest
 
 import flextopp as ft
 from flextopp.app import casefile
-from flextopp.app.casefile import (CaseFile, Output, key_lines, load_case_file,
-                                   load_case_text, parse_spec)
+from flextopp.app.casefile import CaseFile, Output, load_case_file, load_case_text, parse_spec
 from flextopp.core.constraints import Bound, Bounds, Method
 from flextopp.errors import InvalidInputError
 from flextopp.model.robot import Robot, example_robot_data_dir
@@ -313,41 +312,6 @@ def test_file_problems(tmp_path):
         load_case_file(f)
     f.write_text("\ufeff" + R)                      # a byte-order mark is fine
     assert load_case_file(f).robot.name == "qb-2dof"
-
-
-# ------------------------------------------------------------------- the line locator
-def test_key_lines():
-    text = """# [not] = 1
-a.b = 1            # dotted at top level
-"q.k" = "x [y] = 2 # z"
-[t]
-m = '''
-[fake]
-'''
-arr = [
-  1,
-  { c = 3 },
-]
-[t.sub]
-k = 2
-[[list]]
-x = 1
-[[list]]
-x = 2
-[list.inner]
-y = 3
-"""
-    lines = key_lines(text)
-    assert lines[("a", "b")] == 2 and lines[("a",)] == 2
-    assert lines[("q.k",)] == 3
-    assert lines[("t",)] == 4 and lines[("t", "m")] == 5 and ("fake",) not in lines
-    assert lines[("t", "arr")] == 8 and lines[("t", "arr", 0)] == 9
-    assert lines[("t", "arr", 1, "c")] == 10
-    assert lines[("t", "sub")] == 12 and lines[("t", "sub", "k")] == 13
-    assert lines[("list", 0, "x")] == 15 and lines[("list", 1, "x")] == 17
-    assert lines[("list", 1, "inner", "y")] == 19
-    assert key_lines("[a]\r\nb = [\r\n 1,\r\n 2]\r\n")[("a", "b", 1)] == 4
-    assert key_lines("[a\nb = ") == {("a",): 1, ("a", "b"): 2}   # never raises
 
 
 # ------------------------------------------------------------------- the real command line

@@ -235,11 +235,10 @@ def test_nonlinear_plan_against_time_domain_optimal_control(case, qbmove_robot, 
             "motor_torque", "elastic_deflection")}
     q0, q1 = case.path(np.array([0.0]), 0)[0], case.path(np.array([1.0]), 0)[0]
     # the time-domain OCP is nonconvex: IPOPT's local optimum depends on its start (from
-    # T_guess = 0.7-1.0 s it stops at 0.7056-0.7060 s, from 1.5-2.0 s at 0.70326 s); the
-    # better of two starts
-    T = min(elastic_time_domain_ocp(q0, q1, qbmove_robot.stiffness, qbmove_robot.motor_inertia,
-                                    0.0, bnd, steps=200, T_guess=g, inverse=inv)
-            for g in (1.0, 2.0))
+    # T_guess = 0.7-1.0 s it stops at 0.7056-0.7060 s, from 1.5-2.0 s at 0.70326 s, the
+    # lower: measured once for this test, bench_springs.py shows the plan's local optima)
+    T = elastic_time_domain_ocp(q0, q1, qbmove_robot.stiffness, qbmove_robot.motor_inertia,
+                                0.0, bnd, steps=200, T_guess=2.0, inverse=inv)
     # the issue's target: within 0.1 % (the oracle's piecewise-constant snap on 200 time
     # steps makes its T slightly longer: measured +0.044 %)
     assert qbmove_plan.duration == pytest.approx(T, rel=1e-3)
@@ -261,10 +260,45 @@ def test_nonlinear_plan_holds_its_bounds_densely_and_in_time(case, qbmove_plan):
     assert np.max(np.abs(sig["motor_torque"]) / case.bounds.motor_torque.upper) > 0.99
 
 
+@pytest.mark.slow
+def test_moving_start_with_nonlinear_springs_against_time_domain_ocp(case, qbmove_robot):
+    import casadi as ca
+    x0 = (0.0, 0.5, 1.0, 0.0)
+    inv = [lambda t, s=s: ca.asinh(t / s.gain) / s.rate for s in qbmove_robot.springs]
+    bnd = {k: float(np.max(getattr(case.bounds, k).upper)) for k in
+           ("link_velocity", "link_acceleration", "motor_angle", "motor_velocity",
+            "motor_torque", "elastic_deflection")}
+    # the better of two starts of the nonconvex OCP (as above)
+    T = min(elastic_time_domain_ocp(case.path.q_start, case.path.q_end, qbmove_robot.stiffness,
+                                    qbmove_robot.motor_inertia, 0.0, bnd, steps=200,
+                                    T_guess=g, x0=x0, inverse=inv) for g in (1.0, 2.0))
+    p = ft.plan(qbmove_robot, case.path, case.bounds, "ed", start=ft.PathState(*x0[1:]))
+    assert p.status is ft.Status.OPTIMAL
+    # within 0.1 % (the OCP's 200 time steps make it the longer one)
+    assert p.duration == pytest.approx(T, rel=1e-3) and p.duration <= T * (1 + 1e-5)
+    # the start's equality rows to the solvers' row relaxation, as for linear springs
+    np.testing.assert_allclose(p.state_at(0.0).derivatives(), x0[1:], rtol=1e-6, atol=1e-6)
+
+
+def test_measured_robot_state_with_nonlinear_springs(case, qbmove_robot, qbmove_plan):
+    # a state sampled from the plan, given as motor and link measurements: the path state
+    # it implies is the plan's (theta - q = h(tau_e) inverted through psi)
+    t = 0.3
+    tr = qbmove_plan.sample(1000.0)
+    k = int(np.argmin(np.abs(tr.t - t)))
+    sig = tr.signals
+    rs = ft.RobotState(q=tr.q[k], q_dot=sig["link_velocity"][k], theta=sig["motor_angle"][k],
+                       theta_dot=sig["motor_velocity"][k])
+    from flextopp.transcription.boundary import path_state_from_robot
+    st = path_state_from_robot(qbmove_robot, case.path, rs)
+    ref = qbmove_plan.state_at(float(tr.t[k]))
+    # the fit is exact up to the sampled signals' round-off and the closest-point search
+    # (1e-9 relative here)
+    np.testing.assert_allclose([st.s, *st.derivatives()], [ref.s, *ref.derivatives()],
+                               rtol=1e-7, atol=1e-7)
+
+
 def test_nonlinear_springs_are_refused_where_not_supported(case, qbmove_robot):
-    with pytest.raises(InvalidInputError, match="linear springs"):
-        ft.plan(qbmove_robot, case.path, case.bounds, "ed",
-                start=ft.PathState(s_dot=0.5))
     with pytest.raises(InvalidInputError, match="global solver takes linear springs"):
         ft.plan(qbmove_robot, case.path, case.bounds, "ed",
                 options=ft.PlanOptions(solver="global", grid=8, time_limit=5))

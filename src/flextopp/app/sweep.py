@@ -34,7 +34,8 @@ import numpy as np
 
 from ..errors import InvalidInputError
 from ..path.states import PathState
-from .casefile import CaseSpec, KeyPath, key_lines, parse_data, read_case_data
+from .casefile import CaseSpec, parse_data, read_case_data
+from .tomllines import KeyPath, key_lines
 
 __all__ = ["Sweep", "ExpandedCase", "expand_sweep", "load_sweep", "spec_states", "SWEEP_MODES",
            "MAX_CASES"]

@@ -215,6 +215,24 @@ def j_vec(colE, SE, colG, SG, gr, dc, E):  # pragma: no cover - compiled
     return out
 
 
+@njit(cache=True, inline="always", error_model="numpy", fastmath=_FAST)
+def _add_block(S, A, j, ab, T):  # pragma: no cover - compiled
+    """ab[:, j:j + 5] += the lower band of S' A S (S: a point's 4 x 5 state map, A: a
+    symmetric 4 x 4 block in the states; T: 4 x 5 workspace)."""
+    for x in range(4):
+        for bb in range(5):
+            acc = 0.0
+            for yy in range(4):
+                acc += A[x, yy] * S[yy, bb]
+            T[x, bb] = acc
+    for aa in range(5):
+        for bb in range(aa + 1):
+            acc = 0.0
+            for x in range(4):
+                acc += S[x, aa] * T[x, bb]
+            ab[aa - bb, j + bb] += acc
+
+
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def assemble(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gauss_h, n):  # pragma: no cover
     """Lower band (5, n) of sum_rows (y_i Hess(row_i) + sig_i grad(row_i) grad(row_i)')
@@ -275,20 +293,7 @@ def assemble(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gauss_h, n):  # pr
         for x in range(4):
             for yy in range(x + 1, 4):
                 A[x, yy] = A[yy, x]
-        S = SE[e]
-        j = colE[e]
-        for x in range(4):
-            for bb in range(5):
-                acc = 0.0
-                for yy in range(4):
-                    acc += A[x, yy] * S[yy, bb]
-                T[x, bb] = acc
-        for aa in range(5):
-            for bb in range(aa + 1):
-                acc = 0.0
-                for x in range(4):
-                    acc += S[x, aa] * T[x, bb]
-                ab[aa - bb, j + bb] += acc
+        _add_block(SE[e], A, colE[e], ab, T)
     base = R * E + E
     for gg in range(colG.size):
         cg = gauss_h[gg] + sig[base + gg]
@@ -307,20 +312,7 @@ def add_point_blocks(colE, SE, A, ab):  # pragma: no cover - compiled
     springs)."""
     T = np.zeros((4, 5))
     for e in range(colE.size):
-        S = SE[e]
-        j = colE[e]
-        for x in range(4):
-            for bb in range(5):
-                acc = 0.0
-                for yy in range(4):
-                    acc += A[e, x, yy] * S[yy, bb]
-                T[x, bb] = acc
-        for aa in range(5):
-            for bb in range(aa + 1):
-                acc = 0.0
-                for x in range(4):
-                    acc += S[x, aa] * T[x, bb]
-                ab[aa - bb, j + bb] += acc
+        _add_block(SE[e], A[e], colE[e], ab, T)
     return ab
 
 

@@ -200,8 +200,10 @@ def path_state_from_robot(robot: Robot, path: Path, state: RobotState, *,
     * s: the closest point of the path to q (dense sampling, then Newton on |q(s) - q|^2);
       off the path if the distance exceeds ``tolerance`` rad;
     * s_dot from q_dot = q' s_dot (least squares; the residual must vanish: q_dot tangent);
-    * s_ddot from the elastic torque K (theta - q) = m s_ddot + c s_dot^2 + g;
-    * s_dddot from theta_dot = s_dot q' + K^-1 (d tau_e / dt), with
+    * s_ddot from the elastic torque K (theta - q) = m s_ddot + c s_dot^2 + g (a nonlinear
+      spring's psi(theta - q));
+    * s_dddot from theta_dot = s_dot q' + K^-1 (d tau_e / dt) (d tau_e / dt =
+      psi'(theta - q) (theta_dot - q_dot) for a nonlinear spring), with
       d tau_e / dt = s_dot m' s_ddot + m s_dddot + c' s_dot^3 + 2 c s_dot s_ddot + g' s_dot.
 
     The residuals of these over-determined (n equations, one unknown) fits are checked
@@ -242,13 +244,18 @@ def path_state_from_robot(robot: Robot, path: Path, state: RobotState, *,
     sd = max(sd, 0.0)
     K = np.asarray(robot.stiffness, dtype=float)
     m, c, g = pd.m[0], pd.c[0], pd.g[0]
-    tau = K * (th - q)
+    springs = robot.springs
+    x = th - q
+    tau = K * x if robot.linear_springs else np.array(
+        [s.psi(np.array([xi]))[0] for s, xi in zip(springs, x)])
     rhs = tau - c * sd ** 2 - g
     sdd = float(m @ rhs / (m @ m))
     _check_residual(f"{field}.theta", rhs - m * sdd, float(np.abs(tau).max()), tolerance,
-                    names, "the spring torques K (theta - q) are not those of any "
+                    names, "the spring torques (K (theta - q), or psi(theta - q)) are not those of any "
                     "acceleration along the path (the state is not consistent with the model)")
-    taud = K * (thd - sd * q1)
+    rate = K if robot.linear_springs else np.array(
+        [s.psi(np.array([xi]), 1)[0] for s, xi in zip(springs, x)])
+    taud = rate * (thd - sd * q1)
     rhs = taud - (sd * pd.m1[0] * sdd + pd.c1[0] * sd ** 3 + 2 * c * sd * sdd + pd.g1[0] * sd)
     sddd = float(m @ rhs / (m @ m))
     _check_residual(f"{field}.theta_dot", rhs - m * sddd, float(np.abs(taud).max()),
@@ -384,13 +391,6 @@ def resolve_boundary(robot: Robot, path: Path, start: PathState | RobotState | N
     state is one of the parent path (``plan.state_at`` on the parent, then
     ``plan(SubPath(parent, state.s), start=state)``), converted by :meth:`SubPath.state`
     and planned from the sub-path's start (``end`` stays in the coordinate of ``path``)."""
-    if not robot.linear_springs:
-        for field, st in (("start", start), ("end", end)):
-            if isinstance(st, RobotState) or (isinstance(st, PathState)
-                                              and not st.validated(field).is_rest):
-                raise InvalidInputError(field, "a boundary state in motion needs linear "
-                                        "springs (a robot with nonlinear springs plans from "
-                                        "rest to rest)", value=type(st).__name__)
     if isinstance(start, RobotState):
         start = path_state_from_robot(robot, path, start, field="start")
     if start is not None and not isinstance(start, PathState):
