@@ -274,6 +274,10 @@ class SpringRows:
         self.weights = (np.ascontiguousarray(np.stack([form.weights[:, j, :] for form, j in forms], axis=1))
                         if forms else np.zeros((0, 0, 3)))
         self.springs = [form.springs[j] for form, j in forms]
+        self._l1, self._l2 = np.maximum(idx[:, 2], 0), np.maximum(idx[:, 3], 0)
+        absent = np.concatenate([self.weights[:, idx[:, 2] < 0, 1].ravel(),
+                                 self.weights[:, idx[:, 3] < 0, 2].ravel()])
+        assert not np.any(absent), "a weight of an absent inner form must be 0"
         # h is evaluated once per distinct (E, spring): its slot and the families using it
         pairs: dict[tuple[int, int], tuple[Spring, list[int]]] = {}
         for f, s in enumerate(self.springs):
@@ -333,17 +337,11 @@ class SpringRows:
     def values_from_inner(self, inner: np.ndarray) -> np.ndarray:
         """The rows' values (P, F) from the inner forms' values (P, Fi)."""
         h = self.inverse_jets(inner, 2)
-        base, L1, L2 = self.idx[:, 0], self.idx[:, 2], self.idx[:, 3]
         w = self.weights
-        val = inner[:, base] + w[:, :, 0] * h[0]
-        has1, has2 = L1 >= 0, L2 >= 0
-        if has1.any():
-            l1 = np.where(has1[None, :], inner[:, np.maximum(L1, 0)], 0.0)
-            val = val + w[:, :, 1] * h[1] * l1
-        if has2.any():
-            l2 = np.where(has2[None, :], inner[:, np.maximum(L2, 0)], 0.0)
-            val = val + w[:, :, 2] * h[2] * l2 * l2
-        return val
+        # an absent L1 or L2 has weight 0 (spring_form): any inner value may stand in
+        l1, l2 = inner[:, self._l1], inner[:, self._l2]
+        return (inner[:, self.idx[:, 0]] + w[:, :, 0] * h[0] + w[:, :, 1] * h[1] * l1
+                + w[:, :, 2] * h[2] * l2 * l2)
 
     def _values_only(self, X: np.ndarray) -> np.ndarray:
         mu, _, _ = _monomial_derivatives(X)

@@ -262,6 +262,7 @@ class _Rows:
             lo_f = np.where(free, -1.0, lo_f); hi_f = np.where(free, 1.0, hi_f)
         elif self.spring is not None:
             self.spring_free = np.zeros((E, R_all - R), dtype=bool)
+        self.any_free = bool(self.spring is not None and self.spring_free.any())
         # point-major: the kernels' inner loops over the families run over contiguous memory
         self.C = np.ascontiguousarray(self.C.transpose(1, 0, 2))
         lo_f, hi_f = lo_f.T, hi_f.T
@@ -395,7 +396,7 @@ class _MainNLP:
             K.family_values(sr.C, sr.sq, X, inner)
             with np.errstate(all="ignore"):
                 sv = sr.values_from_inner(inner.reshape(X.shape[0], -1))
-            r[rw.spring_rows] = np.where(rw.spring_free, 0.0, sv)
+            r[rw.spring_rows] = np.where(rw.spring_free, 0.0, sv) if rw.any_free else sv
             v = (r, float(f)) if np.all(np.isfinite(sv)) else None
         self._last_values = (x, v, X, bg)
         return v
@@ -433,9 +434,11 @@ class _MainNLP:
         K.family_values(sr.C, sr.sq, self.X, inner)
         h = sr.inverse_jets(inner.reshape(self.X.shape[0], -1), 4)
         _, g, H = K.spring_jet(sr.C, sr.sq, sr.idx, sr.weights, h, self.X)
-        free = rw.spring_free
-        g = np.where(free[:, :, None], 0.0, g)
-        self.spring_hess = np.where(free[:, :, None, None], 0.0, H)
+        if rw.any_free:
+            free = rw.spring_free
+            g = np.where(free[:, :, None], 0.0, g)
+            H = np.where(free[:, :, None, None], 0.0, H)
+        self.spring_hess = H
         self.spring_grad = g
         self.gr = np.ascontiguousarray(np.concatenate([self.gr_lin, g], axis=1))
         self.r_lin = self.r[rw.lin_rows]
