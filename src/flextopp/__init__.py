@@ -33,7 +33,7 @@ _LAZY = {
     "Quantity": "core.quantities",
     "Path": "path", "SplinePath": "path", "StraightPath": "path", "CartesianPath": "path",
     "EndClusteredPath": "path", "PathState": "path.states", "SubPath": "path.states",
-    "RobotState": "transcription.boundary", "JoinedPath": "path.segments",
+    "RobotState": "path.states", "JoinedPath": "path.segments",
     "plan_segments": "app.segments", "SegmentedPlan": "app.segments",
     "Robot": "model.robot",
     "Spring": "model.springs", "LinearSpring": "model.springs",
@@ -81,7 +81,6 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .options import PlanOptions
     from .path import CartesianPath, EndClusteredPath, Path, SplinePath, StraightPath
     from .path.segments import JoinedPath
-    from .path.states import PathState, SubPath
-    from .transcription.boundary import RobotState
+    from .path.states import PathState, RobotState, SubPath
     from .planner import plan
     from .result import Certificate, Infeasibility, Plan, SampledTrajectory, Status, Verification

@@ -39,8 +39,8 @@ from .path import Path
 from .result import Certificate, Infeasibility, Plan, Status
 from .solvers import local_solver
 from .solvers.base import Effort, LocalSolution, SolveOutcome
-from .path.states import PathState, RemainderRetiming
-from .transcription.boundary import Ends, RobotState, end_state_violation, resolve_boundary
+from .path.states import PathState, RemainderRetiming, RobotState
+from .transcription.boundary import Ends, end_state_violation, resolve_boundary
 from .transcription.problem import (Transcription, remainder_problem, scaled_constraints,
                                     transcribe)
 from .transcription.quartic import PiecewiseQuartic

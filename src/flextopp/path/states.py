@@ -19,7 +19,20 @@ from ..errors import InvalidInputError, PathError
 from .base import MAX_ORDER, Path, check_s
 from .retiming import EndClusteredPath
 
-__all__ = ["PathState", "SubPath", "REST", "RemainderRetiming"]
+__all__ = ["PathState", "RobotState", "SubPath", "REST", "RemainderRetiming"]
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """A measured state of the elastic robot: link angles q and rates q_dot (on the path),
+    motor angles theta and rates theta_dot (after the gear), each of length n.  A plan's
+    start (:func:`flextopp.plan`) converts it to the :class:`PathState` it implies
+    (:func:`flextopp.transcription.boundary.path_state_from_robot`)."""
+
+    q: np.ndarray
+    q_dot: np.ndarray
+    theta: np.ndarray
+    theta_dot: np.ndarray
 
 
 @dataclass(frozen=True)

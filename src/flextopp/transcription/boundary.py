@@ -28,11 +28,11 @@ from ..core.quantities import LinearForm, Quantity
 from ..errors import InvalidInputError
 from ..model.robot import Robot
 from ..path import EndClusteredPath, Path
-from ..path.states import PathState, SubPath
+from ..path.states import PathState, RobotState, SubPath
 from .quartic import PiecewiseQuartic
 
 __all__ = ["fixed_count", "retimed_state", "boundary_rows", "state_on_retimed",
-           "RobotState", "path_state_from_robot", "free_state_intervals", "END_NAMES",
+           "path_state_from_robot", "free_state_intervals", "END_NAMES",
            "end_state_violation", "admit_boundary", "plan_state_at", "BOUNDARY_TOLERANCE",
            "Ends", "resolve_boundary", "PARENT_S_TOLERANCE",
            "SampledMotion"]
@@ -150,17 +150,6 @@ def free_state_intervals(c: CanonicalConstraint, e: int, fixed: dict[int, float]
             linear.append((j, var, sq * slope, sq * offset))
     return values, linear
 
-
-
-@dataclass(frozen=True)
-class RobotState:
-    """A measured state of the elastic robot: link angles q and rates q_dot (on the path),
-    motor angles theta and rates theta_dot (after the gear), each of length n."""
-
-    q: np.ndarray
-    q_dot: np.ndarray
-    theta: np.ndarray
-    theta_dot: np.ndarray
 
 
 #: default tolerance of :func:`path_state_from_robot`: rad (and rad/s, N m relative)
