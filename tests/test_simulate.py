@@ -7,7 +7,7 @@ import pytest
 import flextopp as ft
 
 from flextopp.errors import InvalidInputError
-from flextopp.app.simulate import SimulationOptions, locked_motor_energy, simulate
+from flextopp.simulation import SimulationOptions, locked_motor_energy, simulate
 from tolerances import PEAK
 
 #: perfect model: references are sampled at 1 kHz and interpolated linearly (error

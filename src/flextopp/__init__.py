@@ -8,8 +8,10 @@ The pipeline, one layer per folder, each importing only the layers before it:
   :mod:`flextopp.solvers` (the banded interior-point solver, the default; IPOPT; lifted
   program, relaxation, SCIP) ->
   :mod:`flextopp.result`, :mod:`flextopp.trajectory`, :mod:`flextopp.verify` ->
-  :mod:`flextopp.planner` (``plan``) -> :mod:`flextopp.io` (exports, plots) ->
-  :mod:`flextopp.app` (command line, case files, reproduction, simulation).
+  :mod:`flextopp.planner` (``plan``) -> :mod:`flextopp.segments` (plans over joined
+  paths), :mod:`flextopp.simulation` (execution on the simulated robot) ->
+  :mod:`flextopp.io` (exports, plots) -> :mod:`flextopp.app` (command line, case files,
+  reproduction, batches).
 
 The names below are loaded on first use, so that ``import flextopp`` loads neither
 Pinocchio nor a solver.
@@ -34,7 +36,7 @@ _LAZY = {
     "Path": "path", "SplinePath": "path", "StraightPath": "path", "CartesianPath": "path",
     "EndClusteredPath": "path", "PathState": "path.states", "SubPath": "path.states",
     "RobotState": "path.states", "JoinedPath": "path.segments",
-    "plan_segments": "app.segments", "SegmentedPlan": "app.segments",
+    "plan_segments": "segments", "SegmentedPlan": "segments",
     "Robot": "model.robot",
     "Spring": "model.springs", "LinearSpring": "model.springs",
     "PolynomialSpring": "model.springs", "SinhSpring": "model.springs",
@@ -42,7 +44,7 @@ _LAZY = {
     "PlanOptions": "options", "plan": "planner",
     "Plan": "result", "Status": "result", "Certificate": "result",
     "SampledTrajectory": "result", "Verification": "result", "Infeasibility": "result",
-    "simulate": "app.simulate", "SimulationOptions": "app.simulate",
+    "simulate": "simulation", "SimulationOptions": "simulation",
     "load_case_file": "app.casefile",
     "plan_many": "app.batch", "read_results": "app.batch",
     "Sweep": "app.sweep", "expand_sweep": "app.sweep",
@@ -69,8 +71,6 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .app.batch import plan_many, read_results
     from .app.casefile import load_case_file
-    from .app.segments import SegmentedPlan, plan_segments
-    from .app.simulate import SimulationOptions, simulate
     from .app.sweep import Sweep, expand_sweep
     from .cases import BUILTIN_NAMES, BuiltinCase, load_case, load_robot
     from .core.constraints import Bound, Bounds, Method
@@ -83,4 +83,6 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .path.segments import JoinedPath
     from .path.states import PathState, RobotState, SubPath
     from .planner import plan
+    from .segments import SegmentedPlan, plan_segments
+    from .simulation import SimulationOptions, simulate
     from .result import Certificate, Infeasibility, Plan, SampledTrajectory, Status, Verification

@@ -34,7 +34,7 @@ from ..result import Plan, Status
 from .casefile import CaseFile, Output, load_case_file
 from .outputs import check_outputs, targets, with_out, write_outputs
 from .reproduce import progress, reproduce_simulated, reproduce_table
-from .simulate import SimulationOptions, simulate
+from ..simulation import SimulationOptions, simulate
 
 EXIT = {Status.OPTIMAL: 0, Status.INFEASIBLE: 3, Status.ITERATION_LIMIT: 4,
         Status.TIME_LIMIT: 4, Status.SOLVER_FAILURE: 4, Status.BOUND_EXCEEDED: 5}

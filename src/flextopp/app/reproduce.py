@@ -9,7 +9,7 @@ from ..core.constraints import Method
 from ..options import PlanOptions
 from ..planner import plan
 from ..result import Plan
-from .simulate import SimulationOptions, simulate
+from ..simulation import SimulationOptions, simulate
 
 __all__ = ["reproduce_table", "reproduce_simulated", "progress", "PAPER_TABLE_I",
            "PAPER_TABLE_II"]

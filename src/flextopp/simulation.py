@@ -29,11 +29,11 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..errors import InvalidInputError
-from ..core.quantities import Quantity
-from ..model.springs import Spring, check_springs
-from ..result import PEAK_TOLERANCE, Plan, SampledTrajectory
-from ..verify import normalised
+from .errors import InvalidInputError
+from .core.quantities import Quantity
+from .model.springs import Spring, check_springs
+from .result import PEAK_TOLERANCE, Plan, SampledTrajectory
+from .verify import normalised
 
 #: rad: the link counts as arrived once it stays this close to the goal
 SETTLE_TOL = 1e-3

@@ -15,17 +15,17 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from ..core.constraints import Bounds, Method
-from ..core.quantities import Quantity
-from ..errors import InvalidInputError
-from ..model.robot import Robot
-from ..options import PlanOptions
-from ..path import Path, SplinePath
-from ..path.segments import JoinedPath, tangent_lengths
-from ..path.states import PathState
-from ..planner import plan
-from ..result import Plan, SampledTrajectory, Status
-from ..trajectory import signals_at
+from .core.constraints import Bounds, Method
+from .core.quantities import Quantity
+from .errors import InvalidInputError
+from .model.robot import Robot
+from .options import PlanOptions
+from .path import Path, SplinePath
+from .path.segments import JoinedPath, tangent_lengths
+from .path.states import PathState
+from .planner import plan
+from .result import Plan, SampledTrajectory, Status
+from .trajectory import signals_at
 
 __all__ = ["plan_segments", "SegmentedPlan", "JUNCTIONS"]
 
