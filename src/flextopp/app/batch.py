@@ -23,17 +23,13 @@ How a batch runs:
 from __future__ import annotations
 
 import argparse
-import atexit
 import hashlib
 import json
 import logging
 import math
 import os
 import pickle
-import select
 import signal
-import struct
-import subprocess
 import sys
 import threading
 import time
@@ -51,6 +47,7 @@ from ..core.quantities import Quantity
 from ..errors import InvalidInputError, SolverError, import_extra
 from ..path.states import PathState
 from ..progress import Progress, ProgressLike, logger
+from .child import close_children, run_limited
 from .casefile import (BuiltinRobotSpec, CaseFile, CaseSpec, build_case, parse_data,
                        read_case_data)
 from .sweep import Sweep, spec_states
@@ -197,179 +194,6 @@ def run_case(task: CaseTask) -> dict[str, Any]:
     return row
 
 
-# ------------------------------------------------------------- time-limited cases: a child
-_FRAME = struct.Struct(">Q")
-#: a child's start: imports and the warm-up plan, which on a fresh install compiles the
-#: solver's numba kernels (~6 s on a quiet 2-core machine, several times that under load)
-_READY_SECONDS = 300.0
-
-
-def _send(fd: int, obj: object) -> None:
-    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    view = memoryview(_FRAME.pack(len(data)) + data)
-    while view:
-        view = view[os.write(fd, view):]
-
-
-def _read_exact(fd: int, n: int, deadline: float | None) -> bytes | None:
-    """``n`` bytes from ``fd``; None at end of file; TimeoutError past ``deadline``."""
-    buf = bytearray()
-    while len(buf) < n:
-        wait = None if deadline is None else deadline - time.monotonic()
-        if wait is not None and wait <= 0:
-            raise TimeoutError
-        ready, _, _ = select.select([fd], [], [], wait)
-        if not ready:
-            raise TimeoutError
-        chunk = os.read(fd, min(n - len(buf), 1 << 20))
-        if not chunk:
-            return None
-        buf += chunk
-    return bytes(buf)
-
-
-def _recv(fd: int, deadline: float | None = None) -> Any:
-    head = _read_exact(fd, _FRAME.size, deadline)
-    if head is None:
-        raise EOFError
-    body = _read_exact(fd, _FRAME.unpack(head)[0], deadline)
-    if body is None:
-        raise EOFError
-    return pickle.loads(body)
-
-
-def _die_with_parent() -> None:
-    """Linux: SIGKILL this process when the thread that started it ends."""
-    try:
-        import ctypes
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL)            # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):           # pragma: no cover - other systems
-        pass
-
-
-def _warm_up() -> None:
-    """Two small plans before the clock of the first case starts: they import the planner
-    and load the banded solver's compiled kernels (compile them, on a fresh install, which
-    alone can take longer than a case's time limit), those of nonlinear springs too."""
-    from ..cases import load_case
-    from ..options import PlanOptions
-    from ..planner import plan
-    from ..model.springs import PolynomialSpring
-    case = load_case("qb-2dof")
-    opts = PlanOptions(grid=8, accuracy=False)
-    plan(case.robot, case.path, case.bounds, "ed", options=opts)
-    # and the kernels of nonlinear springs' rows (a degree-1 polynomial takes their path)
-    springs = tuple(PolynomialSpring((float(k),)) for k in case.robot.stiffness)
-    plan(case.robot.with_springs(springs), case.path, case.bounds, "ed", options=opts)
-
-
-def _child_main() -> None:
-    """The loop of a planning child: cases in, rows out, until its input closes."""
-    rfd, wfd = int(sys.argv[1]), int(sys.argv[2])
-    _die_with_parent()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)      # the parent handles Ctrl-C
-    _warm_up()
-    _send(wfd, "ready")
-    while True:
-        try:
-            task = _recv(rfd)
-        except EOFError:
-            return
-        _send(wfd, run_case(task))
-
-
-class _Child:
-    """A child process that plans cases, so that one past its time limit can be stopped
-    (with the processes it started: it leads its own process group)."""
-
-    def __init__(self) -> None:
-        c_in, p_out = os.pipe()
-        p_in, c_out = os.pipe()
-        self.proc = subprocess.Popen(
-            [sys.executable, "-c", "from flextopp.app.batch import _child_main; _child_main()",
-             str(c_in), str(c_out)], pass_fds=(c_in, c_out), stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL, start_new_session=True)   # its own process group
-        os.close(c_in)
-        os.close(c_out)
-        self.fd_out, self.fd_in = p_out, p_in
-        try:
-            if _recv(self.fd_in, time.monotonic() + _READY_SECONDS) != "ready":
-                raise EOFError
-        except (EOFError, TimeoutError):
-            self.close()
-            raise ChildProcessError("the planning process did not start") from None
-
-    def run(self, task: CaseTask, limit: float) -> dict[str, Any]:
-        t0 = time.perf_counter()
-        try:
-            _send(self.fd_out, task)
-            row: dict[str, Any] = _recv(self.fd_in, time.monotonic() + limit)
-            return row
-        except TimeoutError:
-            self.close()
-            return {"status": "time_limit", "error_type": "TimeoutError",
-                    "error_message": f"no result within the per-case time limit of "
-                    f"{limit:g} s (its planning process was stopped)",
-                    "wall_seconds": time.perf_counter() - t0}
-        except (EOFError, BrokenPipeError, OSError):
-            self.close()
-            rc = self.proc.returncode
-            how = f"signal {-rc}" if rc is not None and rc < 0 else f"exit code {rc}"
-            return {"status": "error", "error_type": "ChildProcessError",
-                    "error_message": f"the planning process died ({how})",
-                    "wall_seconds": time.perf_counter() - t0}
-
-    def close(self) -> None:
-        for fd in (self.fd_out, self.fd_in):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
-        if self.proc.poll() is None:
-            try:        # the group: also a child of the case's own (SCIP runs in one)
-                os.killpg(self.proc.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                self.proc.kill()
-        self.proc.wait()
-
-
-#: planning children of this process, one per thread that ran a time-limited case; a child
-#: is dropped after a time-out or a crash (the next case starts a new one), all are stopped
-#: at exit
-_CHILDREN: dict[tuple[int, int], _Child] = {}
-_CHILDREN_LOCK = threading.Lock()
-
-
-def _close_children() -> None:
-    with _CHILDREN_LOCK:
-        mine = [k for k in _CHILDREN if k[0] == os.getpid()]
-        children = [_CHILDREN.pop(k) for k in mine]
-    for c in children:
-        c.close()
-
-
-atexit.register(_close_children)
-
-
-def _run_limited(task: CaseTask, limit: float) -> dict[str, Any]:
-    key = (os.getpid(), threading.get_ident())
-    with _CHILDREN_LOCK:
-        child = _CHILDREN.get(key)
-    if child is None or child.proc.poll() is not None:
-        try:
-            child = _Child()
-        except ChildProcessError as exc:
-            return _failure("error", exc)
-        with _CHILDREN_LOCK:
-            _CHILDREN[key] = child
-    row = child.run(task, limit)
-    if child.proc.poll() is not None:
-        with _CHILDREN_LOCK:
-            _CHILDREN.pop(key, None)
-    return row
-
-
 def _worker_address() -> str:
     try:
         from distributed import get_worker
@@ -378,10 +202,15 @@ def _worker_address() -> str:
         return "in-process"
 
 
+#: what a planning child runs per case (:func:`flextopp.app.child.run_limited`)
+RUN_CASE = "flextopp.app.batch:run_case"
+
+
 def execute(task: CaseTask) -> dict[str, Any]:
     """The task of a batch: :func:`run_case`, in a child process under the time limit if
     there is one, and the worker's address."""
-    row = run_case(task) if task.time_limit is None else _run_limited(task, task.time_limit)
+    row = run_case(task) if task.time_limit is None else run_limited(RUN_CASE, task,
+                                                                      task.time_limit)
     row["worker"] = _worker_address()
     return row
 
@@ -902,7 +731,7 @@ def _run_serial(items: Sequence[_Item], results: _Results, prog: _Progress,
             prog.update(results.add(it, row)["status"])
             results.maybe_flush()
     finally:
-        _close_children()
+        close_children()
 
 
 def run_batch(batch: Batch, *, client: Any = None, workers: int | None = None,
