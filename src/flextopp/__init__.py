@@ -46,7 +46,7 @@ _LAZY = {
     "SampledTrajectory": "result", "Verification": "result", "Infeasibility": "result",
     "simulate": "simulation", "SimulationOptions": "simulation",
     "load_case_file": "app.casefile",
-    "plan_many": "app.batch", "read_results": "app.batch",
+    "plan_many": "app.batch", "read_results": "app.store",
     "Sweep": "app.sweep", "expand_sweep": "app.sweep",
 }
 
@@ -69,7 +69,8 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
-    from .app.batch import plan_many, read_results
+    from .app.batch import plan_many
+    from .app.store import read_results
     from .app.casefile import load_case_file
     from .app.sweep import Sweep, expand_sweep
     from .cases import BUILTIN_NAMES, BuiltinCase, load_case, load_robot
