@@ -245,11 +245,11 @@ BAD = [
     (R + "[robot.spring.J3]\nlaw = 'sinh'\ngain = 0.2\nrate = 9\n", "robot.spring (line 3)",
      "'J3' is no joint of the robot", "'J3'"),
     (R + "[robot.spring]\nlaw = 'sinh'\ngain = -0.2\nrate = 9\n",
-     "robot.spring.gain (line 5) (joint J1)", "positive finite", "-0.2"),
+     "robot.spring.gain (line 5)", "positive finite", "-0.2"),
     (R + "[robot.spring.J2]\nlaw = 'polynomial'\ncoefficients = [2.0, 0.0, -1.0]\n",
      "robot.spring.J2.coefficients (line 5) (joint J2)", "must increase on all of R", None),
-    (R + "[robot.spring]\nlaw = 'qbmove'\nk = 0.0019\na = 9\n", "robot.spring (line 3) "
-     "(joint J1)", "missing ['preset']", None),
+    (R + "[robot.spring]\nlaw = 'qbmove'\nk = 0.0019\na = 9\n", "robot.spring (line 3)",
+     "missing ['preset']", None),
 ]
 
 

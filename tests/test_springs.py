@@ -109,6 +109,9 @@ def test_energy_is_the_integral_of_the_torque(spring):
     ({"law": "polynomial", "coefficients": [2.0, 0.0, -5.0]}, "must increase on all of R"),
     ({"law": "polynomial", "coefficients": [2.0, 1.0]}, "must increase on all of R"),
     ({"law": "polynomial", "coefficients": [-1.0]}, "stiffness at rest c1 must be positive"),
+    # psi' = 3 (x^2 - 1)^2: a quintic whose psi' touches 0 at x = +-1 (h' infinite)
+    ({"law": "polynomial", "coefficients": [3.0, 0.0, -2.0, 0.0, 0.6]},
+     "must increase on all of R"),
     ({"law": "sinh", "gain": 0.4}, "missing ['rate']"),
     ({"law": "sinh", "gain": 0.4, "rate": -2}, "must be a positive finite number"),
     ({"law": "spiral"}, "unknown spring law"),
@@ -323,6 +326,7 @@ def test_simulated_nonlinear_actuator_follows_the_nonlinear_plan_only(case, qbmo
     assert not own.exceeded, own.summary()
 
 
+@pytest.mark.slow
 def test_a_preset_sweep_through_batch_plans_each_preset(case, tmp_path):
     # the real command line over "robot.spring.preset": each row is the plan of its preset
     import subprocess

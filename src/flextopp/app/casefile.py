@@ -751,8 +751,7 @@ def _with_springs(robot: Robot, spec: BuiltinRobotSpec | UrdfRobotSpec,
     names = robot.joint_names
     if "law" in table:
         with _located(lines, lambda f: f or "robot.spring"):
-            return robot.with_springs([spring_from_spec(dict(table), joint=nm)
-                                       for nm in names])
+            return robot.with_springs(spring_from_spec(dict(table)))    # every joint
     with _located(lines, lambda f: f or "robot.spring"):
         for key, val in table.items():
             if key not in names:

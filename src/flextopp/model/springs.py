@@ -17,7 +17,8 @@ x = h(tau) by the inverse-function rule (:func:`inverse_jet`).
   psi = 2 k cosh(a p) sinh(a x).
 * :class:`TabulatedSpring`: a measured curve (x_i, tau_i), strictly increasing,
   interpolated by the C^4 quintic spline through the points (checked increasing between
-  them) and continued linearly with the end slopes beyond them.
+  them) and continued linearly with the end slopes beyond them (C^1 at the table's ends:
+  keep the motion's deflections inside the table, e.g. by a deflection bound).
 
 The inverse is analytic for the linear and sinh laws; otherwise a safeguarded Newton
 iteration (bracketed, with bisection when a step leaves the bracket) to
@@ -134,20 +135,25 @@ def _newton_inverse(spring: Spring, tau: np.ndarray) -> np.ndarray:
     x = spring.guess(flat)
     lo = np.full(flat.shape, -np.inf)
     hi = np.full(flat.shape, np.inf)
+    done = np.zeros(flat.shape, dtype=bool)
     for _ in range(_NEWTON_MAX):
         f = spring.psi(x) - flat
         lo = np.where(f <= 0, x, lo)
         hi = np.where(f >= 0, x, hi)
         xn = x - f / spring.psi(x, 1)
-        bad = (xn < lo) | (xn > hi) | ~np.isfinite(xn)
+        finite = np.isfinite(xn)
+        bad = (xn < lo) | (xn > hi) | ~finite
         if bad.any():                # (monotone psi: only where both sides are known)
             mid = 0.5 * (lo + hi)
             xn = np.where(bad & np.isfinite(mid), mid, np.where(bad, x, xn))
-        done = np.abs(xn - x) <= NEWTON_TOL * np.maximum(1.0, np.abs(x))
+        done = (np.abs(xn - x) <= NEWTON_TOL * np.maximum(1.0, np.abs(x))) & (
+            finite | np.isfinite(lo + hi))
         x = xn
         if np.all(done):
             break
-    return x.reshape(t.shape)
+    # not converged (a non-finite step with a one-sided bracket, or out of steps): NaN, which
+    # a solver's line search rejects as it rejects any non-finite row
+    return np.where(done, x, np.nan).reshape(t.shape)
 
 
 def _positive(name: str, value: float, joint: str | None) -> float:
@@ -234,11 +240,16 @@ class PolynomialSpring(Spring):
         if not c[0] > 0:
             raise InvalidInputError("robot.spring.coefficients", "the stiffness at rest c1 "
                                     "must be positive", value=list(c))
+        # psi' (even degree, positive leading coefficient) takes its minimum at a real root
+        # of psi'': it must stay above 1e-9 c1 there (psi' touching 0 makes h' infinite)
         d = np.polynomial.Polynomial([k * v for k, v in enumerate(c, start=1)])
-        roots = d.roots()
-        real = roots[np.abs(roots.imag) <= 1e-9 * np.maximum(1.0, np.abs(roots.real))].real
-        if real.size and np.any(d(real) <= 0) or (len(c) > 1 and len(c) % 2 == 0) \
-                or c[-1] < 0:
+        shape_ok = len(c) == 1 or (len(c) % 2 == 1 and c[-1] > 0)
+        low = np.inf
+        if shape_ok and len(c) > 2:
+            crit = d.deriv().roots()
+            crit = crit[np.abs(crit.imag) <= 1e-7 * np.maximum(1.0, np.abs(crit.real))].real
+            low = float(np.min(d(crit))) if crit.size else np.inf
+        if not shape_ok or low <= 1e-9 * c[0]:
             raise InvalidInputError("robot.spring.coefficients", "psi(x) must increase on "
                                     "all of R (odd degree, positive leading coefficient, "
                                     "psi' > 0)", value=list(c))
