@@ -293,7 +293,7 @@ class SpringRows:
             return self.values_from_inner(self._values_only(X)), None, None
         v, g, H = form_jet(self.C, self.sq, X)
         base, E, L1, L2 = (self.idx[:, k] for k in range(4))
-        h = self.inverse_jets(v, 4 if derivatives else 2)
+        h = self.inverse_jets(v, 4)
         w = self.weights
         has1, has2 = L1 >= 0, L2 >= 0
         l1 = np.where(has1[None, :], v[:, np.maximum(L1, 0)], 0.0)

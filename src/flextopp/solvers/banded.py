@@ -232,7 +232,7 @@ class _Rows:
                     raise InvalidInputError("constraints", "rows do not match the solver's "
                                             "evaluation points", value=lower.shape)
                 continue
-            coeffs, lower, upper = _scaled(c)
+            coeffs, lower, upper = c.scaled()   # equal bounds keep their own scale
             if coeffs.shape[0] != E:
                 raise InvalidInputError("constraints", "coefficient arrays do not match the "
                                         "solver's evaluation points", value=coeffs.shape)
@@ -287,17 +287,6 @@ class _Rows:
             self.spring_rows = grid_rows[:, R:]
         self.onlyl = self.hasl & ~self.hasu
         self.onlyu = self.hasu & ~self.hasl
-
-
-def _scaled(c: CanonicalConstraint) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:meth:`CanonicalConstraint.scaled`, and for rows with equal bounds (where that
-    divides by a zero half-width) the unscaled row."""
-    assert isinstance(c.form, LinearForm)
-    width = c.upper - c.lower
-    if np.all(~np.isfinite(width) | (width > 0)):
-        return c.scaled()
-    half = np.where(np.isfinite(width) & (width > 0), 0.5 * width, 1.0)
-    return c.form.coeffs / half[:, :, None], c.lower / half, c.upper / half
 
 
 # ----------------------------------------------------------------------------- the NLPs
