@@ -94,7 +94,8 @@ def snap_limited_lp(distance: float, v: float, a: float, j: float, snap: float,
 
 def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
                             T_guess: float = 2.0, x0=(0.0, 0.0, 0.0, 0.0),
-                            x1=(1.0, 0.0, 0.0, 0.0), inverse=None) -> float:
+                            x1=(1.0, 0.0, 0.0, 0.0), inverse=None, pairs=None,
+                            start_from=None) -> float:
     """Minimum time of the ED problem on the straight path q0 -> q1 for the 2R arm.
 
     Piecewise constant snap on ``steps`` equal time intervals, exact integration, bounds
@@ -102,7 +103,14 @@ def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
     initial and final state (s, s_dot, s_ddot, s_dddot); rest to rest by default.
     ``inverse``: per joint a function tau -> theta - q of CasADi expressions (a nonlinear
     spring's inverse written out, e.g. asinh); theta's time derivatives then come from
-    CasADi's own differentiation of theta = q + h(tau) along the state."""
+    CasADi's own differentiation of theta = q + h(tau) along the state.  ``pairs``: per
+    joint (k, a, p) of a qbmove-like antagonistic pair with two motors, theta_1,2 =
+    theta_eq +- p, theta_eq = q + asinh(tau / (2 k cosh(a p))) / a, each motor's torque
+    B theta_eq'' + k sinh(a (theta_i - q)) and its spring's deflection q - theta_i bounded
+    (every motor with its joint's bounds).  ``start_from``: a plan whose s(t) starts IPOPT,
+    kept near it (where the problem has several local optima, as with two motors per joint:
+    the OCP then finds the one next to the plan's, a check of its feasibility and local
+    optimality in another discretisation)."""
     q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
     D = q1 - q0
     K = np.asarray(K, float)
@@ -125,12 +133,28 @@ def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
         theta = q + ca.vertcat(*[h(tau[i]) for i, h in enumerate(inverse)])
         thetad = ca.jtimes(theta, state, rate)
         thetadd = ca.jtimes(thetad, ca.vertcat(state, sdddd), ca.vertcat(rate, 0))
-    taum = ca.DM(Bm) * thetadd + tau
-    sig = ca.Function("sig", [state, sdddd],
-                      [ca.vertcat(qd, qdd, theta, thetad, taum, q - theta)])
-    lim = np.concatenate([np.full(2, bounds[k]) for k in
-                          ("link_velocity", "link_acceleration", "motor_angle",
-                           "motor_velocity", "motor_torque", "elastic_deflection")])
+    if pairs is not None:
+        inverse = [lambda t, k=k, a=a, p=p: ca.asinh(t / (2 * k * np.cosh(a * p))) / a
+                   for k, a, p in pairs]
+        theta = q + ca.vertcat(*[h(tau[i]) for i, h in enumerate(inverse)])
+        thetad = ca.jtimes(theta, state, rate)
+        thetadd = ca.jtimes(thetad, ca.vertcat(state, sdddd), ca.vertcat(rate, 0))
+        motors = [theta + ca.DM([side * p for _, _, p in pairs]) for side in (1, -1)]
+        torques = [ca.DM(Bm) * thetadd + ca.vertcat(*[k * ca.sinh(a * (th[i] - q[i]))
+                                                      for i, (k, a, _) in enumerate(pairs)])
+                   for th in motors]
+        sig = ca.Function("sig", [state, sdddd], [ca.vertcat(
+            qd, qdd, *motors, thetad, *torques, *[q - th for th in motors])])
+        keys = ("link_velocity", "link_acceleration", "motor_angle", "motor_angle",
+                "motor_velocity", "motor_torque", "motor_torque", "elastic_deflection",
+                "elastic_deflection")
+    else:
+        taum = ca.DM(Bm) * thetadd + tau
+        sig = ca.Function("sig", [state, sdddd],
+                          [ca.vertcat(qd, qdd, theta, thetad, taum, q - theta)])
+        keys = ("link_velocity", "link_acceleration", "motor_angle",
+                "motor_velocity", "motor_torque", "elastic_deflection")
+    lim = np.concatenate([np.full(2, bounds[k]) for k in keys])
     M = steps
     opti = ca.Opti()
     T = opti.variable()
@@ -150,15 +174,30 @@ def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
                                      ca.repmat(ca.DM(lim), 1, M)))
     opti.subject_to(T >= 1e-3)
     opti.minimize(T)
-    # feasible-ish smooth initial guess: septic smoothstep over T_guess
+    iopts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+             "ipopt.max_iter": 3000, "ipopt.tol": 1e-10}
     tt = np.linspace(0, 1, M + 1)
-    P = np.polynomial.Polynomial([0, 0, 0, 0, 35, -84, 70, -20])
-    opti.set_initial(T, T_guess)
-    opti.set_initial(X, np.vstack([P.deriv(k)(tt) / T_guess**k if k else P(tt)
-                                   for k in range(4)]))
-    opti.set_initial(U, P.deriv(4)(tt[:-1] + 0.5 / M) / T_guess**4)
-    opti.solver("ipopt", {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                          "ipopt.max_iter": 3000, "ipopt.tol": 1e-10})
+    if start_from is None:
+        # feasible-ish smooth initial guess: septic smoothstep over T_guess
+        P = np.polynomial.Polynomial([0, 0, 0, 0, 35, -84, 70, -20])
+        opti.set_initial(T, T_guess)
+        opti.set_initial(X, np.vstack([P.deriv(k)(tt) / T_guess**k if k else P(tt)
+                                       for k in range(4)]))
+        opti.set_initial(U, P.deriv(4)(tt[:-1] + 0.5 / M) / T_guess**4)
+    else:
+        # the plan's s(t) (its third and fourth derivatives by differences at 20 kHz),
+        # and IPOPT kept near it: a warm start with a small barrier parameter
+        tr = start_from.sample(20000.0)
+        s3 = np.gradient(tr.s_ddot, tr.t, edge_order=2)
+        s4 = np.gradient(s3, tr.t, edge_order=2)
+        tn = tt * start_from.duration
+        opti.set_initial(T, start_from.duration)
+        opti.set_initial(X, np.vstack([np.interp(tn, tr.t, v)
+                                       for v in (tr.s, tr.s_dot, tr.s_ddot, s3)]))
+        opti.set_initial(U, np.interp(tn[:-1] + 0.5 * tn[1], tr.t, s4))
+        iopts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
+                      "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8})
+    opti.solver("ipopt", iopts)
     sol = opti.solve()
     return float(sol.value(T))
 
@@ -267,6 +306,21 @@ def time_domain_signals(plan, rate: float = 20000.0) -> dict:
     h1 = np.stack([sp.jet(tau[:, i], 1)[1] for i, sp in enumerate(robot.springs)], axis=1)
     thd = qd + h1 * taud
     thdd = np.gradient(thd, t, axis=0, edge_order=2)
+    if robot.has_pairs:
+        # a motor per column: theta_i = theta_eq + side p, torque B theta_i'' plus its own
+        # spring's torque phi(theta_i - q)
+        cols, sides = robot.motor_joints, robot.motor_sides
+        off = np.array([sd * getattr(robot.springs[j], "preset", 0.0)
+                        for j, sd in zip(cols, sides)])
+        th = (q + h)[:, cols] + off
+        x = th - q[:, cols]
+        own = np.stack([robot.springs[j].spring.psi(x[:, c]) if sd else tau[:, j]
+                        for c, (j, sd) in enumerate(zip(cols, sides))], axis=1)
+        return {"link_velocity": qd, "link_acceleration": qdd, "link_jerk": qddd,
+                "link_snap": qdddd, "motor_angle": th, "motor_velocity": thd[:, cols],
+                "motor_acceleration": thdd[:, cols],
+                "motor_torque": B[cols] * thdd[:, cols] + own, "elastic_torque": tau,
+                "elastic_deflection": -x, "rigid_torque": tau + B * qdd, "s": s}
     return {"link_velocity": qd, "link_acceleration": qdd, "link_jerk": qddd,
             "link_snap": qdddd, "motor_angle": q + h, "motor_velocity": thd,
             "motor_acceleration": thdd, "motor_torque": B * thdd + tau,

@@ -250,6 +250,10 @@ BAD = [
      "robot.spring.J2.coefficients (line 5) (joint J2)", "must increase on all of R", None),
     (R + "[robot.spring]\nlaw = 'qbmove'\nk = 0.0019\na = 9\n", "robot.spring (line 3)",
      "missing ['preset']", None),
+    (R + "[robot.spring.J1]\nlaw = 'vsa'\nk = 0.0019\na = 9\npreset = -0.1\n",
+     "robot.spring.J1.preset (line 7) (joint J1)", "non-negative", "-0.1"),
+    (R + "[robot.spring]\nlaw = 'pair'\nspring = {law = 'vsa', k = 1, a = 1, preset = 0}\n"
+     "preset = 0.2\n", "robot.spring.spring (line 5)", "one spring of the pair", None),
 ]
 
 
@@ -274,6 +278,12 @@ def test_spring_tables_arrive_and_scale():
     every = load_case_text(R + "[robot.spring]\nlaw = 'qbmove'\nk = 0.0019\na = 8.9992\n"
                            "preset = 0.5\n").robot
     assert every.springs == (SinhSpring.antagonistic(0.0019, 8.9992, 0.5),) * 2
+    # the pair with its two motors, its springs' torques scaled (the preset kept)
+    from flextopp.model.springs import AntagonisticPair
+    vsa = load_case_text(R + "stiffness_scale = 2.0\n[robot.spring]\nlaw = 'vsa'\n"
+                         "k = 0.0019\na = 8.9992\npreset = 0.5\n").robot
+    assert vsa.springs == (AntagonisticPair(SinhSpring(0.0038, 8.9992), 0.5),) * 2
+    assert vsa.motor_names == ["J1.m1", "J1.m2", "J2.m1", "J2.m2"]
 
 
 def test_errors_are_typed_with_field_and_value():

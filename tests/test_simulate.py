@@ -8,13 +8,11 @@ import flextopp as ft
 
 from flextopp.errors import InvalidInputError
 from flextopp.simulation import SimulationOptions, locked_motor_energy, simulate
-from tolerances import PEAK
+from tolerances import ENERGY_REL, PEAK
 
 #: perfect model: references are sampled at 1 kHz and interpolated linearly (error
 #: dt^2/8 * max|theta''| ~ 2e-5 rad), the plant is integrated by RK4 at 10 kHz
 TRACK_PERFECT = 1e-4
-#: energy drift of RK4 at h = 1e-4 s on oscillations of at most ~50 rad/s: (w h)^4 per step
-ENERGY_REL = 1e-8
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from flextopp.core.dynamics import project_dynamics
 from flextopp.core.elastic import SPRING_QUANTITIES, SpringRows, signal_form, spring_form
 from flextopp.core.quantities import evaluate_forms, linear_form
 from flextopp.errors import InvalidInputError
-from flextopp.model.springs import (LinearSpring, PolynomialSpring, SinhSpring,
+from flextopp.model.springs import (AntagonisticPair, LinearSpring, PolynomialSpring, SinhSpring,
                                     TabulatedSpring, inverse_jet, spring_from_spec)
 from flextopp.path import EndClusteredPath
 
@@ -158,15 +158,21 @@ def test_spring_rows_with_linear_springs_are_the_linear_forms(case, dynamics):
 
 
 def _rows(robot, dynamics):
-    forms = [(signal_form(q, dynamics, robot), j) for q in sorted(SPRING_QUANTITIES)
-             for j in range(robot.n)]
+    forms = [(f, j) for f in (signal_form(q, dynamics, robot) for q in sorted(SPRING_QUANTITIES))
+             for j in range(f.width)]
     return SpringRows(forms), forms
 
 
-def test_spring_row_derivatives_match_finite_differences(qbmove_robot, dynamics):
-    rows, forms = _rows(qbmove_robot.with_springs([SinhSpring(0.4, 9.0),
-                                                   PolynomialSpring((2.0, 0.0, 30.0))]),
-                        dynamics)
+#: springs whose rows' derivatives are checked: two laws, and two antagonistic pairs (a
+#: closed-form and a Newton inverse, each motor's torque phi(h(E) +- p) in its w0 term)
+ROW_SPRINGS = {"sinh-poly": [SinhSpring(0.4, 9.0), PolynomialSpring((2.0, 0.0, 30.0))],
+               "pairs": [AntagonisticPair(SinhSpring(0.2, 9.0), 0.3),
+                         AntagonisticPair(PolynomialSpring((1.0, 0.0, 15.0)), 0.2)]}
+
+
+@pytest.mark.parametrize("which", sorted(ROW_SPRINGS))
+def test_spring_row_derivatives_match_finite_differences(qbmove_robot, dynamics, which):
+    rows, forms = _rows(qbmove_robot.with_springs(ROW_SPRINGS[which]), dynamics)
     X = _states(dynamics.s.size)
     v, g, H = rows.jet(X)
     np.testing.assert_allclose(v, np.column_stack([f.evaluate(*X.T)[:, j] for f, j in forms]),
@@ -183,15 +189,19 @@ def test_spring_row_derivatives_match_finite_differences(qbmove_robot, dynamics)
                                    atol=1e-7 * np.abs(H).max())
 
 
-def test_compiled_spring_kernel_matches_the_numpy_derivation(qbmove_robot, dynamics):
+@pytest.mark.parametrize("which", ["qbmove", "pairs"])
+def test_compiled_spring_kernel_matches_the_numpy_derivation(qbmove_robot, dynamics, which):
     from flextopp.solvers import _banded_kernels as K
-    rows, _ = _rows(qbmove_robot, dynamics)
+    robot = qbmove_robot if which == "qbmove" else qbmove_robot.with_springs(ROW_SPRINGS[which])
+    rows, _ = _rows(robot, dynamics)
     X = _states(dynamics.s.size, seed=5)
     v, g, H = rows.jet(X)
     inner = np.empty(X.shape[0] * rows.C.shape[1])
     K.family_values(rows.C, rows.sq, X, inner)
-    h = rows.inverse_jets(inner.reshape(X.shape[0], -1), 4)
-    kv, kg, kH = K.spring_jet(rows.C, rows.sq, rows.idx, rows.weights, h, X)
+    iv = inner.reshape(X.shape[0], -1)
+    h = rows.inverse_jets(iv, 4)
+    z = np.ascontiguousarray(rows.zeroth_jets(iv, h))
+    kv, kg, kH = K.spring_jet(rows.C, rows.sq, rows.idx, rows.weights, h, z, X)
     # the same sums in another order (fast-math reassociation): round-off only
     for a, b in ((kv, v), (kg, g), (kH, H)):
         np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-12 * np.abs(b).max())

@@ -57,3 +57,7 @@ T_REL_SAME_PROBLEM = 1e-6
 #: 2.0e-5 relative; 1e-4 catches a flextopp T that undercuts the optimum by the 0.1-0.25 %
 #: a loose dense check allowed.
 T_REL_TOPPRA_CURVED = 1e-4
+
+#: energy drift of the simulator's RK4 at h = 1e-4 s on oscillations of at most ~50 rad/s:
+#: (w h)^4 per step (measured 5e-11 relative on the vertical arm with antagonistic pairs)
+ENERGY_REL = 1e-8

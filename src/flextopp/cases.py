@@ -1,9 +1,9 @@
 """Built-in robots and cases of docs/reference-robots.md: ``qb-2dof``, ``qb-2dof-vertical``,
-``panda-sea``.  Each carries its robot, default path and default bounds."""
+``qbmove-2dof``, ``panda-sea``.  Each carries its robot, default path and default bounds."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -11,8 +11,9 @@ from .core.constraints import Bound, Bounds
 from .errors import RobotModelError
 from .path import Path, StraightPath
 from .model.robot import Robot
+from .model.springs import QBMOVE_A, QBMOVE_K, AntagonisticPair
 
-__all__ = ["BuiltinCase", "BUILTIN_NAMES", "load_robot", "load_case"]
+__all__ = ["BuiltinCase", "BUILTIN_NAMES", "load_robot", "load_case", "qbmove_presets"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,7 +34,14 @@ _PANDA_URDF = "panda_description/urdf/panda.urdf"
 _PANDA_K = (2000.0, 2000.0, 1500.0, 1500.0, 500.0, 500.0, 500.0)
 _PANDA_B = (0.4, 0.4, 0.3, 0.3, 0.1, 0.1, 0.1)
 
-BUILTIN_NAMES = ("qb-2dof", "qb-2dof-vertical", "panda-sea")
+BUILTIN_NAMES = ("qb-2dof", "qb-2dof-vertical", "qbmove-2dof", "panda-sea")
+
+
+def qbmove_presets(stiffness: tuple[float, ...] = _QB_K) -> tuple[float, ...]:
+    """The qbmove presets p whose stiffness at rest, 2 k a cosh(a p), is ``stiffness``
+    (default the paper's K1, K2: p = 0.5978, 0.5366 rad)."""
+    return tuple(float(np.arccosh(K / (2 * QBMOVE_K * QBMOVE_A)) / QBMOVE_A)
+                 for K in stiffness)
 
 
 def load_robot(name: str) -> Robot:
@@ -44,6 +52,11 @@ def load_robot(name: str) -> Robot:
     if name == "qb-2dof-vertical":
         return Robot.from_example_robot_data(_QB_URDF, _QB_K, _QB_B, name=name,
                                              gravity=(0.0, -9.81, 0.0))
+    if name == "qbmove-2dof":
+        # the paper's arm with a qbmove-like antagonistic VSA per joint: two motors, each
+        # with B = 0.0231 kg m^2 and its own spring k sinh(a (theta_i - q))
+        arm = Robot.from_example_robot_data(_QB_URDF, _QB_K, _QB_B, name=name)
+        return arm.with_springs([AntagonisticPair.qbmove(p) for p in qbmove_presets()])
     if name == "panda-sea":
         return Robot.from_example_robot_data(
             _PANDA_URDF, _PANDA_K, _PANDA_B, name=name,
@@ -68,6 +81,12 @@ def _qb_bounds() -> Bounds:
 def load_case(name: str) -> BuiltinCase:
     """A built-in case: robot, default path and default bounds of docs/reference-robots.md."""
     robot = load_robot(name)
+    if name == "qbmove-2dof":
+        path = StraightPath(np.full(2, -np.pi / 4), np.full(2, np.pi / 4))
+        bounds = replace(_qb_bounds(), elastic_deflection=Bound.symmetric([0.8, 0.8]))
+        return BuiltinCase(name, "the paper's planar 2R arm with a qbmove-like VSA per joint "
+                           "(two motors, sinh springs, presets for the paper's K at rest), "
+                           "both joints -pi/4 -> pi/4, horizontal", robot, path, bounds)
     if name.startswith("qb-2dof"):
         path = StraightPath(np.full(2, -np.pi / 4), np.full(2, np.pi / 4))
         desc = ("paper's planar 2R SEA arm, both joints -pi/4 -> pi/4"

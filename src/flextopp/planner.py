@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Callable, Iterable
 
 import numpy as np
 
-from .core.constraints import Bounds, CanonicalConstraint, Method
+from .core.constraints import Bounds, CanonicalConstraint, Method, column_names
 from .core.elastic import SpringForm, evaluate_any
 from .core.quantities import LinearForm, Quantity
 from .errors import FlexToppError
@@ -76,7 +76,8 @@ def _static_check(tr: Transcription) -> Infeasibility | None:
                 static = _static_value(c, e)
                 for i, v in enumerate(static):
                     if not (c.lower[e, i] <= v <= c.upper[e, i]):
-                        return Infeasibility(c.quantity.value, names[i], float(s[e]),
+                        return Infeasibility(c.quantity.value,
+                                             column_names(tr.robot, c.quantity)[i], float(s[e]),
                                              float(v), float(c.lower[e, i]),
                                              float(c.upper[e, i]),
                                              "static value at rest, before solving")
@@ -117,7 +118,7 @@ def _user_key(tr: Transcription, q: Quantity) -> str:
 
 
 def _worst_violation(canon: list[CanonicalConstraint], b: PiecewiseQuartic, u: np.ndarray,
-                     s: np.ndarray, joint_names: list[str], reason: str) -> Infeasibility:
+                     s: np.ndarray, robot: Robot, reason: str) -> Infeasibility:
     """The most violated row at the solver's last iterate: its bound, joint, value and, where
     the same row is violated at neighbouring constraint points too, the range of s."""
     st = b.states(u)
@@ -134,7 +135,8 @@ def _worst_violation(canon: list[CanonicalConstraint], b: PiecewiseQuartic, u: n
                     lo_e -= 1
                 while hi_e < out.size - 1 and out[hi_e + 1]:
                     hi_e += 1
-            best = (r[e, i], Infeasibility(c.quantity.value, joint_names[i], float(s[e]),
+            best = (r[e, i], Infeasibility(c.quantity.value,
+                                           column_names(robot, c.quantity)[i], float(s[e]),
                                            float(v[e, i]), float(c.lower[e, i]),
                                            float(c.upper[e, i]), reason,
                                            s_end=float(s[hi_e]) if hi_e > lo_e else None))
@@ -708,7 +710,7 @@ def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                    f"state is within them, but e.g. too fast to stop in time, or on the "
                    f"braking phase of a time-optimal plan, whose continuation meets the "
                    f"bounds only to that plan's discretisation error)")
-    inf = _worst_violation(tr.bound_rows, bq, tr.u, tr.s, tr.robot.joint_names, reason)
+    inf = _worst_violation(tr.bound_rows, bq, tr.u, tr.s, tr.robot, reason)
     ok_b = bool(np.all(bq.states(tr.grid.gauss(16)[0])[0] > 0))
     return _finish(tr, solved.status, bq if ok_b else None, solved.effort, sol.message, inf,
                    solver=sol.solver)

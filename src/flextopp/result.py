@@ -106,6 +106,12 @@ class SampledTrajectory:
     q: np.ndarray
     signals: dict[str, np.ndarray]
     joint_names: tuple[str, ...]
+    #: the motors' names, one per column of the motor-side signals (the joints' own names
+    #: but for a joint with an antagonistic pair: ``<joint>.m1``, ``<joint>.m2``)
+    motor_names: tuple[str, ...] | None = None
+    #: the column suffixes of the motor-side signals (``1``, ``2``, ...; ``1_m1``, ``1_m2``
+    #: for a pair's motors)
+    motor_labels: tuple[str, ...] | None = None
 
     def columns(self) -> dict[str, np.ndarray]:
         """One column per signal and joint (:func:`flextopp.io.export.columns`)."""

@@ -31,7 +31,8 @@ import pinocchio as pin
 
 from .errors import InvalidInputError
 from .core.quantities import Quantity
-from .model.springs import Spring, check_springs
+from .model.robot import Robot
+from .model.springs import AntagonisticPair, Spring, check_springs
 from .result import PEAK_TOLERANCE, Plan, SampledTrajectory
 from .verify import normalised
 
@@ -118,36 +119,57 @@ class SimulationResult:
 @dataclass(frozen=True)
 class _Plant:
     """The true elastic robot: link dynamics (Pinocchio ABA) driven by the springs, motors
-    with inertia B, friction; state x = (q, q_dot, theta, theta_dot)."""
+    with inertia B, friction; state x = (q, q_dot, theta, theta_dot), theta one per motor
+    (a joint with an antagonistic pair has two, each with its own spring phi(theta_i - q)
+    on the link)."""
 
     model: Any
     data: Any
     springs: tuple[Spring, ...]
-    B: np.ndarray
+    B: np.ndarray                 #: per motor
     opts: SimulationOptions
+    joints: np.ndarray            #: the joint of each motor
 
     @property
     def n(self) -> int:
         return len(self.springs)
 
-    def elastic(self, x: np.ndarray) -> np.ndarray:
-        """psi_i(x_i) per joint (x = theta - q, one row or (samples, n))."""
-        if all(s.is_linear for s in self.springs):
-            return np.array([s.rest_stiffness for s in self.springs]) * x
-        return _spring_torques(self.springs, x)
+    @property
+    def m(self) -> int:
+        return int(self.joints.size)
+
+    def motor_torques(self, x: np.ndarray) -> np.ndarray:
+        """Each motor's spring torque at x = theta_motor - q_joint (one row or (samples, m)):
+        psi of its joint's spring, or phi of a pair's own springs."""
+        laws = tuple(sp.spring if isinstance(sp, AntagonisticPair) else sp
+                     for sp in (self.springs[j] for j in self.joints))
+        if all(s.is_linear for s in laws):
+            return np.array([s.rest_stiffness for s in laws]) * x
+        return _spring_torques(laws, x)
+
+    def link_torques(self, sigma: np.ndarray) -> np.ndarray:
+        """The elastic torque on each link: the sum of its motors' spring torques."""
+        if self.m == self.n:
+            return sigma
+        out = np.zeros(sigma.shape[:-1] + (self.n,))
+        for c, j in enumerate(self.joints):
+            out[..., j] += sigma[..., c]
+        return out
 
     def friction(self, thd: np.ndarray) -> np.ndarray:
         o = self.opts
         return o.viscous_friction * thd + o.coulomb_friction * np.tanh(thd / 1e-3)
 
     def rhs(self, x: np.ndarray, tau_m: np.ndarray) -> np.ndarray:
-        n = self.n
-        q, qd, th, thd = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
-        tau_e = self.elastic(th - q)
+        n, m = self.n, self.m
+        q, qd = x[:n], x[n:2 * n]
+        th, thd = x[2 * n:2 * n + m], x[2 * n + m:]
+        sigma = self.motor_torques(th - q[self.joints])
+        tau_e = self.link_torques(sigma)
         qdd = pin.aba(self.model, self.data, q, qd, tau_e)
         locked = self.opts.lock_motors
-        thdd = np.zeros(n) if locked else (tau_m - tau_e - self.friction(thd)) / self.B
-        return np.concatenate([qd, qdd, np.zeros(n) if locked else thd, thdd])
+        thdd = np.zeros(m) if locked else (tau_m - sigma - self.friction(thd)) / self.B
+        return np.concatenate([qd, qdd, np.zeros(m) if locked else thd, thdd])
 
 
 @dataclass(frozen=True)
@@ -162,36 +184,78 @@ class _Controller:
     limit: np.ndarray | None
 
     def __call__(self, tt: float, x: np.ndarray) -> np.ndarray:
-        n = self.kp.size
+        m = self.kp.size                  # motors; the state's motor part is its last 2 m
         t_ref, R = self.t_ref, self.R
         j = min(int(np.searchsorted(t_ref, tt, side="right")) - 1, len(t_ref) - 2)
         w_ = (tt - t_ref[j]) / (t_ref[j + 1] - t_ref[j])
         r = (1 - w_) * R[j] + w_ * R[j + 1]
-        tau = r[2 * n:] + self.kp * (r[:n] - x[2 * n:3 * n]) + self.kd * (r[n:2 * n] - x[3 * n:])
+        th, thd = x[-2 * m:-m], x[-m:]
+        tau = r[2 * m:] + self.kp * (r[:m] - th) + self.kd * (r[m:2 * m] - thd)
         return tau if self.limit is None else np.clip(tau, -self.limit, self.limit)
 
 
-def _controller(plan: Plan, ref: SampledTrajectory, opts: SimulationOptions) -> _Controller:
+def _motor_references(robot: Robot, springs: tuple[Spring, ...], theta: np.ndarray,
+                      theta_dot: np.ndarray, tau: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The plan's motor references (columns of the plan's robot) as the plant's motors:
+    the same motors, or for a joint the plan drives with one motor and the plant with an
+    antagonistic pair, the pair's motors at theta +- p (its preset) with the planned
+    velocity and half the planned torque each (how a pair is commanded: its equilibrium
+    position and preset); and the plant's motor joints."""
+    joints = np.array([j for j, sp in enumerate(springs) for _ in range(sp.motors)],
+                      dtype=np.int64)
+    cols_th, cols_v, cols_t = [], [], []
+    c = 0
+    for j, sp in enumerate(springs):
+        have = robot.springs[j].motors
+        if have == sp.motors:
+            for k in range(have):
+                cols_th.append(theta[..., c + k]); cols_v.append(theta_dot[..., c + k])
+                cols_t.append(tau[..., c + k])
+        elif have == 1 and isinstance(sp, AntagonisticPair):
+            for side in (1, -1):
+                cols_th.append(theta[..., c] + sp.offset(side))
+                cols_v.append(theta_dot[..., c]); cols_t.append(0.5 * tau[..., c])
+        else:
+            raise InvalidInputError("simulation.springs", "the plant's actuator has fewer "
+                                    "motors than the plan drives (a plan for an antagonistic "
+                                    "pair runs on a pair)", joint=robot.joint_names[j],
+                                    value=sp.describe())
+        c += have
+    return (np.stack(cols_th, axis=-1), np.stack(cols_v, axis=-1), np.stack(cols_t, axis=-1),
+            joints)
+
+
+def _controller(plan: Plan, ref: SampledTrajectory, opts: SimulationOptions,
+                plant: _Plant) -> _Controller:
     robot = plan.robot
-    n = robot.n
     w = 2 * np.pi * opts.bandwidth_hz
     # after the planned end the references are the rest state at the goal: motor angle
     # q_end + h(g(q_end)) (K^-1 g(q_end) for linear springs), zero velocity, feed-forward
-    # the static gravity torque
+    # the static gravity torque (a pair's motors at +- p about it, each holding its own
+    # spring's torque)
     tau_rest = robot.static_elastic_torque(ref.q[-1][None, :])[0]
-    th_rest = ref.q[-1] + (tau_rest / robot.stiffness if robot.linear_springs else
-                           np.array([s.inverse(np.array([t]))[0]
-                                     for s, t in zip(robot.springs, tau_rest)]))
+    x_rest = (tau_rest / robot.stiffness if robot.linear_springs else
+              np.array([s.inverse(np.array([t]))[0] for s, t in zip(robot.springs, tau_rest)]))
+    cols, sides = robot.motor_joints, robot.motor_sides
+    pairs = [robot.springs[j] for j in cols]
+    off = np.array([sp.offset(int(sd)) if isinstance(sp, AntagonisticPair) else 0.0
+                    for sp, sd in zip(pairs, sides)])
+    th_rest = (ref.q[-1] + x_rest)[cols] + off
+    ff_rest = np.array([float(sp.motor_torque(np.array(x_rest[j]), int(sd)))
+                        if isinstance(sp, AntagonisticPair) else tau_rest[j]
+                        for sp, j, sd in zip(pairs, cols, sides)])
     t_ref = np.concatenate([ref.t, [ref.t[-1] + 1e-9, ref.t[-1] + 10 * (plan.duration + 1)]])
     sig = ref.signals
-    R = np.concatenate([np.hstack([sig[Quantity.MOTOR_ANGLE.value],
-                                   sig[Quantity.MOTOR_VELOCITY.value],
-                                   sig[Quantity.MOTOR_TORQUE.value]]),
-                        np.tile(np.concatenate([th_rest, np.zeros(n), tau_rest]), (2, 1))])
+    th = np.vstack([sig[Quantity.MOTOR_ANGLE.value], th_rest[None, :], th_rest[None, :]])
+    thd = np.vstack([sig[Quantity.MOTOR_VELOCITY.value], np.zeros((2, cols.size))])
+    ff = np.vstack([sig[Quantity.MOTOR_TORQUE.value], ff_rest[None, :], ff_rest[None, :]])
+    th, thd, ff, joints = _motor_references(robot, plant.springs, th, thd, ff)
     lim = None if opts.torque_limit is None else np.broadcast_to(
-        np.asarray(opts.torque_limit, float), (n,))
-    return _Controller(t_ref=t_ref, R=R, kp=robot.motor_inertia * w**2,
-                       kd=2 * opts.damping_ratio * robot.motor_inertia * w, limit=lim)
+        np.asarray(opts.torque_limit, float), (plant.n,))[joints]
+    B = robot.motor_inertia[joints]              # the controller's (nominal) B
+    return _Controller(t_ref=t_ref, R=np.hstack([th, thd, ff]), kp=B * w**2,
+                       kd=2 * opts.damping_ratio * B * w, limit=lim)
 
 
 def _integrate(plant: _Plant, control: _Controller, x: np.ndarray, steps: int,
@@ -206,7 +270,7 @@ def _integrate(plant: _Plant, control: _Controller, x: np.ndarray, steps: int,
         return plant.rhs(x, tau), tau
 
     X = np.empty((steps + 1, x.size))
-    TAU = np.empty((steps + 1, plant.n))
+    TAU = np.empty((steps + 1, plant.m))
     X[0] = x
     for k in range(steps):
         for m in range(opts.substeps):
@@ -240,24 +304,30 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
     if opts.stiffness_error:
         springs = tuple(s.scaled(1 + opts.stiffness_error) for s in springs)
     K = np.array([s.rest_stiffness for s in springs])
-    plant = _Plant(model=robot.model, data=robot.model.createData(), springs=springs,
-                   B=robot.motor_inertia * (1 + opts.inertia_error), opts=opts)
     ref = plan.sample(opts.control_rate)
-    control = _controller(plan, ref, opts)
+    sig0 = ref.signals
+    th0, thd0, _, joints = _motor_references(
+        robot, springs, sig0[Quantity.MOTOR_ANGLE.value][0],
+        sig0[Quantity.MOTOR_VELOCITY.value][0], sig0[Quantity.MOTOR_TORQUE.value][0])
+    plant = _Plant(model=robot.model, data=robot.model.createData(), springs=springs,
+                   B=robot.motor_inertia[joints] * (1 + opts.inertia_error), opts=opts,
+                   joints=joints)
+    control = _controller(plan, ref, opts, plant)
     dt = 1.0 / opts.control_rate
     steps = int(np.ceil((plan.duration + opts.settle) / dt))
     q_init = ref.q[0] + np.broadcast_to(np.asarray(opts.initial_link_offset, float), (n,))
-    th0 = ref.signals[Quantity.MOTOR_ANGLE.value][0]
     # the robot starts in the plan's start state (rest, or a start in motion)
-    qd0 = ref.signals[Quantity.LINK_VELOCITY.value][0]
-    thd0 = ref.signals[Quantity.MOTOR_VELOCITY.value][0]
+    qd0 = sig0[Quantity.LINK_VELOCITY.value][0]
     X, TAU = _integrate(plant, control, np.concatenate([q_init, qd0, th0, thd0]), steps, opts)
     t = np.arange(steps + 1) * dt
-    q, qd, th, thd = X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:]
-    tau_e = plant.elastic(th - q)
+    m = plant.m
+    q, qd = X[:, :n], X[:, n:2 * n]
+    th, thd = X[:, 2 * n:2 * n + m], X[:, 2 * n + m:]
+    x_motor = th - q[:, joints]
+    tau_e = plant.link_torques(plant.motor_torques(x_motor))
     sig = {"q": q, Quantity.LINK_VELOCITY.value: qd, Quantity.MOTOR_ANGLE.value: th,
            Quantity.MOTOR_VELOCITY.value: thd, Quantity.MOTOR_TORQUE.value: TAU,
-           Quantity.ELASTIC_TORQUE.value: tau_e, Quantity.ELASTIC_DEFLECTION.value: q - th}
+           Quantity.ELASTIC_TORQUE.value: tau_e, Quantity.ELASTIC_DEFLECTION.value: -x_motor}
     # executed duration: the planned one, or later if the link is still outside a band of
     # SETTLE_TOL rad around the goal after it
     err_goal = np.abs(q - ref.q[-1]).max(axis=1)
@@ -275,6 +345,8 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
         if bound is None:
             continue
         lo, hi = bound.at(s_of_t)
+        if sig[key.value].shape[1] != n:         # a bound per joint holds for its motors
+            lo, hi = lo[:, joints], hi[:, joints]
         peaks[key.value] = float(normalised(sig[key.value], lo, hi).max())
     return SimulationResult(t=t, signals=sig, planned_duration=plan.duration,
                             duration=duration, stiffness=K, settled=settled, peaks=peaks,
@@ -291,12 +363,16 @@ def locked_motor_energy(plan: Plan, result: SimulationResult) -> np.ndarray:
     q = result.signals["q"]
     qd = result.signals[Quantity.LINK_VELOCITY.value]
     th = result.signals[Quantity.MOTOR_ANGLE.value]
+    springs = result.springs
+    # per motor its spring's law and joint (a pair: each of its two springs)
+    laws = [(sp.spring if isinstance(sp, AntagonisticPair) else sp, j)
+            for j, sp in enumerate(springs) for _ in range(sp.motors)]
     E = np.empty(len(result.t))
     for k in range(len(result.t)):
         M = pin.crba(model, data, q[k])
         pot = pin.computePotentialEnergy(model, data, q[k])
-        spring = sum(s.energy(np.array([th[k, i] - q[k, i]]))[0]
-                     for i, s in enumerate(result.springs))
+        spring = sum(law.energy(np.array([th[k, c] - q[k, j]]))[0]
+                     for c, (law, j) in enumerate(laws))
         E[k] = 0.5 * qd[k] @ M @ qd[k] + pot + spring
     return E
 

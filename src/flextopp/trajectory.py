@@ -6,6 +6,7 @@ import numpy as np
 
 from .core.dynamics import ProjectedDynamics, project_dynamics
 from .core.elastic import robot_signals
+from .core.quantities import Quantity
 from .errors import InvalidInputError
 from .model.robot import Robot
 from .path import EndClusteredPath
@@ -45,5 +46,24 @@ def sample_plan(plan: Plan, rate: float = 1000.0) -> SampledTrajectory:
     s = s0 + L * plan.path.phi(u)
     s_dot = L * f1 * np.sqrt(np.maximum(b, 0.0))
     s_ddot = L * (f2 * b + f1 * a1 / 2)
+    robot = plan.robot
+    if not robot.linear_springs:
+        vals.update(spring_signals(robot, vals[Quantity.ELASTIC_TORQUE.value]))
+    labels = tuple(str(j + 1) if sd == 0 else f"{j + 1}_m{1 if sd > 0 else 2}"
+                   for j, sd in zip(robot.motor_joints, robot.motor_sides))
     return SampledTrajectory(t=t, s=s, s_dot=s_dot, s_ddot=s_ddot, q=pd.q, signals=vals,
-                             joint_names=tuple(plan.robot.joint_names))
+                             joint_names=tuple(robot.joint_names),
+                             motor_names=tuple(robot.motor_names), motor_labels=labels)
+
+
+def spring_signals(robot: Robot, tau_e: np.ndarray) -> dict[str, np.ndarray]:
+    """With nonlinear springs: the link stiffness psi'(h(tau_e)) = 1 / h'(tau_e) per joint
+    (``link_stiffness``, N*m/rad) and, where a joint has an antagonistic pair, its preset
+    (``preset``, rad; NaN for a joint without one)."""
+    k = np.stack([1.0 / sp.jet(tau_e[:, i], 1)[1] for i, sp in enumerate(robot.springs)],
+                 axis=1)
+    out = {"link_stiffness": k}
+    if robot.has_pairs:
+        p = np.array([getattr(sp, "preset", np.nan) for sp in robot.springs])
+        out["preset"] = np.broadcast_to(p, tau_e.shape).copy()
+    return out

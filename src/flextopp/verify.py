@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .core.constraints import Bounds
+from .core.constraints import Bounds, motor_columns
 from .core.quantities import Quantity
 from .errors import InvalidInputError
 from .model.robot import Robot
@@ -166,7 +166,7 @@ def _columns(bounded: tuple[Quantity, ...], robot: Robot, bounds: Bounds, pd: Pr
     n = pd.s.size
     forms = tuple(signal_form(q, pd, robot) for q in bounded)
     vals = None if b is None else _side_by_side(evaluate_any(forms, *b.states(pd.s)), n)
-    limits = [_limits(bounds, q, s) for q in bounded]
+    limits = [motor_columns(robot, q, *_limits(bounds, q, s)) for q in bounded]
     return (forms, vals, _side_by_side([lo for lo, _ in limits], n),
             _side_by_side([hi for _, hi in limits], n))
 

@@ -14,8 +14,9 @@ Tables and keys::
               urdf = "arm.urdf"  (relative to the case file's folder), stiffness, motor_inertia,
               locked_joints, gravity, name; with either: stiffness_scale, motor_inertia_scale
               (a number or one per joint, > 0, multiplying K and B)
-    [robot.spring]  law = "linear" | "polynomial" | "sinh" | "qbmove" | "table" and its
-              parameters, for every joint; or [robot.spring.<joint>] tables, one per joint
+    [robot.spring]  law = "linear" | "polynomial" | "sinh" | "qbmove" | "vsa" | "pair" |
+              "table" and its parameters (vsa: the qbmove's pair with its two motors), for
+              every joint; or [robot.spring.<joint>] tables, one per joint
               named (the others keep their linear K): :func:`flextopp.model.springs.
               spring_from_spec`; a joint's spring replaces its ``stiffness``
     [path]    type = "builtin" (the built-in robot's path; the default)

@@ -17,13 +17,13 @@ import numpy as np
 
 from .dynamics import ProjectedDynamics
 from ..errors import InvalidInputError
-from .elastic import SpringForm, signal_form
+from .elastic import SPRING_QUANTITIES, SpringForm, signal_form
 from .quantities import LinearForm, Quantity
 from ..model.robot import Robot
 
 __all__ = ["Bound", "Bounds", "Method", "METHOD_QUANTITIES", "METHOD_OPTIONAL",
            "method_quantities", "Constraint",
-           "CanonicalConstraint", "constraints_for"]
+           "CanonicalConstraint", "constraints_for", "motor_columns", "column_names"]
 
 
 @dataclass(frozen=True)
@@ -308,8 +308,27 @@ class Constraint:
                   s_of_grid: np.ndarray) -> CanonicalConstraint:
         """``s_of_grid`` is the original path coordinate of each grid point (where bounds
         tabulated in s are read; ``pd.s`` is the re-timed coordinate u)."""
-        lo, hi = self.bound.at(np.asarray(s_of_grid, dtype=float))
+        lo, hi = motor_columns(robot, self.quantity,
+                               *self.bound.at(np.asarray(s_of_grid, dtype=float)))
         return CanonicalConstraint(signal_form(self.quantity, pd, robot), lo, hi)
+
+
+def motor_columns(robot: Robot, quantity: Quantity, *arrays: np.ndarray
+                  ) -> tuple[np.ndarray, ...]:
+    """Arrays per joint (points x joints), e.g. a bound, as the columns of ``quantity``:
+    a joint's bound holds for each of its motors (a pair's two) in the motor-side
+    quantities (:attr:`Robot.motor_joints`); unchanged otherwise."""
+    if not robot.has_pairs or Quantity(quantity) not in SPRING_QUANTITIES:
+        return arrays
+    cols = robot.motor_joints
+    return tuple(a[:, cols] for a in arrays)
+
+
+def column_names(robot: Robot, quantity: Quantity | str) -> list[str]:
+    """The names of ``quantity``'s columns: the joints', or the motors'."""
+    if robot.has_pairs and Quantity(quantity) in SPRING_QUANTITIES:
+        return robot.motor_names
+    return robot.joint_names
 
 
 def constraints_for(quantities: Iterable[Quantity | str], bounds: Bounds,

@@ -27,12 +27,12 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from ..model.robot import Robot
-from ..model.springs import Spring
+from ..model.springs import AntagonisticPair, Spring
 from .dynamics import ProjectedDynamics
 from .monomials import FACTORS, INDEX, MONOMIALS
 from .quantities import LinearForm, Quantity, evaluate_forms, linear_form
 
-__all__ = ["SpringForm", "SPRING_QUANTITIES", "spring_form", "signal_form", "evaluate_any",
+__all__ = ["SpringForm", "MotorTorque", "SPRING_QUANTITIES", "spring_form", "signal_form", "evaluate_any",
            "robot_signals", "SpringRows", "form_jet"]
 
 #: the quantities whose value depends on the springs' characteristic
@@ -43,16 +43,22 @@ SPRING_QUANTITIES = frozenset({Quantity.MOTOR_ANGLE, Quantity.MOTOR_VELOCITY,
 
 @dataclass(frozen=True)
 class SpringForm:
-    """x = base + w0 h(E) + w1 h'(E) L1 + w2 h''(E) L2^2 per point and joint (h: the inverse
-    of joint i's spring); ``rate`` = L1 and ``square`` = L2 may be None (zero)."""
+    """x = base + w0 h(E) + w1 h'(E) L1 + w2 h''(E) L2^2 per point and column (h: the
+    inverse of the column's spring; a column is a joint, or for the motor-side quantities a
+    motor, :attr:`Robot.motor_joints`); ``rate`` = L1 and ``square`` = L2 may be None
+    (zero); ``zeroth`` may put another function of E in place of h in the w0 term."""
 
     quantity: Quantity
     base: LinearForm
     torque: LinearForm
     rate: LinearForm | None
     square: LinearForm | None
-    weights: np.ndarray            #: (points, n, 3): w0, w1, w2
-    springs: tuple[Spring, ...]
+    weights: np.ndarray            #: (points, columns, 3): w0, w1, w2
+    springs: tuple[Spring, ...]    #: per column (a joint's, or a motor's of a pair)
+    #: per column, what the w0 term is a function of E instead of h (None: h itself), an
+    #: object with ``jet(E, order)`` (order <= 2): the spring torque phi(h(E) +- p) of one
+    #: motor of an antagonistic pair in its motor torque; None: h everywhere
+    zeroth: tuple["MotorTorque | None", ...] | None = None
 
     @property
     def width(self) -> int:
@@ -95,12 +101,35 @@ class SpringForm:
         L2 = next(vals) if self.square is not None else None
         H = _inverse_jets(self.springs, E, 2)
         w = self.weights
-        out = base + w[:, :, 0] * H[0]
+        out = base + w[:, :, 0] * (H[0] if self.zeroth is None else
+                                   _zeroth_values(self.zeroth, H[0], E))
         if L1 is not None:
             out = out + w[:, :, 1] * H[1] * L1
         if L2 is not None:
             out = out + w[:, :, 2] * H[2] * L2 * L2
         return out
+
+
+@dataclass(frozen=True, eq=False)
+class MotorTorque:
+    """The spring torque of motor ``side`` (+1: motor 1, -1: motor 2) of an antagonistic
+    pair as a function of the link's elastic torque E: phi(h(E) + side p)."""
+
+    pair: AntagonisticPair
+    side: int
+
+    def jet(self, E: np.ndarray, order: int = 2) -> np.ndarray:
+        return self.pair.motor_jet(E, self.side, order)
+
+
+def _zeroth_values(zeroth: Sequence[MotorTorque | None], h: np.ndarray,
+                   E: np.ndarray) -> np.ndarray:
+    """The w0 term's function per column: h, or a column's own (:class:`MotorTorque`)."""
+    out = h.copy()
+    for i, z in enumerate(zeroth):
+        if z is not None:
+            out[:, i] = z.jet(E[:, i], 0)[0]
+    return out
 
 
 def _inverse_jets(springs: Sequence[Spring], E: np.ndarray, order: int) -> np.ndarray:
@@ -134,24 +163,49 @@ def _torque_rate_forms(pd: ProjectedDynamics) -> tuple[LinearForm, LinearForm, L
 
 
 def spring_form(quantity: Quantity, pd: ProjectedDynamics, robot: Robot) -> SpringForm:
-    """The :class:`SpringForm` of a quantity of :data:`SPRING_QUANTITIES` on ``pd``'s grid."""
+    """The :class:`SpringForm` of a quantity of :data:`SPRING_QUANTITIES` on ``pd``'s grid,
+    one column per motor (:attr:`Robot.motor_joints`; one per joint without a pair).  Motor
+    i of a joint's antagonistic pair: theta_i = theta_eq + side p with theta_eq = q + h(E),
+    the same velocity and acceleration as theta_eq (a constant preset), the motor torque
+    B theta_i'' + phi(h(E) + side p), the deflection of its spring q - theta_i."""
     quantity = Quantity(quantity)
     if quantity not in SPRING_QUANTITIES:
         raise ValueError(f"{quantity.value} does not depend on the springs")
-    N, n = pd.q.shape
+    N = pd.q.shape[0]
     E, V, A = _torque_rate_forms(pd)
     B = np.asarray(robot.motor_inertia, dtype=float)
+    n = pd.q.shape[1]
     K, Bz = np.ones(n), np.zeros(n)
     lf = {q: linear_form(q, pd, K, Bz) for q in (Quantity.LINK_VELOCITY,
                                                  Quantity.LINK_ACCELERATION)}
-    w = np.zeros((N, n, 3))
+    q_path = pd.q
+    springs = tuple(robot.springs)
+    pair_col = None
+    offset = None
+    if robot.has_pairs:                     # the joints' forms, one column per motor
+        cols, sides = robot.motor_joints, robot.motor_sides
+        E, V, A = (replace(f, coeffs=f.coeffs[:, cols]) for f in (E, V, A))
+        lf = {k: replace(f, coeffs=f.coeffs[:, cols]) for k, f in lf.items()}
+        B, q_path = B[cols], q_path[:, cols]
+        springs = tuple(springs[j] for j in cols)
+        offset = np.array([sp.offset(int(sd)) if isinstance(sp, AntagonisticPair) else 0.0
+                           for sp, sd in zip(springs, sides)])
+        pair_col = sides != 0
+    m = len(springs)
+    w = np.zeros((N, m, 3))
     Q = Quantity
     rate = square = None
+    zeroth = None
     if quantity is Q.MOTOR_ANGLE:
-        C = _empty(N, n); C[:, :, INDEX["1"]] = pd.q
+        C = _empty(N, m); C[:, :, INDEX["1"]] = q_path
+        if offset is not None:
+            C[:, :, INDEX["1"]] += offset[None, :]
         base = LinearForm(quantity, False, C); w[:, :, 0] = 1.0
     elif quantity is Q.ELASTIC_DEFLECTION:
-        base = LinearForm(quantity, False, _empty(N, n)); w[:, :, 0] = -1.0
+        C = _empty(N, m)
+        if offset is not None:
+            C[:, :, INDEX["1"]] = -offset[None, :]
+        base = LinearForm(quantity, False, C); w[:, :, 0] = -1.0
     elif quantity is Q.MOTOR_VELOCITY:
         base = replace(lf[Q.LINK_VELOCITY], quantity=quantity)
         rate = V; w[:, :, 1] = 1.0
@@ -161,10 +215,17 @@ def spring_form(quantity: Quantity, pd: ProjectedDynamics, robot: Robot) -> Spri
             base = replace(acc, quantity=quantity)
             w[:, :, 1] = w[:, :, 2] = 1.0
         else:                                   # tau_m = B theta_ddot + tau_e
-            base = LinearForm(quantity, False, acc.coeffs * B[None, :, None] + E.coeffs)
+            if pair_col is None:
+                base = LinearForm(quantity, False, acc.coeffs * B[None, :, None] + E.coeffs)
+            else:                               # a pair's motor: + phi(h(E) +- p) instead
+                base = LinearForm(quantity, False, acc.coeffs * B[None, :, None]
+                                  + E.coeffs * (~pair_col)[None, :, None])
+                w[:, pair_col, 0] = 1.0
+                zeroth = tuple(MotorTorque(sp, int(sd)) if isinstance(sp, AntagonisticPair)
+                               else None for sp, sd in zip(springs, robot.motor_sides))
             w[:, :, 1] = w[:, :, 2] = B[None, :]
         rate, square = A, V
-    return SpringForm(quantity, base, E, rate, square, w, tuple(robot.springs))
+    return SpringForm(quantity, base, E, rate, square, w, springs, zeroth)
 
 
 def signal_form(quantity: Quantity, pd: ProjectedDynamics, robot: Robot
@@ -274,6 +335,11 @@ class SpringRows:
         self.weights = (np.ascontiguousarray(np.stack([form.weights[:, j, :] for form, j in forms], axis=1))
                         if forms else np.zeros((0, 0, 3)))
         self.springs = [form.springs[j] for form, j in forms]
+        #: the families whose w0 term is another function of E than h (a pair's motor
+        #: torque): (family, its MotorTorque)
+        self._zeroth: list[tuple[int, MotorTorque]] = [
+            (f, z) for f, (form, j) in enumerate(forms)
+            if form.zeroth is not None and (z := form.zeroth[j]) is not None]
         self._l1, self._l2 = np.maximum(idx[:, 2], 0), np.maximum(idx[:, 3], 0)
         absent = np.concatenate([self.weights[:, idx[:, 2] < 0, 1].ravel(),
                                  self.weights[:, idx[:, 3] < 0, 2].ravel()])
@@ -294,22 +360,23 @@ class SpringRows:
         v, g, H = form_jet(self.C, self.sq, X)
         base, E, L1, L2 = (self.idx[:, k] for k in range(4))
         h = self.inverse_jets(v, 4)
+        z = self.zeroth_jets(v, h)
         w = self.weights
         has1, has2 = L1 >= 0, L2 >= 0
         l1 = np.where(has1[None, :], v[:, np.maximum(L1, 0)], 0.0)
         l2 = np.where(has2[None, :], v[:, np.maximum(L2, 0)], 0.0)
         w0, w1, w2 = w[:, :, 0], w[:, :, 1], w[:, :, 2]
-        val = v[:, base] + w0 * h[0] + w1 * h[1] * l1 + w2 * h[2] * l2 * l2
+        val = v[:, base] + w0 * z[0] + w1 * h[1] * l1 + w2 * h[2] * l2 * l2
         gE = g[:, E]
         g1 = np.where(has1[None, :, None], g[:, np.maximum(L1, 0)], 0.0)
         g2 = np.where(has2[None, :, None], g[:, np.maximum(L2, 0)], 0.0)
         # d val / d E, d val / d L1, d val / d L2
-        dE = w0 * h[1] + w1 * h[2] * l1 + w2 * h[3] * l2 * l2
+        dE = w0 * z[1] + w1 * h[2] * l1 + w2 * h[3] * l2 * l2
         d1 = w1 * h[1]
         d2 = 2.0 * w2 * h[2] * l2
         grad = g[:, base] + dE[:, :, None] * gE + d1[:, :, None] * g1 + d2[:, :, None] * g2
         # second derivatives of val in (E, L1, L2)
-        eEE = w0 * h[2] + w1 * h[3] * l1 + w2 * h[4] * l2 * l2
+        eEE = w0 * z[2] + w1 * h[3] * l1 + w2 * h[4] * l2 * l2
         eE1 = w1 * h[2]
         eE2 = 2.0 * w2 * h[3] * l2
         e22 = 2.0 * w2 * h[2]
@@ -334,13 +401,24 @@ class SpringRows:
             h[:order + 1, :, fs] = s.jet(inner[:, e], order)[:, :, None]
         return h
 
+    def zeroth_jets(self, inner: np.ndarray, h: np.ndarray, order: int = 2) -> np.ndarray:
+        """(order + 1, P, F): the w0 term's function and its derivatives at each row's E,
+        h's own (``h`` from :meth:`inverse_jets`) but where a family has another."""
+        if not self._zeroth:
+            return h[:order + 1]
+        z = np.array(h[:order + 1])
+        for f, mt in self._zeroth:
+            z[:, :, f] = mt.jet(inner[:, self.idx[f, 1]], order)
+        return z
+
     def values_from_inner(self, inner: np.ndarray) -> np.ndarray:
         """The rows' values (P, F) from the inner forms' values (P, Fi)."""
         h = self.inverse_jets(inner, 2)
+        z0 = self.zeroth_jets(inner, h, 0)[0]
         w = self.weights
         # an absent L1 or L2 has weight 0 (spring_form): any inner value may stand in
         l1, l2 = inner[:, self._l1], inner[:, self._l2]
-        return (inner[:, self.idx[:, 0]] + w[:, :, 0] * h[0] + w[:, :, 1] * h[1] * l1
+        return (inner[:, self.idx[:, 0]] + w[:, :, 0] * z0 + w[:, :, 1] * h[1] * l1
                 + w[:, :, 2] * h[2] * l2 * l2)
 
     def _values_only(self, X: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.constraints import column_names
 from ..core.quantities import Quantity
 from ..result import Plan, SampledTrajectory
 
@@ -21,19 +22,25 @@ COLUMN_NAMES = {
     Quantity.MOTOR_ANGLE.value: "theta", Quantity.MOTOR_VELOCITY.value: "theta_dot",
     Quantity.MOTOR_ACCELERATION.value: "theta_ddot", Quantity.MOTOR_TORQUE.value: "tau_m",
     Quantity.ELASTIC_TORQUE.value: "tau_e", Quantity.ELASTIC_DEFLECTION.value: "delta",
+    "link_stiffness": "k_link", "preset": "preset",
 }
 
 
 def columns(traj: SampledTrajectory) -> dict[str, np.ndarray]:
     """One column per signal and joint: t, s, s_dot, s_ddot, q_1, q_dot_1, ...,
-    theta_1, theta_dot_1, theta_ddot_1, tau_m_1, tau_e_1, delta_1 (joints from 1)."""
+    theta_1, theta_dot_1, theta_ddot_1, tau_m_1, tau_e_1, delta_1 (joints from 1); a
+    joint's antagonistic pair has a motor-side column per motor, theta_1_m1, theta_1_m2, ...
+    (and with nonlinear springs the link stiffness k_link_1, a pair's preset preset_1)."""
     cols: dict[str, np.ndarray] = {"t": traj.t, "s": traj.s, "s_dot": traj.s_dot,
                                    "s_ddot": traj.s_ddot}
     names = [("q", traj.q)] + [(COLUMN_NAMES[k], v) for k, v in traj.signals.items()
                                if k in COLUMN_NAMES]
+    n = traj.q.shape[1]
     for prefix, arr in names:
+        labels = ([str(i + 1) for i in range(n)] if arr.shape[1] == n or
+                  traj.motor_labels is None else list(traj.motor_labels))
         for i in range(arr.shape[1]):
-            cols[f"{prefix}_{i + 1}"] = arr[:, i]
+            cols[f"{prefix}_{labels[i]}"] = arr[:, i]
     return cols
 
 
@@ -68,8 +75,9 @@ def write_joint_trajectory_yaml(traj: SampledTrajectory, path: str | FsPath, *,
     def row(v: np.ndarray) -> str:
         return "[" + ", ".join(f"{x:.10g}" for x in v) + "]"
 
+    names = traj.joint_names if not motor or traj.motor_names is None else traj.motor_names
     lines = ["header:", "  frame_id: ''", "joint_names: ["
-             + ", ".join(f"'{j}'" for j in traj.joint_names) + "]", "points:"]
+             + ", ".join(f"'{j}'" for j in names) + "]", "points:"]
     for k, t in enumerate(traj.t):
         secs = int(np.floor(t))
         nsecs = int(round((t - secs) * 1e9))
@@ -120,6 +128,8 @@ def summary_dict(plan: Plan) -> dict[str, Any]:
         v = plan.verification
         out["peaks"] = {k: float(np.max(p)) for k, p in v.peaks.items()}
         out["peaks_per_joint"] = {k: p.tolist() for k, p in v.peaks.items()}
+        if plan.robot.has_pairs:       # the motor-side quantities' columns: one per motor
+            out["motors"] = plan.robot.motor_names
         out["constrained"] = list(v.constrained)
     if plan.certificate is not None:
         out["lower_bound"] = plan.certificate.lower_bound
@@ -196,11 +206,12 @@ def summary_text(plan: Plan) -> str:
         v = plan.verification
         lines.append(f"  dense peaks |x|/bound ({v.points} points; * = bound of the "
                      f"method):")
-        names = plan.robot.joint_names
         for k, p in v.peaks.items():
             star = "*" if k in v.constrained else " "
             js = ", ".join(f"{x:.3f}" for x in p)
-            lines.append(f"   {star} {k:<20s} max {np.max(p):8.3f}   per joint [{js}]")
+            names = column_names(plan.robot, k)
+            per = "per motor" if len(names) != plan.robot.n else "per joint"
+            lines.append(f"   {star} {k:<20s} max {np.max(p):8.3f}   {per} [{js}]")
             if k in v.constrained:
                 for i, rng in enumerate(v.active.get(k, [])):
                     if rng:

@@ -26,6 +26,7 @@ __all__ = ["plot_plan", "plot_comparison", "plot_executed", "plot_sweep"]
 PANELS = (("motor_angle", "motor angle θ [rad]"), ("motor_velocity", "motor velocity θ̇ [rad/s]"),
           ("motor_torque", "motor torque τ_m [N·m]"),
           ("elastic_deflection", "deflection q − θ [rad]"))
+PANEL_KEYS = frozenset(k for k, _ in PANELS)
 
 
 def _figure(rows: int, cols: int, figsize: tuple[float, float]) -> tuple[Any, np.ndarray]:
@@ -35,32 +36,56 @@ def _figure(rows: int, cols: int, figsize: tuple[float, float]) -> tuple[Any, np
     return fig, np.atleast_2d(fig.subplots(rows, cols, squeeze=False))
 
 
+def _motor_columns(tr: SampledTrajectory, key: str) -> list[tuple[int, int, str, str]]:
+    """(column, joint, name, line style) of each column of signal ``key``: one per joint,
+    or for a motor-side signal of a robot with antagonistic pairs one per motor (a pair's
+    second motor dash-dotted)."""
+    n = len(tr.joint_names)
+    width = tr.signals[key].shape[1]
+    if width == n or tr.motor_labels is None or tr.motor_names is None:
+        return [(i, i, nm, "-") for i, nm in enumerate(tr.joint_names)]
+    out = []
+    for c, (lab, nm) in enumerate(zip(tr.motor_labels, tr.motor_names)):
+        j = int(lab.split("_")[0]) - 1
+        out.append((c, j, nm, "-." if lab.endswith("_m2") else "-"))
+    return out
+
+
+def _panels(tr: SampledTrajectory) -> tuple[tuple[str, str], ...]:
+    """PANELS, and the link stiffness where the springs are nonlinear."""
+    if "link_stiffness" in tr.signals:
+        return PANELS + (("link_stiffness", "link stiffness ψ'(θ − q) [N·m/rad]"),)
+    return PANELS
+
+
 def _draw_row(axes: Any, plan: Plan, tr: SampledTrajectory, x: str, title: str | None) -> None:
     xs = tr.s if x == "s" else tr.t
     colors = _mpl.rcParams["axes.prop_cycle"].by_key()["color"]
-    for ax, (key, label) in zip(axes, PANELS):
-        bound = plan.bounds.get(key)
-        for i, name in enumerate(tr.joint_names):
-            col = colors[i % len(colors)]
-            ax.plot(xs, tr.signals[key][:, i], color=col, lw=1.4, label=name)
-            if bound is not None:
-                lo, hi = bound.at(tr.s)
-                ax.plot(xs, lo[:, i], color=col, ls="--", lw=0.9)
-                ax.plot(xs, hi[:, i], color=col, ls="--", lw=0.9)
+    for ax, (key, label) in zip(axes, _panels(tr)):
+        bound = plan.bounds.get(key) if key in PANEL_KEYS else None
+        lo, hi = bound.at(tr.s) if bound is not None else (None, None)
+        for c, j, name, style in _motor_columns(tr, key):
+            col = colors[j % len(colors)]
+            ax.plot(xs, tr.signals[key][:, c], color=col, lw=1.4, ls=style, label=name)
+            if lo is not None and hi is not None and style == "-":
+                ax.plot(xs, lo[:, j], color=col, ls="--", lw=0.9)
+                ax.plot(xs, hi[:, j], color=col, ls="--", lw=0.9)
         ax.set_ylabel(label)
         ax.set_xlabel("path coordinate s" if x == "s" else "time t [s]")
         ax.grid(alpha=0.3)
         if key in (plan.verification.constrained if plan.verification else ()):
             ax.set_title(("" if title is None else title + ": ") + "bounded", fontsize=9)
         elif title is not None:
-            ax.set_title(title + ": not bounded", fontsize=9)
+            ax.set_title(title + ": " + ("not bounded" if key in PANEL_KEYS else "along "
+                                         "the motion"), fontsize=9)
     axes[0].legend(fontsize=7, loc="best")
 
 
 def plot_plan(plan: Plan, file: str | FsPath, *, x: str = "s", rate: float = 1000.0) -> None:
     """The paper's Fig. 3 for one plan; bounds dashed, one colour per joint."""
     tr = plan.sample(rate)
-    fig, axes = _figure(1, 4, (16, 3.6))
+    k = len(_panels(tr))
+    fig, axes = _figure(1, k, (4 * k, 3.6))
     _draw_row(axes[0], plan, tr, x, f"{plan.method.name}, T = {plan.duration:.3f} s")
     fig.savefig(file, dpi=110)
 
@@ -68,9 +93,11 @@ def plot_plan(plan: Plan, file: str | FsPath, *, x: str = "s", rate: float = 100
 def plot_comparison(plans: Mapping[str, Plan], file: str | FsPath, *, x: str = "s",
                     rate: float = 1000.0) -> None:
     """The paper's Fig. 3 a-c: one row per method."""
-    fig, axes = _figure(len(plans), 4, (16, 3.3 * len(plans)))
+    samples = {name: p.sample(rate) for name, p in plans.items()}
+    k = max(len(_panels(tr)) for tr in samples.values())
+    fig, axes = _figure(len(plans), k, (4 * k, 3.3 * len(plans)))
     for row, (name, p) in zip(axes, plans.items()):
-        _draw_row(row, p, p.sample(rate), x, f"{name}, T = {p.duration:.3f} s")
+        _draw_row(row, p, samples[name], x, f"{name}, T = {p.duration:.3f} s")
     fig.savefig(file, dpi=100)
 
 
@@ -85,8 +112,12 @@ def plot_executed(plan: Plan, executed: Mapping[str, np.ndarray], t_exec: np.nda
     fig, axes = _figure(n, 4, (16, 3.0 * n))
     for i, row in enumerate(axes):
         for ax, (key, label) in zip(row, keys):
-            ax.plot(t_exec, executed[key][:, i], lw=1.4, label="executed")
-            ax.plot(tr.t, tr.signals[key][:, i], ls="--", lw=1.2, label="planned")
+            for c, j, name, style in _motor_columns(tr, key):
+                if j != i:
+                    continue
+                tag = "" if name == tr.joint_names[i] else f" {name}"
+                ax.plot(t_exec, executed[key][:, c], lw=1.4, label="executed" + tag)
+                ax.plot(tr.t, tr.signals[key][:, c], ls="--", lw=1.2, label="planned" + tag)
             bound = plan.bounds.get(key)
             if bound is not None:
                 # the bound along the planned motion (tabulated bounds vary with s)

@@ -131,6 +131,35 @@ class Robot:
         """Whether every spring is linear (Spong's model exactly)."""
         return all(s.is_linear for s in self.springs)
 
+    # ------------------------------------------------------------------ motors
+    @property
+    def has_pairs(self) -> bool:
+        """Whether a joint is driven by two motors (an :class:`AntagonisticPair`)."""
+        return any(s.motors == 2 for s in self.springs)
+
+    @property
+    def motor_joints(self) -> np.ndarray:
+        """The joint of each motor column: one column per joint, two for a joint with an
+        antagonistic pair (its motors 1 and 2, side by side).  The motor-side quantities
+        (motor angle, velocity, acceleration and torque, the spring deflection) have one
+        column per motor, the others one per joint."""
+        return np.array([i for i, s in enumerate(self.springs) for _ in range(s.motors)],
+                        dtype=np.int64)
+
+    @property
+    def motor_sides(self) -> np.ndarray:
+        """Per motor column: 0 for a joint's only motor, +1 / -1 for motor 1 / 2 of a pair
+        (theta_i = theta_eq + side * preset)."""
+        return np.array([side for s in self.springs
+                         for side in ((0,) if s.motors == 1 else (1, -1))], dtype=np.int64)
+
+    @property
+    def motor_names(self) -> list[str]:
+        """Per motor column: the joint's name, or ``<joint>.m1`` / ``<joint>.m2``."""
+        return [nm if s.motors == 1 else f"{nm}.m{k}" for nm, s in zip(self.joint_names,
+                                                                        self.springs)
+                for k in range(1, s.motors + 1)]
+
     # ------------------------------------------------------------------ constructors
     @classmethod
     def from_urdf(cls, urdf: str | os.PathLike, stiffness: Sequence[float] | float,
@@ -217,8 +246,9 @@ class Robot:
             spring = self.springs[i]
             what = (f"K = {self.stiffness[i]:g} N*m/rad" if spring.is_linear
                     else f"spring {spring.describe()}")
+            per = " per motor" if spring.motors == 2 else ""
             lines.append(f"  {nm:>14s}: {what}, "
-                         f"B = {self.motor_inertia[i]:g} kg*m^2, "
+                         f"B = {self.motor_inertia[i]:g} kg*m^2{per}, "
                          f"limits [{lo[i]:.4g}, {hi[i]:.4g}] rad")
         return "\n".join(lines)
 

@@ -36,6 +36,7 @@ import numpy as np
 from ..errors import InvalidInputError
 
 __all__ = ["Spring", "LinearSpring", "PolynomialSpring", "SinhSpring", "TabulatedSpring",
+           "AntagonisticPair", "QBMOVE_K", "QBMOVE_A",
            "check_springs",
            "inverse_jet", "spring_from_spec", "NEWTON_TOL"]
 
@@ -43,6 +44,10 @@ __all__ = ["Spring", "LinearSpring", "PolynomialSpring", "SinhSpring", "Tabulate
 #: max(1, |x|) (a few ulps: the rows of the solvers are exact to ~1e-15 relative too)
 NEWTON_TOL = 4e-16
 _NEWTON_MAX = 100
+
+#: the qbmove's springs, torque k sinh(a x) each (docs/reference-robots.md)
+QBMOVE_K = 0.0019           # N*m
+QBMOVE_A = 8.9992           # 1/rad
 
 
 class Spring:
@@ -75,6 +80,11 @@ class Spring:
     @property
     def is_linear(self) -> bool:
         return False
+
+    @property
+    def motors(self) -> int:
+        """The motors that drive the joint through this spring (an antagonistic pair: 2)."""
+        return 1
 
     def scaled(self, factor: float) -> "Spring":
         """The spring with every torque multiplied by ``factor`` (> 0)."""
@@ -386,6 +396,121 @@ class SinhSpring(Spring):
 
 
 @dataclass(frozen=True)
+class AntagonisticPair(Spring):
+    """A variable-stiffness actuator of the qbmove kind: two motors per joint, each coupled
+    to the link by its own spring phi (``spring``, a law of x_i = theta_i - q), the motors
+    at theta_{1,2} = theta_eq +- ``preset``.  Seen from the link it is one spring of
+    x = theta_eq - q, psi(x) = phi(x + p) + phi(x - p) (for phi = k sinh(a x):
+    2 k cosh(a p) sinh(a x), whose inverse is closed); the robot then has two motor columns
+    for this joint (:attr:`Robot.motor_names`), motor i with torque
+    B theta_i'' + phi(theta_i - q)."""
+
+    spring: Spring
+    preset: float                       #: p, rad
+    kind: str = field(default="pair", init=False)
+    _link: Any = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.spring, Spring) or isinstance(self.spring, AntagonisticPair):
+            raise InvalidInputError("robot.spring.spring", "expected the law of one of the "
+                                    "pair's springs", value=type(self.spring).__name__)
+        p = float(self.preset)
+        if not math.isfinite(p) or p < 0:
+            raise InvalidInputError("robot.spring.preset", "must be a non-negative number "
+                                    "(rad)", value=self.preset)
+        object.__setattr__(self, "preset", p)
+        if isinstance(self.spring, SinhSpring):
+            sp = self.spring
+            link: Spring | None = SinhSpring(2.0 * sp.gain * math.cosh(sp.rate * p), sp.rate)
+        else:
+            link = None
+        object.__setattr__(self, "_link", link)
+
+    @classmethod
+    def qbmove(cls, preset: float, k: float = QBMOVE_K, a: float = QBMOVE_A
+               ) -> "AntagonisticPair":
+        """The qbmove's pair (docs/reference-robots.md): springs k sinh(a x_i)."""
+        return cls(SinhSpring(k, a), preset)
+
+    @property
+    def motors(self) -> int:
+        return 2
+
+    def psi(self, x: np.ndarray, order: int = 0) -> np.ndarray:
+        if self._link is not None:
+            return self._link.psi(x, order)
+        x = np.asarray(x, dtype=float)
+        p = self.preset
+        return self.spring.psi(x + p, order) + self.spring.psi(x - p, order)
+
+    def psi_expr(self, x: Any, order: int = 0) -> Any:
+        if self._link is not None:
+            return self._link.psi_expr(x, order)
+        p = self.preset
+        return self.spring.psi_expr(x + p, order) + self.spring.psi_expr(x - p, order)
+
+    def energy(self, x: np.ndarray) -> np.ndarray:
+        """Both springs' energy less their energy at x = 0 (the preset's own)."""
+        x = np.asarray(x, dtype=float)
+        p, e = self.preset, self.spring.energy
+        return e(x + p) + e(x - p) - (e(np.array(p)) + e(np.array(-p)))
+
+    def inverse_expr(self, tau: Any, order: int = 0) -> Any:
+        return None if self._link is None else self._link.inverse_expr(tau, order)
+
+    def scaled(self, factor: float) -> "AntagonisticPair":
+        return AntagonisticPair(self.spring.scaled(factor), self.preset)
+
+    def inverse(self, tau: np.ndarray) -> np.ndarray:
+        if self._link is not None:
+            return self._link.inverse(tau)
+        return _newton_inverse(self, np.asarray(tau, dtype=float))
+
+    def jet(self, tau: np.ndarray, order: int = 4) -> np.ndarray:
+        if self._link is not None:
+            return self._link.jet(tau, order)
+        return inverse_jet(self, np.asarray(tau, dtype=float), order)
+
+    def offset(self, side: int) -> float:
+        """theta_i - theta_eq of motor ``side`` (+1: motor 1, -1: motor 2)."""
+        return side * self.preset
+
+    def motor_torque(self, x: np.ndarray, side: int) -> np.ndarray:
+        """phi(x + side p): the spring torque of motor ``side`` at x = theta_eq - q."""
+        return self.spring.psi(np.asarray(x, dtype=float) + side * self.preset)
+
+    def motor_jet(self, tau: np.ndarray, side: int, order: int = 2) -> np.ndarray:
+        """sigma(tau) = phi(h(tau) + side p), the spring torque of motor ``side`` at the
+        link's elastic torque tau, and its derivatives up to ``order`` (<= 2):
+        sigma' = phi'(.) h', sigma'' = phi''(.) h'^2 + phi'(.) h''."""
+        h = self.jet(tau, min(order, 2))
+        y = h[0] + side * self.preset
+        out = np.empty((order + 1,) + h.shape[1:])
+        out[0] = self.spring.psi(y)
+        if order >= 1:
+            d1 = self.spring.psi(y, 1)
+            out[1] = d1 * h[1]
+        if order >= 2:
+            out[2] = self.spring.psi(y, 2) * h[1] ** 2 + d1 * h[2]
+        return out
+
+    def motor_expr(self, x: Any, side: int) -> Any:
+        """phi(x + side p) for a CasADi expression x = theta_eq - q (the IPOPT NLP)."""
+        return self.spring.psi_expr(x + side * self.preset, 0)
+
+    def describe(self) -> str:
+        each = self.spring.describe().split(" (K at rest")[0]
+        return (f"antagonistic pair, two motors at +-{self.preset:g} rad, each spring "
+                f"{each} (K at rest {self.rest_stiffness:g} N*m/rad)")
+
+    def to_spec(self) -> dict[str, Any]:
+        sp = self.spring
+        if isinstance(sp, SinhSpring):
+            return {"law": "vsa", "k": sp.gain, "a": sp.rate, "preset": self.preset}
+        return {"law": "pair", "spring": sp.to_spec(), "preset": self.preset}
+
+
+@dataclass(frozen=True)
 class TabulatedSpring(Spring):
     """A measured curve: ``deflection`` x_i (theta - q, rad, strictly increasing) and
     ``torque`` tau_i (N*m, strictly increasing), interpolated by the quintic spline through
@@ -503,16 +628,19 @@ class TabulatedSpring(Spring):
                 "torque": list(self.torque)}
 
 
-_LAWS = ("linear", "polynomial", "sinh", "qbmove", "table")
+_LAWS = ("linear", "polynomial", "sinh", "qbmove", "vsa", "pair", "table")
 
 
 def spring_from_spec(spec: dict[str, Any], joint: str | None = None) -> Spring:
     """A spring from its case-file table: ``law`` = linear (stiffness), polynomial
     (coefficients), sinh (gain, rate), qbmove (k, a, preset: an antagonistic sinh pair at a
-    fixed preset) or table (deflection, torque)."""
+    fixed preset, driven by one motor: the pair's common mode), vsa (k, a, preset: the same
+    pair with its two motors, :class:`AntagonisticPair`), pair (spring: another law's table,
+    preset: two motors, each with that spring) or table (deflection, torque)."""
     law = spec.get("law")
     keys = {"linear": {"stiffness"}, "polynomial": {"coefficients"}, "sinh": {"gain", "rate"},
-            "qbmove": {"k", "a", "preset"}, "table": {"deflection", "torque"}}
+            "qbmove": {"k", "a", "preset"}, "vsa": {"k", "a", "preset"},
+            "pair": {"spring", "preset"}, "table": {"deflection", "torque"}}
     if law not in keys:
         raise InvalidInputError("robot.spring.law", f"unknown spring law; use one of "
                                 f"{list(_LAWS)}", joint=joint, value=law)
@@ -530,14 +658,23 @@ def spring_from_spec(spec: dict[str, Any], joint: str | None = None) -> Spring:
             return PolynomialSpring(tuple(spec["coefficients"]))
         if law == "sinh":
             return SinhSpring(spec["gain"], spec["rate"])
-        if law == "qbmove":
+        if law in ("qbmove", "vsa"):
             k = _positive("robot.spring.k", spec["k"], joint)
             a = _positive("robot.spring.a", spec["a"], joint)
             p = float(spec["preset"])
             if not math.isfinite(p) or p < 0:
                 raise InvalidInputError("robot.spring.preset", "must be a non-negative "
                                         "number (rad)", joint=joint, value=spec["preset"])
+            if law == "vsa":
+                return AntagonisticPair(SinhSpring(k, a), p)
             return SinhSpring.antagonistic(k, a, p)
+        if law == "pair":
+            inner = spec["spring"]
+            if not isinstance(inner, dict) or inner.get("law") in ("pair", "vsa", "qbmove"):
+                raise InvalidInputError("robot.spring.spring", "expected the table of one "
+                                        "spring of the pair (linear, polynomial, sinh or "
+                                        "table)", joint=joint, value=inner)
+            return AntagonisticPair(spring_from_spec(inner, joint), spec["preset"])
         return TabulatedSpring(tuple(spec["deflection"]), tuple(spec["torque"]))
     except InvalidInputError as exc:
         if exc.joint is None and joint is not None:

@@ -760,7 +760,8 @@ def combine(a0, a1, mu):  # pragma: no cover - compiled
 
 
 # ------------------------------------------------------------ rows of nonlinear springs
-# A spring row is x = base + w0 h(E) + w1 h'(E) L1 + w2 h''(E) L2^2 (core/elastic.py) with
+# A spring row is x = base + w0 z(E) + w1 h'(E) L1 + w2 h''(E) L2^2 (core/elastic.py; z = h
+# but for a pair's motor torque) with
 # inner linear forms base, E, L1, L2 among the inner families (C, sq) and h's derivatives
 # at E given (numpy computes them: each spring law its own); idx[f] = (base, E, L1, L2),
 # -1 for an absent L1 or L2.
@@ -792,10 +793,11 @@ def _inner_jet(Cf, sq, b, a1, a2, a3, g, H):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def spring_jet(C, sq, idx, W, h, X):  # pragma: no cover - compiled
+def spring_jet(C, sq, idx, W, h, z, X):  # pragma: no cover - compiled
     """Values (P, F), gradients (P, F, 4) and Hessians (P, F, 4, 4) in the states of the
     spring rows; C (P, Fi, 11) and sq (Fi,) the inner forms, W (P, F, 3) the weights,
-    h (5, P, F) the inverse's derivatives at each row's E."""
+    h (5, P, F) the inverse's derivatives at each row's E, z (3, P, F) those of the w0
+    term's function (h's own, but for a pair's motor torque)."""
     P, F, Fi = X.shape[0], idx.shape[0], C.shape[1]
     val = np.zeros((P, F))
     grad = np.zeros((P, F, 4))
@@ -816,14 +818,15 @@ def spring_jet(C, sq, idx, W, h, X):  # pragma: no cover - compiled
         for f in range(F):
             kb, kE, k1, k2 = idx[f, 0], idx[f, 1], idx[f, 2], idx[f, 3]
             w0, w1, w2 = W[p, f, 0], W[p, f, 1], W[p, f, 2]
-            h0, h1, h2, h3, h4 = h[0, p, f], h[1, p, f], h[2, p, f], h[3, p, f], h[4, p, f]
+            h1, h2, h3, h4 = h[1, p, f], h[2, p, f], h[3, p, f], h[4, p, f]
+            z0, z1, z2 = z[0, p, f], z[1, p, f], z[2, p, f]
             l1 = iv[k1] if k1 >= 0 else 0.0
             l2 = iv[k2] if k2 >= 0 else 0.0
-            val[p, f] = iv[kb] + w0 * h0 + w1 * h1 * l1 + w2 * h2 * l2 * l2
-            dE = w0 * h1 + w1 * h2 * l1 + w2 * h3 * l2 * l2
+            val[p, f] = iv[kb] + w0 * z0 + w1 * h1 * l1 + w2 * h2 * l2 * l2
+            dE = w0 * z1 + w1 * h2 * l1 + w2 * h3 * l2 * l2
             d1 = w1 * h1
             d2 = 2.0 * w2 * h2 * l2
-            eEE = w0 * h2 + w1 * h3 * l1 + w2 * h4 * l2 * l2
+            eEE = w0 * z2 + w1 * h3 * l1 + w2 * h4 * l2 * l2
             eE1 = w1 * h2
             eE2 = 2.0 * w2 * h3 * l2
             e22 = 2.0 * w2 * h2

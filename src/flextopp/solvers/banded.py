@@ -421,8 +421,10 @@ class _MainNLP:
         sr = rw.spring
         inner = np.empty(self.X.shape[0] * sr.C.shape[1])
         K.family_values(sr.C, sr.sq, self.X, inner)
-        h = sr.inverse_jets(inner.reshape(self.X.shape[0], -1), 4)
-        _, g, H = K.spring_jet(sr.C, sr.sq, sr.idx, sr.weights, h, self.X)
+        iv = inner.reshape(self.X.shape[0], -1)
+        h = sr.inverse_jets(iv, 4)
+        z = np.ascontiguousarray(sr.zeroth_jets(iv, h))
+        _, g, H = K.spring_jet(sr.C, sr.sq, sr.idx, sr.weights, h, z, self.X)
         if rw.any_free:
             free = rw.spring_free
             g = np.where(free[:, :, None], 0.0, g)

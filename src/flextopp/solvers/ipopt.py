@@ -58,12 +58,15 @@ def _mask(c: CanonicalConstraint) -> tuple[int, ...]:
 
 def _signature(c: CanonicalConstraint) -> tuple:
     """The structure of a row set: (sqrt_b, n, mask) of a linear one; for a nonlinear
-    spring's rows ("spring", n, ((sqrt_b, mask) of base, E, L1, L2 or None), springs)."""
+    spring's rows ("spring", n, ((sqrt_b, mask) of base, E, L1, L2 or None), springs,
+    None or per column None or (pair, side) of a pair's motor torque)."""
     f = c.form
     if isinstance(f, SpringForm):
         inner = tuple(None if g is None else (bool(g.sqrt_b), _coeff_mask(g.coeffs))
                       for g in f.inner)
-        return ("spring", f.width, inner, f.springs)
+        zeroth = (None if f.zeroth is None else
+                  tuple(None if z is None else (z.pair, z.side) for z in f.zeroth))
+        return ("spring", f.width, inner, f.springs, zeroth)
     return (f.sqrt_b, f.coeffs.shape[1], _mask(c))
 
 
@@ -119,7 +122,7 @@ class IpoptSolver:
             if entry[0] != "spring":
                 g.extend(linear(*entry))
                 continue
-            _, n, inner, springs = entry
+            _, n, inner, springs, zeroth = entry
             forms = [None if spec is None else linear(spec[0], n, spec[1]) for spec in inner]
             W = ca.SX.sym("W", E, 3 * n)
             params.append(ca.vec(W))
@@ -135,7 +138,10 @@ class IpoptSolver:
                     psi1 = sp.psi_expr(d, 1)
                     H = [d, 1 / psi1, -sp.psi_expr(d, 2) / psi1 ** 3]
                     spring_eq.append(sp.psi_expr(d, 0) - tor[i])
-                row = base[i] + W[:, 3 * i] * H[0]
+                # a pair's motor torque: phi(h(E) +- p) in the w0 term
+                z0 = (H[0] if zeroth is None or zeroth[i] is None
+                      else zeroth[i][0].motor_expr(H[0], zeroth[i][1]))
+                row = base[i] + W[:, 3 * i] * z0
                 if L1 is not None:
                     row = row + W[:, 3 * i + 1] * H[1] * L1[i]
                 if L2 is not None:

@@ -81,7 +81,8 @@ def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
         pd = _dynamics(robot, path, cons, u)
     s = path.phi(u)              # bounds tabulated in s are read at the original coordinate
     out = admit_boundary([c.canonical(pd, robot, s) for c in cons], path, start, end)
-    out = drop_implied(out, pd.q, robot.springs)
+    if not robot.has_pairs:     # (its tau_e intervals are per joint, not per motor)
+        out = drop_implied(out, pd.q, robot.springs)
     rows = boundary_rows(path, u, start, end)
     return out if rows is None else out + [rows]
 
