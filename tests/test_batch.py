@@ -480,6 +480,7 @@ def test_a_worker_killed_mid_batch(cluster, sweep_dir, serial):
     same_rows(serial[ok].reset_index(drop=True), df[ok].reset_index(drop=True))
 
 
+@pytest.mark.slow      # (31 s: three runs of the real command line, one interrupted, one killed)
 def test_an_interrupted_batch_resumes_to_the_same_table(sweep_dir, serial):
     out = sweep_dir / "interrupted.parquet"
     # the output rewritten every 0.1 s: rows show up while the batch runs, however fast

@@ -42,14 +42,19 @@ def test_ic_matches_time_grid_lp(get_plan):
     assert abs(p.duration - ref) <= T_REL * ref, (p.duration, ref)
 
 
-@pytest.mark.parametrize("name,gy", [("qb-2dof", 0.0), ("qb-2dof-vertical", -9.81)])
-def test_ed_matches_time_domain_ocp(get_case, get_plan, name, gy):
+#: the OCP's smooth start over T_guess: its default 2 s, or for the vertical arm the plan's T
+#: (the same optimum to 1e-15 from either start, in 8.6 s against 84 s there; on qb-2dof the
+#: default is the faster, 3.8 s against 12.9 s)
+@pytest.mark.parametrize("name,gy,guess", [("qb-2dof", 0.0, None),
+                                           ("qb-2dof-vertical", -9.81, "plan")])
+def test_ed_matches_time_domain_ocp(get_case, get_plan, name, gy, guess):
     c = get_case(name)
     bounds = dict(link_velocity=6.0, link_acceleration=50.0, motor_angle=1.75,
                   motor_velocity=3.0, motor_torque=3.0, elastic_deflection=np.pi)
-    ref = elastic_time_domain_ocp(c.path.q_start, c.path.q_end, c.robot.stiffness,
-                                  c.robot.motor_inertia, gy, bounds, steps=200)
     p = get_plan(name, "ed")
+    ref = elastic_time_domain_ocp(c.path.q_start, c.path.q_end, c.robot.stiffness,
+                                  c.robot.motor_inertia, gy, bounds, steps=200,
+                                  T_guess=2.0 if guess is None else p.duration)
     assert abs(p.duration - ref) <= T_REL * ref, (p.duration, ref)
 
 

@@ -106,6 +106,10 @@ def test_banded_and_ipopt_agree_on_the_pair_nlp(case, vsa_robot, vsa_plan):
     assert vsa_plan.status is ip.status is ft.Status.OPTIMAL
     # the same NLP, two solvers at tol 1e-9: ~1e-9
     assert vsa_plan.duration == pytest.approx(ip.duration, rel=1e-8)
+
+
+@pytest.mark.slow
+def test_banded_and_ipopt_agree_on_a_polynomial_pair(case):
     # a pair of polynomial springs: IPOPT lifts h(E), each motor's torque phi(d +- p)
     poly = case.robot.with_springs([AntagonisticPair(PolynomialSpring((1.0, 0.0, 15.0)),
                                                      0.2)] * 2)
@@ -192,3 +196,23 @@ def test_energy_is_conserved_with_locked_pairs(vsa_robot):
     E = locked_motor_energy(plan, res)
     assert np.ptp(res.signals["q"][:, 0]) > 0.1          # it does move
     assert np.ptp(E) <= ENERGY_REL * np.abs(E).max()
+
+
+def test_a_measured_state_gives_each_motor(case, vsa_robot, vsa_plan):
+    # a state measured mid-motion, one angle per motor: the same path state as the plan's
+    # there (read back from the pair's common mode), and a preset off its value refused
+    tr = vsa_plan.sample(1000.0)
+    k = len(tr.t) // 3
+    st = ft.RobotState(q=tr.q[k], q_dot=tr.signals["link_velocity"][k],
+                       theta=tr.signals["motor_angle"][k],
+                       theta_dot=tr.signals["motor_velocity"][k])
+    from flextopp.transcription.boundary import path_state_from_robot
+    ps = path_state_from_robot(vsa_robot, case.path, st)
+    assert ps.s == pytest.approx(tr.s[k], abs=1e-9)
+    assert ps.s_dot == pytest.approx(tr.s_dot[k], rel=1e-9)
+    assert ps.s_ddot == pytest.approx(tr.s_ddot[k], rel=1e-7)
+    off = ft.RobotState(q=st.q, q_dot=st.q_dot, theta=st.theta + np.array([0.05, 0, 0, 0]),
+                        theta_dot=st.theta_dot)
+    with pytest.raises(ft.InvalidInputError, match="motor angles differ") as err:
+        path_state_from_robot(vsa_robot, case.path, off)
+    assert err.value.joint == "J1"

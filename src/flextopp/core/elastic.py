@@ -121,14 +121,19 @@ class MotorTorque:
     def jet(self, E: np.ndarray, order: int = 2) -> np.ndarray:
         return self.pair.motor_jet(E, self.side, order)
 
+    def jet_from(self, h: np.ndarray, order: int = 2) -> np.ndarray:
+        """:meth:`jet` from the pair's inverse h and its derivatives at E."""
+        return self.pair.motor_jet_from(h, self.side, order)
+
 
 def _zeroth_values(zeroth: Sequence[MotorTorque | None], h: np.ndarray,
                    E: np.ndarray) -> np.ndarray:
+    # (E: the elastic torques at which h was evaluated; h is all each column needs)
     """The w0 term's function per column: h, or a column's own (:class:`MotorTorque`)."""
     out = h.copy()
     for i, z in enumerate(zeroth):
         if z is not None:
-            out[:, i] = z.jet(E[:, i], 0)[0]
+            out[:, i] = z.jet_from(h[None, :, i], 0)[0]
     return out
 
 
@@ -407,8 +412,8 @@ class SpringRows:
         if not self._zeroth:
             return h[:order + 1]
         z = np.array(h[:order + 1])
-        for f, mt in self._zeroth:
-            z[:, :, f] = mt.jet(inner[:, self.idx[f, 1]], order)
+        for f, mt in self._zeroth:          # from the family's own h (the pair's inverse)
+            z[:, :, f] = mt.jet_from(h[:order + 1, :, f], order)
         return z
 
     def values_from_inner(self, inner: np.ndarray) -> np.ndarray:

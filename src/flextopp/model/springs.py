@@ -483,9 +483,12 @@ class AntagonisticPair(Spring):
         """sigma(tau) = phi(h(tau) + side p), the spring torque of motor ``side`` at the
         link's elastic torque tau, and its derivatives up to ``order`` (<= 2):
         sigma' = phi'(.) h', sigma'' = phi''(.) h'^2 + phi'(.) h''."""
-        h = self.jet(tau, min(order, 2))
+        return self.motor_jet_from(self.jet(tau, min(order, 2)), side, order)
+
+    def motor_jet_from(self, h: np.ndarray, side: int, order: int = 2) -> np.ndarray:
+        """:meth:`motor_jet` from h and its derivatives at tau (``h[:order + 1]``)."""
         y = h[0] + side * self.preset
-        out = np.empty((order + 1,) + h.shape[1:])
+        out = np.empty((order + 1,) + np.shape(h[0]))
         out[0] = self.spring.psi(y)
         if order >= 1:
             d1 = self.spring.psi(y, 1)

@@ -55,6 +55,7 @@ from ..cache import BoundedCache
 from ..core.constraints import CanonicalConstraint
 from ..core.elastic import SpringForm, SpringRows
 from ..core.quantities import LinearForm
+from ..core.monomials import INDEX
 from ..errors import InvalidInputError
 from ..transcription.quartic import Grid, state_maps
 from . import _banded_kernels as K
@@ -241,6 +242,8 @@ class _Rows:
                     continue        # no bound at any point (transcription/presolve.py)
                 C.append(coeffs[:, i, :]); lo.append(lower[:, i]); hi.append(upper[:, i])
                 sq.append(bool(c.form.sqrt_b))
+        if len(spring) > 1:
+            spring, slo, shi = _merge_shifted(spring, slo, shi)
         #: the rows of nonlinear springs (families after the linear ones at every point),
         #: or None: a robot with linear springs is solved exactly as before
         self.spring = SpringRows(spring) if spring else None
@@ -287,6 +290,42 @@ class _Rows:
             self.spring_rows = grid_rows[:, R:]
         self.onlyl = self.hasl & ~self.hasu
         self.onlyu = self.hasu & ~self.hasl
+
+
+def _merge_shifted(spring: list[tuple[SpringForm, int]], lo: list[np.ndarray],
+                   hi: list[np.ndarray]) -> tuple[list[tuple[SpringForm, int]],
+                                                 list[np.ndarray], list[np.ndarray]]:
+    """Spring families that are one function up to a constant, x_2 = x_1 - d (the two
+    motors of an antagonistic pair: their angles and deflections differ by 2p, their
+    velocities not at all), as one row with both bounds, max(lo_1, lo_2 + d) <= x_1 <=
+    min(hi_1, hi_2 + d): the same feasible set in fewer rows.  A family with no other of
+    its kind is kept as it is."""
+    one = INDEX["1"]
+    keys: dict[tuple, int] = {}
+    out: list[tuple[SpringForm, int]] = []
+    olo: list[np.ndarray] = []
+    ohi: list[np.ndarray] = []
+    for (form, j), a, b in zip(spring, lo, hi):
+        base = np.array(form.base.coeffs[:, j, :])
+        if not form.base.sqrt_b:        # (times sqrt(b) a constant is no constant)
+            base[:, one] = 0.0
+        z = None if form.zeroth is None or form.zeroth[j] is None else form.zeroth[j]
+        key = (base.tobytes(), bool(form.base.sqrt_b),
+               *[(None if g is None else (np.ascontiguousarray(g.coeffs[:, j, :]).tobytes(),
+                                          bool(g.sqrt_b))) for g in form.inner[1:]],
+               np.ascontiguousarray(form.weights[:, j, :]).tobytes(), id(form.springs[j]),
+               None if z is None else (id(z.pair), z.side))
+        k = keys.get(key)
+        if k is None:
+            keys[key] = len(out)
+            out.append((form, j)); olo.append(np.array(a)); ohi.append(np.array(b))
+            continue
+        first, fj = out[k]
+        d = (np.zeros(a.shape) if form.base.sqrt_b else
+             first.base.coeffs[:, fj, one] - form.base.coeffs[:, j, one])
+        olo[k] = np.maximum(olo[k], a + d)
+        ohi[k] = np.minimum(ohi[k], b + d)
+    return out, olo, ohi
 
 
 # ----------------------------------------------------------------------------- the NLPs

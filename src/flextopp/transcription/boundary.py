@@ -170,6 +170,31 @@ def _vector(field: str, value: object, n: int, names: list[str]) -> np.ndarray:
     return v
 
 
+def _common_mode(robot: Robot, state: RobotState, field: str, tolerance: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """theta and theta_dot per joint from a state with one per motor
+    (:attr:`Robot.motor_names`): a pair's two motors at theta_eq +- p (their mean, their
+    difference checked against 2 p), the others as they are."""
+    mn = robot.motor_names
+    th_m = _vector(f"{field}.theta", state.theta, len(mn), mn)
+    thd_m = _vector(f"{field}.theta_dot", state.theta_dot, len(mn), mn)
+    th, thd = np.zeros(robot.n), np.zeros(robot.n)
+    for j in range(robot.n):
+        c = np.flatnonzero(robot.motor_joints == j)
+        th[j], thd[j] = th_m[c].mean(), thd_m[c].mean()
+        if c.size == 2:
+            p = float(getattr(robot.springs[j], "preset"))
+            for arr, want, what in ((th_m, 2 * p, "angles"), (thd_m, 0.0, "velocities")):
+                gap = float(arr[c[0]] - arr[c[1]])
+                if abs(gap - want) > tolerance * max(1.0, abs(want)):
+                    raise InvalidInputError(f"{field}.theta" + ("" if what == "angles"
+                                                                else "_dot"),
+                                            f"the pair's motor {what} differ by {gap:.6g}, "
+                                            f"not {want:.6g} (its preset held constant)",
+                                            joint=robot.joint_names[j], value=gap)
+    return th, thd
+
+
 def _check_residual(field: str, residual: np.ndarray, scale: float, tol: float,
                     names: list[str], what: str) -> None:
     j = int(np.argmax(np.abs(residual)))
@@ -201,8 +226,11 @@ def path_state_from_robot(robot: Robot, path: Path, state: RobotState, *,
     n = robot.n
     q = _vector(f"{field}.q", state.q, n, names)
     qd = _vector(f"{field}.q_dot", state.q_dot, n, names)
-    th = _vector(f"{field}.theta", state.theta, n, names)
-    thd = _vector(f"{field}.theta_dot", state.theta_dot, n, names)
+    if robot.has_pairs:         # one angle per motor: a pair's common mode theta_eq
+        th, thd = _common_mode(robot, state, field, tolerance)
+    else:
+        th = _vector(f"{field}.theta", state.theta, n, names)
+        thd = _vector(f"{field}.theta_dot", state.theta_dot, n, names)
     grid = np.linspace(0.0, 1.0, 2001)
     d = np.linalg.norm(np.asarray(path(grid, 0)) - q, axis=1)
     s = float(grid[int(np.argmin(d))])

@@ -1,0 +1,163 @@
+"""Antagonistic variable-stiffness actuators on qbmove-2dof (two motors per joint, the
+qbmove's sinh springs): plan() time against qb-2dof's linear ED side by side (alternating,
+medians, BLAS threads pinned to one), IPOPT against the banded solver on the same NLP, and
+the issue's study: (a) the linear model's plan executed on the pair, (b) the pair's plan at
+the default presets, (c) the best constant preset by a `flextopp batch` sweep.  Writes
+docs/bench/vsa.md and docs/figures/vsa.png.
+
+    python bench/bench_vsa.py [REPEAT]      (default 7)
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+import flextopp as ft
+from flextopp.model.springs import QBMOVE_A, QBMOVE_K, SinhSpring
+from common import DOCS, write_section
+
+PRESETS = [round(float(p), 3) for p in np.arange(0.20, 0.751, 0.05)]
+
+
+def _bounds_table(b: ft.Bounds) -> dict:
+    """The qbmove-2dof case's bounds as a case-file table (symmetric, one per joint)."""
+    out = {}
+    for name in ("link_velocity", "link_acceleration", "motor_angle", "motor_velocity",
+                 "motor_torque", "elastic_deflection"):
+        bound = getattr(b, name)
+        out[name] = [float(x) for x in bound.upper]
+    return out
+
+
+def main(repeat: int = 7) -> None:
+    vsa = ft.load_case("qbmove-2dof")
+    lin = ft.load_case("qb-2dof")
+    common = vsa.robot.with_springs([SinhSpring.antagonistic(QBMOVE_K, QBMOVE_A, s.preset)
+                                     for s in vsa.robot.springs])
+    # the common mode (one motor of inertia B through the pair's link law) with the
+    # motors' deflection bound moved onto it: 0.8 - p (no torque per motor)
+    p = np.array([s.preset for s in vsa.robot.springs])
+    common_bounds = ft.Bounds(**{**{k: getattr(vsa.bounds, k) for k in
+                                    ("link_velocity", "link_acceleration", "link_jerk",
+                                     "link_snap", "motor_angle", "motor_velocity",
+                                     "motor_torque")},
+                                 "elastic_deflection": ft.Bound.symmetric(0.8 - p)})
+    runs = {"qb-2dof, linear springs (one motor per joint)": (lin.robot, lin.path, lin.bounds),
+            "qb-2dof, the pair's common mode (one sinh spring and motor)":
+                (common, vsa.path, common_bounds),
+            "qbmove-2dof, two motors per joint": (vsa.robot, vsa.path, vsa.bounds)}
+    lines = ["# Antagonistic variable-stiffness actuators (qbmove-2dof)", "",
+             f"`python bench/bench_vsa.py {repeat}`: ED, N = 150, the default accuracy "
+             f"estimate; plan() medians of {repeat} alternating runs, BLAS on one thread.",
+             ""]
+    with threadpool_limits(1):
+        plans = {k: ft.plan(*v, "ed") for k, v in runs.items()}
+        times: dict[str, list[float]] = {k: [] for k in runs}
+        for _ in range(repeat):
+            for k, v in runs.items():
+                t = time.perf_counter()
+                ft.plan(*v, "ed")
+                times[k].append(time.perf_counter() - t)
+        med = {k: statistics.median(v) for k, v in times.items()}
+        base = med["qb-2dof, linear springs (one motor per joint)"]
+        lines += ["| robot | T [s] | banded iterations | plan() [ms] | ratio to qb-2dof | "
+                  "IPOPT's T - banded's |", "|---|---|---|---|---|---|"]
+        for k, v in runs.items():
+            pl = plans[k]
+            ip = ft.plan(*v, "ed", options=ft.PlanOptions(solver="ipopt"))
+            lines.append(f"| {k} | {pl.duration:.6f} | {pl.iterations} | {med[k] * 1e3:.1f} "
+                         f"| {med[k] / base:.2f} | {ip.duration - pl.duration:+.1e} |")
+    lines += ["", "The issue's target for a fixed preset: within 2x of qb-2dof's ED plan()."]
+
+    # (a) and (b): executed on the pair (simulated)
+    own = plans["qbmove-2dof, two motors per joint"]
+    linear = ft.plan(lin.robot, vsa.path, vsa.bounds, "ed")
+    on_pair = ft.simulate(linear, ft.SimulationOptions(springs=vsa.robot.springs))
+    on_own = ft.simulate(own)
+    # (c): a constant preset swept through flextopp batch (both joints the same preset)
+    base_case = {"robot": {"builtin": "qb-2dof",
+                           "spring": {"law": "vsa", "k": QBMOVE_K, "a": QBMOVE_A,
+                                      "preset": 0.6}},
+                 "bounds": _bounds_table(vsa.bounds), "plan": {"method": "ed"}}
+    df = ft.plan_many(ft.Sweep(base=base_case, axes={"robot.spring.preset": PRESETS}),
+                      workers=0, progress=False)
+    ok = df[df["status"] == "optimal"]
+    best = ok.loc[ok["T"].idxmin()]
+    lines += ["", "## The study: T and motor peaks on qbmove-2dof", "",
+              "Simulated as docs/bench/springs.md (motors position-controlled at 30 Hz "
+              "bandwidth with torque feed-forward); the linear model's motor references run "
+              "on the pair as its equilibrium position with each motor at +- p and half the "
+              "feed-forward each.", "",
+              "| plan | T [s] | executed: link tracking error [rad] | settled 0.3 s after T | "
+              "motor velocity peak | motor torque peak |", "|---|---|---|---|---|---|"]
+    for name, pl, r in (("(a) made for linear springs (qb-2dof's K at rest)", linear,
+                         on_pair),
+                        ("(b) made for the pair, default presets (0.598, 0.537 rad)", own,
+                         on_own)):
+        lines.append(f"| {name} | {pl.duration:.4f} | {r.tracking_error:.2e} | "
+                     f"{'yes' if r.settled else 'no'} | {r.peaks['motor_velocity']:.3f} | "
+                     f"{r.peaks['motor_torque']:.3f} |")
+    lines.append(f"| (c) the best constant preset of the sweep, p = "
+                 f"{best['robot.spring.preset']:.2f} rad (both joints) | {best['T']:.4f} | "
+                 f"| | {best['peak_motor_velocity']:.3f} (dense) | "
+                 f"{best['peak_motor_torque']:.3f} (dense) |")
+    lines += ["| (d) the preset planned with the motion | not built yet | | | | |"]
+    lines += ["", "## T over a constant preset p (`flextopp batch`, "
+              "\"robot.spring.preset\" swept)", "",
+              "| p [rad] | K at rest [N m/rad] | status | T [s] | motor torque peak | "
+              "deflection peak |", "|---|---|---|---|---|---|"]
+    for _, row in df.iterrows():
+        pp = float(row["robot.spring.preset"])
+        k0 = 2 * QBMOVE_K * QBMOVE_A * np.cosh(QBMOVE_A * pp)
+        T = f"{row['T']:.4f}" if row["status"] == "optimal" else "-"
+        lines.append(f"| {pp:.2f} | {k0:.3f} | {row['status']} | {T} | "
+                     f"{row['peak_motor_torque']:.3f} | {row['peak_elastic_deflection']:.3f} |")
+    write_section("vsa", lines)
+    _figure(linear, own, on_pair, on_own, df)
+
+
+def _figure(linear, own, on_pair, on_own, df) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 3, figsize=(15, 3.6))
+    for r, pl, lab, st in ((on_pair, linear, "(a) plan for linear springs", "-"),
+                           (on_own, own, "(b) plan for the pair", "--")):
+        ref = pl.sample(1000.0)
+        m = min(len(ref.t), len(r.t))
+        err = np.abs(r.signals["q"][:m] - ref.q[:m]).max(axis=1)
+        ax[0].semilogy(r.t[:m], np.maximum(err, 1e-9), st, label=lab)
+    ax[0].set_xlabel("t [s]")
+    ax[0].set_ylabel("max |q - q_planned| [rad]")
+    ax[0].set_title("executed on qbmove-2dof (two motors per joint)")
+    ax[0].legend(fontsize=8)
+    tr = own.sample(1000.0)
+    for c, (nm, st) in enumerate(zip(own.robot.motor_names, ("-", "-.", "-", "-."))):
+        ax[1].plot(tr.t, tr.signals["motor_torque"][:, c], st, label=nm,
+                   color=f"C{c // 2}")
+    ax[1].axhline(3.0, color="gray", ls=":")
+    ax[1].axhline(-3.0, color="gray", ls=":")
+    ax[1].set_xlabel("t [s]")
+    ax[1].set_ylabel("motor torque [N m]")
+    ax[1].set_title("(b): each motor's torque, bound dotted")
+    ax[1].legend(fontsize=8, ncol=2)
+    ok = df["status"] == "optimal"
+    ax[2].plot(df["robot.spring.preset"][ok], df["T"][ok], "o-", label="(c) constant preset")
+    ax[2].axhline(own.duration, color="C1", ls="--", label="(b) default presets")
+    ax[2].set_xlabel("preset p [rad] (both joints)")
+    ax[2].set_ylabel("T [s]")
+    ax[2].set_title("T over the preset")
+    ax[2].legend(fontsize=8)
+    fig.tight_layout()
+    out = DOCS / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "vsa.png", dpi=110)
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 7)
