@@ -1,5 +1,5 @@
 """Run every benchmark; results go to docs/bench/*.md (bench_global alone takes ~25 min,
-bench_boxes ~5 min)."""
+bench_springs and bench_vsa ~5 min each)."""
 
 import bench_backends
 import bench_batch
@@ -11,6 +11,8 @@ import bench_global
 import bench_multistart
 import bench_planners
 import bench_robustness
+import bench_springs
+import bench_vsa
 
 if __name__ == "__main__":
     bench_dynamics.main()
@@ -21,5 +23,7 @@ if __name__ == "__main__":
     bench_backends.main()
     bench_batch.main()
     bench_multistart.main()
+    bench_springs.main()
+    bench_vsa.main()
     bench_boxes.main()
     bench_global.main()

@@ -35,7 +35,7 @@ def test_simulate_robots_plot_yaml(tmp_path, capsys):
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
     text = yml.read_text()
     assert text.count("time_from_start") == text.count("positions:") > 100
-    assert "joint_names: ['J1', 'J2']" in text
+    assert 'joint_names: ["J1_motor", "J2_motor"]' in text     # motor references
     # (a 5 % stiffness error makes the executed torque exceed its bound: exit 5, see
     # test_cli_promises; friction alone is within the contract)
     assert main(["simulate", "--robot", "qb-2dof", "--method", "ed", "--grid", "60",

@@ -126,10 +126,14 @@ class SampledTrajectory:
         from .io.export import write_npz
         write_npz(self, path)
 
-    def to_joint_trajectory_yaml(self, path: str | FsPath, *, motor: bool = True) -> None:
-        """A ROS-style ``trajectory_msgs/JointTrajectory`` in YAML (:func:`flextopp.io.export.write_joint_trajectory_yaml`)."""
+    def to_joint_trajectory_yaml(self, path: str | FsPath, *, motor: bool = True,
+                                 ros1: bool = False, motor_suffix: str = "_motor",
+                                 frame_id: str = "") -> None:
+        """A ROS 2 ``trajectory_msgs/msg/JointTrajectory`` in YAML (ROS 1's with ``ros1``;
+        :func:`flextopp.io.export.write_joint_trajectory_yaml`)."""
         from .io.export import write_joint_trajectory_yaml
-        write_joint_trajectory_yaml(self, path, motor=motor)
+        write_joint_trajectory_yaml(self, path, motor=motor, ros1=ros1,
+                                    motor_suffix=motor_suffix, frame_id=frame_id)
 
 
 @dataclass(frozen=True)
@@ -239,6 +243,14 @@ class Plan:
         """The trajectory on a uniform time grid at ``rate`` Hz (last sample at T)."""
         from .trajectory import sample_plan
         return sample_plan(self, rate)
+
+    def at_time(self, t: float | np.ndarray) -> SampledTrajectory:
+        """Every signal at the times ``t`` (s; a number or an array in [0, T]), computed
+        there from b(u) and fresh dynamics, not interpolated: one row per time, e.g.
+        ``plan.at_time(0.3).signals["motor_angle"][0]``
+        (:func:`flextopp.trajectory.trajectory_at`)."""
+        from .trajectory import trajectory_at
+        return trajectory_at(self, t)
 
     def state_at(self, t: float) -> PathState:
         """The path state (s, s_dot, s_ddot, s_dddot) at time t in [0, T], in the coordinate

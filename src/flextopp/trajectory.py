@@ -13,7 +13,7 @@ from .path import EndClusteredPath
 from .result import Plan, SampledTrajectory
 from .transcription.quartic import PiecewiseQuartic
 
-__all__ = ["signals_at", "sample_plan"]
+__all__ = ["signals_at", "sample_plan", "trajectory_at"]
 
 
 def signals_at(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
@@ -28,17 +28,44 @@ def signals_at(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
 
 def sample_plan(plan: Plan, rate: float = 1000.0) -> SampledTrajectory:
     """The trajectory on a uniform time grid at ``rate`` Hz (last sample at T)."""
-    if plan.b is None:
-        raise InvalidInputError("plan", f"plan has no trajectory (status "
-                                f"{plan.status.value})")
+    _has_motion(plan)
     if not np.isfinite(rate) or rate <= 0:
         raise InvalidInputError("rate", "sampling rate must be positive (Hz)", value=rate)
     T = plan.duration
     t = np.arange(0.0, T, 1.0 / rate)
     t = np.append(t, T) if t[-1] < T - 1e-12 else t
-    u = plan.b.u_of_t(t)
-    vals, pd = signals_at(plan.b, plan.robot, plan.path, u)
-    b, a1 = plan.b.states(u)[:2]
+    return trajectory_at(plan, t)
+
+
+def _has_motion(plan: Plan) -> None:
+    if plan.b is None:
+        raise InvalidInputError("plan", f"plan has no trajectory (status "
+                                f"{plan.status.value})")
+
+
+#: times this far outside [0, T] (relative to T) are taken as its ends (round-off of a
+#: caller's own t = k dt); farther is an error
+TIME_SLACK = 1e-12
+
+
+def trajectory_at(plan: Plan, t: float | np.ndarray) -> SampledTrajectory:
+    """Every signal at the times ``t`` (s; a number or an array, each in [0, T]): s(t) by
+    inverting t(u) of the plan's b(u) to round-off, then each signal from its canonical form
+    at that point and fresh path-projected dynamics there (no interpolation between
+    samples).  The arrays have one row per time."""
+    _has_motion(plan)
+    bq = plan.b
+    assert bq is not None
+    T = plan.duration
+    tt = np.atleast_1d(np.asarray(t, dtype=float)).ravel()
+    bad = ~np.isfinite(tt) | (tt < -TIME_SLACK * T) | (tt > T * (1 + TIME_SLACK))
+    if bad.any():
+        raise InvalidInputError("t", f"time outside the plan's [0, T] = [0, {T:.6g}] s",
+                                value=float(tt[np.flatnonzero(bad)[0]]))
+    tt = np.clip(tt, 0.0, T)
+    u = bq.u_of_t(tt)
+    vals, pd = signals_at(bq, plan.robot, plan.path, u)
+    b, a1 = bq.states(u)[:2]
     f1, f2 = plan.path.phi(u, 1), plan.path.phi(u, 2)
     # s of the path given to plan(): a re-plan covers its part span = [s0, s1]
     s0, s1 = plan.span
@@ -51,7 +78,7 @@ def sample_plan(plan: Plan, rate: float = 1000.0) -> SampledTrajectory:
         vals.update(spring_signals(robot, vals[Quantity.ELASTIC_TORQUE.value]))
     labels = tuple(str(j + 1) if sd == 0 else f"{j + 1}_m{1 if sd > 0 else 2}"
                    for j, sd in zip(robot.motor_joints, robot.motor_sides))
-    return SampledTrajectory(t=t, s=s, s_dot=s_dot, s_ddot=s_ddot, q=pd.q, signals=vals,
+    return SampledTrajectory(t=tt, s=s, s_dot=s_dot, s_ddot=s_ddot, q=pd.q, signals=vals,
                              joint_names=tuple(robot.joint_names),
                              motor_names=tuple(robot.motor_names), motor_labels=labels)
 

@@ -246,9 +246,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--end-speed", dest="end_speed", type=float, metavar="S_DOT",
                    help="path speed ds/dt at the end, 1/s (default: [end], else rest)")
     p.add_argument("--out", help="write the sampled trajectory; the format is the "
-                   "extension's: .csv, .npz, .json (summary), .yaml (JointTrajectory)")
+                   "extension's: .csv, .npz, .json (summary), .yaml (ROS 2 JointTrajectory)")
     p.add_argument("--npz", help="write the sampled trajectory as NPZ")
-    p.add_argument("--yaml", help="write the motor references as a JointTrajectory YAML")
+    p.add_argument("--yaml", help="write the motor references as a ROS 2 JointTrajectory YAML")
     p.add_argument("--plot", help="write the paper's Fig. 3 for this plan (PNG)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--write-failed", action="store_true", help="write the output files "

@@ -13,7 +13,8 @@ from ..core.constraints import column_names
 from ..core.quantities import Quantity
 from ..result import Plan, SampledTrajectory
 
-__all__ = ["columns", "write_csv", "write_npz", "write_joint_trajectory_yaml", "summary_dict",
+__all__ = ["columns", "write_csv", "write_npz", "write_joint_trajectory_yaml", "ros_joint_names",
+           "summary_dict",
            "write_json", "summary_text", "boundary_states", "COLUMN_NAMES"]
 
 COLUMN_NAMES = {
@@ -58,11 +59,40 @@ def write_npz(traj: SampledTrajectory, path: str | FsPath) -> None:
     np.savez(path, **arrays)
 
 
+def ros_joint_names(traj: SampledTrajectory, *, motor: bool = True,
+                    motor_suffix: str = "_motor") -> list[str]:
+    """The names of a JointTrajectory's columns: the joints' (link side), or each motor's,
+    its joint's name with ``motor_suffix`` (a pair's two motors ``...1``, ``...2``)."""
+    if not motor:
+        return list(traj.joint_names)
+    labels = traj.motor_labels or tuple(str(i + 1) for i in range(len(traj.joint_names)))
+    out = []
+    for lab in labels:
+        j, _, m = lab.partition("_m")
+        out.append(f"{traj.joint_names[int(j) - 1]}{motor_suffix}{m}")
+    return out
+
+
+def _duration(t: float, ros1: bool) -> str:
+    sec = int(np.floor(t))
+    nsec = int(round((t - sec) * 1e9))
+    if nsec >= 1_000_000_000:
+        sec, nsec = sec + 1, nsec - 1_000_000_000
+    return f"{{secs: {sec}, nsecs: {nsec}}}" if ros1 else f"{{sec: {sec}, nanosec: {nsec}}}"
+
+
 def write_joint_trajectory_yaml(traj: SampledTrajectory, path: str | FsPath, *,
-                                motor: bool = True) -> None:
-    """A ROS-style ``trajectory_msgs/JointTrajectory`` in YAML: positions, velocities,
-    accelerations (and efforts = motor torque feed-forward) of the motor references
-    (``motor=True``) or of the links, with ``time_from_start``."""
+                                motor: bool = True, ros1: bool = False,
+                                motor_suffix: str = "_motor", frame_id: str = "") -> None:
+    """A ``trajectory_msgs/msg/JointTrajectory`` in YAML, as ``ros2 topic pub`` and
+    rosbags read it: ``header`` (``stamp`` {sec, nanosec} 0: start on receipt,
+    ``frame_id``), ``joint_names``, and per sample positions, velocities, accelerations,
+    effort and ``time_from_start`` ({sec, nanosec}, builtin_interfaces/Duration).  The
+    motor side (``motor=True``) carries the motor references, their velocities and
+    accelerations and the motor torque as effort (the feed-forward), named after the joints
+    with ``motor_suffix`` (a pair's motors ``..._motor1``, ``..._motor2``); the link side the
+    link angles, velocities and accelerations, effort empty.  ``ros1``: ROS 1's field names
+    (``secs``/``nsecs``, a header ``seq``)."""
     if motor:
         pos, vel, acc = (traj.signals[k] for k in ("motor_angle", "motor_velocity",
                                                    "motor_acceleration"))
@@ -75,21 +105,17 @@ def write_joint_trajectory_yaml(traj: SampledTrajectory, path: str | FsPath, *,
     def row(v: np.ndarray) -> str:
         return "[" + ", ".join(f"{x:.10g}" for x in v) + "]"
 
-    names = traj.joint_names if not motor or traj.motor_names is None else traj.motor_names
-    lines = ["header:", "  frame_id: ''", "joint_names: ["
-             + ", ".join(f"'{j}'" for j in names) + "]", "points:"]
+    names = ros_joint_names(traj, motor=motor, motor_suffix=motor_suffix)
+    stamp = "{secs: 0, nsecs: 0}" if ros1 else "{sec: 0, nanosec: 0}"
+    lines = ["header:"] + (["  seq: 0"] if ros1 else []) + [
+        f"  stamp: {stamp}", f"  frame_id: {json.dumps(frame_id)}",
+        "joint_names: [" + ", ".join(json.dumps(j) for j in names) + "]", "points:"]
     for k, t in enumerate(traj.t):
-        secs = int(np.floor(t))
-        nsecs = int(round((t - secs) * 1e9))
-        if nsecs >= 1_000_000_000:
-            secs, nsecs = secs + 1, nsecs - 1_000_000_000
         lines += [f"  - positions: {row(pos[k])}", f"    velocities: {row(vel[k])}",
                   f"    accelerations: {row(acc[k])}"]
         lines.append(f"    effort: {row(eff[k])}" if eff is not None else "    effort: []")
-        lines.append(f"    time_from_start: {{secs: {secs}, nsecs: {nsecs}}}")
+        lines.append(f"    time_from_start: {_duration(float(t), ros1)}")
     FsPath(path).write_text("\n".join(lines) + "\n")
-
-
 
 
 def boundary_states(plan: Plan) -> dict[str, Any]:

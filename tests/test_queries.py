@@ -1,0 +1,95 @@
+"""Queries of a plan at any time and its ROS 2 trajectory message: plan.at_time against the
+plan's own path state (another computation of s(t)), against finite differences of its own
+positions in time, and the JointTrajectory YAML read back by a YAML parser."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+import flextopp as ft
+
+
+@pytest.fixture(scope="module")
+def plans():
+    out = {}
+    for name in ("qb-2dof", "qbmove-2dof"):
+        c = ft.load_case(name)
+        out[name] = ft.plan(c.robot, c.path, c.bounds, "ed")
+    return out
+
+
+@pytest.mark.parametrize("name", ["qb-2dof", "qbmove-2dof"])
+def test_at_time_is_the_motion_at_that_time(plans, name):
+    p = plans[name]
+    T = p.duration
+    t = np.array([0.0, 0.123456, 0.5 * T, T - 1e-3, T])
+    q = p.at_time(t)
+    assert q.t.shape == (5,) and q.q.shape == (5, 2)
+    assert q.signals["motor_angle"].shape == (5, p.robot.motor_joints.size)
+    # s, s_dot, s_ddot against the plan's path state at those times (plan_state_at: its
+    # own inversion of t(u)); both invert a monotone t(u) to round-off
+    for k, tk in enumerate(t):
+        st = p.state_at(float(tk))
+        assert q.s[k] == pytest.approx(st.s, abs=1e-12)
+        assert q.s_dot[k] == pytest.approx(st.s_dot, rel=1e-9, abs=1e-12)
+        assert q.s_ddot[k] == pytest.approx(st.s_ddot, rel=1e-9, abs=1e-9)
+    # a scalar time gives one row, the same as the array's
+    one = p.at_time(float(t[1]))
+    np.testing.assert_array_equal(one.signals["motor_torque"][0], q.signals["motor_torque"][1])
+
+
+@pytest.mark.parametrize("name", ["qb-2dof", "qbmove-2dof"])
+def test_at_time_between_samples_is_consistent_in_time(plans, name):
+    # the velocities are the time derivatives of the positions at any time (central
+    # differences with h = 1e-5 s: O(h^2 x''') ~ 1e-8 relative, round-off 1e-16/h ~ 1e-11)
+    p = plans[name]
+    t = np.linspace(0.05, p.duration - 0.05, 7) + 1.234e-4      # not on any sample grid
+    h = 1e-5
+    mid, fwd, bwd = p.at_time(t), p.at_time(t + h), p.at_time(t - h)
+    for pos, vel in (("q", "link_velocity"), ("motor_angle", "motor_velocity")):
+        get = (lambda tr: tr.q) if pos == "q" else (lambda tr: tr.signals[pos])
+        fd = (get(fwd) - get(bwd)) / (2 * h)
+        np.testing.assert_allclose(fd, mid.signals[vel], rtol=1e-6,
+                                   atol=1e-6 * np.abs(mid.signals[vel]).max())
+
+
+def test_at_time_outside_the_motion_is_an_error(plans):
+    p = plans["qb-2dof"]
+    for bad in (-0.01, p.duration * 1.001, float("nan")):
+        with pytest.raises(ft.InvalidInputError) as err:
+            p.at_time(bad)
+        assert err.value.field == "t"
+    # round-off beyond T is its end
+    assert p.at_time(p.duration * (1 + 1e-14)).s[0] == pytest.approx(1.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("name", ["qb-2dof", "qbmove-2dof"])
+def test_joint_trajectory_yaml_is_ros2s(tmp_path, plans, name):
+    p = plans[name]
+    tr = p.sample(200.0)
+    f = tmp_path / "traj.yaml"
+    tr.to_joint_trajectory_yaml(f)
+    msg = yaml.safe_load(f.read_text())
+    assert msg["header"] == {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""}
+    want = (["J1_motor", "J2_motor"] if name == "qb-2dof" else
+            ["J1_motor1", "J1_motor2", "J2_motor1", "J2_motor2"])
+    assert msg["joint_names"] == want
+    pts = msg["points"]
+    assert len(pts) == tr.t.size
+    for k in (0, len(pts) // 2, len(pts) - 1):
+        d = pts[k]["time_from_start"]
+        assert set(d) == {"sec", "nanosec"} and 0 <= d["nanosec"] < 10**9
+        assert d["sec"] + 1e-9 * d["nanosec"] == pytest.approx(tr.t[k], abs=1e-9)
+        # printed with 10 significant digits
+        np.testing.assert_allclose(pts[k]["positions"], tr.signals["motor_angle"][k],
+                                   rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(pts[k]["effort"], tr.signals["motor_torque"][k],
+                                   rtol=1e-9, atol=1e-12)
+    # the link side and ROS 1's field names on request
+    tr.to_joint_trajectory_yaml(f, motor=False, ros1=True, frame_id="base")
+    msg = yaml.safe_load(f.read_text())
+    assert msg["header"] == {"seq": 0, "stamp": {"secs": 0, "nsecs": 0}, "frame_id": "base"}
+    assert msg["joint_names"] == ["J1", "J2"] and msg["points"][0]["effort"] == []
+    assert set(msg["points"][-1]["time_from_start"]) == {"secs", "nsecs"}
