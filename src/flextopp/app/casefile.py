@@ -25,7 +25,8 @@ Tables and keys::
               type = "cartesian": frame, points, q_init, axes, degree
     [bounds]  <quantity> = number | [one per joint] | {lower, upper, s (or s_table)}
     [plan]    method ("r", "ic", "ed"), extra, and every field of PlanOptions
-    [output]  rate (Hz, > 0), csv, npz, json, yaml, plot
+    [output]  rate (Hz, > 0), csv, npz, json, yaml, plot, bag (NAME.mcap or NAME.db3: the
+              rosbag2 folder NAME)
     [start], [end]  s_dot (>= 0), s_ddot, s_dddot: the boundary states of the plan in the
               path coordinate (rest when absent; :class:`~flextopp.PathState`)
     [sweep]   dotted case keys -> lists of values, mode ("product" or "zip"): read by
@@ -81,6 +82,8 @@ class Output:
     json: str | None = None
     yaml: str | None = None
     plot: str | None = None
+    #: a rosbag2 of the trajectory: "NAME.mcap" or "NAME.db3" writes the bag folder NAME
+    bag: str | None = None
 
     def __post_init__(self) -> None:
         r = self.rate
@@ -380,6 +383,7 @@ class OutputSpec(_Table):
     json_file: FileName | None = Field(default=None, validation_alias="json")  # BaseModel has .json
     yaml: FileName | None = None
     plot: FileName | None = None
+    bag: FileName | None = None
 
 
 class StateSpec(_Table):
@@ -894,7 +898,7 @@ def build_case(spec: CaseSpec, *, text: str = "", base_dir: str | FsPath = ".",
     options = _build_options(spec.plan, lines)
     out = spec.output
     output = Output(rate=float(out.rate), csv=out.csv, npz=out.npz, json=out.json_file,
-                    yaml=out.yaml, plot=out.plot)
+                    yaml=out.yaml, plot=out.plot, bag=out.bag)
     states: dict[str, PathState] = {}
     for which in ("start", "end"):
         st = getattr(spec, which)

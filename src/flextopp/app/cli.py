@@ -246,7 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--end-speed", dest="end_speed", type=float, metavar="S_DOT",
                    help="path speed ds/dt at the end, 1/s (default: [end], else rest)")
     p.add_argument("--out", help="write the sampled trajectory; the format is the "
-                   "extension's: .csv, .npz, .json (summary), .yaml (ROS 2 JointTrajectory)")
+                   "extension's: .csv, .npz, .json (summary), .yaml (ROS 2 JointTrajectory), "
+                   ".mcap or .db3 (a rosbag2 folder of that name without the extension)")
     p.add_argument("--npz", help="write the sampled trajectory as NPZ")
     p.add_argument("--yaml", help="write the motor references as a ROS 2 JointTrajectory YAML")
     p.add_argument("--plot", help="write the paper's Fig. 3 for this plan (PNG)")

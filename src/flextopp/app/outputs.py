@@ -5,6 +5,7 @@ them is complete), so that a failure leaves no partial or stale file behind."""
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path as FsPath
@@ -21,7 +22,8 @@ __all__ = ["FORMATS", "PLOT_FORMATS", "format_of", "with_out", "targets", "check
            "write_outputs", "check_plots_extra"]
 
 #: the formats of ``--out`` by file extension
-FORMATS = {".csv": "csv", ".npz": "npz", ".json": "json", ".yaml": "yaml", ".yml": "yaml"}
+FORMATS = {".csv": "csv", ".npz": "npz", ".json": "json", ".yaml": "yaml", ".yml": "yaml",
+           ".mcap": "bag", ".db3": "bag"}
 
 
 def format_of(path: str, field: str = "--out") -> str:
@@ -39,13 +41,19 @@ def with_out(output: Output, path: str) -> Output:
     return replace(output, csv=path if fmt == "csv" else output.csv,
                    npz=path if fmt == "npz" else output.npz,
                    json=path if fmt == "json" else output.json,
-                   yaml=path if fmt == "yaml" else output.yaml)
+                   yaml=path if fmt == "yaml" else output.yaml,
+                   bag=path if fmt == "bag" else output.bag)
 
 
 def targets(output: Output) -> list[tuple[str, str]]:
     """(key, file name) of every output that is set."""
-    return [(key, name) for key in ("csv", "npz", "yaml", "json", "plot")
+    return [(key, name) for key in ("csv", "npz", "yaml", "bag", "json", "plot")
             if (name := getattr(output, key)) is not None]
+
+
+def bag_folder(name: str) -> FsPath:
+    """The rosbag2 folder of ``bag = NAME.mcap`` (or ``.db3``): NAME."""
+    return FsPath(name).with_suffix("")
 
 
 def check_outputs(output: Output) -> None:
@@ -74,6 +82,9 @@ def check_outputs(output: Output) -> None:
                                     f"use one of {sorted(PLOT_FORMATS)}", value=name)
         if key == "plot":
             check_plots_extra()
+        if key == "bag":
+            _check_bag(field, name)
+            p = bag_folder(name)
         # the folder's permission bits are not the whole story (a read-only or special
         # file system, e.g. /proc): create and remove the temporary file the writer will use
         try:
@@ -87,6 +98,20 @@ def check_outputs(output: Output) -> None:
         seen[real] = key
 
 
+def _check_bag(field: str, name: str) -> None:
+    """A bag needs rosbags (the ``ros`` extra), a storage by its extension, and a folder
+    name that is free (rosbag2 writes a folder)."""
+    from ..io.rosbag import STORAGES
+    if FsPath(name).suffix.lower() not in STORAGES:
+        raise InvalidInputError(field, f"a bag is NAME.mcap or NAME.db3, got "
+                                f"{FsPath(name).suffix or '(no extension)'!r}", value=name)
+    import_extra("rosbags.rosbag2", "a rosbag2 file (.mcap, .db3)", "ros")
+    folder = bag_folder(name)
+    if folder.exists():
+        raise InvalidInputError(field, f"the bag folder {str(folder)!r} exists; remove it or "
+                                "choose another name", value=name)
+
+
 def check_plots_extra() -> None:
     """A figure needs matplotlib (the ``plots`` extra): say so before any planning."""
     import_extra("matplotlib", "a figure (--plot)", "plots")
@@ -96,6 +121,7 @@ def check_plots_extra() -> None:
 class _Pending:
     target: str
     temp: str
+    box: str | None = None      #: a bag's temporary folder (holding ``temp``)
 
 
 def _temp_beside(target: str) -> str:
@@ -119,14 +145,27 @@ def write_outputs(plan: Plan, output: Output) -> list[str]:
     lines: list[str] = []
     try:
         writers: dict[str, Callable[[str], object]] = {}
-        if output.csv or output.npz or output.yaml:
+        if output.csv or output.npz or output.yaml or output.bag:
             traj = plan.sample(output.rate)
             writers.update(csv=traj.to_csv, npz=traj.to_npz, yaml=traj.to_joint_trajectory_yaml)
+        if output.bag:
+            from ..io.rosbag import STORAGES, write_rosbag
+            storage = STORAGES[FsPath(output.bag).suffix.lower()]
+            writers["bag"] = lambda f: write_rosbag(traj, f, storage=storage)
         writers["json"] = plan.to_json
         if output.plot:
             from ..io.plots import plot_plan
             writers["plot"] = lambda f: plot_plan(plan, f)
         for key, target in targets(output):
+            if key == "bag":        # a folder: written inside a temporary one beside it
+                folder = bag_folder(target)
+                box = tempfile.mkdtemp(prefix=f".{folder.name}.",
+                                       dir=str(folder.parent) if str(folder.parent) else ".")
+                pending.append(_Pending(str(folder), os.path.join(box, folder.name), box))
+                writers[key](pending[-1].temp)
+                lines.append(f"bag (rosbag2, {FsPath(target).suffix.lstrip('.')}) at "
+                             f"{output.rate:g} Hz: {folder}")
+                continue
             tmp = _temp_beside(target)
             pending.append(_Pending(target, tmp))
             if key == "npz":
@@ -139,6 +178,8 @@ def write_outputs(plan: Plan, output: Output) -> list[str]:
             lines.append(f"{key}{rate}: {target}")
         for p in pending:
             os.replace(p.temp, p.target)
+            if p.box is not None:
+                os.rmdir(p.box)
         pending.clear()
         return lines
     except OSError as exc:
@@ -149,6 +190,9 @@ def write_outputs(plan: Plan, output: Output) -> list[str]:
     finally:
         for p in pending:
             try:
-                os.unlink(p.temp)
+                if p.box is not None:
+                    shutil.rmtree(p.box, ignore_errors=True)
+                else:
+                    os.unlink(p.temp)
             except OSError:
                 pass
