@@ -93,3 +93,24 @@ def test_joint_trajectory_yaml_is_ros2s(tmp_path, plans, name):
     assert msg["header"] == {"seq": 0, "stamp": {"secs": 0, "nsecs": 0}, "frame_id": "base"}
     assert msg["joint_names"] == ["J1", "J2"] and msg["points"][0]["effort"] == []
     assert set(msg["points"][-1]["time_from_start"]) == {"secs", "nsecs"}
+
+
+def test_npz_carries_what_it_is_of_and_reprs_are_short(tmp_path, plans):
+    import json
+    p = plans["qbmove-2dof"]
+    tr = p.sample(1000.0)
+    f = tmp_path / "t.npz"
+    tr.to_npz(f)
+    with np.load(f) as z:                       # no pickle needed
+        meta = json.loads(str(z["metadata"]))
+        assert z["theta_1_m2"].shape == tr.t.shape
+    assert meta["robot"] == "qbmove-2dof" and meta["method"] == "ED"
+    assert meta["duration"] == p.duration and meta["motors"] == p.robot.motor_names
+    assert meta["bounds"]["motor_torque"]["upper"] == [3.0, 3.0]
+    assert meta["springs"][0] == {"law": "vsa", "k": 0.0019, "a": 8.9992,
+                                  "preset": p.robot.springs[0].preset}
+    assert meta["units"]["motor_torque"] == "N*m"
+    # a sampled trajectory's repr is a line, not its arrays; str(plan) is its summary
+    assert len(repr(tr)) < 400 and "samples" in repr(tr)
+    assert repr(p).startswith("Plan(ED on qbmove-2dof: optimal, T = 0.705")
+    assert str(p) == p.summary()

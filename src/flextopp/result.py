@@ -112,6 +112,15 @@ class SampledTrajectory:
     #: the column suffixes of the motor-side signals (``1``, ``2``, ...; ``1_m1``, ``1_m2``
     #: for a pair's motors)
     motor_labels: tuple[str, ...] | None = None
+    #: what the samples are of (robot, method, status, T, springs, bounds, units), for the
+    #: NPZ's ``metadata`` entry
+    meta: dict[str, Any] | None = field(default=None, repr=False, compare=False)
+
+    def __repr__(self) -> str:
+        n = self.t.size
+        span = f"t = {self.t[0]:.6g} .. {self.t[-1]:.6g} s" if n else "no samples"
+        return (f"SampledTrajectory({n} samples, {span}, joints {list(self.joint_names)}, "
+                f"signals {sorted(self.signals)})")
 
     def columns(self) -> dict[str, np.ndarray]:
         """One column per signal and joint (:func:`flextopp.io.export.columns`)."""
@@ -198,6 +207,14 @@ class Plan:
     dense_tolerance: float = PEAK_TOLERANCE
     #: why ``duration_error`` is None when the second grid was tried and gave no estimate
     duration_error_note: str | None = None
+
+    def __repr__(self) -> str:
+        T = f"T = {self.duration:.6g} s" if self.b is not None else "no trajectory"
+        return (f"Plan({self.method.name} on {self.robot.name}: {self.status.value}, {T}, "
+                f"N = {self.grid}, solver {self.solver})")
+
+    def __str__(self) -> str:
+        return self.summary()
 
     @property
     def lower_bound(self) -> float | None:

@@ -80,7 +80,35 @@ def trajectory_at(plan: Plan, t: float | np.ndarray) -> SampledTrajectory:
                    for j, sd in zip(robot.motor_joints, robot.motor_sides))
     return SampledTrajectory(t=tt, s=s, s_dot=s_dot, s_ddot=s_ddot, q=pd.q, signals=vals,
                              joint_names=tuple(robot.joint_names),
-                             motor_names=tuple(robot.motor_names), motor_labels=labels)
+                             motor_names=tuple(robot.motor_names), motor_labels=labels,
+                             meta=_meta(plan))
+
+
+#: the units of the sampled signals (SI; angles in rad after the gear)
+UNITS = {"t": "s", "s": "1", "s_dot": "1/s", "s_ddot": "1/s^2", "q": "rad",
+         "link_velocity": "rad/s", "link_acceleration": "rad/s^2", "link_jerk": "rad/s^3",
+         "link_snap": "rad/s^4", "elastic_torque": "N*m", "elastic_deflection": "rad",
+         "motor_angle": "rad", "motor_velocity": "rad/s", "motor_acceleration": "rad/s^2",
+         "motor_torque": "N*m", "rigid_torque": "N*m", "link_stiffness": "N*m/rad",
+         "preset": "rad"}
+
+
+def _meta(plan: Plan) -> dict[str, object]:
+    """What a sampled trajectory is of (:attr:`SampledTrajectory.meta`)."""
+    robot = plan.robot
+    bounds = {}
+    for q in Quantity:
+        b = plan.bounds.get(q) if q is not Quantity.RIGID_TORQUE else plan.bounds.rigid_torque
+        if b is not None:
+            bounds[q.value] = {"lower": np.asarray(b.lower).tolist(),
+                               "upper": np.asarray(b.upper).tolist(),
+                               "s": None if b.s_table is None else np.asarray(b.s_table).tolist()}
+    return {"robot": robot.name, "joints": robot.joint_names, "motors": robot.motor_names,
+            "method": plan.method.name, "status": plan.status.value,
+            "duration": plan.duration, "grid": plan.grid, "solver": plan.solver,
+            "springs": [sp.to_spec() for sp in robot.springs],
+            "motor_inertia": robot.motor_inertia.tolist(), "bounds": bounds,
+            "constrained": [q.value for q in plan.constrained], "units": UNITS}
 
 
 def spring_signals(robot: Robot, tau_e: np.ndarray) -> dict[str, np.ndarray]:

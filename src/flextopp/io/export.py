@@ -55,7 +55,12 @@ def write_csv(traj: SampledTrajectory, path: str | FsPath) -> None:
 
 
 def write_npz(traj: SampledTrajectory, path: str | FsPath) -> None:
+    """The columns of :func:`columns`, ``joint_names`` and ``metadata``: a JSON text of what
+    the samples are of (robot, joints, motors, method, status, T, springs, bounds, units;
+    ``json.loads(str(np.load(f)["metadata"]))``)."""
     arrays: dict[str, Any] = {"joint_names": np.array(traj.joint_names), **columns(traj)}
+    if traj.meta is not None:
+        arrays["metadata"] = np.array(json.dumps(traj.meta))
     np.savez(path, **arrays)
 
 
