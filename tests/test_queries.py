@@ -114,3 +114,22 @@ def test_npz_carries_what_it_is_of_and_reprs_are_short(tmp_path, plans):
     assert len(repr(tr)) < 400 and "samples" in repr(tr)
     assert repr(p).startswith("Plan(ED on qbmove-2dof: optimal, T = 0.705")
     assert str(p) == p.summary()
+
+
+def test_follow_joint_trajectory_goal_from_the_command_line(tmp_path):
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "flextopp", "plan", "--robot", "qb-2dof",
+                        "--method", "ed", "--rate", "100", "--goal", "goal.yaml",
+                        "--yaml", "traj.yaml"], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    goal = yaml.safe_load((tmp_path / "goal.yaml").read_text())
+    traj = yaml.safe_load((tmp_path / "traj.yaml").read_text())
+    # control_msgs/action/FollowJointTrajectory's goal: the trajectory message itself, the
+    # controller's own tolerances, a zero goal time tolerance
+    assert set(goal) == {"trajectory", "path_tolerance", "goal_tolerance",
+                         "goal_time_tolerance"}
+    assert goal["trajectory"] == traj
+    assert goal["goal_time_tolerance"] == {"sec": 0, "nanosec": 0}
+    assert goal["trajectory"]["joint_names"] == ["J1_motor", "J2_motor"]

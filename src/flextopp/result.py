@@ -135,6 +135,15 @@ class SampledTrajectory:
         from .io.export import write_npz
         write_npz(self, path)
 
+    def to_follow_joint_trajectory_goal(self, path: str | FsPath, *, motor: bool = True,
+                                        motor_suffix: str = "_motor",
+                                        goal_time_tolerance: float = 0.0) -> None:
+        """A ``control_msgs/action/FollowJointTrajectory`` goal in YAML
+        (:func:`flextopp.io.export.write_follow_joint_trajectory_goal`)."""
+        from .io.export import write_follow_joint_trajectory_goal
+        write_follow_joint_trajectory_goal(self, path, motor=motor, motor_suffix=motor_suffix,
+                                           goal_time_tolerance=goal_time_tolerance)
+
     def to_joint_trajectory_yaml(self, path: str | FsPath, *, motor: bool = True,
                                  ros1: bool = False, motor_suffix: str = "_motor",
                                  frame_id: str = "") -> None:

@@ -26,7 +26,7 @@ Tables and keys::
     [bounds]  <quantity> = number | [one per joint] | {lower, upper, s (or s_table)}
     [plan]    method ("r", "ic", "ed"), extra, and every field of PlanOptions
     [output]  rate (Hz, > 0), csv, npz, json, yaml, plot, bag (NAME.mcap or NAME.db3: the
-              rosbag2 folder NAME)
+              rosbag2 folder NAME), goal (a FollowJointTrajectory goal, YAML)
     [start], [end]  s_dot (>= 0), s_ddot, s_dddot: the boundary states of the plan in the
               path coordinate (rest when absent; :class:`~flextopp.PathState`)
     [sweep]   dotted case keys -> lists of values, mode ("product" or "zip"): read by
@@ -84,6 +84,8 @@ class Output:
     plot: str | None = None
     #: a rosbag2 of the trajectory: "NAME.mcap" or "NAME.db3" writes the bag folder NAME
     bag: str | None = None
+    #: a control_msgs/action/FollowJointTrajectory goal (YAML) of the motor references
+    goal: str | None = None
 
     def __post_init__(self) -> None:
         r = self.rate
@@ -384,6 +386,7 @@ class OutputSpec(_Table):
     yaml: FileName | None = None
     plot: FileName | None = None
     bag: FileName | None = None
+    goal: FileName | None = None
 
 
 class StateSpec(_Table):
@@ -898,7 +901,7 @@ def build_case(spec: CaseSpec, *, text: str = "", base_dir: str | FsPath = ".",
     options = _build_options(spec.plan, lines)
     out = spec.output
     output = Output(rate=float(out.rate), csv=out.csv, npz=out.npz, json=out.json_file,
-                    yaml=out.yaml, plot=out.plot, bag=out.bag)
+                    yaml=out.yaml, plot=out.plot, bag=out.bag, goal=out.goal)
     states: dict[str, PathState] = {}
     for which in ("start", "end"):
         st = getattr(spec, which)

@@ -47,7 +47,7 @@ def with_out(output: Output, path: str) -> Output:
 
 def targets(output: Output) -> list[tuple[str, str]]:
     """(key, file name) of every output that is set."""
-    return [(key, name) for key in ("csv", "npz", "yaml", "bag", "json", "plot")
+    return [(key, name) for key in ("csv", "npz", "yaml", "goal", "bag", "json", "plot")
             if (name := getattr(output, key)) is not None]
 
 
@@ -145,9 +145,10 @@ def write_outputs(plan: Plan, output: Output) -> list[str]:
     lines: list[str] = []
     try:
         writers: dict[str, Callable[[str], object]] = {}
-        if output.csv or output.npz or output.yaml or output.bag:
+        if output.csv or output.npz or output.yaml or output.bag or output.goal:
             traj = plan.sample(output.rate)
-            writers.update(csv=traj.to_csv, npz=traj.to_npz, yaml=traj.to_joint_trajectory_yaml)
+            writers.update(csv=traj.to_csv, npz=traj.to_npz, yaml=traj.to_joint_trajectory_yaml,
+                           goal=traj.to_follow_joint_trajectory_goal)
         if output.bag:
             from ..io.rosbag import STORAGES, write_rosbag
             storage = STORAGES[FsPath(output.bag).suffix.lower()]
@@ -174,7 +175,7 @@ def write_outputs(plan: Plan, output: Output) -> list[str]:
                     writers[key](fh)  # type: ignore[arg-type]
             else:
                 writers[key](tmp)
-            rate = f" at {output.rate:g} Hz" if key in ("csv", "npz", "yaml") else ""
+            rate = f" at {output.rate:g} Hz" if key in ("csv", "npz", "yaml", "goal") else ""
             lines.append(f"{key}{rate}: {target}")
         for p in pending:
             os.replace(p.temp, p.target)

@@ -14,6 +14,7 @@ from ..core.quantities import Quantity
 from ..result import Plan, SampledTrajectory
 
 __all__ = ["columns", "write_csv", "write_npz", "write_joint_trajectory_yaml", "ros_joint_names",
+           "joint_trajectory_lines", "write_follow_joint_trajectory_goal",
            "summary_dict",
            "write_json", "summary_text", "boundary_states", "COLUMN_NAMES"]
 
@@ -86,18 +87,10 @@ def _duration(t: float, ros1: bool) -> str:
     return f"{{secs: {sec}, nsecs: {nsec}}}" if ros1 else f"{{sec: {sec}, nanosec: {nsec}}}"
 
 
-def write_joint_trajectory_yaml(traj: SampledTrajectory, path: str | FsPath, *,
-                                motor: bool = True, ros1: bool = False,
-                                motor_suffix: str = "_motor", frame_id: str = "") -> None:
-    """A ``trajectory_msgs/msg/JointTrajectory`` in YAML, as ``ros2 topic pub`` and
-    rosbags read it: ``header`` (``stamp`` {sec, nanosec} 0: start on receipt,
-    ``frame_id``), ``joint_names``, and per sample positions, velocities, accelerations,
-    effort and ``time_from_start`` ({sec, nanosec}, builtin_interfaces/Duration).  The
-    motor side (``motor=True``) carries the motor references, their velocities and
-    accelerations and the motor torque as effort (the feed-forward), named after the joints
-    with ``motor_suffix`` (a pair's motors ``..._motor1``, ``..._motor2``); the link side the
-    link angles, velocities and accelerations, effort empty.  ``ros1``: ROS 1's field names
-    (``secs``/``nsecs``, a header ``seq``)."""
+def joint_trajectory_lines(traj: SampledTrajectory, *, motor: bool = True,
+                           ros1: bool = False, motor_suffix: str = "_motor",
+                           frame_id: str = "") -> list[str]:
+    """The lines of :func:`write_joint_trajectory_yaml` (a JointTrajectory message)."""
     if motor:
         pos, vel, acc = (traj.signals[k] for k in ("motor_angle", "motor_velocity",
                                                    "motor_acceleration"))
@@ -120,6 +113,38 @@ def write_joint_trajectory_yaml(traj: SampledTrajectory, path: str | FsPath, *,
                   f"    accelerations: {row(acc[k])}"]
         lines.append(f"    effort: {row(eff[k])}" if eff is not None else "    effort: []")
         lines.append(f"    time_from_start: {_duration(float(t), ros1)}")
+    return lines
+
+
+def write_follow_joint_trajectory_goal(traj: SampledTrajectory, path: str | FsPath, *,
+                                       motor: bool = True, motor_suffix: str = "_motor",
+                                       goal_time_tolerance: float = 0.0) -> None:
+    """A ``control_msgs/action/FollowJointTrajectory`` goal in YAML, as
+    ``ros2 action send_goal <controller>/follow_joint_trajectory
+    control_msgs/action/FollowJointTrajectory "$(cat goal.yaml)"`` takes it: the
+    JointTrajectory of :func:`write_joint_trajectory_yaml` as ``trajectory``, empty path and
+    goal tolerances (the controller's own) and ``goal_time_tolerance`` (s)."""
+    body = joint_trajectory_lines(traj, motor=motor, motor_suffix=motor_suffix)
+    lines = ["trajectory:"] + ["  " + ln for ln in body] + [
+        "path_tolerance: []", "goal_tolerance: []",
+        f"goal_time_tolerance: {_duration(float(goal_time_tolerance), False)}"]
+    FsPath(path).write_text("\n".join(lines) + "\n")
+
+
+def write_joint_trajectory_yaml(traj: SampledTrajectory, path: str | FsPath, *,
+                                motor: bool = True, ros1: bool = False,
+                                motor_suffix: str = "_motor", frame_id: str = "") -> None:
+    """A ``trajectory_msgs/msg/JointTrajectory`` in YAML, as ``ros2 topic pub`` and
+    rosbags read it: ``header`` (``stamp`` {sec, nanosec} 0: start on receipt,
+    ``frame_id``), ``joint_names``, and per sample positions, velocities, accelerations,
+    effort and ``time_from_start`` ({sec, nanosec}, builtin_interfaces/Duration).  The
+    motor side (``motor=True``) carries the motor references, their velocities and
+    accelerations and the motor torque as effort (the feed-forward), named after the joints
+    with ``motor_suffix`` (a pair's motors ``..._motor1``, ``..._motor2``); the link side the
+    link angles, velocities and accelerations, effort empty.  ``ros1``: ROS 1's field names
+    (``secs``/``nsecs``, a header ``seq``)."""
+    lines = joint_trajectory_lines(traj, motor=motor, ros1=ros1, motor_suffix=motor_suffix,
+                                   frame_id=frame_id)
     FsPath(path).write_text("\n".join(lines) + "\n")
 
 
