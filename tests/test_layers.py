@@ -91,7 +91,7 @@ def test_every_solver_outcome_maps_to_a_plan_status():
 #: each layer and the layers it may import (the pipeline order of the README)
 LAYERS = ["errors", "progress", "cache", "options", "model", "path", "core", "transcription",
           "solvers", "result", "trajectory", "verify", "planner", "segments", "simulation",
-          "cases", "io", "app"]
+          "cases", "io", "parametrize", "app"]
 
 
 def _layer(module: str) -> str:

@@ -37,6 +37,7 @@ _LAZY = {
     "EndClusteredPath": "path", "PathState": "path.states", "SubPath": "path.states",
     "RobotState": "path.states", "JoinedPath": "path.segments",
     "plan_segments": "segments", "SegmentedPlan": "segments",
+    "retime": "parametrize", "retime_plan": "parametrize",
     "Robot": "model.robot",
     "Spring": "model.springs", "LinearSpring": "model.springs",
     "PolynomialSpring": "model.springs", "SinhSpring": "model.springs",
@@ -83,6 +84,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .path import CartesianPath, EndClusteredPath, Path, SplinePath, StraightPath
     from .path.segments import JoinedPath
     from .path.states import PathState, RobotState, SubPath
+    from .parametrize import retime, retime_plan
     from .planner import plan
     from .segments import SegmentedPlan, plan_segments
     from .simulation import SimulationOptions, simulate

@@ -27,6 +27,8 @@ from typing import Any, Iterator, Sequence
 from ..cases import BUILTIN_NAMES, load_case
 from ..core.constraints import Bounds, Method
 from ..errors import FlexToppError, InvalidInputError, SolverError
+from ..io.waypoints import read_waypoints
+from ..parametrize import waypoint_path
 from ..path.states import PathState
 from ..planner import plan
 from ..progress import logger
@@ -104,7 +106,19 @@ def _plan_from(c: CaseFile) -> tuple[Plan, float]:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
+    return _plan_and_write(args, _resolve(args))
+
+
+def cmd_retime(args: argparse.Namespace) -> int:
+    """A joint trajectory's waypoints (YAML, bag, CSV) re-timed on the case's robot with its
+    bounds: the path through them replaces the case's (read and checked before solving)."""
+    args.case = args.case_file
     c = _resolve(args)
+    names, waypoints = read_waypoints(args.trajectory, topic=args.topic)
+    return _plan_and_write(args, replace(c, path=waypoint_path(c.robot, names, waypoints)))
+
+
+def _plan_and_write(args: argparse.Namespace, c: CaseFile) -> int:
     p, wall = _plan_from(c)
     written: list[str] = []
     if p.b is not None and (p.status is Status.OPTIMAL or args.write_failed):
@@ -228,6 +242,21 @@ def _add_case_args(p: argparse.ArgumentParser) -> None:
                    "(default 0.001; 1e-5 to 0.05)")
 
 
+def _add_output_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", help="write the sampled trajectory; the format is the "
+                   "extension's: .csv, .npz, .json (summary), .yaml (ROS 2 JointTrajectory), "
+                   ".mcap or .db3 (a rosbag2 folder of that name without the extension)")
+    p.add_argument("--npz", help="write the sampled trajectory as NPZ")
+    p.add_argument("--yaml", help="write the motor references as a ROS 2 JointTrajectory YAML")
+    p.add_argument("--goal", help="write a control_msgs/action/FollowJointTrajectory goal "
+                   "(YAML) of the motor references, for ros2 action send_goal")
+    p.add_argument("--plot", help="write the paper's Fig. 3 for this plan (PNG)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--write-failed", action="store_true", help="write the output files "
+                   "also for a plan that is not optimal (by default only optimal plans are "
+                   "written)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="flextopp", description="Time-optimal motion of flexible-joint robots along a "
@@ -245,18 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "[start], else rest)")
     p.add_argument("--end-speed", dest="end_speed", type=float, metavar="S_DOT",
                    help="path speed ds/dt at the end, 1/s (default: [end], else rest)")
-    p.add_argument("--out", help="write the sampled trajectory; the format is the "
-                   "extension's: .csv, .npz, .json (summary), .yaml (ROS 2 JointTrajectory), "
-                   ".mcap or .db3 (a rosbag2 folder of that name without the extension)")
-    p.add_argument("--npz", help="write the sampled trajectory as NPZ")
-    p.add_argument("--yaml", help="write the motor references as a ROS 2 JointTrajectory YAML")
-    p.add_argument("--goal", help="write a control_msgs/action/FollowJointTrajectory goal "
-                   "(YAML) of the motor references, for ros2 action send_goal")
-    p.add_argument("--plot", help="write the paper's Fig. 3 for this plan (PNG)")
-    p.add_argument("--json", action="store_true", help="print a JSON summary")
-    p.add_argument("--write-failed", action="store_true", help="write the output files "
-                   "also for a plan that is not optimal (by default only optimal plans are "
-                   "written)")
+    _add_output_args(p)
     g = p.add_argument_group("solver and global optimality (SCIP)")
     g.add_argument("--solver", choices=["banded", "ipopt", "local", "global"],
                    metavar="{banded,ipopt,global}", help="banded: flextopp's banded "
@@ -270,6 +288,24 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--gap", type=float, help="relative gap at which SCIP stops "
                    "(default 0.001)")
     p.set_defaults(func=cmd_plan)
+    rt = sub.add_parser("retime", help="time-parametrize an existing joint trajectory "
+                        "(its waypoints from a JointTrajectory YAML, a rosbag2 or a CSV)")
+    rt.add_argument("trajectory", help="JointTrajectory .yaml (or a FollowJointTrajectory "
+                    "goal), a rosbag2 (.mcap, .db3 or its folder) or a .csv whose header names "
+                    "the joints")
+    rt.add_argument("--topic", help="the bag's JointTrajectory topic (default: its only one)")
+    rt.add_argument("--case", dest="case_file", help="TOML case file for the robot, bounds "
+                    "and options (its path is replaced by the waypoints')")
+    rt.add_argument("--robot", default="qb-2dof", choices=BUILTIN_NAMES,
+                    help="built-in robot with its default bounds (default qb-2dof)")
+    rt.add_argument("--method", choices=["r", "ic", "ed", "bounds"],
+                    help="planning method (default ed)")
+    rt.add_argument("--grid", type=_grid_arg, help="grid intervals N (default 150) or auto")
+    rt.add_argument("--dense-tolerance", dest="dense_tolerance", type=float, metavar="X",
+                    help="dense contract 1 + X (default 0.001)")
+    rt.add_argument("--rate", type=float, help="output sampling rate, Hz (default 1000)")
+    _add_output_args(rt)
+    rt.set_defaults(func=cmd_retime)
     sm = sub.add_parser("simulate", help="plan, then execute on the simulated elastic robot")
     _add_case_args(sm)
     sm.add_argument("--plot", help="planned vs executed figure (PNG)")
