@@ -91,8 +91,8 @@ def main(repeat: int = 7) -> None:
     lines += ["", "## The study: T and motor peaks on qbmove-2dof", "",
               "Simulated as docs/bench/springs.md (motors position-controlled at 30 Hz "
               "bandwidth with torque feed-forward); the linear model's motor references run "
-              "on the pair as its equilibrium position with each motor at +- p and half the "
-              "feed-forward each.", "",
+              "on the pair as its equilibrium position with each motor at +- p, each motor's "
+              "feed-forward B theta'' + phi(theta - q +- p) along the planned motion.", "",
               "| plan | T [s] | executed: link tracking error [rad] | settled 0.3 s after T | "
               "motor velocity peak | motor torque peak |", "|---|---|---|---|---|---|"]
     for name, pl, r in (("(a) made for linear springs (qb-2dof's K at rest)", linear,

@@ -65,7 +65,8 @@ def test_a_plans_link_trajectory_retimed_from_its_files(tmp_path):
                        timeout=300)
     assert r.returncode == 0, r.stderr
     for src, extra in (("link.yaml", []), ("link.csv", []),
-                       ("bag", ["--topic", "/flextopp/link_trajectory"])):
+                       ("bag", ["--topic", "/flextopp/link_trajectory"]),
+                       ("bag.mcap", ["--topic", "/flextopp/link_trajectory"])):
         r = subprocess.run([sys.executable, "-m", "flextopp", "retime", src, "--method", "r",
                             "--json", *extra], cwd=tmp_path, capture_output=True, text=True,
                            timeout=300)
@@ -86,6 +87,15 @@ def test_names_the_robot_lacks_and_too_few_waypoints_are_input_errors(tmp_path):
     assert err.value.joint == "J1"
     with pytest.raises(InvalidInputError, match="3 to 5 waypoints"):
         ft.retime("qb-2dof", ["J1", "J2"], W[:4].tolist())
+    # files a user may give: ragged positions, a CSV that is not UTF-8 (input errors)
+    from flextopp.io.waypoints import read_waypoints
+    (tmp_path / "ragged.yaml").write_text("joint_names: [J1, J2]\npoints:\n"
+                                          "  - positions: [0, 1]\n  - positions: [1]\n")
+    with pytest.raises(InvalidInputError, match="rows of numbers of one length"):
+        read_waypoints(tmp_path / "ragged.yaml")
+    (tmp_path / "latin1.csv").write_bytes(b"J1,J2\n0,0\n1,\xe9\n")
+    with pytest.raises(InvalidInputError, match="not a UTF-8 CSV"):
+        read_waypoints(tmp_path / "latin1.csv")
     # a bag with two JointTrajectory topics needs --topic, named in the error
     r = subprocess.run([sys.executable, "-m", "flextopp", "plan", "--out", "b.mcap"],
                        cwd=tmp_path, capture_output=True, text=True, timeout=300)

@@ -177,7 +177,7 @@ def test_simulated_pair_follows_its_plan_and_the_linear_plan_misses(case, vsa_ro
     # the plan made for the linear springs, its motors commanded as the pair's at +- p
     linear = ft.plan(case.robot, case.path, ft.Bounds(**BOUNDS), "ed")
     missed = ft.simulate(linear, ft.SimulationOptions(springs=vsa_robot.springs))
-    # measured 3.7e-6 rad against 5.0e-2 rad, the linear plan not settled 0.3 s after T
+    # measured 3.8e-6 rad against 6.3e-2 rad, the linear plan not settled 0.3 s after T
     assert missed.tracking_error > 1000 * own.tracking_error
     assert not missed.settled
     assert "motor_torque" in missed.exceeded
@@ -216,3 +216,26 @@ def test_a_measured_state_gives_each_motor(case, vsa_robot, vsa_plan):
     with pytest.raises(ft.InvalidInputError, match="motor angles differ") as err:
         path_state_from_robot(vsa_robot, case.path, off)
     assert err.value.joint == "J1"
+
+
+def test_segments_and_figures_name_every_motor(tmp_path, case, vsa_robot):
+    # a plan made of two legs samples its motors like a plan (columns, ROS names), and the
+    # executed figure of a one-motor plan run on the pair draws the pair's motors
+    mid = np.array([0.1, 0.1])
+    legs = [ft.StraightPath(case.path.q_start, mid), ft.StraightPath(mid, case.path.q_end)]
+    seg = ft.plan_segments(vsa_robot, legs, ft.Bounds(**BOUNDS), "ed", junctions="pass")
+    tr = seg.sample(200.0)
+    cols = tr.columns()
+    assert {"theta_1_m1", "theta_1_m2", "tau_m_2_m2", "k_link_1"} <= set(cols)
+    f = tmp_path / "seg.yaml"
+    tr.to_joint_trajectory_yaml(f)
+    import yaml
+    assert yaml.safe_load(f.read_text())["joint_names"] == ["J1_motor1", "J1_motor2",
+                                                             "J2_motor1", "J2_motor2"]
+    from flextopp.io.plots import plot_executed
+    linear = ft.plan(case.robot, case.path, ft.Bounds(**BOUNDS), "ed")
+    run = ft.simulate(linear, ft.SimulationOptions(springs=vsa_robot.springs, settle=0.05))
+    assert list(run.motor_joints) == [0, 0, 1, 1]
+    png = tmp_path / "exec.png"
+    plot_executed(linear, run.signals, run.t, png, executed_joints=run.motor_joints)
+    assert png.stat().st_size > 10_000

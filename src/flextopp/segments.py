@@ -25,7 +25,7 @@ from .path.segments import JoinedPath, tangent_lengths
 from .path.states import PathState
 from .planner import plan
 from .result import Plan, SampledTrajectory, Status
-from .trajectory import signals_at
+from .trajectory import sampled, signals_at
 
 __all__ = ["plan_segments", "SegmentedPlan", "JUNCTIONS"]
 
@@ -99,10 +99,9 @@ class SegmentedPlan:
             for key, v in vals.items():
                 cols.setdefault(key, []).append(v)
         robot = self.parts[0].robot
-        return SampledTrajectory(t=t, s=np.concatenate(s_l), s_dot=np.concatenate(sd_l),
-                                 s_ddot=np.concatenate(sdd_l), q=np.concatenate(q_l),
-                                 signals={k: np.concatenate(v) for k, v in cols.items()},
-                                 joint_names=tuple(robot.joint_names))
+        return sampled(robot, t, np.concatenate(s_l), np.concatenate(sd_l),
+                       np.concatenate(sdd_l), np.concatenate(q_l),
+                       {k: np.concatenate(v) for k, v in cols.items()})
 
 
 def _segment(i: int, seg: object) -> Path:

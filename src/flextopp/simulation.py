@@ -98,6 +98,8 @@ class SimulationResult:
     constrained: tuple[str, ...] = ()
     tolerance: float = PEAK_TOLERANCE
     springs: tuple[Spring, ...] = ()          #: the plant's springs
+    #: the joint of each motor column of the motor-side signals (the plant's motors)
+    motor_joints: np.ndarray | None = None
 
     @property
     def exceeded(self) -> dict[str, float]:
@@ -195,13 +197,14 @@ class _Controller:
 
 
 def _motor_references(robot: Robot, springs: tuple[Spring, ...], theta: np.ndarray,
-                      theta_dot: np.ndarray, tau: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                      theta_dot: np.ndarray, tau: np.ndarray, theta_ddot: np.ndarray,
+                      q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The plan's motor references (columns of the plan's robot) as the plant's motors:
     the same motors, or for a joint the plan drives with one motor and the plant with an
-    antagonistic pair, the pair's motors at theta +- p (its preset) with the planned
-    velocity and half the planned torque each (how a pair is commanded: its equilibrium
-    position and preset); and the plant's motor joints."""
+    antagonistic pair, the pair's motors at theta +- p (its preset; how a pair is commanded,
+    by its equilibrium position and preset) with the planned velocity, each with the torque
+    its own spring and inertia need along the planned motion, B theta'' + phi(theta - q +- p);
+    and the plant's motor joints."""
     joints = np.array([j for j, sp in enumerate(springs) for _ in range(sp.motors)],
                       dtype=np.int64)
     cols_th, cols_v, cols_t = [], [], []
@@ -213,9 +216,12 @@ def _motor_references(robot: Robot, springs: tuple[Spring, ...], theta: np.ndarr
                 cols_th.append(theta[..., c + k]); cols_v.append(theta_dot[..., c + k])
                 cols_t.append(tau[..., c + k])
         elif have == 1 and isinstance(sp, AntagonisticPair):
+            x = theta[..., c] - q[..., j]
             for side in (1, -1):
                 cols_th.append(theta[..., c] + sp.offset(side))
-                cols_v.append(theta_dot[..., c]); cols_t.append(0.5 * tau[..., c])
+                cols_v.append(theta_dot[..., c])
+                cols_t.append(robot.motor_inertia[j] * theta_ddot[..., c]
+                              + sp.motor_torque(x, side))
         else:
             raise InvalidInputError("simulation.springs", "the plant's actuator has fewer "
                                     "motors than the plan drives (a plan for an antagonistic "
@@ -250,7 +256,9 @@ def _controller(plan: Plan, ref: SampledTrajectory, opts: SimulationOptions,
     th = np.vstack([sig[Quantity.MOTOR_ANGLE.value], th_rest[None, :], th_rest[None, :]])
     thd = np.vstack([sig[Quantity.MOTOR_VELOCITY.value], np.zeros((2, cols.size))])
     ff = np.vstack([sig[Quantity.MOTOR_TORQUE.value], ff_rest[None, :], ff_rest[None, :]])
-    th, thd, ff, joints = _motor_references(robot, plant.springs, th, thd, ff)
+    thdd = np.vstack([sig[Quantity.MOTOR_ACCELERATION.value], np.zeros((2, cols.size))])
+    q = np.vstack([ref.q, ref.q[-1:], ref.q[-1:]])
+    th, thd, ff, joints = _motor_references(robot, plant.springs, th, thd, ff, thdd, q)
     lim = None if opts.torque_limit is None else np.broadcast_to(
         np.asarray(opts.torque_limit, float), (plant.n,))[joints]
     B = robot.motor_inertia[joints]              # the controller's (nominal) B
@@ -308,7 +316,8 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
     sig0 = ref.signals
     th0, thd0, _, joints = _motor_references(
         robot, springs, sig0[Quantity.MOTOR_ANGLE.value][0],
-        sig0[Quantity.MOTOR_VELOCITY.value][0], sig0[Quantity.MOTOR_TORQUE.value][0])
+        sig0[Quantity.MOTOR_VELOCITY.value][0], sig0[Quantity.MOTOR_TORQUE.value][0],
+        sig0[Quantity.MOTOR_ACCELERATION.value][0], ref.q[0])
     plant = _Plant(model=robot.model, data=robot.model.createData(), springs=springs,
                    B=robot.motor_inertia[joints] * (1 + opts.inertia_error), opts=opts,
                    joints=joints)
@@ -352,7 +361,8 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
                             duration=duration, stiffness=K, settled=settled, peaks=peaks,
                             tracking_error=track,
                             constrained=tuple(q.value for q in plan.constrained),
-                            tolerance=plan.dense_tolerance, springs=springs)
+                            tolerance=plan.dense_tolerance, springs=springs,
+                            motor_joints=joints)
 
 
 def locked_motor_energy(plan: Plan, result: SimulationResult) -> np.ndarray:

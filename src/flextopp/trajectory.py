@@ -13,7 +13,7 @@ from .path import EndClusteredPath
 from .result import Plan, SampledTrajectory
 from .transcription.quartic import PiecewiseQuartic
 
-__all__ = ["signals_at", "sample_plan", "trajectory_at"]
+__all__ = ["signals_at", "sample_plan", "trajectory_at", "sampled", "motor_labels"]
 
 
 def signals_at(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
@@ -73,15 +73,27 @@ def trajectory_at(plan: Plan, t: float | np.ndarray) -> SampledTrajectory:
     s = s0 + L * plan.path.phi(u)
     s_dot = L * f1 * np.sqrt(np.maximum(b, 0.0))
     s_ddot = L * (f2 * b + f1 * a1 / 2)
-    robot = plan.robot
+    return sampled(plan.robot, tt, s, s_dot, s_ddot, pd.q, vals, meta=_meta(plan))
+
+
+def motor_labels(robot: Robot) -> tuple[str, ...]:
+    """The column suffixes of the motor-side signals: ``1``, ``2``, ..., a pair's motors
+    ``1_m1``, ``1_m2`` (:attr:`SampledTrajectory.motor_labels`)."""
+    return tuple(str(j + 1) if sd == 0 else f"{j + 1}_m{1 if sd > 0 else 2}"
+                 for j, sd in zip(robot.motor_joints, robot.motor_sides))
+
+
+def sampled(robot: Robot, t: np.ndarray, s: np.ndarray, s_dot: np.ndarray,
+            s_ddot: np.ndarray, q: np.ndarray, vals: dict[str, np.ndarray],
+            meta: dict[str, object] | None = None) -> SampledTrajectory:
+    """A :class:`SampledTrajectory` of ``robot`` from its signals (with nonlinear springs
+    the link stiffness and a pair's preset added), its motors named."""
     if not robot.linear_springs:
-        vals.update(spring_signals(robot, vals[Quantity.ELASTIC_TORQUE.value]))
-    labels = tuple(str(j + 1) if sd == 0 else f"{j + 1}_m{1 if sd > 0 else 2}"
-                   for j, sd in zip(robot.motor_joints, robot.motor_sides))
-    return SampledTrajectory(t=tt, s=s, s_dot=s_dot, s_ddot=s_ddot, q=pd.q, signals=vals,
+        vals = {**vals, **spring_signals(robot, vals[Quantity.ELASTIC_TORQUE.value])}
+    return SampledTrajectory(t=t, s=s, s_dot=s_dot, s_ddot=s_ddot, q=q, signals=vals,
                              joint_names=tuple(robot.joint_names),
-                             motor_names=tuple(robot.motor_names), motor_labels=labels,
-                             meta=_meta(plan))
+                             motor_names=tuple(robot.motor_names),
+                             motor_labels=motor_labels(robot), meta=meta)
 
 
 #: the units of the sampled signals (SI; angles in rad after the gear)

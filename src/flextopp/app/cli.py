@@ -162,7 +162,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     print(r.summary())
     if args.plot:
         from ..io.plots import plot_executed
-        plot_executed(p, r.signals, r.t, args.plot)
+        plot_executed(p, r.signals, r.t, args.plot, executed_joints=r.motor_joints)
         print(f"  wrote plot: {args.plot}")
     if r.exceeded and p.status is Status.OPTIMAL:
         # the plan holds its bounds, the execution on the mismatched robot does not

@@ -162,8 +162,14 @@ def write_outputs(plan: Plan, output: Output) -> list[str]:
                 folder = bag_folder(target)
                 box = tempfile.mkdtemp(prefix=f".{folder.name}.",
                                        dir=str(folder.parent) if str(folder.parent) else ".")
-                pending.append(_Pending(str(folder), os.path.join(box, folder.name), box))
-                writers[key](pending[-1].temp)
+                pending.insert(0, _Pending(str(folder), os.path.join(box, folder.name), box))
+                try:
+                    writers[key](pending[0].temp)
+                except (InvalidInputError, OSError):
+                    raise
+                except Exception as exc:    # rosbags' WriterError, sqlite3's own
+                    raise InvalidInputError("output.bag", f"cannot write the bag: {exc}; "
+                                            "no output was written", value=target) from None
                 lines.append(f"bag (rosbag2, {FsPath(target).suffix.lstrip('.')}) at "
                              f"{output.rate:g} Hz: {folder}")
                 continue
@@ -177,7 +183,11 @@ def write_outputs(plan: Plan, output: Output) -> list[str]:
                 writers[key](tmp)
             rate = f" at {output.rate:g} Hz" if key in ("csv", "npz", "yaml", "goal") else ""
             lines.append(f"{key}{rate}: {target}")
-        for p in pending:
+        for p in pending:                      # a bag first (it alone can meet a folder)
+            if p.box is not None and os.path.lexists(p.target):
+                raise InvalidInputError("output.bag", f"the bag folder {p.target!r} appeared "
+                                        "while planning; no output was written",
+                                        value=p.target)
             os.replace(p.temp, p.target)
             if p.box is not None:
                 os.rmdir(p.box)

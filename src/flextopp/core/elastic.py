@@ -93,7 +93,7 @@ class SpringForm:
 
     def evaluate(self, b: np.ndarray, a1: np.ndarray, a2: np.ndarray,
                  a3: np.ndarray) -> np.ndarray:
-        """Values (points, n) for the states (b, a1, a2, a3) per point."""
+        """Values (points, columns) for the states (b, a1, a2, a3) per point."""
         forms = [f for f in self.inner if f is not None]
         vals = iter(evaluate_forms(forms, b, a1, a2, a3))
         base, E = next(vals), next(vals)
@@ -102,7 +102,7 @@ class SpringForm:
         H = _inverse_jets(self.springs, E, 2)
         w = self.weights
         out = base + w[:, :, 0] * (H[0] if self.zeroth is None else
-                                   _zeroth_values(self.zeroth, H[0], E))
+                                   _zeroth_values(self.zeroth, H[0]))
         if L1 is not None:
             out = out + w[:, :, 1] * H[1] * L1
         if L2 is not None:
@@ -126,10 +126,9 @@ class MotorTorque:
         return self.pair.motor_jet_from(h, self.side, order)
 
 
-def _zeroth_values(zeroth: Sequence[MotorTorque | None], h: np.ndarray,
-                   E: np.ndarray) -> np.ndarray:
-    # (E: the elastic torques at which h was evaluated; h is all each column needs)
-    """The w0 term's function per column: h, or a column's own (:class:`MotorTorque`)."""
+def _zeroth_values(zeroth: Sequence[MotorTorque | None], h: np.ndarray) -> np.ndarray:
+    """The w0 term's function per column from h there (points, columns): h, or a
+    column's own (:class:`MotorTorque`)."""
     out = h.copy()
     for i, z in enumerate(zeroth):
         if z is not None:
@@ -138,7 +137,8 @@ def _zeroth_values(zeroth: Sequence[MotorTorque | None], h: np.ndarray,
 
 
 def _inverse_jets(springs: Sequence[Spring], E: np.ndarray, order: int) -> np.ndarray:
-    """(order + 1, points, n): h_i and its derivatives at E[:, i] for joint i."""
+    """(order + 1, points, columns): h and its derivatives at E[:, i], h the inverse of
+    column i's spring."""
     out = np.empty((order + 1,) + E.shape)
     for i, s in enumerate(springs):
         out[:, :, i] = s.jet(E[:, i], order)

@@ -102,9 +102,12 @@ def plot_comparison(plans: Mapping[str, Plan], file: str | FsPath, *, x: str = "
 
 
 def plot_executed(plan: Plan, executed: Mapping[str, np.ndarray], t_exec: np.ndarray,
-                  file: str | FsPath, *, rate: float = 1000.0) -> None:
+                  file: str | FsPath, *, rate: float = 1000.0,
+                  executed_joints: np.ndarray | None = None) -> None:
     """Planned (dashed) vs executed (solid) motor angle, velocity, torque and elastic torque
-    against time, one row per joint (the paper's Figs. 4-6)."""
+    against time, one row per joint (the paper's Figs. 4-6).  ``executed_joints``: the joint
+    of each executed motor column where the plant has other motors than the plan (a
+    one-motor plan run on an antagonistic pair, :attr:`SimulationResult.motor_joints`)."""
     tr = plan.sample(rate)
     keys = (("motor_angle", "θ [rad]"), ("motor_velocity", "θ̇ [rad/s]"),
             ("motor_torque", "τ_m [N·m]"), ("elastic_torque", "τ_e [N·m]"))
@@ -112,12 +115,20 @@ def plot_executed(plan: Plan, executed: Mapping[str, np.ndarray], t_exec: np.nda
     fig, axes = _figure(n, 4, (16, 3.0 * n))
     for i, row in enumerate(axes):
         for ax, (key, label) in zip(row, keys):
+            ex = executed[key]
+            own = ex.shape[1] == tr.signals[key].shape[1] or executed_joints is None
             for c, j, name, style in _motor_columns(tr, key):
                 if j != i:
                     continue
                 tag = "" if name == tr.joint_names[i] else f" {name}"
-                ax.plot(t_exec, executed[key][:, c], lw=1.4, label="executed" + tag)
+                if own:
+                    ax.plot(t_exec, ex[:, c], lw=1.4, label="executed" + tag)
                 ax.plot(tr.t, tr.signals[key][:, c], ls="--", lw=1.2, label="planned" + tag)
+            if not own:
+                assert executed_joints is not None
+                mine = np.flatnonzero(np.asarray(executed_joints) == i)
+                for k, col in enumerate(mine.tolist()):
+                    ax.plot(t_exec, ex[:, col], lw=1.4, label=f"executed motor {k + 1}")
             bound = plan.bounds.get(key)
             if bound is not None:
                 # the bound along the planned motion (tabulated bounds vary with s)

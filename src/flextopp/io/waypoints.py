@@ -25,6 +25,8 @@ def read_waypoints(path: str | FsPath, *, topic: str | None = None
     a ``.yaml``/``.yml`` message, a rosbag2 (its folder, or its ``.mcap``/``.db3``; the
     first message on ``topic``, or on its only JointTrajectory topic) or a ``.csv``."""
     p = FsPath(path)
+    if not p.exists() and p.suffix.lower() in (".mcap", ".db3") and p.with_suffix("").is_dir():
+        p = p.with_suffix("")          # the name given to --out: the bag is its folder
     if not p.exists():
         raise InvalidInputError("trajectory", "file not found", value=str(p))
     ext = p.suffix.lower()
@@ -38,7 +40,11 @@ def read_waypoints(path: str | FsPath, *, topic: str | None = None
         raise InvalidInputError("trajectory", "expected a JointTrajectory .yaml, a rosbag2 "
                                 "(.mcap, .db3 or its folder) or a .csv of waypoints",
                                 value=str(p))
-    arr = np.asarray(pos, dtype=float)
+    try:
+        arr = np.asarray(pos, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError("trajectory", "the positions are not rows of numbers of "
+                                "one length", value=str(p)) from None
     if arr.ndim != 2 or arr.shape[1] != len(names) or arr.shape[0] < 2:
         raise InvalidInputError("trajectory", f"expected at least 2 waypoints of "
                                 f"{len(names)} positions each", value=list(arr.shape))
@@ -53,7 +59,7 @@ def read_waypoints(path: str | FsPath, *, topic: str | None = None
 def _from_yaml(p: FsPath) -> tuple[list[str], list[list[float]]]:
     yaml = import_extra("yaml", "a JointTrajectory YAML", "ros")
     try:
-        msg = yaml.safe_load(p.read_text())
+        msg = yaml.safe_load(p.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise InvalidInputError("trajectory", f"not valid YAML: {exc}", value=str(p)) from None
     if isinstance(msg, dict) and "trajectory" in msg:       # a FollowJointTrajectory goal
@@ -70,8 +76,11 @@ def _from_yaml(p: FsPath) -> tuple[list[str], list[list[float]]]:
 
 
 def _from_csv(p: FsPath) -> tuple[list[str], list[list[float]]]:
-    with open(p, newline="") as fh:
-        rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
+    try:
+        with open(p, newline="", encoding="utf-8") as fh:
+            rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise InvalidInputError("trajectory", f"not a UTF-8 CSV: {exc}", value=str(p)) from None
     if not rows:
         raise InvalidInputError("trajectory", "empty CSV", value=str(p))
     head = [h.strip() for h in rows[0]]
@@ -107,7 +116,9 @@ def _from_bag(folder: FsPath, topic: str | None) -> tuple[list[str], Any]:
             for conn, _, raw in reader.messages(connections=chosen):
                 msg = store.deserialize_cdr(raw, conn.msgtype)
                 return list(msg.joint_names), [np.asarray(pt.positions) for pt in msg.points]
-    except rb.ReaderError as exc:
+    except InvalidInputError:
+        raise
+    except Exception as exc:        # rosbags' ReaderError, its storages' own errors
         raise InvalidInputError("trajectory", f"cannot read the bag: {exc}",
                                 value=str(folder)) from None
     raise InvalidInputError("--topic", "no message on that topic", value=topic)

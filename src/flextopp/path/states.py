@@ -25,7 +25,9 @@ __all__ = ["PathState", "RobotState", "SubPath", "REST", "RemainderRetiming"]
 @dataclass(frozen=True)
 class RobotState:
     """A measured state of the elastic robot: link angles q and rates q_dot (on the path),
-    motor angles theta and rates theta_dot (after the gear), each of length n.  A plan's
+    motor angles theta and rates theta_dot (after the gear), q and q_dot one per joint,
+    theta and theta_dot one per motor (:attr:`Robot.motor_names`: one per joint, two for a
+    joint with an antagonistic pair, its motors at theta_eq +- p).  A plan's
     start (:func:`flextopp.plan`) converts it to the :class:`PathState` it implies
     (:func:`flextopp.transcription.boundary.path_state_from_robot`)."""
 
