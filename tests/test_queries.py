@@ -133,3 +133,20 @@ def test_follow_joint_trajectory_goal_from_the_command_line(tmp_path):
     assert goal["trajectory"] == traj
     assert goal["goal_time_tolerance"] == {"sec": 0, "nanosec": 0}
     assert goal["trajectory"]["joint_names"] == ["J1_motor", "J2_motor"]
+
+
+def test_motor_suffix_and_ros1_from_the_command_line(tmp_path):
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "flextopp", "plan", "--robot", "qbmove-2dof",
+                        "--rate", "50", "--yaml", "t.yaml", "--ros1", "--motor-suffix", "_m"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    msg = yaml.safe_load((tmp_path / "t.yaml").read_text())
+    assert msg["joint_names"] == ["J1_m1", "J1_m2", "J2_m1", "J2_m2"]
+    assert set(msg["points"][0]["time_from_start"]) == {"secs", "nsecs"}
+    r = subprocess.run([sys.executable, "-m", "flextopp", "plan", "--yaml", "t.yaml",
+                        "--motor-suffix", "/motor"], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 2 and "output.motor_suffix" in r.stderr
+    assert "Traceback" not in r.stderr

@@ -26,7 +26,8 @@ Tables and keys::
     [bounds]  <quantity> = number | [one per joint] | {lower, upper, s (or s_table)}
     [plan]    method ("r", "ic", "ed"), extra, and every field of PlanOptions
     [output]  rate (Hz, > 0), csv, npz, json, yaml, plot, bag (NAME.mcap or NAME.db3: the
-              rosbag2 folder NAME), goal (a FollowJointTrajectory goal, YAML)
+              rosbag2 folder NAME), goal (a FollowJointTrajectory goal, YAML),
+              motor_suffix (ROS motor names, default "_motor"), ros1 (ROS 1's YAML fields)
     [start], [end]  s_dot (>= 0), s_ddot, s_dddot: the boundary states of the plan in the
               path coordinate (rest when absent; :class:`~flextopp.PathState`)
     [sweep]   dotted case keys -> lists of values, mode ("product" or "zip"): read by
@@ -86,6 +87,10 @@ class Output:
     bag: str | None = None
     #: a control_msgs/action/FollowJointTrajectory goal (YAML) of the motor references
     goal: str | None = None
+    #: the ROS messages' motor names: the joint's name and this (a pair's motors 1, 2 after)
+    motor_suffix: str = "_motor"
+    #: the JointTrajectory YAML in ROS 1's fields (secs/nsecs, a header seq)
+    ros1: bool = False
 
     def __post_init__(self) -> None:
         r = self.rate
@@ -93,6 +98,11 @@ class Output:
                                                                            and r > 0):
             raise InvalidInputError("output.rate", "sampling rate must be a positive number "
                                     "of Hz", value=r)
+        sfx = self.motor_suffix
+        if not isinstance(sfx, str) or not all(ch.isalnum() and ch.isascii() or ch == "_"
+                                               for ch in sfx):
+            raise InvalidInputError("output.motor_suffix", "a ROS name takes letters, digits "
+                                    "and underscores only", value=sfx)
 
 
 @dataclass(frozen=True, eq=False)
@@ -387,6 +397,8 @@ class OutputSpec(_Table):
     plot: FileName | None = None
     bag: FileName | None = None
     goal: FileName | None = None
+    motor_suffix: str = "_motor"
+    ros1: bool = False
 
 
 class StateSpec(_Table):
@@ -901,7 +913,8 @@ def build_case(spec: CaseSpec, *, text: str = "", base_dir: str | FsPath = ".",
     options = _build_options(spec.plan, lines)
     out = spec.output
     output = Output(rate=float(out.rate), csv=out.csv, npz=out.npz, json=out.json_file,
-                    yaml=out.yaml, plot=out.plot, bag=out.bag, goal=out.goal)
+                    yaml=out.yaml, plot=out.plot, bag=out.bag, goal=out.goal,
+                    motor_suffix=out.motor_suffix, ros1=out.ros1)
     states: dict[str, PathState] = {}
     for which in ("start", "end"):
         st = getattr(spec, which)

@@ -70,7 +70,10 @@ def _resolve(args: argparse.Namespace) -> CaseFile:
     if rate is not None and not (math.isfinite(rate) and rate > 0):
         raise InvalidInputError("--rate", "sampling rate must be a positive number of Hz",
                                 value=rate)
-    out = {key: getattr(args, key, None) for key in ("rate", "npz", "yaml", "goal", "plot")}
+    out = {key: getattr(args, key, None) for key in ("rate", "npz", "yaml", "goal", "plot",
+                                                     "motor_suffix")}
+    if getattr(args, "ros1", False):
+        out["ros1"] = True
     output = replace(c.output, **{k: v for k, v in out.items() if v is not None})
     if getattr(args, "out", None) is not None:
         output = with_out(output, args.out)
@@ -250,6 +253,11 @@ def _add_output_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--yaml", help="write the motor references as a ROS 2 JointTrajectory YAML")
     p.add_argument("--goal", help="write a control_msgs/action/FollowJointTrajectory goal "
                    "(YAML) of the motor references, for ros2 action send_goal")
+    p.add_argument("--motor-suffix", dest="motor_suffix", metavar="SUFFIX",
+                   help="ROS messages name each motor <joint>SUFFIX (default _motor; a "
+                   "pair's motors SUFFIX1, SUFFIX2)")
+    p.add_argument("--ros1", action="store_true", help="the JointTrajectory YAML in ROS 1's "
+                   "fields (secs/nsecs, a header seq)")
     p.add_argument("--plot", help="write the paper's Fig. 3 for this plan (PNG)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--write-failed", action="store_true", help="write the output files "

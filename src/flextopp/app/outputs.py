@@ -147,12 +147,17 @@ def write_outputs(plan: Plan, output: Output) -> list[str]:
         writers: dict[str, Callable[[str], object]] = {}
         if output.csv or output.npz or output.yaml or output.bag or output.goal:
             traj = plan.sample(output.rate)
-            writers.update(csv=traj.to_csv, npz=traj.to_npz, yaml=traj.to_joint_trajectory_yaml,
-                           goal=traj.to_follow_joint_trajectory_goal)
+            sfx = output.motor_suffix
+            writers.update(csv=traj.to_csv, npz=traj.to_npz,
+                           yaml=lambda f: traj.to_joint_trajectory_yaml(
+                               f, ros1=output.ros1, motor_suffix=sfx),
+                           goal=lambda f: traj.to_follow_joint_trajectory_goal(
+                               f, motor_suffix=sfx))
         if output.bag:
             from ..io.rosbag import STORAGES, write_rosbag
             storage = STORAGES[FsPath(output.bag).suffix.lower()]
-            writers["bag"] = lambda f: write_rosbag(traj, f, storage=storage)
+            writers["bag"] = lambda f: write_rosbag(traj, f, storage=storage,
+                                                    motor_suffix=output.motor_suffix)
         writers["json"] = plan.to_json
         if output.plot:
             from ..io.plots import plot_plan
