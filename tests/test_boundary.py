@@ -74,6 +74,7 @@ def test_jerk_limited_moving_ends_match_ruckig(get_case, v0, a0, v1, a1):
 
 @pytest.mark.parametrize("name,gy,x0", [("qb-2dof", 0.0, (0.0, 0.5, 1.0, 0.0)),
                                         ("qb-2dof-vertical", -9.81, (0.0, 1.2, -2.0, 5.0))])
+@pytest.mark.slow      # (15-20 s on qb-2dof: the OCP's IPOPT from its own start)
 def test_ed_moving_start_matches_time_domain_ocp(get_case, name, gy, x0):
     c = get_case(name)
     ref = elastic_time_domain_ocp(c.path.q_start, c.path.q_end, c.robot.stiffness,

@@ -100,6 +100,7 @@ def test_without_a_torque_bound_a_pair_plans_as_its_common_mode(case, vsa_robot)
     np.testing.assert_allclose(ua[:n, [1, 3]] + p, ub[:n], atol=1e-5)
 
 
+@pytest.mark.slow      # (15-30 s: IPOPT's NLP of the pair's rows is built and solved)
 def test_banded_and_ipopt_agree_on_the_pair_nlp(case, vsa_robot, vsa_plan):
     ip = ft.plan(vsa_robot, case.path, ft.Bounds(**BOUNDS), "ed",
                  options=ft.PlanOptions(solver="ipopt"))
