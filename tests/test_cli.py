@@ -26,7 +26,8 @@ def test_plan_json_and_csv(tmp_path):
     assert set(d["peaks"]) >= {"link_velocity", "link_acceleration", "link_jerk", "link_snap",
                                "motor_angle", "motor_velocity", "motor_torque",
                                "elastic_deflection"}
-    assert out.read_text().startswith("t,s,s_dot,s_ddot,q_1,q_2,")
+    assert out.read_text().startswith("t [s],s [1],s_dot [1/s],s_ddot [1/s^2],q:J1 [rad],"
+                                      "q:J2 [rad],")
 
 
 CASE = """

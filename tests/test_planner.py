@@ -129,11 +129,12 @@ def test_exports(get_plan, tmp_path):
     tr = p.sample(500.0)
     tr.to_csv(tmp_path / "t.csv")
     head = (tmp_path / "t.csv").read_text().splitlines()[0].split(",")
-    for col in ("t", "s", "q_1", "q_2", "theta_dot_2", "tau_m_1", "theta_1", "delta_2"):
+    for col in ("t [s]", "s [1]", "q:J1 [rad]", "q:J2 [rad]", "theta_dot:J2 [rad/s]",
+                "tau_m:J1 [N*m]", "theta:J1 [rad]", "delta:J2 [rad]"):
         assert col in head
     data = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
     assert data.shape == (tr.t.size, len(head))
-    assert np.allclose(data[:, head.index("tau_m_1")], tr.signals["motor_torque"][:, 0])
+    assert np.allclose(data[:, head.index("tau_m:J1 [N*m]")], tr.signals["motor_torque"][:, 0])
     tr.to_npz(tmp_path / "t.npz")
     z = np.load(tmp_path / "t.npz")
     assert np.allclose(z["theta_dot_2"], tr.signals["motor_velocity"][:, 1])

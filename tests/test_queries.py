@@ -150,3 +150,112 @@ def test_motor_suffix_and_ros1_from_the_command_line(tmp_path):
                        text=True, timeout=300)
     assert r.returncode == 2 and "output.motor_suffix" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_evaluate_names_what_it_returns(plans):
+    p = plans["qbmove-2dof"]
+    t = np.array([0.1, 0.37, p.duration])
+    got = p.evaluate(t, ["tau_m", "q", "s_dot", ft.Quantity.ELASTIC_DEFLECTION, "preset"])
+    ref = p.at_time(t)          # the same computation: evaluate only picks and names it
+    np.testing.assert_array_equal(got["tau_m"], ref.signals["motor_torque"])
+    np.testing.assert_array_equal(got["q"], ref.q)
+    np.testing.assert_array_equal(got["s_dot"], ref.s_dot)
+    np.testing.assert_array_equal(got["elastic_deflection"], ref.signals["elastic_deflection"])
+    np.testing.assert_allclose(got["preset"][0], [sp.preset for sp in p.robot.springs],
+                               rtol=0, atol=0)
+    every = p.evaluate(0.2)
+    assert {"t", "s", "q", "motor_torque", "link_stiffness", "preset"} <= set(every)
+    with pytest.raises(ft.InvalidInputError, match="did you mean 'tau_m'") as ei:
+        p.evaluate(0.2, ["tau_mm"])
+    assert ei.value.field == "quantities" and ei.value.value == "tau_mm"
+    with pytest.raises(ft.InvalidInputError, match="unknown signal"):
+        plans["qb-2dof"].evaluate(0.2, ["preset"])      # a linear robot has no preset
+
+
+@pytest.mark.parametrize("name", ["qb-2dof", "qbmove-2dof"])
+def test_extrema_in_time_are_where_the_signal_peaks(plans, name):
+    # the time of each dense peak, recomputed independently: the signal at that time from
+    # at_time (its own t -> u inversion and fresh 7-point dynamics), normalised by the
+    # bound, is the peak the verification found at that s (the dense check's 3-point
+    # stencil differs by ~1e-6 relative, flextopp.verify.CHECK_STENCIL)
+    p = plans[name]
+    rows = p.extrema()
+    assert {r["quantity"] for r in rows} == set(p.verification.peaks)
+    for r in rows:
+        if r["quantity"] not in ("motor_torque", "motor_velocity", "link_acceleration"):
+            continue
+        at = p.at_time(r["t"])
+        assert at.s[0] == pytest.approx(r["s"], abs=1e-9)
+        names = ft.core.constraints.column_names(p.robot, r["quantity"])
+        i = names.index(r["name"])
+        hi = p.bounds.get(r["quantity"]).upper[p.robot.motor_joints[i] if len(names) >
+                                               p.robot.n else i]
+        assert abs(at.signals[r["quantity"]][0, i]) / hi == pytest.approx(r["peak"], rel=1e-5)
+
+
+def test_dataframe_csv_and_json_say_what_they_hold(tmp_path, plans):
+    import json
+    pd = pytest.importorskip("pandas")
+    p = plans["qbmove-2dof"]
+    tr = p.sample(200.0)
+    df = tr.to_dataframe()
+    assert df.index.name == "t" and len(df) == tr.t.size
+    np.testing.assert_array_equal(df["theta:J1.m2"].to_numpy(), tr.signals["motor_angle"][:, 1])
+    assert df.attrs["units"]["tau_m:J2.m1"] == "N*m"
+    assert df.attrs["metadata"]["flextopp_version"] == ft.__version__
+    f = tmp_path / "t.csv"
+    tr.to_csv(f)
+    back = pd.read_csv(f)
+    assert list(back.columns[:5]) == ["t [s]", "s [1]", "s_dot [1/s]", "s_ddot [1/s^2]",
+                                      "q:J1 [rad]"]
+    assert "theta_dot:J2.m2 [rad/s]" in back.columns and "k_link:J1 [N*m/rad]" in back.columns
+    # the CSV's numbers are the samples' (repr round-trip of floats)
+    np.testing.assert_array_equal(back["tau_m:J1.m1 [N*m]"].to_numpy(),
+                                  tr.signals["motor_torque"][:, 0])
+    d = json.loads(p.to_json())
+    assert d["flextopp_version"] == ft.__version__
+    assert d["bounds"]["motor_torque"]["upper"] == [3.0, 3.0]
+
+
+def test_prismatic_joint_columns_are_in_metres_and_newtons(tmp_path):
+    # a revolute shoulder and a prismatic extension: the second joint's columns in m, N
+    urdf = tmp_path / "rp.urdf"
+    inertial = ("<inertial><mass value='1'/><origin xyz='0.2 0 0'/><inertia ixx='0.01' "
+                "iyy='0.01' izz='0.01' ixy='0' ixz='0' iyz='0'/></inertial>")
+    urdf.write_text(
+        "<robot name='rp'><link name='base'/>"
+        f"<link name='a'>{inertial}</link><link name='b'>{inertial}</link>"
+        "<joint name='shoulder' type='revolute'><parent link='base'/><child link='a'/>"
+        "<axis xyz='0 0 1'/><limit lower='-3' upper='3' effort='10' velocity='5'/></joint>"
+        "<joint name='slide' type='prismatic'><parent link='a'/><child link='b'/>"
+        "<axis xyz='1 0 0'/><limit lower='-1' upper='1' effort='10' velocity='5'/></joint>"
+        "</robot>")
+    robot = ft.Robot.from_urdf(urdf, [50.0, 500.0], [0.01, 0.05])
+    assert robot.prismatic == (False, True)
+    b = ft.Bounds(link_velocity=[1.0, 0.5], link_acceleration=[5.0, 2.0])
+    p = ft.plan(robot, ft.StraightPath([0.0, 0.0], [0.5, 0.2]), b, "r")
+    head = p.sample(100.0).headed_columns()
+    assert "q:shoulder [rad]" in head and "q:slide [m]" in head
+    assert "tau_m:slide [N]" in head and "q_ddot:slide [m/s^2]" in head
+    assert "tau_m:shoulder [N*m]" in head
+
+
+def test_html_summary_and_figure_legend(plans):
+    p = plans["qbmove-2dof"]
+    html = p._repr_html_()
+    assert f"{p.duration:.6g} s" in html and "<table>" in html
+    assert html.count("<tr>") >= 6 + len(p.verification.peaks)
+    assert "motor_torque" in html and "J1.m2" in html
+    pytest.importorskip("matplotlib")
+    from flextopp.io.plots import plan_figure
+    fig = plan_figure(p, x="t", rate=200.0)
+    fig.draw_without_rendering()                # the constrained layout, as savefig does
+    legend = fig.legends[0]
+    labels = [t.get_text() for t in legend.get_texts()]
+    assert labels[:3] == ["J1.m1", "J1.m2", "J1 bound"]       # per joint, its bound too
+    box = legend.get_window_extent()
+    for ax in fig.axes:          # the legend is below the panels, over no curve
+        assert not box.overlaps(ax.get_window_extent())
+    assert fig.axes[0].get_xlabel() == "time t [s]"
+    with pytest.raises(ft.InvalidInputError, match="axis"):
+        plan_figure(p, x="u")

@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path as FsPath
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -79,6 +79,8 @@ class Verification:
     active: dict[str, list[list[tuple[float, float]]]] = field(default_factory=dict)
     #: the contract checked: ``ok`` when every constrained peak is <= 1 + tolerance
     tolerance: float = PEAK_TOLERANCE
+    #: quantity -> (n,) time of the peak (s from the plan's start)
+    where_t: dict[str, np.ndarray] = field(default_factory=dict)
 
     def peak(self, quantity: Quantity | str) -> float:
         return float(np.max(self.peaks[Quantity(quantity).value]))
@@ -115,6 +117,8 @@ class SampledTrajectory:
     #: what the samples are of (robot, method, status, T, springs, bounds, units), for the
     #: NPZ's ``metadata`` entry
     meta: dict[str, Any] | None = field(default=None, repr=False, compare=False)
+    #: per joint: prismatic (its columns in m, N) or revolute (rad, N*m); empty: revolute
+    prismatic: tuple[bool, ...] = ()
 
     def __repr__(self) -> str:
         n = self.t.size
@@ -127,7 +131,23 @@ class SampledTrajectory:
         from .io.export import columns
         return columns(self)
 
+    def headed_columns(self) -> dict[str, np.ndarray]:
+        """The columns under names that say what they are: ``t [s]``, ``q:J1 [rad]``,
+        ``theta:J1.m1 [rad]``, ... (the CSV's header, :func:`flextopp.io.export.headed_columns`)."""
+        from .io.export import headed_columns
+        return headed_columns(self)
+
+    def to_dataframe(self) -> Any:
+        """A pandas DataFrame (the ``batch`` extra): index ``t``, one column per signal and
+        joint or motor named ``<signal>:<name>`` (``q:J1``, ``theta_dot:J1.m2``), the units
+        in ``df.attrs["units"]`` and the plan's metadata in ``df.attrs["metadata"]``
+        (:func:`flextopp.io.export.to_dataframe`)."""
+        from .io.export import to_dataframe
+        return to_dataframe(self)
+
     def to_csv(self, path: str | FsPath) -> None:
+        """The samples as CSV, one column per signal and joint under the header of
+        :meth:`headed_columns` (:func:`flextopp.io.export.write_csv`)."""
         from .io.export import write_csv
         write_csv(self, path)
 
@@ -292,6 +312,38 @@ class Plan:
         L = s1 - s0
         return PathState(L * sd, L * sdd, L * sddd, s0 + L * s,
                          origin=SampledMotion(self.b, self.path, self.span))
+
+    def evaluate(self, t: float | np.ndarray,
+                 quantities: "Sequence[Quantity | str] | None" = None) -> dict[str, np.ndarray]:
+        """The signals ``quantities`` at the times ``t`` (all of :meth:`at_time` by default),
+        by name: ``"q"``, ``"s"``, ``"s_dot"``, ``"s_ddot"``, a quantity
+        (``"motor_torque"``) or its column prefix (``"tau_m"``); one row per time
+        (:func:`flextopp.trajectory.evaluate`)."""
+        from .trajectory import evaluate
+        return evaluate(self, t, quantities)
+
+    def extrema(self) -> list[dict[str, Any]]:
+        """Per bounded quantity and joint (or motor) its dense peak |x| / bound and where it
+        is, in s and in time: rows {quantity, name, peak, s, t, constrained}
+        (``pandas.DataFrame(plan.extrema())`` tabulates them)."""
+        from .core.constraints import column_names
+        v = self.verification
+        if v is None:
+            raise InvalidInputError("plan", f"plan has no verification (status "
+                                    f"{self.status.value})")
+        rows = []
+        for k, p in v.peaks.items():
+            names = column_names(self.robot, k)
+            ts = v.where_t.get(k, np.full(p.shape, np.nan))
+            for i, nm in enumerate(names):
+                rows.append({"quantity": k, "name": nm, "peak": float(p[i]),
+                             "s": float(v.where_s[k][i]), "t": float(ts[i]),
+                             "constrained": k in v.constrained})
+        return rows
+
+    def _repr_html_(self) -> str:
+        from .io.export import summary_html
+        return summary_html(self)
 
     # ------------------------------------------------------------------ reporting
     def summary_dict(self) -> dict[str, Any]:

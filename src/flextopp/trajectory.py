@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
 from .core.dynamics import ProjectedDynamics, project_dynamics
@@ -13,7 +15,8 @@ from .path import EndClusteredPath
 from .result import Plan, SampledTrajectory
 from .transcription.quartic import PiecewiseQuartic
 
-__all__ = ["signals_at", "sample_plan", "trajectory_at", "sampled", "motor_labels"]
+__all__ = ["signals_at", "sample_plan", "trajectory_at", "sampled", "motor_labels",
+           "bounds_spec", "UNITS", "evaluate", "ALIASES"]
 
 
 def signals_at(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
@@ -76,6 +79,45 @@ def trajectory_at(plan: Plan, t: float | np.ndarray) -> SampledTrajectory:
     return sampled(plan.robot, tt, s, s_dot, s_ddot, pd.q, vals, meta=_meta(plan))
 
 
+#: the names :func:`evaluate` takes besides the signals' own: the CSV's column prefixes
+ALIASES = {"q_dot": "link_velocity", "q_ddot": "link_acceleration", "q_dddot": "link_jerk",
+           "q_ddddot": "link_snap", "theta": "motor_angle", "theta_dot": "motor_velocity",
+           "theta_ddot": "motor_acceleration", "tau_m": "motor_torque",
+           "tau_e": "elastic_torque", "delta": "elastic_deflection",
+           "k_link": "link_stiffness"}
+
+
+def evaluate(plan: Plan, t: float | np.ndarray,
+             quantities: Sequence[Quantity | str] | None = None) -> dict[str, np.ndarray]:
+    """The signals ``quantities`` of :func:`trajectory_at` at ``t``, keyed by the names
+    asked for: ``t``, ``s``, ``s_dot``, ``s_ddot``, ``q``, a signal (``motor_torque``, a
+    :class:`Quantity`) or its CSV prefix (``tau_m``); all of them when None.  An unknown
+    name is an input error before anything is computed."""
+    import difflib
+    tr_known = ("t", "s", "s_dot", "s_ddot", "q")
+    signals = [q.value for q in Quantity if q is not Quantity.RIGID_TORQUE]
+    extra = ["link_stiffness"] + (["preset"] if plan.robot.has_pairs else [])
+    if not plan.robot.linear_springs:
+        signals += extra
+    known = list(tr_known) + signals + [a for a, k in ALIASES.items() if k in signals]
+    names = [q.value if isinstance(q, Quantity) else str(q) for q in
+             (known if quantities is None else quantities)]
+    if quantities is None:
+        names = list(tr_known) + signals
+    for nm in names:
+        if nm not in known:
+            near = difflib.get_close_matches(nm, known, n=1)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            raise InvalidInputError("quantities", f"unknown signal; {hint}known: {known}",
+                                    value=nm)
+    tr = trajectory_at(plan, t)
+    out = {}
+    for nm in names:
+        key = ALIASES.get(nm, nm)
+        out[nm] = getattr(tr, key) if key in tr_known else tr.signals[key]
+    return out
+
+
 def motor_labels(robot: Robot) -> tuple[str, ...]:
     """The column suffixes of the motor-side signals: ``1``, ``2``, ..., a pair's motors
     ``1_m1``, ``1_m2`` (:attr:`SampledTrajectory.motor_labels`)."""
@@ -93,7 +135,8 @@ def sampled(robot: Robot, t: np.ndarray, s: np.ndarray, s_dot: np.ndarray,
     return SampledTrajectory(t=t, s=s, s_dot=s_dot, s_ddot=s_ddot, q=q, signals=vals,
                              joint_names=tuple(robot.joint_names),
                              motor_names=tuple(robot.motor_names),
-                             motor_labels=motor_labels(robot), meta=meta)
+                             motor_labels=motor_labels(robot), meta=meta,
+                             prismatic=robot.prismatic)
 
 
 #: the units of the sampled signals (SI; angles in rad after the gear)
@@ -105,17 +148,26 @@ UNITS = {"t": "s", "s": "1", "s_dot": "1/s", "s_ddot": "1/s^2", "q": "rad",
          "preset": "rad"}
 
 
-def _meta(plan: Plan) -> dict[str, object]:
-    """What a sampled trajectory is of (:attr:`SampledTrajectory.meta`)."""
-    robot = plan.robot
-    bounds = {}
+def bounds_spec(plan: Plan) -> dict[str, dict[str, object]]:
+    """The plan's bounds as plain data: quantity -> {lower, upper (per joint, or per row of
+    the table), s (the table's s, None: constant)}."""
+    out: dict[str, dict[str, object]] = {}
     for q in Quantity:
         b = plan.bounds.get(q) if q is not Quantity.RIGID_TORQUE else plan.bounds.rigid_torque
         if b is not None:
-            bounds[q.value] = {"lower": np.asarray(b.lower).tolist(),
-                               "upper": np.asarray(b.upper).tolist(),
-                               "s": None if b.s_table is None else np.asarray(b.s_table).tolist()}
-    return {"robot": robot.name, "joints": robot.joint_names, "motors": robot.motor_names,
+            out[q.value] = {"lower": np.asarray(b.lower).tolist(),
+                            "upper": np.asarray(b.upper).tolist(),
+                            "s": None if b.s_table is None else np.asarray(b.s_table).tolist()}
+    return out
+
+
+def _meta(plan: Plan) -> dict[str, object]:
+    """What a sampled trajectory is of (:attr:`SampledTrajectory.meta`)."""
+    robot = plan.robot
+    bounds = bounds_spec(plan)
+    from . import __version__
+    return {"flextopp_version": __version__,
+            "robot": robot.name, "joints": robot.joint_names, "motors": robot.motor_names,
             "method": plan.method.name, "status": plan.status.value,
             "duration": plan.duration, "grid": plan.grid, "solver": plan.solver,
             "springs": [sp.to_spec() for sp in robot.springs],

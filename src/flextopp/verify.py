@@ -272,12 +272,14 @@ def verify_plan(plan: Plan, resampled: Resampling | None = None) -> Verification
     # the bounds are read on the part planned; where and when active is reported in s of
     # the path given to plan() (a re-plan covers its part span = [s0, s1])
     s = plan.span[0] + (plan.span[1] - plan.span[0]) * plan.path.phi(u)
-    peaks, where, active = {}, {}, {}
+    peaks, where, when, active = {}, {}, {}, {}
     for key, r in resampled.norm.items():        # every bounded quantity, normalised
         peaks[key] = r.max(axis=0)
-        where[key] = s[np.argmax(r, axis=0)]
+        at = np.argmax(r, axis=0)
+        where[key] = s[at]
+        when[key] = plan.b.time(u[at])
         active[key] = [_ranges(s, r[:, i] >= ACTIVE) for i in range(r.shape[1])]
-    return Verification(peaks=peaks, where_s=where,
+    return Verification(peaks=peaks, where_s=where, where_t=when,
                         constrained=tuple(q.value for q in plan.constrained
                                           if q.value in peaks), points=u.size,
                         active=active, tolerance=plan.dense_tolerance)

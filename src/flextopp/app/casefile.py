@@ -27,7 +27,8 @@ Tables and keys::
     [plan]    method ("r", "ic", "ed"), extra, and every field of PlanOptions
     [output]  rate (Hz, > 0), csv, npz, json, yaml, plot, bag (NAME.mcap or NAME.db3: the
               rosbag2 folder NAME), goal (a FollowJointTrajectory goal, YAML),
-              motor_suffix (ROS motor names, default "_motor"), ros1 (ROS 1's YAML fields)
+              motor_suffix (ROS motor names, default "_motor"), ros1 (ROS 1's YAML fields),
+              plot_x ("s" or "t": the figure's axis, path coordinate or time)
     [start], [end]  s_dot (>= 0), s_ddot, s_dddot: the boundary states of the plan in the
               path coordinate (rest when absent; :class:`~flextopp.PathState`)
     [sweep]   dotted case keys -> lists of values, mode ("product" or "zip"): read by
@@ -91,8 +92,13 @@ class Output:
     motor_suffix: str = "_motor"
     #: the JointTrajectory YAML in ROS 1's fields (secs/nsecs, a header seq)
     ros1: bool = False
+    #: the figure's horizontal axis: "s" (path coordinate) or "t" (time)
+    plot_x: str = "s"
 
     def __post_init__(self) -> None:
+        if self.plot_x not in ("s", "t"):
+            raise InvalidInputError("output.plot_x", "the figure's axis is 's' (path "
+                                    "coordinate) or 't' (time)", value=self.plot_x)
         r = self.rate
         if isinstance(r, bool) or not isinstance(r, (int, float)) or not (np.isfinite(r)
                                                                            and r > 0):
@@ -399,6 +405,7 @@ class OutputSpec(_Table):
     goal: FileName | None = None
     motor_suffix: str = "_motor"
     ros1: bool = False
+    plot_x: str = "s"
 
 
 class StateSpec(_Table):
@@ -914,7 +921,7 @@ def build_case(spec: CaseSpec, *, text: str = "", base_dir: str | FsPath = ".",
     out = spec.output
     output = Output(rate=float(out.rate), csv=out.csv, npz=out.npz, json=out.json_file,
                     yaml=out.yaml, plot=out.plot, bag=out.bag, goal=out.goal,
-                    motor_suffix=out.motor_suffix, ros1=out.ros1)
+                    motor_suffix=out.motor_suffix, ros1=out.ros1, plot_x=out.plot_x)
     states: dict[str, PathState] = {}
     for which in ("start", "end"):
         st = getattr(spec, which)

@@ -71,7 +71,7 @@ def _resolve(args: argparse.Namespace) -> CaseFile:
         raise InvalidInputError("--rate", "sampling rate must be a positive number of Hz",
                                 value=rate)
     out = {key: getattr(args, key, None) for key in ("rate", "npz", "yaml", "goal", "plot",
-                                                     "motor_suffix")}
+                                                     "motor_suffix", "plot_x")}
     if getattr(args, "ros1", False):
         out["ros1"] = True
     output = replace(c.output, **{k: v for k, v in out.items() if v is not None})
@@ -259,6 +259,8 @@ def _add_output_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ros1", action="store_true", help="the JointTrajectory YAML in ROS 1's "
                    "fields (secs/nsecs, a header seq)")
     p.add_argument("--plot", help="write the paper's Fig. 3 for this plan (PNG)")
+    p.add_argument("--plot-x", dest="plot_x", choices=("s", "t"), help="the figure's "
+                   "horizontal axis: path coordinate s (default) or time t")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--write-failed", action="store_true", help="write the output files "
                    "also for a plan that is not optimal (by default only optimal plans are "

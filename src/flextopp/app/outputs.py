@@ -161,7 +161,7 @@ def write_outputs(plan: Plan, output: Output) -> list[str]:
         writers["json"] = plan.to_json
         if output.plot:
             from ..io.plots import plot_plan
-            writers["plot"] = lambda f: plot_plan(plan, f)
+            writers["plot"] = lambda f: plot_plan(plan, f, x=output.plot_x)
         for key, target in targets(output):
             if key == "bag":        # a folder: written inside a temporary one beside it
                 folder = bag_folder(target)

@@ -11,12 +11,14 @@ import numpy as np
 
 from ..core.constraints import column_names
 from ..core.quantities import Quantity
+from ..errors import import_extra
+from ..trajectory import UNITS, bounds_spec
 from ..result import Plan, SampledTrajectory
 
-__all__ = ["columns", "write_csv", "write_npz", "write_joint_trajectory_yaml", "ros_joint_names",
+__all__ = ["columns", "headed_columns", "to_dataframe", "write_csv", "write_npz", "write_joint_trajectory_yaml", "ros_joint_names",
            "joint_trajectory_lines", "write_follow_joint_trajectory_goal",
            "summary_dict",
-           "write_json", "summary_text", "boundary_states", "COLUMN_NAMES"]
+           "write_json", "summary_text", "summary_html", "boundary_states", "COLUMN_NAMES"]
 
 COLUMN_NAMES = {
     Quantity.LINK_VELOCITY.value: "q_dot", Quantity.LINK_ACCELERATION.value: "q_ddot",
@@ -28,27 +30,62 @@ COLUMN_NAMES = {
 }
 
 
+def _walk(traj: SampledTrajectory) -> list[tuple[str, str, str, np.ndarray]]:
+    """(key, name, unit, column) of every column: ``q_1``, ``q:J1``, ``rad``, ... (units
+    of a prismatic joint's columns in m and N)."""
+    out = [(k, k, UNITS[k], getattr(traj, k)) for k in ("t", "s", "s_dot", "s_ddot")]
+    names = [("q", "q", traj.q)] + [(COLUMN_NAMES[k], k, v) for k, v in traj.signals.items()
+                                    if k in COLUMN_NAMES]
+    n = traj.q.shape[1]
+    prism = traj.prismatic or (False,) * n
+    for prefix, key, arr in names:
+        per_joint = arr.shape[1] == n or traj.motor_labels is None
+        labels = ([str(i + 1) for i in range(n)] if per_joint else list(traj.motor_labels or ()))
+        who = (list(traj.joint_names) if per_joint or traj.motor_names is None
+               else list(traj.motor_names))
+        for i in range(arr.shape[1]):
+            j = i if per_joint else int(labels[i].split("_")[0]) - 1
+            unit = UNITS[key]
+            if prism[j]:
+                unit = unit.replace("N*m", "N").replace("rad", "m")
+            out.append((f"{prefix}_{labels[i]}", f"{prefix}:{who[i]}", unit, arr[:, i]))
+    return out
+
+
 def columns(traj: SampledTrajectory) -> dict[str, np.ndarray]:
     """One column per signal and joint: t, s, s_dot, s_ddot, q_1, q_dot_1, ...,
     theta_1, theta_dot_1, theta_ddot_1, tau_m_1, tau_e_1, delta_1 (joints from 1); a
     joint's antagonistic pair has a motor-side column per motor, theta_1_m1, theta_1_m2, ...
-    (and with nonlinear springs the link stiffness k_link_1, a pair's preset preset_1)."""
-    cols: dict[str, np.ndarray] = {"t": traj.t, "s": traj.s, "s_dot": traj.s_dot,
-                                   "s_ddot": traj.s_ddot}
-    names = [("q", traj.q)] + [(COLUMN_NAMES[k], v) for k, v in traj.signals.items()
-                               if k in COLUMN_NAMES]
-    n = traj.q.shape[1]
-    for prefix, arr in names:
-        labels = ([str(i + 1) for i in range(n)] if arr.shape[1] == n or
-                  traj.motor_labels is None else list(traj.motor_labels))
-        for i in range(arr.shape[1]):
-            cols[f"{prefix}_{labels[i]}"] = arr[:, i]
-    return cols
+    (and with nonlinear springs the link stiffness k_link_1, a pair's preset preset_1).
+    These are the NPZ's keys; the CSV names them by joint (:func:`headed_columns`)."""
+    return {key: arr for key, _, _, arr in _walk(traj)}
 
+
+def headed_columns(traj: SampledTrajectory) -> dict[str, np.ndarray]:
+    """The columns of :func:`columns` under the CSV's header: ``<signal>:<joint or motor>
+    [<unit>]``, e.g. ``t [s]``, ``s [1]``, ``q:J1 [rad]``, ``theta_dot:J1.m2 [rad/s]``,
+    ``tau_m:J2 [N*m]`` (SI; a prismatic joint's in m and N)."""
+    return {f"{name} [{unit}]": arr for _, name, unit, arr in _walk(traj)}
+
+
+def to_dataframe(traj: SampledTrajectory) -> Any:
+    """A pandas DataFrame of the samples: index ``t`` (s), a column ``<signal>:<name>`` per
+    signal and joint or motor (the CSV's, without units), ``attrs["units"]`` the unit of
+    each column and ``attrs["metadata"]`` what the samples are of."""
+    pd = import_extra("pandas", "a DataFrame of the samples", "batch")
+    walk = _walk(traj)
+    df = pd.DataFrame({name: arr for _, name, _, arr in walk[1:]},
+                      index=pd.Index(traj.t, name="t"))
+    df.attrs["units"] = {name: unit for _, name, unit, _ in walk}
+    if traj.meta is not None:
+        df.attrs["metadata"] = traj.meta
+    return df
 
 
 def write_csv(traj: SampledTrajectory, path: str | FsPath) -> None:
-    cols = columns(traj)
+    """One row per sample under the header of :func:`headed_columns` (``pandas.read_csv``
+    reads it as is; ``flextopp retime`` takes its ``q:<joint>`` columns as waypoints)."""
+    cols = headed_columns(traj)
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(list(cols))
@@ -165,7 +202,9 @@ def boundary_states(plan: Plan) -> dict[str, Any]:
 
 
 def summary_dict(plan: Plan) -> dict[str, Any]:
+    from .. import __version__
     out: dict[str, Any] = {
+        "flextopp_version": __version__,
         "method": plan.method.name, "status": plan.status.value,
         "duration": plan.duration, "grid": plan.grid,
         "solve_seconds": plan.solve_seconds, "iterations": plan.iterations,
@@ -178,6 +217,7 @@ def summary_dict(plan: Plan) -> dict[str, Any]:
                                else plan.duration_error / plan.duration),
         "duration_error_note": plan.duration_error_note,
         "dense_tolerance": plan.dense_tolerance,
+        "bounds": bounds_spec(plan),
         **boundary_states(plan),
     }
     if plan.verification is not None:
@@ -276,3 +316,42 @@ def summary_text(plan: Plan) -> str:
                         more = " ..." if len(rng) > 6 else ""
                         lines.append(f"{'':27s}active on {names[i]} at s = {txt}{more}")
     return "\n".join(lines)
+
+
+def summary_html(plan: Plan) -> str:
+    """The summary as an HTML table (a notebook's rich display of a plan): status, T and its
+    error estimate, grid, solver and effort, then the dense peaks |x| / bound per quantity and
+    joint or motor (bold: a bound of the method; red: above 1 + the dense tolerance)."""
+    from html import escape
+    T = (f"{plan.duration:.6g} s{_error_text(plan)}" if plan.b is not None
+         else "no trajectory")
+    head = [("method", f"{plan.method.name} on {plan.robot.name}"),
+            ("status", plan.status.value), ("T", T), ("grid N", str(plan.grid)),
+            ("solver", f"{plan.solver}, {plan.iterations} iterations, "
+                       f"{plan.solve_seconds:.3f} s")]
+    if plan.infeasibility is not None:
+        head.append(("infeasible", str(plan.infeasibility)))
+    rows = "".join(f"<tr><th style='text-align:left'>{escape(k)}</th>"
+                   f"<td style='text-align:left'>{escape(v)}</td></tr>" for k, v in head)
+    out = [f"<table>{rows}</table>"]
+    v = plan.verification
+    if v is not None and v.peaks:
+        width = max(len(column_names(plan.robot, k)) for k in v.peaks)
+        cells = ["<tr><th>peak |x| / bound</th>" + "".join(
+            f"<th>{i + 1}</th>" for i in range(width)) + "<th>at t [s]</th></tr>"]
+        for k, p in v.peaks.items():
+            names = column_names(plan.robot, k)
+            bold = k in v.constrained
+            tds = []
+            for nm, x in zip(names, p):
+                style = " style='color:#c00'" if bold and x > 1 + v.tolerance else ""
+                val = f"<b>{x:.3f}</b>" if bold else f"{x:.3f}"
+                tds.append(f"<td title='{escape(nm)}'{style}>{val}</td>")
+            tds += ["<td></td>"] * (width - len(names))
+            worst = int(np.argmax(p))
+            when = v.where_t.get(k)
+            at = "" if when is None else f"{float(when[worst]):.4g} ({escape(names[worst])})"
+            cells.append(f"<tr><td style='text-align:left'>{escape(k)}</td>{''.join(tds)}"
+                         f"<td>{at}</td></tr>")
+        out.append(f"<table>{''.join(cells)}</table>")
+    return "\n".join(out)

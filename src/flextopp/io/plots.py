@@ -10,7 +10,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import MissingExtraError
+from ..errors import InvalidInputError, MissingExtraError
 from ..result import Plan, SampledTrajectory
 
 try:
@@ -21,7 +21,7 @@ try:
 except ImportError:  # pragma: no cover - depends on the installation
     _mpl = None  # type: ignore[assignment]
 
-__all__ = ["plot_plan", "plot_comparison", "plot_executed", "plot_sweep"]
+__all__ = ["plan_figure", "plot_plan", "plot_comparison", "plot_executed", "plot_sweep"]
 
 PANELS = (("motor_angle", "motor angle θ [rad]"), ("motor_velocity", "motor velocity θ̇ [rad/s]"),
           ("motor_torque", "motor torque τ_m [N·m]"),
@@ -60,7 +60,7 @@ def _panels(tr: SampledTrajectory) -> tuple[tuple[str, str], ...]:
 
 def _draw_row(axes: Any, plan: Plan, tr: SampledTrajectory, x: str, title: str | None) -> None:
     xs = tr.s if x == "s" else tr.t
-    colors = _mpl.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = _colors()
     for ax, (key, label) in zip(axes, _panels(tr)):
         bound = plan.bounds.get(key) if key in PANEL_KEYS else None
         lo, hi = bound.at(tr.s) if bound is not None else (None, None)
@@ -78,26 +78,64 @@ def _draw_row(axes: Any, plan: Plan, tr: SampledTrajectory, x: str, title: str |
         elif title is not None:
             ax.set_title(title + ": " + ("not bounded" if key in PANEL_KEYS else "along "
                                          "the motion"), fontsize=9)
-    axes[0].legend(fontsize=7, loc="best")
+
+
+def _colors() -> list[str]:
+    return list(_mpl.rcParams["axes.prop_cycle"].by_key()["color"])
+
+
+def _legend(fig: Any, tr: SampledTrajectory) -> None:
+    """One legend for the figure, below the panels (it covers no curve): each joint's or
+    motor's line in its colour (a pair's second motor dash-dotted), then each joint's bound,
+    dashed in the same colour."""
+    from matplotlib.lines import Line2D
+    colors = _colors()
+    cols = _motor_columns(tr, "motor_angle")
+    handles = []
+    for j, joint in enumerate(tr.joint_names):     # one legend column per joint
+        col = colors[j % len(colors)]
+        handles += [Line2D([], [], color=col, lw=1.4, ls=style, label=name)
+                    for _, jj, name, style in cols if jj == j]
+        handles.append(Line2D([], [], color=col, lw=0.9, ls="--", label=f"{joint} bound"))
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(tr.joint_names), 8),
+               fontsize=8, frameon=False)
+
+
+def _axis(x: str) -> str:
+    if x not in ("s", "t"):
+        raise InvalidInputError("x", "the figure's axis is 's' (path coordinate) or 't' "
+                                "(time)", value=x)
+    return x
+
+
+def plan_figure(plan: Plan, *, x: str = "s", rate: float = 1000.0) -> Any:
+    """The paper's Fig. 3 for one plan, a matplotlib Figure: against the path coordinate
+    (``x="s"``) or time (``x="t"``); bounds dashed, one colour per joint, the legend below
+    the panels."""
+    x = _axis(x)
+    tr = plan.sample(rate)
+    k = len(_panels(tr))
+    fig, axes = _figure(1, k, (4 * k, 4.0))
+    _draw_row(axes[0], plan, tr, x, f"{plan.method.name}, T = {plan.duration:.3f} s")
+    _legend(fig, tr)
+    return fig
 
 
 def plot_plan(plan: Plan, file: str | FsPath, *, x: str = "s", rate: float = 1000.0) -> None:
-    """The paper's Fig. 3 for one plan; bounds dashed, one colour per joint."""
-    tr = plan.sample(rate)
-    k = len(_panels(tr))
-    fig, axes = _figure(1, k, (4 * k, 3.6))
-    _draw_row(axes[0], plan, tr, x, f"{plan.method.name}, T = {plan.duration:.3f} s")
-    fig.savefig(file, dpi=110)
+    """:func:`plan_figure` written to ``file``."""
+    plan_figure(plan, x=x, rate=rate).savefig(file, dpi=110)
 
 
 def plot_comparison(plans: Mapping[str, Plan], file: str | FsPath, *, x: str = "s",
                     rate: float = 1000.0) -> None:
-    """The paper's Fig. 3 a-c: one row per method."""
+    """The paper's Fig. 3 a-c: one row per method (against s or, ``x="t"``, time)."""
+    x = _axis(x)
     samples = {name: p.sample(rate) for name, p in plans.items()}
     k = max(len(_panels(tr)) for tr in samples.values())
-    fig, axes = _figure(len(plans), k, (4 * k, 3.3 * len(plans)))
+    fig, axes = _figure(len(plans), k, (4 * k, 3.3 * len(plans) + 0.5))
     for row, (name, p) in zip(axes, plans.items()):
         _draw_row(row, p, samples[name], x, f"{name}, T = {p.duration:.3f} s")
+    _legend(fig, next(iter(samples.values())))
     fig.savefig(file, dpi=100)
 
 
@@ -162,7 +200,7 @@ def plot_sweep(results: Any, file: str | FsPath, *, x: str = "robot.stiffness_sc
     if missing:
         raise ValueError(f"results have no column {missing[0]!r}")
     fig, axes = _figure(1, len(SWEEP_PANELS), (5.2 * len(SWEEP_PANELS), 4.0))
-    colors = _mpl.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = _colors()
     groups: dict[tuple[Any, ...], Any] = {}
     for g, sub in results.groupby(keys, sort=False, dropna=False):
         groups[g if isinstance(g, tuple) else (g,)] = sub

@@ -1,7 +1,7 @@
 """Joint trajectories from files, as waypoints to re-time: a JointTrajectory YAML (ROS 2 or
 ROS 1 fields; a FollowJointTrajectory goal's ``trajectory`` too), a rosbag2 topic of
 ``trajectory_msgs/msg/JointTrajectory`` (the ``ros`` extra), or a CSV whose header names the
-joints (a ``t``/``time`` column is ignored).  Only the positions are read: the timing is
+joints (a ``t``/``time`` column is ignored; of a flextopp CSV its link angles ``q:<joint>``).  Only the positions are read: the timing is
 what flextopp plans."""
 
 from __future__ import annotations
@@ -84,7 +84,13 @@ def _from_csv(p: FsPath) -> tuple[list[str], list[list[float]]]:
     if not rows:
         raise InvalidInputError("trajectory", "empty CSV", value=str(p))
     head = [h.strip() for h in rows[0]]
-    keep = [i for i, h in enumerate(head) if h.lower() not in _TIME_COLUMNS]
+    link = [i for i, h in enumerate(head) if h.startswith("q:")]
+    if link:            # a flextopp CSV: its link angles q:<joint> [unit] are the waypoints
+        keep = link
+        head = [h[2:].rsplit(" [", 1)[0] if h.startswith("q:") else h for h in head]
+    else:
+        keep = [i for i, h in enumerate(head)
+                if h.lower().rsplit(" [", 1)[0] not in _TIME_COLUMNS]
     out = []
     for line, r in enumerate(rows[1:], start=2):
         try:

@@ -208,6 +208,13 @@ class Robot:
         return [str(nm) for nm in list(self.model.names)[1:]]
 
     @property
+    def prismatic(self) -> tuple[bool, ...]:
+        """Per joint: whether it is prismatic (its angles are then metres, its torques
+        newtons), else revolute."""
+        return tuple("P" in j.shortname().replace("JointModel", "")
+                     for j in list(self.model.joints)[1:])
+
+    @property
     def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """URDF joint position limits (lower, upper), rad."""
         return (np.array(self.model.lowerPositionLimit, dtype=float),
