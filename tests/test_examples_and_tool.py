@@ -73,7 +73,7 @@ def _flextopp(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 
 
 def test_examples_command_lists_copies_and_refuses_overwrite(tmp_path):
-    assert len(CASES) == 6
+    assert len(CASES) == 7
     r = _flextopp("examples", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     listed = [line.split()[0] for line in r.stdout.splitlines() if line.startswith("  ")]
@@ -92,7 +92,7 @@ def test_examples_command_lists_copies_and_refuses_overwrite(tmp_path):
     before = {p.name: p.stat().st_mtime_ns for p in copied.iterdir()}
     r = _flextopp("examples", "--copy", "cases", cwd=tmp_path)
     assert r.returncode == EXIT_INVALID
-    assert "refusing to overwrite" in r.stderr and "panda-sea.toml" in r.stderr, r.stderr
+    assert "refusing to overwrite" in r.stderr and CASES[0] in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
     assert {p.name: p.stat().st_mtime_ns for p in copied.iterdir()} == before
 

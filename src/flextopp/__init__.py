@@ -32,7 +32,7 @@ _LAZY = {
     "BUILTIN_NAMES": "cases", "load_case": "cases", "load_robot": "cases",
     "BuiltinCase": "cases",
     "Bound": "core.constraints", "Bounds": "core.constraints", "Method": "core.constraints",
-    "Quantity": "core.quantities",
+    "Quantity": "core.quantities", "Constraint": "core.path_constraints",
     "Path": "path", "SplinePath": "path", "StraightPath": "path", "CartesianPath": "path",
     "EndClusteredPath": "path", "PathState": "path.states", "SubPath": "path.states",
     "RobotState": "path.states", "JoinedPath": "path.segments",

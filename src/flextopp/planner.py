@@ -28,7 +28,8 @@ from typing import TYPE_CHECKING, Callable, Iterable
 
 import numpy as np
 
-from .core.constraints import Bounds, CanonicalConstraint, Method, column_names
+from .core.constraints import Bounds, CanonicalConstraint, Method
+from .core.path_constraints import Constraint as PathConstraint
 from .core.elastic import SpringForm, evaluate_any
 from .core.quantities import LinearForm, Quantity
 from .errors import FlexToppError
@@ -41,7 +42,8 @@ from .solvers import local_solver
 from .solvers.base import Effort, LocalSolution, SolveOutcome
 from .path.states import PathState, RemainderRetiming, RobotState
 from .transcription.boundary import Ends, end_state_violation, resolve_boundary
-from .transcription.problem import (Transcription, remainder_problem, scaled_constraints,
+from .transcription.problem import (Transcription, path_constraints, remainder_problem,
+                                    scaled_constraints,
                                     transcribe)
 from .transcription.quartic import PiecewiseQuartic
 from .transcription.screening import screen
@@ -76,8 +78,8 @@ def _static_check(tr: Transcription) -> Infeasibility | None:
                 static = _static_value(c, e)
                 for i, v in enumerate(static):
                     if not (c.lower[e, i] <= v <= c.upper[e, i]):
-                        return Infeasibility(c.quantity.value,
-                                             column_names(tr.robot, c.quantity)[i], float(s[e]),
+                        return Infeasibility(c.key, c.column_names(tr.robot)[i],
+                                             float(s[e]),
                                              float(v), float(c.lower[e, i]),
                                              float(c.upper[e, i]),
                                              "static value at rest, before solving")
@@ -85,7 +87,7 @@ def _static_check(tr: Transcription) -> Infeasibility | None:
         bad = end_state_violation(tr.bound_rows, tr.path, e, which, state, names)
         if bad is not None:
             c, i, v, lo, hi, why = bad
-            return Infeasibility(c.quantity.value, names[i], float(s[e]), float(v),
+            return Infeasibility(c.key, c.column_names(tr.robot)[i], float(s[e]), float(v),
                                  float(lo), float(hi),
                                  f"{why} at the {which} state (s_dot = {state.s_dot:.6g}, "
                                  f"s_ddot = {state.s_ddot:.6g}, s_dddot = "
@@ -103,7 +105,7 @@ def _screened(tr: Transcription) -> Infeasibility | None:
     c, j, e, s = bad.constraint, bad.joint, bad.first, tr.s
     assert isinstance(c.form, LinearForm)           # screen() reads the linear rows
     value = 0.0 if c.form.sqrt_b else bad.value
-    return Infeasibility(c.quantity.value, tr.robot.joint_names[j], float(s[e]), value,
+    return Infeasibility(c.key, c.column_names(tr.robot)[j], float(s[e]), value,
                          float(c.lower[e, j]), float(c.upper[e, j]),
                          "no state of the motion meets the bounds of link velocity, "
                          "acceleration and the acceleration-level quantities there (checked "
@@ -135,8 +137,7 @@ def _worst_violation(canon: list[CanonicalConstraint], b: PiecewiseQuartic, u: n
                     lo_e -= 1
                 while hi_e < out.size - 1 and out[hi_e + 1]:
                     hi_e += 1
-            best = (r[e, i], Infeasibility(c.quantity.value,
-                                           column_names(robot, c.quantity)[i], float(s[e]),
+            best = (r[e, i], Infeasibility(c.key, c.column_names(robot)[i], float(s[e]),
                                            float(v[e, i]), float(c.lower[e, i]),
                                            float(c.upper[e, i]), reason,
                                            s_end=float(s[hi_e]) if hi_e > lo_e else None))
@@ -303,9 +304,10 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
         z = sol.z
         warm = sol.warm
         if sampled is None:
-            sampled = dense_sampling(grid, tr.robot, tr.path, tr.bounds, constrained)
+            sampled = dense_sampling(grid, tr.robot, tr.path, tr.bounds, constrained,
+                                     tr.path_constraints)
         dense = resample_dense(PiecewiseQuartic(grid, z), tr.robot, tr.path, tr.bounds,
-                               constrained, sampled)
+                               constrained, sampled, tr.path_constraints)
         ud, worst = dense.u, dense.worst
         bad = (worst > 1.0 + REFINE_SHARE * opts.dense_tolerance) & dense.steers
         # a point that fails the contract itself is added wherever it was located
@@ -411,7 +413,7 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, effor
     p = Plan(method=tr.method, status=status, start=tr.start, end=tr.end, span=tr.span,
              duration=float("nan") if b is None else b.duration, robot=tr.robot,
              path=tr.path, bounds=tr.bounds,
-             constrained=tuple(c.quantity for c in tr.constraints), b=b,
+             constrained=tr.quantities, constraints=tr.path_constraints, b=b,
              solve_seconds=effort.seconds, iterations=effort.iterations, message=msg,
              infeasibility=inf, objective=obj, solver=solver,
              dense_tolerance=tr.options.dense_tolerance)
@@ -453,7 +455,8 @@ def _certified(solved: _Solved, opts: PlanOptions) -> Plan:
 def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
          extra: Iterable[Quantity | str] = (), options: PlanOptions | None = None,
          start: PathState | RobotState | None = None,
-         end: PathState | None = None) -> Plan:
+         end: PathState | None = None,
+         constraints: Iterable[PathConstraint] = ()) -> Plan:
     """Time-optimal motion of ``robot`` along ``path`` within ``bounds``, from rest to rest
     (the first p - 1 time derivatives of s vanish at both ends, p the highest derivative
     order the bounds involve: 4 for IC and ED, 2 for R; see
@@ -478,7 +481,10 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     motion meets the bounds, is an ``INFEASIBLE`` plan that names the bound.
 
     ``method`` selects the constrained quantities (R, IC, ED or exactly the bounds given,
-    docs/method.md); ``extra`` adds more (e.g. ``["link_jerk"]`` with ED).  Invalid input
+    docs/method.md); ``extra`` adds more (e.g. ``["link_jerk"]`` with ED).  ``constraints``
+    adds bounds no built-in quantity is: :class:`flextopp.Constraint` (a user's first- or
+    second-order constraint, a Cartesian speed, angular speed or acceleration of a frame),
+    planned, verified densely and named in an infeasibility by its name.  Invalid input
     raises a typed error before any solving; an infeasible problem returns a plan with
     ``status == INFEASIBLE`` and ``infeasibility`` naming the bound, joint and path
     coordinate.  ``plan.duration_error`` estimates the discretisation error of T from a
@@ -501,10 +507,13 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         # bounds tabulated in s are of the path given: read them on the part planned
         bounds = bounds.validated(robot).restricted(*span)
     t0 = time.perf_counter()
+    cons = tuple(path_constraints(constraints, robot))
+    if span != (0.0, 1.0):          # (as the bounds: a table in s is of the path given)
+        cons = tuple(c.with_bound(c.bound.restricted(*span)) for c in cons)
     if opts.grid == "auto":
-        p = _plan_auto(robot, path, bounds, method, extra, opts, ends, span)
+        p = _plan_auto(robot, path, bounds, method, extra, opts, ends, span, cons)
     else:
-        p = _plan_grid(robot, path, bounds, method, extra, opts, ends, span)
+        p = _plan_grid(robot, path, bounds, method, extra, opts, ends, span, cons)
     coarse: Callable[..., tuple[float | None, Effort]] | None = None
     if isinstance(p.path, RemainderRetiming):
         # planned on the remainder of the plan its start was sampled from (on that plan's
@@ -519,7 +528,7 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     if coarse is not None and p.status is Status.OPTIMAL:
         try:
             p = _with_error(p, *coarse(robot, path, bounds, method, extra, opts,
-                                       t0 + opts.time_limit, ends))
+                                       t0 + opts.time_limit, ends, cons))
         except FlexToppError as exc:
             # the estimate is an addition to the plan: its failure leaves the plan as it is
             p = replace(p, duration_error_note=f"the second grid could not be planned "
@@ -559,13 +568,14 @@ COARSE_TOL = 1e-7
 
 def _coarse_duration(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                      extra: Iterable[Quantity | str], opts: PlanOptions, deadline: float,
-                     ends: Ends = (None, None)) -> tuple[float | None, Effort]:
+                     ends: Ends = (None, None), cons: tuple[PathConstraint, ...] = ()
+                     ) -> tuple[float | None, Effort]:
     """T on half the grid (one local solve, no refinement or verification: only T is
     needed), the effort it took."""
     o = replace(opts, grid=max(8, opts.intervals // 2), bound=False,
                 solver="local" if opts.solver == "global" else opts.solver)
     tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=o,
-                            start=ends[0], end=ends[1]), deadline=deadline)
+                            start=ends[0], end=ends[1], constraints=cons), deadline=deadline)
     sol = _local_solve(tr, tr.constant_guess(), tr.time_scale(), tol=COARSE_TOL)
     if sol.outcome is not SolveOutcome.OPTIMAL:
         return None, sol.effort
@@ -574,14 +584,15 @@ def _coarse_duration(robot: Robot, path: Path, bounds: Bounds, method: Method | 
 
 def _coarse_remainder(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                       extra: Iterable[Quantity | str], opts: PlanOptions, deadline: float,
-                      ends: Ends) -> tuple[float | None, Effort]:
+                      ends: Ends, cons: tuple[PathConstraint, ...] = ()
+                      ) -> tuple[float | None, Effort]:
     """T of a re-plan on the remainder of its start's plan with every second node of that
     remainder (one local solve from the start's motion), the effort it took."""
     # (the grid of this transcription is not used: the remainder has the old plan's nodes)
     o = replace(opts, grid=AUTO_START, bound=False,
                 solver="local" if opts.solver == "global" else opts.solver)
     tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=o,
-                            start=ends[0], end=ends[1]), deadline=deadline)
+                            start=ends[0], end=ends[1], constraints=cons), deadline=deadline)
     rem = remainder_problem(tr, stride=2)
     if rem is None:
         return None, Effort()
@@ -594,18 +605,20 @@ def _coarse_remainder(robot: Robot, path: Path, bounds: Bounds, method: Method |
 
 def _plan_auto(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                extra: Iterable[Quantity | str], opts: PlanOptions,
-               ends: Ends = (None, None), span: tuple[float, float] = (0.0, 1.0)) -> Plan:
+               ends: Ends = (None, None), span: tuple[float, float] = (0.0, 1.0),
+               cons: tuple[PathConstraint, ...] = ()) -> Plan:
     """Double the grid from AUTO_START until the error estimate is below the tolerance."""
     extra = tuple(extra)
     N = AUTO_START
-    prev = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N), ends, span)
+    prev = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N), ends, span,
+                      cons)
     logger.info("grid=auto: N = %d, %s, T = %.6g s", N, prev.status.value, prev.duration)
     while True:
         if prev.status is not Status.OPTIMAL:
             return prev
         N *= 2
         cur = _plan_grid(robot, path, bounds, method, extra, replace(opts, grid=N), ends,
-                         span)
+                         span, cons)
         cur = _with_error(cur, prev.duration)
         done = (cur.duration_error is not None
                 and cur.duration_error <= opts.tolerance * cur.duration)
@@ -680,14 +693,15 @@ def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
 
 def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                extra: Iterable[Quantity | str], options: PlanOptions,
-               ends: Ends = (None, None), span: tuple[float, float] = (0.0, 1.0)) -> Plan:
+               ends: Ends = (None, None), span: tuple[float, float] = (0.0, 1.0),
+               cons: tuple[PathConstraint, ...] = ()) -> Plan:
     """One plan on the grid ``options.grid`` (``span``: :attr:`Transcription.span`)."""
     tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=options,
-                            start=ends[0], end=ends[1]), span=span)
+                            start=ends[0], end=ends[1], constraints=cons), span=span)
     inf = _static_check(tr) or _screened(tr)
     if inf is not None:
         return _finish(tr, Status.INFEASIBLE, None, Effort(), "infeasible before solving", inf)
-    constrained = tuple(c.quantity for c in tr.constraints)
+    constrained = tr.quantities
     solved, note = _solve_boundary(tr, constrained)
     tr, sol = solved.tr, solved.sol
     if solved.status is Status.OPTIMAL:

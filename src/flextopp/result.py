@@ -55,14 +55,20 @@ class Infeasibility:
     def violated(self) -> bool:
         return not (self.lower <= self.value <= self.upper)
 
+    @property
+    def _of(self) -> str:
+        """"joint J1" for a built-in quantity, the component's name for a constraint's."""
+        builtin = self.quantity in {q.value for q in Quantity}
+        return f"joint {self.joint}" if builtin else self.joint
+
     def __str__(self) -> str:
         if self.s_end is not None:
             worst = "" if self.s_worst is None else f"; worst at s = {self.s_worst:.4g}"
-            return (f"{self.quantity} of joint {self.joint} cannot stay within "
+            return (f"{self.quantity} of {self._of} cannot stay within "
                     f"[{self.lower:.6g}, {self.upper:.6g}] for s in [{self.s:.4g}, "
                     f"{self.s_end:.4g}] ({self.reason}{worst})")
         where = "outside" if self.violated else "closest to (no bound violated) its bound"
-        return (f"{self.quantity} of joint {self.joint} at s = {self.s:.4g} is "
+        return (f"{self.quantity} of {self._of} at s = {self.s:.4g} is "
                 f"{self.value:.6g}, {where} [{self.lower:.6g}, {self.upper:.6g}] "
                 f"({self.reason})")
 
@@ -83,7 +89,12 @@ class Verification:
     where_t: dict[str, np.ndarray] = field(default_factory=dict)
 
     def peak(self, quantity: Quantity | str) -> float:
-        return float(np.max(self.peaks[Quantity(quantity).value]))
+        """The largest normalised peak of a quantity or a user constraint (by name)."""
+        key = quantity.value if isinstance(quantity, Quantity) else str(quantity)
+        if key not in self.peaks:
+            raise InvalidInputError("quantity", f"not bounded in this plan; bounded: "
+                                    f"{sorted(self.peaks)}", value=key)
+        return float(np.max(self.peaks[key]))
 
     @property
     def worst_constrained(self) -> tuple[str, float]:
@@ -119,6 +130,8 @@ class SampledTrajectory:
     meta: dict[str, Any] | None = field(default=None, repr=False, compare=False)
     #: per joint: prismatic (its columns in m, N) or revolute (rad, N*m); empty: revolute
     prismatic: tuple[bool, ...] = ()
+    #: the user and Cartesian constraints' signals: name -> (component labels, unit)
+    constraints: dict[str, tuple[tuple[str, ...], str]] = field(default_factory=dict)
 
     def __repr__(self) -> str:
         n = self.t.size
@@ -236,6 +249,17 @@ class Plan:
     dense_tolerance: float = PEAK_TOLERANCE
     #: why ``duration_error`` is None when the second grid was tried and gave no estimate
     duration_error_note: str | None = None
+    #: the user and Cartesian constraints planned with (:class:`flextopp.Constraint`)
+    constraints: tuple[Any, ...] = field(default=(), repr=False)
+
+    def column_names(self, key: str) -> list[str]:
+        """The names of the columns of a bounded quantity or constraint ``key`` (joints,
+        motors, or a constraint's components)."""
+        for c in self.constraints:
+            if c.name == key:
+                return list(c.labels)
+        from .core.constraints import column_names
+        return column_names(self.robot, key)
 
     def __repr__(self) -> str:
         T = f"T = {self.duration:.6g} s" if self.b is not None else "no trajectory"
@@ -326,14 +350,13 @@ class Plan:
         """Per bounded quantity and joint (or motor) its dense peak |x| / bound and where it
         is, in s and in time: rows {quantity, name, peak, s, t, constrained}
         (``pandas.DataFrame(plan.extrema())`` tabulates them)."""
-        from .core.constraints import column_names
         v = self.verification
         if v is None:
             raise InvalidInputError("plan", f"plan has no verification (status "
                                     f"{self.status.value})")
         rows = []
         for k, p in v.peaks.items():
-            names = column_names(self.robot, k)
+            names = self.column_names(k)
             ts = v.where_t.get(k, np.full(p.shape, np.nan))
             for i, nm in enumerate(names):
                 rows.append({"quantity": k, "name": nm, "peak": float(p[i]),

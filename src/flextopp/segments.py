@@ -16,6 +16,8 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from .core.constraints import Bounds, Method
+from .core.elastic import evaluate_any
+from .core.path_constraints import Constraint as PathConstraint
 from .core.quantities import Quantity
 from .errors import InvalidInputError
 from .model.robot import Robot
@@ -26,6 +28,7 @@ from .path.states import PathState
 from .planner import plan
 from .result import Plan, SampledTrajectory, Status
 from .trajectory import sampled, signals_at
+from .transcription.problem import path_constraints as _path_constraints
 
 __all__ = ["plan_segments", "SegmentedPlan", "JUNCTIONS"]
 
@@ -88,7 +91,10 @@ class SegmentedPlan:
             tl = np.clip(t[m] - t0[k], 0.0, p.duration)
             u = p.b.u_of_t(tl)
             vals, pd = signals_at(p.b, p.robot, p.path, u)
-            b, a1 = p.b.states(u)[:2]
+            states = p.b.states(u)
+            for c in p.constraints:
+                vals[c.name] = evaluate_any([c.coefficients(p.robot, pd)], *states)[0]
+            b, a1 = states[:2]
             f1, f2 = p.path.phi(u, 1), p.path.phi(u, 2)
             a, e = self.part_span[k]
             L = e - a
@@ -101,7 +107,9 @@ class SegmentedPlan:
         robot = self.parts[0].robot
         return sampled(robot, t, np.concatenate(s_l), np.concatenate(sd_l),
                        np.concatenate(sdd_l), np.concatenate(q_l),
-                       {k: np.concatenate(v) for k, v in cols.items()})
+                       {k: np.concatenate(v) for k, v in cols.items()},
+                       constraints={c.name: (tuple(c.labels), c.unit)
+                                    for c in self.parts[0].constraints})
 
 
 def _segment(i: int, seg: object) -> Path:
@@ -125,14 +133,17 @@ def plan_segments(robot: Robot, segments: Sequence[Path | Sequence[Sequence[floa
                   bounds: Bounds, method: Method | str = Method.ED, *,
                   junctions: str | Sequence[str] = "stop",
                   extra: Iterable[Quantity | str] = (), options: PlanOptions | None = None,
-                  start: PathState | None = None, end: PathState | None = None
-                  ) -> SegmentedPlan:
+                  start: PathState | None = None, end: PathState | None = None,
+                  constraints: Iterable[PathConstraint] = ()) -> SegmentedPlan:
     """Plan a path given as segments (paths, or waypoint lists splined by
     :class:`flextopp.SplinePath`), with at each junction a stop or a pass (``junctions``:
     one for all, or one per junction).  ``start``/``end``: the boundary states of the whole
     (rest by default).  Segments of a pass are joined with lengths that make q' continuous
     (:func:`flextopp.path.segments.tangent_lengths`), and the junction must be C^4; the
-    parts between stops are planned one by one, each from rest to rest at its stops."""
+    parts between stops are planned one by one, each from rest to rest at its stops.
+    ``constraints``: user and Cartesian constraints for every part
+    (:class:`flextopp.Constraint`; a bound tabulated in s is in the coordinate of the
+    whole)."""
     segs = [_segment(i, s) for i, s in enumerate(segments)]
     if not segs:
         raise InvalidInputError("segments", "expected at least one segment", value=0)
@@ -181,6 +192,7 @@ def plan_segments(robot: Robot, segments: Sequence[Path | Sequence[Sequence[floa
     knots[-1] = 1.0
     plans, spans = [], []
     checked = bounds.validated(robot)
+    cons = _path_constraints(constraints, robot)
     for k, (g, p) in enumerate(zip(groups, paths)):
         a, e = float(knots[g[0]]), float(knots[g[-1] + 1])
         st = start if k == 0 else None
@@ -191,7 +203,9 @@ def plan_segments(robot: Robot, segments: Sequence[Path | Sequence[Sequence[floa
         part_bounds = checked.restricted(a, e)
         plans.append(plan(robot, p, part_bounds, method, extra=extra, options=options,
                           start=None if st is None else st.scaled(L),
-                          end=None if en is None else en.scaled(L)))
+                          end=None if en is None else en.scaled(L),
+                          constraints=[c.with_bound(c.bound.restricted(a, e))
+                                       for c in cons]))
         spans.append((a, e))
         if plans[-1].status is not Status.OPTIMAL:
             break

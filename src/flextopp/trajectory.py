@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 
 from .core.dynamics import ProjectedDynamics, project_dynamics
-from .core.elastic import robot_signals
+from .core.elastic import evaluate_any, robot_signals
 from .core.quantities import Quantity
 from .errors import InvalidInputError
 from .model.robot import Robot
@@ -68,7 +68,10 @@ def trajectory_at(plan: Plan, t: float | np.ndarray) -> SampledTrajectory:
     tt = np.clip(tt, 0.0, T)
     u = bq.u_of_t(tt)
     vals, pd = signals_at(bq, plan.robot, plan.path, u)
-    b, a1 = bq.states(u)[:2]
+    states = bq.states(u)
+    for c in plan.constraints:         # the user's and Cartesian constraints' values
+        vals[c.name] = evaluate_any([c.coefficients(plan.robot, pd)], *states)[0]
+    b, a1 = states[:2]
     f1, f2 = plan.path.phi(u, 1), plan.path.phi(u, 2)
     # s of the path given to plan(): a re-plan covers its part span = [s0, s1]
     s0, s1 = plan.span
@@ -76,7 +79,8 @@ def trajectory_at(plan: Plan, t: float | np.ndarray) -> SampledTrajectory:
     s = s0 + L * plan.path.phi(u)
     s_dot = L * f1 * np.sqrt(np.maximum(b, 0.0))
     s_ddot = L * (f2 * b + f1 * a1 / 2)
-    return sampled(plan.robot, tt, s, s_dot, s_ddot, pd.q, vals, meta=_meta(plan))
+    return sampled(plan.robot, tt, s, s_dot, s_ddot, pd.q, vals, meta=_meta(plan),
+                   constraints={c.name: (tuple(c.labels), c.unit) for c in plan.constraints})
 
 
 #: the names :func:`evaluate` takes besides the signals' own: the CSV's column prefixes
@@ -99,6 +103,7 @@ def evaluate(plan: Plan, t: float | np.ndarray,
     extra = ["link_stiffness"] + (["preset"] if plan.robot.has_pairs else [])
     if not plan.robot.linear_springs:
         signals += extra
+    signals += [c.name for c in plan.constraints]
     known = list(tr_known) + signals + [a for a, k in ALIASES.items() if k in signals]
     names = [q.value if isinstance(q, Quantity) else str(q) for q in
              (known if quantities is None else quantities)]
@@ -127,7 +132,9 @@ def motor_labels(robot: Robot) -> tuple[str, ...]:
 
 def sampled(robot: Robot, t: np.ndarray, s: np.ndarray, s_dot: np.ndarray,
             s_ddot: np.ndarray, q: np.ndarray, vals: dict[str, np.ndarray],
-            meta: dict[str, object] | None = None) -> SampledTrajectory:
+            meta: dict[str, object] | None = None,
+            constraints: dict[str, tuple[tuple[str, ...], str]] | None = None
+            ) -> SampledTrajectory:
     """A :class:`SampledTrajectory` of ``robot`` from its signals (with nonlinear springs
     the link stiffness and a pair's preset added), its motors named."""
     if not robot.linear_springs:
@@ -136,7 +143,7 @@ def sampled(robot: Robot, t: np.ndarray, s: np.ndarray, s_dot: np.ndarray,
                              joint_names=tuple(robot.joint_names),
                              motor_names=tuple(robot.motor_names),
                              motor_labels=motor_labels(robot), meta=meta,
-                             prismatic=robot.prismatic)
+                             prismatic=robot.prismatic, constraints=constraints or {})
 
 
 #: the units of the sampled signals (SI; angles in rad after the gear)
@@ -172,7 +179,8 @@ def _meta(plan: Plan) -> dict[str, object]:
             "duration": plan.duration, "grid": plan.grid, "solver": plan.solver,
             "springs": [sp.to_spec() for sp in robot.springs],
             "motor_inertia": robot.motor_inertia.tolist(), "bounds": bounds,
-            "constrained": [q.value for q in plan.constrained], "units": UNITS}
+            "constrained": [q.value for q in plan.constrained],
+            "constraints": [c.spec() for c in plan.constraints], "units": UNITS}
 
 
 def spring_signals(robot: Robot, tau_e: np.ndarray) -> dict[str, np.ndarray]:

@@ -17,6 +17,7 @@ from .core.dynamics import (ProjectedDynamics, path_jet, project_dynamics,
                             project_dynamics_sampled)
 from .core.elastic import SpringForm, evaluate_any, signal_form
 from .core.quantities import LinearForm, needs_dynamics
+from .core.path_constraints import Constraint as PathConstraint
 from .transcription.quartic import Grid, PiecewiseQuartic
 
 __all__ = ["normalised", "resample_dense", "Resampling", "dense_sampling", "DenseSampling",
@@ -146,6 +147,9 @@ class DenseSampling:
     u: np.ndarray
     bounded: tuple[Quantity, ...]
     forms: tuple[LinearForm | SpringForm, ...]
+    #: the name of each form: the bounded quantities', then the user constraints'
+    keys: tuple[str, ...]
+    extra: tuple[PathConstraint, ...]
     lower: np.ndarray           #: (points, columns): the bounds side by side
     upper: np.ndarray
     edges: np.ndarray           #: quantity k's columns are edges[k]:edges[k + 1]
@@ -158,32 +162,41 @@ def _side_by_side(arrays: list[np.ndarray], n: int) -> np.ndarray:
 
 
 def _columns(bounded: tuple[Quantity, ...], robot: Robot, bounds: Bounds, pd: ProjectedDynamics,
-             s: np.ndarray, b: PiecewiseQuartic | None = None
+             s: np.ndarray, b: PiecewiseQuartic | None = None,
+             extra: tuple[PathConstraint, ...] = ()
              ) -> tuple[tuple[LinearForm | SpringForm, ...], np.ndarray | None, np.ndarray, np.ndarray]:
-    """At the points of ``pd`` (``s``: their path coordinate): the forms of ``bounded``,
-    their values side by side for the motion ``b`` (None without it), and the bounds side
-    by side."""
+    """At the points of ``pd`` (``s``: their path coordinate): the forms of ``bounded`` and
+    of the user constraints ``extra`` (each from its own definition at these points), their
+    values side by side for the motion ``b`` (None without it), and the bounds side by
+    side."""
     n = pd.s.size
-    forms = tuple(signal_form(q, pd, robot) for q in bounded)
+    forms = (tuple(signal_form(q, pd, robot) for q in bounded)
+             + tuple(c.coefficients(robot, pd) for c in extra))
     vals = None if b is None else _side_by_side(evaluate_any(forms, *b.states(pd.s)), n)
-    limits = [motor_columns(robot, q, *_limits(bounds, q, s)) for q in bounded]
+    limits = ([motor_columns(robot, q, *_limits(bounds, q, s)) for q in bounded]
+              + [c.limits(s) for c in extra])
     return (forms, vals, _side_by_side([lo for lo, _ in limits], n),
             _side_by_side([hi for _, hi in limits], n))
 
 
 def dense_sampling(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bounds,
-                   constrained: tuple[Quantity, ...]) -> DenseSampling:
+                   constrained: tuple[Quantity, ...],
+                   extra: tuple[PathConstraint, ...] = ()) -> DenseSampling:
     """The :class:`DenseSampling` of ``grid``: only the bounded quantities (all that a
-    verification reports); a plan whose bounds are all kinematic needs no dynamics."""
+    verification reports) and the user constraints ``extra`` (all constrained); a plan
+    whose bounds are all kinematic needs no dynamics."""
     bounded = tuple(_bounded(bounds, constrained))
     u = _sampling(grid)
     pd = (project_dynamics_sampled(robot, path, u) if needs_dynamics(bounded)
           else path_jet(robot, path, u))
-    forms, _, lower, upper = _columns(bounded, robot, bounds, pd, path.phi(u))
+    forms, _, lower, upper = _columns(bounded, robot, bounds, pd, path.phi(u), None, extra)
     widths = [f.width for f in forms]
-    con = (np.concatenate([np.full(w, q in constrained) for q, w in zip(bounded, widths)])
+    keys = tuple(q.value for q in bounded) + tuple(c.name for c in extra)
+    on = [q in constrained for q in bounded] + [True] * len(extra)
+    con = (np.concatenate([np.full(w, c) for c, w in zip(on, widths)])
            if widths else np.zeros(0, dtype=bool))
-    return DenseSampling(u=u, bounded=bounded, forms=forms, lower=lower, upper=upper,
+    return DenseSampling(u=u, bounded=bounded, forms=forms, keys=keys, extra=tuple(extra),
+                         lower=lower, upper=upper,
                          edges=np.concatenate([[0], np.cumsum(widths)]).astype(int),
                          constrained=con)
 
@@ -211,15 +224,17 @@ class Resampling:
 
 def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
                    bounds: Bounds, constrained: tuple[Quantity, ...],
-                   sampling: DenseSampling | None = None) -> Resampling:
+                   sampling: DenseSampling | None = None,
+                   extra: tuple[PathConstraint, ...] = ()) -> Resampling:
     """Points u, every signal there, and per point the largest normalised value of the
     constrained quantities: :func:`_sampling`, plus the peaks between its points
     (:func:`_vertices`), every signal recomputed from fresh projected dynamics.
     ``sampling``: :func:`dense_sampling` of this grid, robot, path and bounds, when
     already computed."""
     if sampling is None:
-        sampling = dense_sampling(b.grid, robot, path, bounds, constrained)
+        sampling = dense_sampling(b.grid, robot, path, bounds, constrained, extra)
     bounded, con, edges = sampling.bounded, sampling.constrained, sampling.edges
+    keys = sampling.keys
 
     def worst_of(r: np.ndarray) -> np.ndarray:
         """Per point the largest normalised value of the constrained columns."""
@@ -241,7 +256,8 @@ def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
     if new.size:
         pd = (project_dynamics(robot, path, new, stencil=CHECK_STENCIL)
               if needs_dynamics(bounded) else path_jet(robot, path, new))
-        _, vals_new, lo_new, hi_new = _columns(bounded, robot, bounds, pd, path.phi(new), b)
+        _, vals_new, lo_new, hi_new = _columns(bounded, robot, bounds, pd, path.phi(new), b,
+                                               sampling.extra)
         assert vals_new is not None
         cols_new = normalised(vals_new, lo_new, hi_new)
         worst_new = worst_of(cols_new)
@@ -252,8 +268,8 @@ def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
         cols = np.concatenate([cols, cols_new])[order]
         worst = np.concatenate([worst, worst_new])[order]
         steers = steers[order]
-    out = {q.value: vals[:, a:e] for q, a, e in zip(bounded, edges[:-1], edges[1:])}
-    norm = {q.value: cols[:, a:e] for q, a, e in zip(bounded, edges[:-1], edges[1:])}
+    out = {k: vals[:, a:e] for k, a, e in zip(keys, edges[:-1], edges[1:])}
+    norm = {k: cols[:, a:e] for k, a, e in zip(keys, edges[:-1], edges[1:])}
     return Resampling(u, out, worst, norm, steers)
 
 
@@ -267,7 +283,7 @@ def verify_plan(plan: Plan, resampled: Resampling | None = None) -> Verification
                                 f"{plan.status.value})")
     if resampled is None:
         resampled = resample_dense(plan.b, plan.robot, plan.path, plan.bounds,
-                                   plan.constrained)
+                                   plan.constrained, extra=tuple(plan.constraints))
     u = resampled.u
     # the bounds are read on the part planned; where and when active is reported in s of
     # the path given to plan() (a re-plan covers its part span = [s0, s1])
@@ -281,5 +297,6 @@ def verify_plan(plan: Plan, resampled: Resampling | None = None) -> Verification
         active[key] = [_ranges(s, r[:, i] >= ACTIVE) for i in range(r.shape[1])]
     return Verification(peaks=peaks, where_s=where, where_t=when,
                         constrained=tuple(q.value for q in plan.constrained
-                                          if q.value in peaks), points=u.size,
+                                          if q.value in peaks)
+                        + tuple(c.name for c in plan.constraints), points=u.size,
                         active=active, tolerance=plan.dense_tolerance)

@@ -154,7 +154,8 @@ def run_case(task: CaseTask) -> dict[str, Any]:
             assert task.data is not None
             case = build_case(parse_data(task.data), base_dir=task.base_dir, robots=_ROBOTS)
         p = plan(case.robot, case.path, case.bounds, case.method, extra=case.extra,
-                 options=case.options, start=case.start, end=case.end)
+                 options=case.options, start=case.start, end=case.end,
+                 constraints=case.constraints)
         row = _plan_fields(p)
         if task.trajectories is not None and p.b is not None:
             try:

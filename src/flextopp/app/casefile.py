@@ -29,6 +29,9 @@ Tables and keys::
               rosbag2 folder NAME), goal (a FollowJointTrajectory goal, YAML),
               motor_suffix (ROS motor names, default "_motor"), ros1 (ROS 1's YAML fields),
               plot_x ("s" or "t": the figure's axis, path coordinate or time)
+    [[cartesian]]  frame (of the URDF), speed (m/s, the norm of the frame origin's velocity),
+              angular_speed (rad/s, norm), acceleration (m/s^2, per world axis: a number or
+              three); any of the three, one table per frame (:class:`flextopp.Constraint`)
     [start], [end]  s_dot (>= 0), s_ddot, s_dddot: the boundary states of the plan in the
               path coordinate (rest when absent; :class:`~flextopp.PathState`)
     [sweep]   dotted case keys -> lists of values, mode ("product" or "zip"): read by
@@ -54,6 +57,7 @@ from pydantic_core import ErrorDetails, PydanticCustomError
 
 from ..cases import BUILTIN_NAMES, BuiltinCase, load_case
 from ..core.constraints import Bound, Bounds, Method
+from ..core.path_constraints import Constraint as PathConstraint
 from ..core.quantities import Quantity
 from ..errors import InvalidInputError
 from ..model.robot import Robot, check_joint_vector
@@ -125,6 +129,8 @@ class CaseFile:
     source: FsPath | None = None    #: the case file, or None for a built-in case
     start: PathState | None = None  #: boundary states ([start], [end]; None: rest)
     end: PathState | None = None
+    #: the Cartesian bounds ([[cartesian]]), :class:`flextopp.Constraint` s
+    constraints: tuple[PathConstraint, ...] = ()
 
     @classmethod
     def from_builtin(cls, name: str) -> "CaseFile":
@@ -408,6 +414,16 @@ class OutputSpec(_Table):
     plot_x: str = "s"
 
 
+class CartesianSpec(_Table):
+    """A Cartesian bound on a frame of the URDF: its speed (norm), angular speed (norm) and
+    acceleration (per world axis: one number or three), each optional."""
+
+    frame: str = Field(min_length=1)
+    speed: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    angular_speed: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    acceleration: float | list[float] | None = None
+
+
 class StateSpec(_Table):
     """A boundary state: ṡ (>= 0) and, where the bounds need them, s̈ and s⃛."""
 
@@ -435,6 +451,8 @@ class CaseSpec(_Table):
     output: OutputSpec = OutputSpec()      # frozen: one shared default is safe
     start: StateSpec | None = None
     end: StateSpec | None = None
+    #: [[cartesian]] tables: Cartesian bounds on frames of the URDF
+    cartesian: list[CartesianSpec] = Field(default_factory=list)
     #: the sweep of ``flextopp batch`` (validated by :mod:`flextopp.app.sweep`, not here)
     sweep: dict[str, Any] | None = None
 
@@ -638,7 +656,7 @@ def _from_validation(exc: ValidationError, data: Mapping[str, Any],
 def _relocated(exc: InvalidInputError, key: str, lines: Mapping[KeyPath, int]
                ) -> InvalidInputError:
     """``exc`` re-raised under case-file key ``key`` with its line (same error class)."""
-    line = line_of(lines, tuple(key.split(".")))
+    line = line_of(lines, tuple(int(k) if k.isdigit() else k for k in key.split(".")))
     try:
         return type(exc)(_field_at(key, line), exc.message, joint=exc.joint, value=exc.value)
     except TypeError:                                  # pragma: no cover - other signature
@@ -937,7 +955,38 @@ def build_case(spec: CaseSpec, *, text: str = "", base_dir: str | FsPath = ".",
     return CaseFile(robot=robot, path=path, bounds=bounds, method=Method.parse(spec.plan.method),
                     options=options, extra=tuple(Quantity(q) for q in spec.plan.extra),
                     output=output, source=source, start=states.get("start"),
-                    end=states.get("end"))
+                    end=states.get("end"),
+                    constraints=_build_cartesian(spec.cartesian, robot, lines))
+
+
+def _build_cartesian(specs: list[CartesianSpec], robot: Robot,
+                     lines: Mapping[KeyPath, int]) -> tuple[PathConstraint, ...]:
+    """The [[cartesian]] tables as constraints, each frame checked against the URDF."""
+    out: list[PathConstraint] = []
+    for i, cs in enumerate(specs):
+        made = []
+        for what, make in (("speed", PathConstraint.cartesian_speed),
+                           ("angular_speed", PathConstraint.cartesian_angular_speed),
+                           ("acceleration", PathConstraint.cartesian_acceleration)):
+            value = getattr(cs, what)
+            if value is None:
+                continue
+            key = f"cartesian.{i}.{what}"
+
+            def key_of(k: str, key: str = key, i: int = i) -> str:
+                return f"cartesian.{i}.frame" if k.endswith(".frame") else key
+
+            with _located(lines, key_of):
+                made.append(make(cs.frame, value).validated(robot, [c.name for c in out]))
+            out.append(made[-1])
+        if not made:
+            def table(k: str, i: int = i) -> str:
+                return f"cartesian.{i}"
+
+            with _located(lines, table):
+                raise InvalidInputError("cartesian", "a [[cartesian]] table needs speed, "
+                                        "angular_speed or acceleration", value=cs.frame)
+    return tuple(out)
 
 
 def load_case_text(text: str, *, base_dir: str | FsPath = ".",

@@ -101,7 +101,7 @@ def _plan_from(c: CaseFile) -> tuple[Plan, float]:
     opts = replace(c.options, time_limit=max(left, min(c.options.time_limit,
                                                        MIN_PLAN_SECONDS)))
     p = plan(c.robot, c.path, c.bounds, c.method, extra=c.extra, options=opts,
-             start=c.start, end=c.end)
+             start=c.start, end=c.end, constraints=c.constraints)
     wall = time.perf_counter() - t0
     progress(f"done in {wall:.2f} s: {p.status.value}"
              + ("" if p.b is None else f", T = {p.duration:.4f} s"))

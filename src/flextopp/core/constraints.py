@@ -1,6 +1,6 @@
 """Stage 4b: bounds, constraints and methods, in the canonical form solvers consume.
 
-A :class:`Constraint` is a :class:`~flextopp.core.quantities.Quantity` with a :class:`Bound`; on a
+A :class:`QuantityConstraint` is a :class:`~flextopp.core.quantities.Quantity` with a :class:`Bound`; on a
 grid it yields a :class:`CanonicalConstraint` (the quantity's :class:`LinearForm` plus lower
 and upper bound arrays).  Constraints know nothing about solvers.  A :class:`Method` (R, IC,
 ED) is just a set of quantities.
@@ -22,7 +22,7 @@ from .quantities import LinearForm, Quantity
 from ..model.robot import Robot
 
 __all__ = ["Bound", "Bounds", "Method", "METHOD_QUANTITIES", "METHOD_OPTIONAL",
-           "method_quantities", "Constraint",
+           "method_quantities", "QuantityConstraint",
            "CanonicalConstraint", "constraints_for", "motor_columns", "column_names"]
 
 
@@ -267,10 +267,25 @@ class CanonicalConstraint:
     lower: np.ndarray
     upper: np.ndarray
     boundary: str | None = None
+    #: a user or Cartesian constraint's name and its columns' names
+    #: (:mod:`flextopp.core.path_constraints`; ``form.quantity`` is then only nominal)
+    name: str | None = None
+    columns: tuple[str, ...] | None = None
 
     @property
     def quantity(self) -> Quantity:
         return self.form.quantity
+
+    @property
+    def key(self) -> str:
+        """The bound's name: its quantity's, or the constraint's."""
+        return self.form.quantity.value if self.name is None else self.name
+
+    def column_names(self, robot: Robot) -> list[str]:
+        """The names of the row's columns: joints, motors, or the constraint's components."""
+        if self.columns is not None:
+            return list(self.columns)
+        return column_names(robot, self.form.quantity)
 
     @property
     def linear(self) -> bool:
@@ -298,11 +313,14 @@ class CanonicalConstraint:
 
 
 @dataclass(frozen=True)
-class Constraint:
+class QuantityConstraint:
     """A bound on one quantity; turns itself into canonical form on a grid."""
 
     quantity: Quantity
     bound: Bound = field(repr=False)
+
+    def with_bound(self, bound: Bound) -> "QuantityConstraint":
+        return QuantityConstraint(self.quantity, bound)
 
     def canonical(self, pd: ProjectedDynamics, robot: Robot,
                   s_of_grid: np.ndarray) -> CanonicalConstraint:
@@ -332,7 +350,7 @@ def column_names(robot: Robot, quantity: Quantity | str) -> list[str]:
 
 
 def constraints_for(quantities: Iterable[Quantity | str], bounds: Bounds,
-                    method: "Method | None" = None) -> list[Constraint]:
+                    method: "Method | None" = None) -> list[QuantityConstraint]:
     """The constraints for ``quantities``; a quantity with no bound is an input error."""
     out = []
     seen = set()
@@ -347,5 +365,5 @@ def constraints_for(quantities: Iterable[Quantity | str], bounds: Bounds,
             who = "the method" if method is None else f"method {method.value.upper()}"
             raise InvalidInputError(f"bounds.{name}", f"{who} needs this bound (method "
                                     "'bounds' plans with exactly the bounds given)")
-        out.append(Constraint(q, b))
+        out.append(QuantityConstraint(q, b))
     return out

@@ -9,7 +9,6 @@ from typing import Any
 
 import numpy as np
 
-from ..core.constraints import column_names
 from ..core.quantities import Quantity
 from ..errors import import_extra
 from ..trajectory import UNITS, bounds_spec
@@ -49,6 +48,10 @@ def _walk(traj: SampledTrajectory) -> list[tuple[str, str, str, np.ndarray]]:
             if prism[j]:
                 unit = unit.replace("N*m", "N").replace("rad", "m")
             out.append((f"{prefix}_{labels[i]}", f"{prefix}:{who[i]}", unit, arr[:, i]))
+    for key, (labs, unit) in traj.constraints.items():     # a constraint: per component
+        arr = traj.signals[key]
+        for i, lab in enumerate(labs):
+            out.append((f"{key}_{i + 1}", f"{key}:{lab}", unit, arr[:, i]))
     return out
 
 
@@ -65,7 +68,7 @@ def headed_columns(traj: SampledTrajectory) -> dict[str, np.ndarray]:
     """The columns of :func:`columns` under the CSV's header: ``<signal>:<joint or motor>
     [<unit>]``, e.g. ``t [s]``, ``s [1]``, ``q:J1 [rad]``, ``theta_dot:J1.m2 [rad/s]``,
     ``tau_m:J2 [N*m]`` (SI; a prismatic joint's in m and N)."""
-    return {f"{name} [{unit}]": arr for _, name, unit, arr in _walk(traj)}
+    return {f"{name} [{unit}]" if unit else name: arr for _, name, unit, arr in _walk(traj)}
 
 
 def to_dataframe(traj: SampledTrajectory) -> Any:
@@ -218,6 +221,7 @@ def summary_dict(plan: Plan) -> dict[str, Any]:
         "duration_error_note": plan.duration_error_note,
         "dense_tolerance": plan.dense_tolerance,
         "bounds": bounds_spec(plan),
+        "constraints": [c.spec() for c in plan.constraints],
         **boundary_states(plan),
     }
     if plan.verification is not None:
@@ -302,19 +306,21 @@ def summary_text(plan: Plan) -> str:
         v = plan.verification
         lines.append(f"  dense peaks |x|/bound ({v.points} points; * = bound of the "
                      f"method):")
+        w = max([20] + [len(k) for k in v.peaks])
         for k, p in v.peaks.items():
             star = "*" if k in v.constrained else " "
             js = ", ".join(f"{x:.3f}" for x in p)
-            names = column_names(plan.robot, k)
-            per = "per motor" if len(names) != plan.robot.n else "per joint"
-            lines.append(f"   {star} {k:<20s} max {np.max(p):8.3f}   {per} [{js}]")
+            names = plan.column_names(k)
+            per = ("per component" if k in {c.name for c in plan.constraints} else
+                   "per motor" if len(names) != plan.robot.n else "per joint")
+            lines.append(f"   {star} {k:<{w}s} max {np.max(p):8.3f}   {per} [{js}]")
             if k in v.constrained:
                 for i, rng in enumerate(v.active.get(k, [])):
                     if rng:
                         txt = ", ".join(f"{a:.3f}-{b:.3f}" if b > a else f"{a:.3f}"
                                         for a, b in rng[:6])
                         more = " ..." if len(rng) > 6 else ""
-                        lines.append(f"{'':27s}active on {names[i]} at s = {txt}{more}")
+                        lines.append(f"{'':{w + 7}s}active on {names[i]} at s = {txt}{more}")
     return "\n".join(lines)
 
 
@@ -336,11 +342,11 @@ def summary_html(plan: Plan) -> str:
     out = [f"<table>{rows}</table>"]
     v = plan.verification
     if v is not None and v.peaks:
-        width = max(len(column_names(plan.robot, k)) for k in v.peaks)
+        width = max(len(plan.column_names(k)) for k in v.peaks)
         cells = ["<tr><th>peak |x| / bound</th>" + "".join(
             f"<th>{i + 1}</th>" for i in range(width)) + "<th>at t [s]</th></tr>"]
         for k, p in v.peaks.items():
-            names = column_names(plan.robot, k)
+            names = plan.column_names(k)
             bold = k in v.constrained
             tds = []
             for nm, x in zip(names, p):

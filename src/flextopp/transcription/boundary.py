@@ -338,9 +338,15 @@ def end_state_violation(rows: list[CanonicalConstraint], path: EndClusteredPath,
             v = off + slope * a
             return (cb, jb, float(v), float(cb.lower[e, jb]), float(cb.upper[e, jb]),
                     f"no admissible {('b', 'a1', 'a2', 'a3')[i]} (it is also bounded by "
-                    f"{ca_.quantity.value} of joint "
-                    f"{ja if joint_names is None else joint_names[ja]}): value")
+                    f"{ca_.key} of "
+                    f"{_column_name(ca_, ja, joint_names)}): value")
     return None
+
+
+def _column_name(c: CanonicalConstraint, j: int, joint_names: list[str] | None) -> str:
+    if c.columns is not None:
+        return c.columns[j]
+    return f"joint {j if joint_names is None else joint_names[j]}"
 
 
 def admit_boundary(rows: list[CanonicalConstraint], path: EndClusteredPath,

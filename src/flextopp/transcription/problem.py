@@ -11,8 +11,9 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from ..core.constraints import (Bound, Bounds, CanonicalConstraint, Constraint, Method,
-                                constraints_for, method_quantities)
+from ..core.constraints import (Bound, Bounds, CanonicalConstraint, Method,
+                                QuantityConstraint, constraints_for, method_quantities)
+from ..core.path_constraints import Constraint as PathConstraint
 from ..core.dynamics import (ProjectedDynamics, path_jet, project_dynamics_sampled,
                              take_dynamics)
 from ..core.monomials import FACTORS, INDEX
@@ -29,7 +30,11 @@ from .boundary import (SampledMotion, admit_boundary, boundary_rows, fixed_count
 from .quartic import Grid
 from .screening import check_path
 
-__all__ = ["Transcription", "transcribe", "TIME_DERIVATIVE_ORDER", "eval_points",
+#: a bound the transcription turns into rows: a built-in quantity's, or a user or Cartesian
+#: constraint (:mod:`flextopp.core.path_constraints`)
+AnyConstraint = QuantityConstraint | PathConstraint
+
+__all__ = ["AnyConstraint", "path_constraints", "Transcription", "transcribe", "TIME_DERIVATIVE_ORDER", "eval_points",
            "scaled_constraints", "remainder_problem", "REMAINDER_MIN_H"]
 
 
@@ -62,7 +67,7 @@ def eval_points(grid: Grid, opts: PlanOptions, extra: np.ndarray | None = None) 
     return np.unique(np.round(np.concatenate(pts), 14))
 
 
-def _dynamics(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
+def _dynamics(robot: Robot, path: EndClusteredPath, cons: list[AnyConstraint],
               u: np.ndarray) -> ProjectedDynamics:
     """What the rows of ``cons`` need at ``u``: the path-projected dynamics, or the path's
     jet alone when every bound is on link quantities."""
@@ -71,7 +76,7 @@ def _dynamics(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
             else project_dynamics_sampled(robot, path, u, fallback=7))
 
 
-def _canonical(robot: Robot, path: EndClusteredPath, cons: list[Constraint],
+def _canonical(robot: Robot, path: EndClusteredPath, cons: list[AnyConstraint],
                u: np.ndarray, start: PathState = REST,
                end: PathState = REST, pd: ProjectedDynamics | None = None
                ) -> list[CanonicalConstraint]:
@@ -175,7 +180,7 @@ class Transcription:
     bounds: Bounds
     method: Method
     options: PlanOptions
-    constraints: list[Constraint]
+    constraints: list[AnyConstraint]
     path: EndClusteredPath
     grid: Grid
     u: np.ndarray
@@ -194,6 +199,17 @@ class Transcription:
     span: tuple[float, float] = (0.0, 1.0)
 
     @property
+    def quantities(self) -> tuple[Quantity, ...]:
+        """The built-in quantities bounded."""
+        return tuple(c.quantity for c in self.constraints
+                     if isinstance(c, QuantityConstraint))
+
+    @property
+    def path_constraints(self) -> tuple[PathConstraint, ...]:
+        """The user and Cartesian constraints."""
+        return tuple(c for c in self.constraints if isinstance(c, PathConstraint))
+
+    @property
     def bound_rows(self) -> list[CanonicalConstraint]:
         """The rows of the bounds (without the boundary-state rows)."""
         return [c for c in self.canon if c.boundary is None]
@@ -209,7 +225,7 @@ class Transcription:
         for c in self.constraints:
             lo, hi = np.asarray(c.bound.lower, float), np.asarray(c.bound.upper, float)
             d = slack * 0.5 * (hi - lo)
-            cons.append(Constraint(c.quantity, Bound(lo - d, hi + d, c.bound.s_table)))
+            cons.append(c.with_bound(Bound(lo - d, hi + d, c.bound.s_table)))
         return replace(self, constraints=cons,
                        canon=_canonical(self.robot, self.path, cons, self.u, self.start,
                                         self.end, self.pd))
@@ -324,7 +340,8 @@ def scaled_constraints(canon: list[CanonicalConstraint], scale: float
 def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method.ED, *,
                extra: Iterable[Quantity | str] = (),
                options: PlanOptions | None = None, start: PathState | None = None,
-               end: PathState | None = None) -> Transcription:
+               end: PathState | None = None,
+               constraints: Iterable[PathConstraint] = ()) -> Transcription:
     """Validate the inputs (typed errors) and build the problem's :class:`Transcription`.
 
     ``start``/``end``: the boundary states in the coordinate of ``path`` (rest if None); an
@@ -349,8 +366,14 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
     except ValueError as exc:
         raise InvalidInputError("extra", f"unknown quantity; known: "
                                 f"{[q.value for q in Quantity]}", value=list(extra)) from exc
-    quantities = tuple(dict.fromkeys(method_quantities(method, bounds) + tuple(extra_q)))
-    cons = constraints_for(quantities, bounds, method)
+    path_cons = path_constraints(constraints, robot)
+    if method is Method.BOUNDS and path_cons and not any(
+            getattr(bounds, q.value, None) is not None for q in Quantity):
+        own: tuple[Quantity, ...] = ()        # only the user's constraints
+    else:
+        own = method_quantities(method, bounds)
+    quantities = tuple(dict.fromkeys(own + tuple(extra_q)))
+    cons: list[AnyConstraint] = [*constraints_for(quantities, bounds, method), *path_cons]
     order = max(TIME_DERIVATIVE_ORDER[c.quantity] for c in cons)
     st = REST if start is None else _state(start, "start")
     en = REST if end is None else _state(end, "end")
@@ -364,6 +387,22 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
                          constraints=cons, path=rpath, grid=grid, u=u,
                          canon=_canonical(robot, rpath, cons, u, st, en, pd),
                          deadline=t0 + opts.time_limit, start=st, end=en, pd=pd)
+
+
+def path_constraints(constraints: Iterable[PathConstraint], robot: Robot
+                      ) -> list[PathConstraint]:
+    """The user and Cartesian constraints, each checked against the robot (typed errors
+    before any solving)."""
+    if isinstance(constraints, PathConstraint):
+        constraints = [constraints]
+    out: list[PathConstraint] = []
+    for c in constraints:
+        if not isinstance(c, PathConstraint):
+            raise InvalidInputError("constraints", "expected flextopp Constraint objects "
+                                    "(ft.Constraint.second_order, .cartesian_speed, ...)",
+                                    value=type(c).__name__)
+        out.append(c.validated(robot, [o.name for o in out]))
+    return out
 
 
 #: old nodes closer than this (in u) to the start of a remainder are dropped (the first
@@ -426,7 +465,7 @@ SPEED_GRID = 32
 MONOTONE_POINTS = 2001
 
 
-def _moving_retiming(robot: Robot, rest: EndClusteredPath, cons: list[Constraint],
+def _moving_retiming(robot: Robot, rest: EndClusteredPath, cons: list[AnyConstraint],
                      start: PathState, end: PathState) -> EndClusteredPath:
     """The re-timing (:class:`EndClusteredPath`) for ends in motion.
 
