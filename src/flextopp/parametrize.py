@@ -93,14 +93,16 @@ def retime_plan(robot: Robot | str, joint_names: Sequence[str],
 def retime(robot: Robot | str, joint_names: Sequence[str],
            waypoints: Sequence[Sequence[float]], bounds: Bounds | None = None,
            method: Method | str = "ed", *, rate: float = 100.0,
-           options: PlanOptions | None = None) -> dict[str, Any]:
+           options: PlanOptions | None = None,
+           constraints: Sequence[Any] = ()) -> dict[str, Any]:
     """Re-time ``waypoints`` and return plain data: status, message, duration (s), and at
     ``rate`` Hz ``time_from_start`` (s), the link ``positions``, ``velocities``,
     ``accelerations`` in the caller's joint order (``joint_names``) and, in the robot's
     motor order (``motor_names``, :attr:`Robot.motor_names`), ``motor_positions``,
     ``motor_velocities``, ``motor_efforts`` (lists; None where the plan has no
-    trajectory)."""
-    p = retime_plan(robot, joint_names, waypoints, bounds, method, options)
+    trajectory).  ``constraints``: user and Cartesian constraints (:class:`flextopp.Constraint`)."""
+    p = retime_plan(robot, joint_names, waypoints, bounds, method, options,
+                    constraints=constraints)
     out: dict[str, Any] = {"status": p.status.value, "message": p.message,
                            "duration": p.duration if p.b is not None else None,
                            "joint_names": [str(n) for n in joint_names],
