@@ -89,7 +89,7 @@ def test_every_solver_outcome_maps_to_a_plan_status():
 
 
 #: each layer and the layers it may import (the pipeline order of the README)
-LAYERS = ["errors", "progress", "cache", "options", "model", "path", "core", "transcription",
+LAYERS = ["errors", "progress", "cache", "isolate", "options", "model", "path", "core", "transcription",
           "solvers", "result", "trajectory", "verify", "planner", "segments", "simulation",
           "cases", "io", "parametrize", "app"]
 
@@ -493,3 +493,24 @@ def test_bounded_cache_builds_a_key_once_across_threads():
         c.get_or_create(12, fails)
     assert 12 not in c and c.get_or_create(12, lambda: "built") == "built"
     assert c._building == {}                         # nothing left of the builds
+
+
+def test_isolated_child_returns_raises_times_out_and_reports_its_death():
+    # the one fresh-interpreter helper of SCIP's solve and a batch's time-limited cases,
+    # on standard-library functions: a value, the task's own exception, a time-out that
+    # stops the child, and a child that exits without a result
+    import time as _time
+
+    from flextopp.isolate import ChildDied, Isolated, call_isolated
+    assert call_isolated("math:sqrt", 6.25) == 2.5
+    with pytest.raises(ValueError, match="math domain error"):
+        call_isolated("math:sqrt", -1.0)
+    child = Isolated("time:sleep")
+    t0 = _time.monotonic()
+    with pytest.raises(TimeoutError):
+        child.call(30.0, timeout=0.5)
+    # stopped at the time-out (the margin: the kill and the wait, < 1 s here; 20 s for a
+    # busy machine)
+    assert _time.monotonic() - t0 < 20.0 and not child.alive
+    with pytest.raises(ChildDied, match="exit code 3"):
+        call_isolated("os:_exit", 3)

@@ -72,8 +72,8 @@ class SegmentedPlan:
         """The whole motion on one uniform time grid at ``rate`` Hz (last sample at T); s in
         the coordinate of the whole path."""
         if not self.ok:
-            raise ValueError(f"segmented plan has no complete trajectory (status "
-                             f"{self.status.value})")
+            raise InvalidInputError("plan", f"segmented plan has no complete trajectory "
+                                    f"(status {self.status.value})")
         if not np.isfinite(rate) or rate <= 0:
             raise InvalidInputError("rate", "sampling rate must be positive (Hz)", value=rate)
         T = self.duration

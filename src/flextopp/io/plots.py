@@ -198,7 +198,8 @@ def plot_sweep(results: Any, file: str | FsPath, *, x: str = "robot.stiffness_sc
     missing = [c for c in [x, *keys, "status", *(k for k, _ in SWEEP_PANELS)]
                if c not in results.columns]
     if missing:
-        raise ValueError(f"results have no column {missing[0]!r}")
+        raise InvalidInputError("results", f"no column {missing[0]!r}; columns: "
+                                f"{list(results.columns)}", value=missing[0])
     fig, axes = _figure(1, len(SWEEP_PANELS), (5.2 * len(SWEEP_PANELS), 4.0))
     colors = _colors()
     groups: dict[tuple[Any, ...], Any] = {}

@@ -16,8 +16,6 @@ gap (T - bound) / T, the node count and the time are returned.
 from __future__ import annotations
 
 import os
-import pickle
-import subprocess
 import sys
 import tempfile
 import time
@@ -28,6 +26,7 @@ import numpy as np
 
 from ..core.monomials import LINEAR, MONOMIALS, PRODUCTS
 from ..errors import import_extra
+from ..isolate import ChildDied, call_isolated
 from ..progress import PLAIN_EVERY
 from .base import SolveOutcome
 from .lifted import LiftedProgram
@@ -362,17 +361,11 @@ def solve_global(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None, *,
     return _result(mod, prog, secs, T0, accepted)
 
 
-def _child_main(inp: str, out: str) -> None:  # pragma: no cover - runs in the child
-    """Entry of the child process: read (args, kwargs) from ``inp``, write the solution or
-    the exception to ``out``."""
-    with open(inp, "rb") as fh:
-        args, kwargs = pickle.load(fh)
-    try:
-        result: object = solve_global(*args, **kwargs)
-    except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent
-        result = exc
-    with open(out, "wb") as fh:
-        pickle.dump(result, fh)
+def solve_in_child(task: tuple[tuple[Any, ...], dict[str, Any]]) -> GlobalSolution:  # pragma: no cover
+    """What the child of :func:`solve_global_isolated` runs: ``solve_global(*args,
+    **kwargs)``."""
+    args, kwargs = task
+    return solve_global(*args, **kwargs)
 
 
 def solve_global_isolated(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | None,
@@ -385,33 +378,27 @@ def solve_global_isolated(prog: LiftedProgram, boxes: Boxes, z0: np.ndarray | No
     caller.  The child is a fresh interpreter started on this module alone (not fork, which
     would copy the parent's threads and locks, e.g. of a BLAS pool or a Dask worker; not
     multiprocessing's spawn, which re-imports the caller's main script and so fails in a
-    script without a ``__main__`` guard); arguments and result go through temporary files,
-    the child's stderr (the progress line) is the caller's."""
+    script without a ``__main__`` guard; :class:`flextopp.isolate.Isolated`); arguments
+    and result go through its pipes, the child's stderr (the progress line) is the
+    caller's."""
     t0 = time.perf_counter()
     deadline = kwargs.get("deadline")
     # past its deadline (and a grace for writing its result) the child is stopped
     timeout = None if deadline is None else max(0.0, deadline - time.time()) + CHILD_GRACE
-    with tempfile.TemporaryDirectory(prefix="flextopp_scip_") as d:
-        inp, out = os.path.join(d, "in.pkl"), os.path.join(d, "out.pkl")
-        with open(inp, "wb") as fh:
-            pickle.dump(((prog, boxes, z0), kwargs), fh)
-        code = f"from flextopp.solvers.scip import _child_main; _child_main({inp!r}, {out!r})"
-        try:
-            proc = subprocess.run([sys.executable, "-c", code], stdin=subprocess.DEVNULL,
-                                  stdout=subprocess.DEVNULL, check=False, timeout=timeout)
-            code_text = f"exit code {proc.returncode}"
-            outcome = SolveOutcome.FAILURE
-        except subprocess.TimeoutExpired:
-            code_text = f"stopped {CHILD_GRACE:g} s after the time limit"
-            outcome = SolveOutcome.TIME_LIMIT
-        result = None
-        if os.path.exists(out):
-            with open(out, "rb") as fh:
-                result = pickle.load(fh)
+    result: object = None
+    try:
+        result = call_isolated("flextopp.solvers.scip:solve_in_child",
+                               ((prog, boxes, z0), kwargs), timeout)
+        code_text, outcome = "no result", SolveOutcome.FAILURE
+    except TimeoutError:
+        code_text = f"stopped {CHILD_GRACE:g} s after the time limit"
+        outcome = SolveOutcome.TIME_LIMIT
+    except ChildDied as exc:
+        code_text, outcome = exc.how, SolveOutcome.FAILURE
+    except ChildProcessError as exc:
+        code_text, outcome = str(exc), SolveOutcome.FAILURE
     if isinstance(result, GlobalSolution):
         return result
-    if isinstance(result, BaseException):
-        raise result
     return GlobalSolution(outcome=outcome, z=None, objective=float("nan"),
                           lower_bound=float("-inf"), gap=float("inf"),
                           root_bound=float("-inf"), nodes=0,
