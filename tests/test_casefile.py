@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import flextopp as ft
-from flextopp.app import casefile
+from flextopp.app import schema
 from flextopp.app.casefile import CaseFile, Output, load_case_file, load_case_text, parse_spec
 from flextopp.core.constraints import Bound, Bounds, Method
 from flextopp.errors import InvalidInputError
@@ -33,22 +33,22 @@ def error_of(text: str) -> InvalidInputError:
 # ------------------------------------------------------------------- schema vs library
 def test_plan_table_is_plan_options_plus_method_and_extra():
     names = {f.name for f in dataclasses.fields(PlanOptions)}
-    assert set(casefile.PlanSpec.model_fields) == names | {"method", "extra"}
-    assert set(casefile.PLAN_KEYS) == names | {"method", "extra"}
-    defaults = casefile.PlanSpec()
+    assert set(schema.PlanSpec.model_fields) == names | {"method", "extra"}
+    assert set(schema.PLAN_KEYS) == names | {"method", "extra"}
+    defaults = schema.PlanSpec()
     for f in dataclasses.fields(PlanOptions):
         assert getattr(defaults, f.name) == getattr(PlanOptions(), f.name), f.name
 
 
 def test_bounds_table_is_bounds_and_output_table_is_output():
-    assert set(casefile.BoundsSpec.model_fields) == {f.name for f in dataclasses.fields(Bounds)}
-    assert set(casefile.OUTPUT_KEYS) == {f.name for f in dataclasses.fields(Output)}
+    assert set(schema.BoundsSpec.model_fields) == {f.name for f in dataclasses.fields(Bounds)}
+    assert set(schema.OUTPUT_KEYS) == {f.name for f in dataclasses.fields(Output)}
 
 
 def test_literals_match_the_library():
-    method = typing.get_args(typing.get_args(casefile.MethodName)[0])
+    method = typing.get_args(typing.get_args(schema.MethodName)[0])
     assert set(method) == {m.value for m in Method}
-    solver = typing.get_args(typing.get_args(casefile.SolverName)[0])
+    solver = typing.get_args(typing.get_args(schema.SolverName)[0])
     assert set(solver) == {"banded", "ipopt", "local", "global"}
     assert not hasattr(casefile, "_TEXT")          # no module-global text of the last file
 

@@ -306,3 +306,17 @@ def test_segments_carry_the_constraints():
     tr = sp.sample(500.0)
     assert tr.signals[con.name].shape == (tr.t.size, 1)
     assert tr.signals[con.name].max() <= 0.15 * (1 + 1e-3)
+
+
+def test_cartesian_table_errors_name_the_key():
+    from flextopp.app.casefile import load_case_text
+    base = '[robot]\nbuiltin = "qb-2dof"\n[[cartesian]]\nframe = "Tip"\n'
+    with pytest.raises(ft.InvalidInputError, match=r"cartesian.sped \(line 5\): unknown key; "
+                       r"did you mean 'speed'"):
+        load_case_text(base + "sped = 0.2\n")
+    with pytest.raises(ft.InvalidInputError, match=r"cartesian.speed \(line 5\): must be > 0"):
+        load_case_text(base + "speed = -0.2\n")
+    with pytest.raises(ft.InvalidInputError, match="needs speed, angular_speed or acceleration"):
+        load_case_text(base)
+    with pytest.raises(ft.InvalidInputError, match=r"cartesian.0.acceleration .*x > 0"):
+        load_case_text(base + "acceleration = [1.0, 0.0, 1.0]\n")

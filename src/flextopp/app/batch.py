@@ -49,8 +49,8 @@ from ..progress import Progress, ProgressLike, logger
 from .child import close_children, run_limited
 from .store import (COLUMNS, FLUSH_ROWS, STATE_COLUMNS, STATUSES, Results,
                     read_results)
-from .casefile import (BuiltinRobotSpec, CaseFile, CaseSpec, build_case, parse_data,
-                       read_case_data)
+from .casefile import CaseFile, build_case, parse_data, read_case_data
+from .schema import BuiltinRobotSpec, CaseSpec
 from .sweep import Sweep, spec_states
 
 if TYPE_CHECKING:  # pragma: no cover

@@ -44,28 +44,28 @@ import difflib
 import json
 import re
 import tomllib
-from contextlib import contextmanager
-from dataclasses import MISSING, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path as FsPath
-from typing import (TYPE_CHECKING, Annotated, Any, Callable, Iterator, Literal, Mapping,
-                    MutableMapping, Sequence, Union, cast, get_type_hints)
+from typing import Any, Mapping, MutableMapping, Sequence, Union, cast
 
 import numpy as np
-from pydantic import (AfterValidator, AliasChoices, BaseModel, BeforeValidator, ConfigDict,
-                      Discriminator, Field, PlainValidator, Tag, ValidationError, create_model)
-from pydantic_core import ErrorDetails, PydanticCustomError
+from pydantic import ValidationError
 
-from ..cases import BUILTIN_NAMES, BuiltinCase, load_case
+from ..cases import BuiltinCase, load_case
 from ..core.constraints import Bound, Bounds, Method
 from ..core.path_constraints import Constraint as PathConstraint
 from ..core.quantities import Quantity
 from ..errors import InvalidInputError
 from ..model.robot import Robot, check_joint_vector
 from ..model.springs import LinearSpring, Spring, spring_from_spec
-from .tomllines import KeyPath, key_lines, line_of
+from .tomllines import KeyPath, key_lines
 from ..options import PlanOptions
 from ..path import CartesianPath, Path, SplinePath, StraightPath
 from ..path.states import PathState
+from .case_errors import field_at, from_validation, located, relocated
+from .schema import (OUTPUT_KEYS, PLAN_KEYS, BoundTableSpec, BuiltinRobotSpec, CartesianPathSpec,
+                     CartesianSpec, CaseSpec, PlanBase, SplinePathSpec, StraightPathSpec, Table,
+                     UrdfRobotSpec)
 
 __all__ = ["CaseFile", "Output", "CaseSpec", "load_case_file", "load_case_text", "parse_spec",
            "parse_data", "read_case_data", "build_case", "key_lines", "PLAN_KEYS",
@@ -140,542 +140,6 @@ class CaseFile:
                    options=PlanOptions(grid=case.grid))
 
 
-class _Abbreviated:
-    """A long value shown by the start of its repr in an error message."""
-
-    def __init__(self, value: object, width: int = 80) -> None:
-        self.value = value
-        self.text = repr(value)[:width - 4] + " ..."
-
-    def __repr__(self) -> str:
-        return self.text
-
-
-def _shown(value: object, width: int = 80) -> object:
-    return value if len(repr(value)) <= width else _Abbreviated(value, width)
-
-
-def _field_at(key: str, line: int | None) -> str:
-    return key + (f" (line {line})" if line is not None else "")
-
-
-# =============================================================================== value types
-def _describe(shape: tuple[int, ...]) -> str:
-    if not shape:
-        return "a number"
-    if len(shape) == 1:
-        return f"{shape[0]} value" + ("" if shape[0] == 1 else "s")
-    return "x".join(str(s) for s in shape) + " array"
-
-
-def _shape(v: object, index: tuple[int, ...]) -> tuple[int, ...]:
-    """Shape of a nested list of numbers; raises for non-numbers and ragged arrays (with the
-    index of the offending element in the error's context)."""
-    if isinstance(v, bool) or not isinstance(v, (int, float, list)):
-        raise PydanticCustomError("numbers", "expected numbers", {"index": index, "leaf": True})
-    if not isinstance(v, list):
-        return ()
-    shapes = [_shape(x, index + (i,)) for i, x in enumerate(v)]
-    for i, s in enumerate(shapes[1:], 1):
-        if s != shapes[0]:
-            what = "row" if shapes[0] else "item"
-            raise PydanticCustomError(
-                "ragged_array", f"ragged array: {what} {i} has {_describe(s)}, {what} 0 has "
-                f"{_describe(shapes[0])}", {"index": index + (i,), "leaf": False})
-    return (len(v),) + (shapes[0] if shapes else ())
-
-
-def _numeric(v: object, ndims: tuple[int, ...], what: str) -> np.ndarray:
-    shape = _shape(v, ())
-    if len(shape) not in ndims:
-        raise PydanticCustomError("array_shape", f"expected {what}",
-                                  {"index": (), "leaf": False})
-    arr = np.asarray(v, dtype=float)
-    arr.setflags(write=False)
-    return arr
-
-
-def _per_joint(v: object) -> np.ndarray:
-    return _numeric(v, (0, 1), "a number or a list of numbers (one per joint)")
-
-
-def _vector(v: object) -> np.ndarray:
-    return _numeric(v, (1,), "a list of numbers")
-
-
-def _matrix(v: object) -> np.ndarray:
-    return _numeric(v, (2,), "a list of rows of numbers (points x joints)")
-
-
-def _bound_values(v: object) -> np.ndarray:
-    return _numeric(v, (0, 1, 2), "a number, one number per joint, or one row per s")
-
-
-def _symmetric(v: object) -> np.ndarray:
-    return _numeric(v, (0, 1), "a number, one number per joint, or a table with lower and "
-                    "upper (and s for a bound tabulated in s)")
-
-
-def _scale(v: object) -> np.ndarray:
-    arr = _per_joint(v)
-    for i, x in enumerate(arr.reshape(-1)):
-        if not (np.isfinite(x) and x > 0):
-            raise PydanticCustomError("scale", "a scale must be a finite number > 0",
-                                      {"index": (i,) if arr.ndim else (), "leaf": True})
-    return arr
-
-
-def _ipopt_value(v: object) -> object:
-    if isinstance(v, bool) or not isinstance(v, (str, int, float)):
-        raise PydanticCustomError("ipopt_value", "an IPOPT option must be a number or a string")
-    return v
-
-
-def _lower(v: object) -> object:
-    return v.lower() if isinstance(v, str) else v
-
-
-def _builtin_name(v: str) -> str:
-    if v not in BUILTIN_NAMES:
-        raise PydanticCustomError("builtin_robot", f"unknown built-in robot; known: "
-                                  f"{', '.join(BUILTIN_NAMES)}")
-    return v
-
-
-_QUANTITIES = tuple(q.value for q in Quantity)
-
-
-def _quantity_name(v: str) -> str:
-    if v not in _QUANTITIES:
-        near = difflib.get_close_matches(v, _QUANTITIES, n=1)
-        hint = f"did you mean {near[0]!r}? " if near else ""
-        raise PydanticCustomError("quantity", f"unknown quantity; {hint}known: "
-                                  f"{', '.join(_QUANTITIES)}")
-    return v
-
-
-PerJoint = Annotated[np.ndarray, PlainValidator(_per_joint)]
-Scale = Annotated[np.ndarray, PlainValidator(_scale)]
-Vector = Annotated[np.ndarray, PlainValidator(_vector)]
-Matrix = Annotated[np.ndarray, PlainValidator(_matrix)]
-BoundValues = Annotated[np.ndarray, PlainValidator(_bound_values)]
-Symmetric = Annotated[np.ndarray, PlainValidator(_symmetric)]
-IpoptValue = Annotated[object, PlainValidator(_ipopt_value)]
-MethodName = Annotated[Literal["r", "ic", "ed", "bounds"], BeforeValidator(_lower)]
-SolverName = Annotated[Literal["banded", "ipopt", "local", "global"], BeforeValidator(_lower)]
-BuiltinName = Annotated[str, AfterValidator(_builtin_name)]
-QuantityName = Annotated[str, AfterValidator(_quantity_name)]
-FileName = Annotated[str, Field(min_length=1)]
-
-
-# =============================================================================== the schema
-class _Table(BaseModel):
-    """A TOML table: unknown keys are errors; TOML's own types, no coercion."""
-
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
-
-
-# ---- robot
-class BuiltinRobotSpec(_Table):
-    builtin: BuiltinName
-    stiffness_scale: Scale | None = None        #: K of the built-in robot times this
-    motor_inertia_scale: Scale | None = None    #: B of the built-in robot times this
-    spring: dict[str, Any] | None = None        #: the joints' springs (see the docstring)
-
-
-class UrdfRobotSpec(_Table):
-    urdf: FileName
-    stiffness: PerJoint
-    motor_inertia: PerJoint
-    locked_joints: list[str] = Field(default_factory=list)
-    gravity: Vector | None = None
-    name: str | None = None
-    stiffness_scale: Scale | None = None
-    motor_inertia_scale: Scale | None = None
-    spring: dict[str, Any] | None = None
-
-
-def _robot_tag(v: object) -> str | None:
-    if isinstance(v, dict):
-        if "builtin" in v:
-            return "<builtin>"
-        if "urdf" in v:
-            return "<urdf>"
-    return None
-
-
-RobotSpec = Annotated[Union[Annotated[BuiltinRobotSpec, Tag("<builtin>")],
-                            Annotated[UrdfRobotSpec, Tag("<urdf>")]],
-                      Discriminator(_robot_tag)]
-
-
-# ---- path
-class BuiltinPathSpec(_Table):
-    type: Literal["builtin"] = "builtin"
-
-
-class StraightPathSpec(_Table):
-    type: Literal["straight"]
-    start: PerJoint
-    end: PerJoint
-
-
-class SplinePathSpec(_Table):
-    type: Literal["spline", "waypoints"]
-    waypoints: Matrix
-    degree: int = 7
-
-
-class CartesianPathSpec(_Table):
-    type: Literal["cartesian"]
-    frame: str
-    points: Matrix
-    q_init: Vector | None = None
-    axes: list[int] = Field(default_factory=lambda: [0, 1, 2])
-    degree: int = 7
-
-
-_PATH_MODELS: dict[str, type[_Table]] = {
-    "builtin": BuiltinPathSpec, "straight": StraightPathSpec, "spline": SplinePathSpec,
-    "waypoints": SplinePathSpec, "cartesian": CartesianPathSpec}
-PATH_TYPES = tuple(_PATH_MODELS)
-
-
-def _path_tag(v: object) -> str | None:
-    if not isinstance(v, dict):
-        return None
-    kind = v.get("type", "builtin")
-    if isinstance(kind, str) and kind in _PATH_MODELS:
-        return f"<{_PATH_MODELS[kind].__name__}>"
-    return "<unknown>"
-
-
-PathSpec = Annotated[Union[Annotated[BuiltinPathSpec, Tag("<BuiltinPathSpec>")],
-                           Annotated[StraightPathSpec, Tag("<StraightPathSpec>")],
-                           Annotated[SplinePathSpec, Tag("<SplinePathSpec>")],
-                           Annotated[CartesianPathSpec, Tag("<CartesianPathSpec>")]],
-                     Discriminator(_path_tag)]
-
-
-# ---- bounds
-class BoundTableSpec(_Table):
-    lower: BoundValues
-    upper: BoundValues
-    s_table: Vector | None = Field(default=None, validation_alias=AliasChoices("s", "s_table"))
-
-
-def _bound_tag(v: object) -> str:
-    return "<table>" if isinstance(v, dict) else "<symmetric>"
-
-
-BoundSpec = Annotated[Union[Annotated[BoundTableSpec, Tag("<table>")],
-                            Annotated[Symmetric, Tag("<symmetric>")]],
-                      Discriminator(_bound_tag)]
-
-
-# ---- plan
-class _PlanBase(_Table):
-    """``method`` and ``extra`` of :func:`flextopp.plan`; the other keys are generated from
-    :class:`~flextopp.PlanOptions` (see :func:`_plan_option_fields`)."""
-
-    method: MethodName = "ed"
-    extra: list[QuantityName] = Field(default_factory=list)
-
-
-#: case-file types of the PlanOptions fields whose Python annotation is too loose for a file
-_PLAN_TYPES: dict[str, object] = {"solver": SolverName, "ipopt": dict[str, IpoptValue]}
-
-
-def _plan_option_fields() -> dict[str, Any]:
-    """One schema field per :class:`PlanOptions` field, with its type and default."""
-    hints = get_type_hints(PlanOptions)
-    out: dict[str, Any] = {}
-    for f in fields(PlanOptions):
-        tp = _PLAN_TYPES.get(f.name, hints[f.name])
-        if f.default is not MISSING:
-            out[f.name] = (tp, f.default)
-        else:
-            out[f.name] = (tp, Field(default_factory=cast(Callable[[], Any],
-                                                          f.default_factory)))
-    return out
-
-
-class OutputSpec(_Table):
-    rate: float = Field(default=1000.0, gt=0, allow_inf_nan=False)
-    csv: FileName | None = None
-    npz: FileName | None = None
-    json_file: FileName | None = Field(default=None, validation_alias="json")  # BaseModel has .json
-    yaml: FileName | None = None
-    plot: FileName | None = None
-    bag: FileName | None = None
-    goal: FileName | None = None
-    motor_suffix: str = "_motor"
-    ros1: bool = False
-    plot_x: str = "s"
-
-
-class CartesianSpec(_Table):
-    """A Cartesian bound on a frame of the URDF: its speed (norm), angular speed (norm) and
-    acceleration (per world axis: one number or three), each optional."""
-
-    frame: str = Field(min_length=1)
-    speed: float | None = Field(default=None, gt=0, allow_inf_nan=False)
-    angular_speed: float | None = Field(default=None, gt=0, allow_inf_nan=False)
-    acceleration: float | list[float] | None = None
-
-
-class StateSpec(_Table):
-    """A boundary state: ṡ (>= 0) and, where the bounds need them, s̈ and s⃛."""
-
-    s_dot: float = Field(default=0.0, ge=0, allow_inf_nan=False)
-    s_ddot: float = Field(default=0.0, allow_inf_nan=False)
-    s_dddot: float = Field(default=0.0, allow_inf_nan=False)
-
-
-if TYPE_CHECKING:
-    PlanSpec = _PlanBase
-    BoundsSpec = _Table
-else:
-    PlanSpec = create_model("PlanSpec", __base__=_PlanBase, **_plan_option_fields())
-    BoundsSpec = create_model("BoundsSpec", __base__=_Table,
-                              **{f.name: (Union[BoundSpec, None], None) for f in fields(Bounds)})
-
-
-class CaseSpec(_Table):
-    """The whole case file, validated but not yet built into robot, path and bounds."""
-
-    robot: RobotSpec
-    path: PathSpec = Field(default_factory=BuiltinPathSpec)
-    bounds: BoundsSpec = Field(default_factory=BoundsSpec)
-    plan: PlanSpec = Field(default_factory=PlanSpec)
-    output: OutputSpec = OutputSpec()      # frozen: one shared default is safe
-    start: StateSpec | None = None
-    end: StateSpec | None = None
-    #: [[cartesian]] tables: Cartesian bounds on frames of the URDF
-    cartesian: list[CartesianSpec] = Field(default_factory=list)
-    #: the sweep of ``flextopp batch`` (validated by :mod:`flextopp.app.sweep`, not here)
-    sweep: dict[str, Any] | None = None
-
-
-def _keys(model: type[BaseModel]) -> list[str]:
-    out: list[str] = []
-    for name, info in model.model_fields.items():
-        alias = info.validation_alias
-        if isinstance(alias, AliasChoices):
-            out.extend(str(c) for c in alias.choices)
-        elif isinstance(alias, str):
-            out.append(alias)
-        else:
-            out.append(name)
-    return out
-
-
-#: keys of the [plan] and [output] tables
-PLAN_KEYS = tuple(_keys(PlanSpec))
-OUTPUT_KEYS = tuple(_keys(OutputSpec))
-
-_TABLES: dict[str, tuple[type[BaseModel], ...]] = {
-    "robot": (BuiltinRobotSpec, UrdfRobotSpec),
-    "path": tuple(dict.fromkeys(_PATH_MODELS.values())),
-    "bounds": (BoundsSpec,), "plan": (PlanSpec,), "output": (OutputSpec,),
-    "start": (StateSpec,), "end": (StateSpec,)}
-
-#: keys whose array index is a joint
-_PER_JOINT_KEYS = {("robot", "stiffness"), ("robot", "motor_inertia"),
-                   ("robot", "stiffness_scale"), ("robot", "motor_inertia_scale"),
-                   ("path", "start"),
-                   ("path", "end"), ("path", "q_init"), ("path", "waypoints")}
-
-
-# =============================================================================== errors
-_TYPE_WORDS = {"int_type": "int", "int_parsing": "int", "int_from_float": "int",
-               "float_type": "float (a number)", "float_parsing": "float (a number)",
-               "bool_type": "bool (true or false)", "bool_parsing": "bool (true or false)",
-               "string_type": "str", "list_type": "array", "tuple_type": "array",
-               "dict_type": "table", "model_type": "table", "model_attributes_type": "table"}
-
-
-def _data_path(loc: Sequence[str | int], data: object, keep_last: bool) -> tuple[KeyPath,
-                                                                                   object]:
-    """The path of a pydantic error location in the parsed TOML (union tags dropped) and
-    the value there; with ``keep_last`` a final key absent from the data (a missing key) is
-    kept."""
-    node: object = data
-    out: list[str | int] = []
-    for i, e in enumerate(loc):
-        if isinstance(node, dict) and isinstance(e, str) and e in node:
-            node = node[e]
-            out.append(e)
-        elif isinstance(node, list) and isinstance(e, int) and 0 <= e < len(node):
-            node = node[e]
-            out.append(e)
-        elif keep_last and i == len(loc) - 1 and isinstance(e, str):
-            out.append(e)
-            node = None
-    return tuple(out), node
-
-
-def _table_models(table: tuple[str, ...], data: Mapping[str, Any]) -> list[type[BaseModel]]:
-    """The schema model(s) of a table of this file: the one in use first."""
-    if not table:
-        return [CaseSpec]
-    if len(table) == 2 and table[0] == "bounds":
-        return [BoundTableSpec]
-    if len(table) != 1 or table[0] not in _TABLES:
-        return []
-    models = list(_TABLES[table[0]])
-    used: type[BaseModel] | None = None
-    value = data.get(table[0])
-    if table[0] == "robot":
-        used = BuiltinRobotSpec if _robot_tag(value) == "<builtin>" else UrdfRobotSpec
-    elif table[0] == "path" and isinstance(value, dict):
-        kind = value.get("type", "builtin")
-        used = _PATH_MODELS.get(kind) if isinstance(kind, str) else None
-    if used is not None:
-        models.remove(used)
-        models.insert(0, used)
-    return models
-
-
-def _unknown_key(keys: tuple[str, ...], data: Mapping[str, Any]) -> str:
-    key, table = keys[-1], keys[:-1]
-    models = _table_models(table, data)
-    allowed = _keys(models[0]) if models else []
-    if key in allowed:                     # an alias given twice, e.g. s and s_table
-        return "given twice (s and s_table are the same key)"
-    if any(key in _keys(m) for m in models[1:]):
-        if table == ("robot",):
-            scale = (f"scale the built-in robot's with robot.{key}_scale, or "
-                     if key in ("stiffness", "motor_inertia") else "")
-            return (f"not used with robot.builtin ({scale}give robot.urdf with stiffness "
-                    "and motor_inertia for a custom robot)")
-        pth = data.get("path", {})
-        kind = pth.get("type", "builtin")
-        return f"not used with path.type = {kind!r}" + ("" if "type" in pth else
-                                                          " (the default; set path.type)")
-    near = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
-    if near:
-        hint = f"did you mean {near[0]!r}? "
-    elif table and key in _TABLES:
-        hint = (f"did you mean the table [{key}] (keys after a [{table[0]}] header belong "
-                f"to {table[0]})? ")
-    else:
-        elsewhere = [t for t, ms in _TABLES.items()
-                     if (t,) != table and any(key in _keys(m) for m in ms)]
-        hint = f"did you mean {elsewhere[0]}.{key}? " if elsewhere else ""
-    return f"unknown key; {hint}allowed: {', '.join(allowed)}"
-
-
-def _tag_message(keys: tuple[str, ...], value: object) -> str:
-    if keys == ("robot",):
-        if isinstance(value, dict):
-            return (f"give robot.builtin (one of {', '.join(BUILTIN_NAMES)}) or robot.urdf "
-                    "with stiffness and motor_inertia")
-        return "expected table (robot.builtin or robot.urdf)"
-    if keys == ("path", "type"):
-        return f"unknown path type; use {', '.join(PATH_TYPES)}"
-    return "expected table"
-
-
-def _message(err: ErrorDetails, keys: tuple[str, ...], value: object,
-             data: Mapping[str, Any]) -> str:
-    typ = err["type"]
-    ctx: Mapping[str, Any] = err.get("ctx") or {}
-    if typ == "extra_forbidden":
-        return _unknown_key(keys, data)
-    if typ == "missing":
-        if keys == ("robot",):
-            return ("required: a [robot] table with builtin = (one of "
-                    f"{', '.join(BUILTIN_NAMES)}) or urdf = ...")
-        if keys[:1] == ("robot",):
-            return "required with robot.urdf"
-        if keys[:1] == ("path",):
-            return f"required with path.type = {data['path'].get('type')!r}"
-        if keys[:1] == ("bounds",):
-            return "a table bound needs lower and upper"
-        return "required"
-    if typ in ("union_tag_invalid", "union_tag_not_found"):
-        return _tag_message(keys, value)
-    if typ == "literal_error":
-        if keys == ("plan", "method"):
-            return f"unknown method; use {', '.join(m.value for m in Method)}"
-        if keys == ("plan", "solver"):
-            return f"unknown solver; use {ctx.get('expected', '')}"
-        return f"expected {ctx.get('expected', 'one of the listed values')}"
-    if typ in _TYPE_WORDS:
-        return f"expected {_TYPE_WORDS[typ]}"
-    if typ == "greater_than":
-        return f"must be > {ctx.get('gt')}"
-    if typ == "greater_than_equal":
-        return f"must be >= {ctx.get('ge')}"
-    if typ == "finite_number":
-        return "must be a finite number"
-    if typ == "string_too_short":
-        return "must not be empty"
-    return str(err["msg"])
-
-
-def _error_from(err: ErrorDetails, data: Mapping[str, Any],
-                lines: Mapping[KeyPath, int]) -> tuple[int | None, InvalidInputError]:
-    """(line, error) for one pydantic error."""
-    typ = err["type"]
-    ctx: Mapping[str, Any] = err.get("ctx") or {}
-    path, value = _data_path(err["loc"], data, keep_last=typ == "missing")
-    if typ == "union_tag_invalid" and isinstance(value, dict) and "type" in value:
-        path, value = path + ("type",), value["type"]
-    index = tuple(ctx.get("index", ()))
-    for i in index:                             # an element of a numeric array
-        value = value[i] if isinstance(value, list) and 0 <= i < len(value) else value
-    full = path + index
-    keys = tuple(p for p in full if isinstance(p, str))
-    message = _message(err, keys, value, data)
-    joint: str | None = None
-    ints = [p for p in full if isinstance(p, int)]
-    if ints and isinstance(full[-1], int) and ctx.get("leaf", True):
-        if (keys[:1] == ("bounds",) and keys[-1] not in ("s", "s_table")
-                or keys[:2] in _PER_JOINT_KEYS):
-            joint = f"index {ints.pop()}"
-            if ints:
-                message = f"at row {', '.join(str(i) for i in ints)}: {message}"
-        elif ints:
-            message = f"at {''.join(f'[{i}]' for i in ints)}: {message}"
-    line = line_of(lines, full)
-    shown = None if typ == "missing" else _shown(value)
-    return line, InvalidInputError(_field_at(".".join(keys) or "case", line), message,
-                                   joint=joint, value=shown)
-
-
-def _from_validation(exc: ValidationError, data: Mapping[str, Any],
-                     lines: Mapping[KeyPath, int]) -> InvalidInputError:
-    """The first problem in the file (by line) as a typed error."""
-    found = [_error_from(e, data, lines) for e in exc.errors(include_url=False)]
-    found.sort(key=lambda le: float("inf") if le[0] is None else le[0])
-    return found[0][1]
-
-
-def _relocated(exc: InvalidInputError, key: str, lines: Mapping[KeyPath, int]
-               ) -> InvalidInputError:
-    """``exc`` re-raised under case-file key ``key`` with its line (same error class)."""
-    line = line_of(lines, tuple(int(k) if k.isdigit() else k for k in key.split(".")))
-    try:
-        return type(exc)(_field_at(key, line), exc.message, joint=exc.joint, value=exc.value)
-    except TypeError:                                  # pragma: no cover - other signature
-        return InvalidInputError(_field_at(key, line), exc.message, joint=exc.joint,
-                                 value=exc.value)
-
-
-@contextmanager
-def _located(lines: Mapping[KeyPath, int], key_of: Callable[[str], str]) -> Iterator[None]:
-    """Errors raised while building an object get the case-file key and line; ``key_of``
-    maps the library's field name (e.g. ``"q_start"``) to the key (``"path.start"``)."""
-    try:
-        yield
-    except InvalidInputError as exc:
-        raise _relocated(exc, key_of(exc.field), lines) from None
-    except ValueError as exc:                 # a numerical library's complaint
-        raise _relocated(InvalidInputError("", str(exc)), key_of(""), lines) from None
-
-
 # =============================================================================== reading
 def _read_text(p: FsPath) -> str:
     """The file's text, or a typed error for a folder, a missing, unreadable or non-UTF-8
@@ -696,7 +160,7 @@ def _read_text(p: FsPath) -> str:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = raw[:exc.start].count(b"\n") + 1
-        raise InvalidInputError(_field_at("case", line), f"not UTF-8 text (byte "
+        raise InvalidInputError(field_at("case", line), f"not UTF-8 text (byte "
                                 f"0x{raw[exc.start]:02x})", value=str(p)) from None
 
 
@@ -716,7 +180,7 @@ def _toml(text: str, source: str | None) -> dict[str, Any]:
         if m:
             msg = msg[:m.start()]
             line = int(m.group(1)) if m.group(1) else text.count("\n") + 1
-        raise InvalidInputError(_field_at("case", line), f"not valid TOML: {msg}",
+        raise InvalidInputError(field_at("case", line), f"not valid TOML: {msg}",
                                 value=source) from None
 
 
@@ -732,7 +196,7 @@ def parse_data(data: Mapping[str, Any], *, text: str = "",
     try:
         return CaseSpec.model_validate(data)
     except ValidationError as exc:
-        raise _from_validation(exc, data, key_lines(text)) from None
+        raise from_validation(exc, data, key_lines(text)) from None
     except RecursionError:
         raise InvalidInputError("case", "arrays nested too deeply", value=source) from None
 
@@ -774,7 +238,7 @@ def _scaled(robot: Robot, spec: BuiltinRobotSpec | UrdfRobotSpec,
     if k is None and b is None:
         return robot
     names = robot.joint_names
-    with _located(lines, lambda f: f"robot.{f}"):
+    with located(lines, lambda f: f"robot.{f}"):
         ks = check_joint_vector("stiffness_scale", 1.0 if k is None else k, names,
                                 positive=True)
         bs = check_joint_vector("motor_inertia_scale", 1.0 if b is None else b, names,
@@ -795,9 +259,9 @@ def _with_springs(robot: Robot, spec: BuiltinRobotSpec | UrdfRobotSpec,
         return robot
     names = robot.joint_names
     if "law" in table:
-        with _located(lines, lambda f: f or "robot.spring"):
+        with located(lines, lambda f: f or "robot.spring"):
             return robot.with_springs(spring_from_spec(dict(table)))    # every joint
-    with _located(lines, lambda f: f or "robot.spring"):
+    with located(lines, lambda f: f or "robot.spring"):
         for key, val in table.items():
             if key not in names:
                 near = difflib.get_close_matches(str(key), names, n=1)
@@ -816,7 +280,7 @@ def _with_springs(robot: Robot, spec: BuiltinRobotSpec | UrdfRobotSpec,
 
         def key_of(f: str, nm: str = nm) -> str:
             return (f or "robot.spring").replace("robot.spring", f"robot.spring.{nm}", 1)
-        with _located(lines, key_of):
+        with located(lines, key_of):
             springs.append(spring_from_spec(dict(table[nm]), joint=nm))
     return robot.with_springs(springs)
 
@@ -831,14 +295,14 @@ def _build_robot(spec: BuiltinRobotSpec | UrdfRobotSpec, base_dir: FsPath,
         return hit
     built: tuple[Robot, BuiltinCase | None]
     if isinstance(spec, BuiltinRobotSpec):
-        with _located(lines, lambda f: "robot.builtin"):
+        with located(lines, lambda f: "robot.builtin"):
             case = load_case(spec.builtin)
         built = _scaled(_with_springs(case.robot, spec, lines), spec, lines), case
     else:
         urdf = FsPath(spec.urdf)
         if not urdf.is_absolute():
             urdf = base_dir / urdf
-        with _located(lines, lambda f: "robot" if f in ("robot", "") else f"robot.{f}"):
+        with located(lines, lambda f: "robot" if f in ("robot", "") else f"robot.{f}"):
             robot = Robot.from_urdf(urdf, spec.stiffness.tolist(), spec.motor_inertia.tolist(),
                                     locked_joints=tuple(spec.locked_joints),
                                     gravity=None if spec.gravity is None
@@ -852,7 +316,7 @@ def _build_robot(spec: BuiltinRobotSpec | UrdfRobotSpec, base_dir: FsPath,
 _PATH_KEYS = {"q_start": "start", "q_end": "end"}
 
 
-def _build_path(spec: _Table, robot: Robot, case: BuiltinCase | None,
+def _build_path(spec: Table, robot: Robot, case: BuiltinCase | None,
                 lines: Mapping[KeyPath, int]) -> Path:
     def key_of(f: str) -> str:
         if not f:
@@ -863,7 +327,7 @@ def _build_path(spec: _Table, robot: Robot, case: BuiltinCase | None,
         return f"path.{name}"
 
     path: Path
-    with _located(lines, key_of):
+    with located(lines, key_of):
         if isinstance(spec, StraightPathSpec):
             path = StraightPath(spec.start, spec.end)
             first = "start"
@@ -881,13 +345,13 @@ def _build_path(spec: _Table, robot: Robot, case: BuiltinCase | None,
                                         value="builtin")
             return case.path
     if path.n != robot.n:
-        raise _relocated(InvalidInputError("", f"the path has {path.n} joints, the robot "
+        raise relocated(InvalidInputError("", f"the path has {path.n} joints, the robot "
                                            f"{robot.n} ({', '.join(robot.joint_names)})"),
                          f"path.{first}", lines)
     return path
 
 
-def _build_bounds(spec: _Table, robot: Robot, case: BuiltinCase | None,
+def _build_bounds(spec: Table, robot: Robot, case: BuiltinCase | None,
                   lines: Mapping[KeyPath, int]) -> Bounds:
     """The file's bounds over the built-in case's defaults (when the robot is built in)."""
     kw: dict[str, Bound | None] = {} if case is None else {
@@ -898,11 +362,11 @@ def _build_bounds(spec: _Table, robot: Robot, case: BuiltinCase | None,
         v = getattr(spec, f.name)
         key = f"bounds.{f.name}"
         if isinstance(v, BoundTableSpec):
-            with _located(lines, lambda k: k or key):
+            with located(lines, lambda k: k or key):
                 kw[f.name] = Bound(lower=v.lower, upper=v.upper,
                                    s_table=v.s_table).validated(key, robot.joint_names)
             continue
-        with _located(lines, lambda k: key):     # symmetric: the user wrote one value
+        with located(lines, lambda k: key):     # symmetric: the user wrote one value
             kw[f.name] = _symmetric_bound(key, v, robot.joint_names)
     return Bounds(**kw)
 
@@ -918,9 +382,9 @@ def _symmetric_bound(key: str, v: np.ndarray, names: Sequence[str]) -> Bound:
     return Bound.symmetric(v).validated(key, names)
 
 
-def _build_options(spec: _PlanBase, lines: Mapping[KeyPath, int]) -> PlanOptions:
+def _build_options(spec: PlanBase, lines: Mapping[KeyPath, int]) -> PlanOptions:
     options = PlanOptions(**{f.name: getattr(spec, f.name) for f in fields(PlanOptions)})
-    with _located(lines, lambda k: f"plan.{k}" if k else "plan"):
+    with located(lines, lambda k: f"plan.{k}" if k else "plan"):
         return options.validated()
 
 
@@ -949,7 +413,7 @@ def build_case(spec: CaseSpec, *, text: str = "", base_dir: str | FsPath = ".",
         def key_of(k: str, w: str = which) -> str:
             return k if k.startswith(w) else w
 
-        with _located(lines, key_of):
+        with located(lines, key_of):
             states[which] = PathState(float(st.s_dot), float(st.s_ddot),
                                       float(st.s_dddot)).validated(which)
     return CaseFile(robot=robot, path=path, bounds=bounds, method=Method.parse(spec.plan.method),
@@ -976,14 +440,14 @@ def _build_cartesian(specs: list[CartesianSpec], robot: Robot,
             def key_of(k: str, key: str = key, i: int = i) -> str:
                 return f"cartesian.{i}.frame" if k.endswith(".frame") else key
 
-            with _located(lines, key_of):
+            with located(lines, key_of):
                 made.append(make(cs.frame, value).validated(robot, [c.name for c in out]))
             out.append(made[-1])
         if not made:
             def table(k: str, i: int = i) -> str:
                 return f"cartesian.{i}"
 
-            with _located(lines, table):
+            with located(lines, table):
                 raise InvalidInputError("cartesian", "a [[cartesian]] table needs speed, "
                                         "angular_speed or acceleration", value=cs.frame)
     return tuple(out)

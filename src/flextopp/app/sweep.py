@@ -34,7 +34,8 @@ import numpy as np
 
 from ..errors import InvalidInputError
 from ..path.states import PathState
-from .casefile import CaseSpec, parse_data, read_case_data
+from .casefile import parse_data, read_case_data
+from .schema import CaseSpec
 from .tomllines import KeyPath, key_lines
 
 __all__ = ["Sweep", "ExpandedCase", "expand_sweep", "load_sweep", "spec_states", "SWEEP_MODES",
