@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import flextopp as ft
-from flextopp.app import schema
+from flextopp.app import casefile, schema
 from flextopp.app.casefile import CaseFile, Output, load_case_file, load_case_text, parse_spec
 from flextopp.core.constraints import Bound, Bounds, Method
 from flextopp.errors import InvalidInputError
