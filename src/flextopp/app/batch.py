@@ -22,7 +22,6 @@ How a batch runs:
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import logging
@@ -30,28 +29,27 @@ import math
 import os
 import pickle
 import signal
-import sys
 import threading
-import time
 import uuid
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path as FsPath
 from typing import TYPE_CHECKING, Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from ..cache import BoundedCache
 from ..core.constraints import Bounds, Method
-from ..errors import InvalidInputError, SolverError, import_extra
+from ..errors import InvalidInputError, import_extra
 from ..path.states import PathState
 from ..progress import Progress, ProgressLike, logger
-from .child import close_children, run_limited
+from .child import close_children
 from .store import (COLUMNS, FLUSH_ROWS, STATE_COLUMNS, STATUSES, Results,
                     read_results)
-from .casefile import CaseFile, build_case, parse_data, read_case_data
+from .casefile import CaseFile, parse_data, read_case_data
 from .schema import BuiltinRobotSpec, CaseSpec
 from .sweep import Sweep, spec_states
+from .tasks import (ROBOT_CACHE_SIZE, CaseTask, echo, execute, failure_row,
+                    run_case)
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas
@@ -60,14 +58,11 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..result import Plan
 
 __all__ = ["plan_many", "read_results", "prepare", "run_batch", "run_case", "execute", "echo",
-           "main_batch", "Batch", "CaseTask", "BatchInterrupted", "STATUSES", "COLUMNS",
+           "Batch", "CaseTask", "BatchInterrupted", "STATUSES", "COLUMNS",
            "ROBOT_CACHE_SIZE", "FLUSH_SECONDS", "FLUSH_ROWS", "EXIT_NOT_ALL_OPTIMAL",
            "STATE_COLUMNS",
            "EXIT_INTERRUPTED"]
 
-#: robots kept per process (least recently used dropped first); a sweep over K or B builds
-#: one robot per value
-ROBOT_CACHE_SIZE = 16
 #: the output is rewritten when this many seconds or rows have passed since the last write
 FLUSH_SECONDS = 2.0
 #: without a client or a number of workers, a batch of at most this many cases to run plans
@@ -79,7 +74,6 @@ IN_PROCESS_MAX = 16
 EXIT_NOT_ALL_OPTIMAL = 6
 EXIT_INTERRUPTED = 130
 
-_MESSAGE_CHARS = 2000
 
 
 class BatchInterrupted(KeyboardInterrupt):
@@ -90,114 +84,6 @@ class BatchInterrupted(KeyboardInterrupt):
         self.done, self.total, self.out = done, total, out
         where = f" in {out}" if out is not None else ""
         super().__init__(f"interrupted: {done} of {total} cases{where}")
-
-
-# =============================================================================== tasks
-@dataclass(frozen=True)
-class CaseTask:
-    """What a worker receives for one case: its case-file table (built on the worker) or a
-    built :class:`CaseFile`, and the batch's per-case settings."""
-
-    id: str
-    data: dict[str, Any] | None = None
-    base_dir: str = "."
-    case: CaseFile | None = field(default=None, repr=False)
-    time_limit: float | None = None          #: s of wall time, None: no limit
-    trajectories: str | None = None          #: folder of the NPZ trajectories, or None
-
-
-#: robots built in this process (policy: :data:`ROBOT_CACHE_SIZE`, least recently used out)
-_ROBOTS: BoundedCache[str, tuple[Robot, BuiltinCase | None]] = BoundedCache(ROBOT_CACHE_SIZE)
-
-
-def _message(exc: BaseException) -> str:
-    text = str(exc) or repr(exc)
-    return text if len(text) <= _MESSAGE_CHARS else text[:_MESSAGE_CHARS - 4] + " ..."
-
-
-def _failure(status: str, exc: BaseException) -> dict[str, Any]:
-    return {"status": status, "error_type": type(exc).__name__, "error_message": _message(exc)}
-
-
-def _plan_fields(p: "Plan") -> dict[str, Any]:
-    row: dict[str, Any] = {"status": p.status.value, "T": float(p.duration),
-                           "solve_seconds": float(p.solve_seconds),
-                           "iterations": int(p.iterations),
-                           "solver": str(getattr(p, "solver", "ipopt"))}
-    if p.verification is not None:
-        for k, v in p.verification.peaks.items():
-            row[f"peak_{k}"] = float(np.max(v))
-    if p.status.value != "optimal":
-        row["error_message"] = (str(p.infeasibility) if p.infeasibility is not None
-                                else p.message)
-    return row
-
-
-def _write_trajectory(p: "Plan", folder: str, case_id: str, rate: float) -> str:
-    name = f"{case_id}.npz"
-    tmp = FsPath(folder) / f".{case_id}.{os.getpid()}.tmp.npz"
-    p.sample(rate).to_npz(tmp)
-    os.replace(tmp, FsPath(folder) / name)
-    return name
-
-
-def run_case(task: CaseTask) -> dict[str, Any]:
-    """Plan one case here: the worker's columns of its row (never raises an ``Exception``:
-    an invalid case, a failed solve or any error is a row)."""
-    from ..planner import plan
-
-    t0 = time.perf_counter()
-    row: dict[str, Any]
-    try:
-        case = task.case
-        if case is None:
-            assert task.data is not None
-            case = build_case(parse_data(task.data), base_dir=task.base_dir, robots=_ROBOTS)
-        p = plan(case.robot, case.path, case.bounds, case.method, extra=case.extra,
-                 options=case.options, start=case.start, end=case.end,
-                 constraints=case.constraints)
-        row = _plan_fields(p)
-        if task.trajectories is not None and p.b is not None:
-            try:
-                row["trajectory"] = _write_trajectory(p, task.trajectories, task.id,
-                                                      case.output.rate)
-            except OSError as exc:
-                row.update(error_type=type(exc).__name__,
-                           error_message=f"trajectory not written: {_message(exc)}")
-    except InvalidInputError as exc:
-        row = _failure("invalid_input", exc)
-    except SolverError as exc:
-        row = _failure("solver_failure", exc)
-    except Exception as exc:  # a batch survives its cases: any error is the case's row
-        row = _failure("error", exc)
-    row["wall_seconds"] = time.perf_counter() - t0
-    return row
-
-
-def _worker_address() -> str:
-    try:
-        from distributed import get_worker
-        return str(get_worker().address)
-    except (ImportError, ValueError):
-        return "in-process"
-
-
-#: what a planning child runs per case (:func:`flextopp.app.child.run_limited`)
-RUN_CASE = "flextopp.app.batch:run_case"
-
-
-def execute(task: CaseTask) -> dict[str, Any]:
-    """The task of a batch: :func:`run_case`, in a child process under the time limit if
-    there is one, and the worker's address."""
-    row = run_case(task) if task.time_limit is None else run_limited(RUN_CASE, task,
-                                                                      task.time_limit)
-    row["worker"] = _worker_address()
-    return row
-
-
-def echo(task: CaseTask) -> dict[str, Any]:
-    """A task that returns at once (the benchmark of the engine's overhead)."""
-    return {"status": "optimal", "T": 0.0, "worker": _worker_address(), "wall_seconds": 0.0}
 
 
 # =============================================================================== the cases
@@ -495,7 +381,7 @@ def _lost(fut: Any) -> dict[str, Any]:
                 "error_message": "the worker planning this case died, and so did the one "
                 "that re-ran it (the scheduler gives up after "
                 "distributed.scheduler.allowed-failures deaths)"}
-    return _failure("error", exc)
+    return failure_row("error", exc)
 
 
 def _check_picklable(items: Sequence[_Item]) -> None:
@@ -663,116 +549,4 @@ def plan_many(cases: Any, *, client: Any = None, workers: int | None = None,
     batch = prepare(cases, time_limit=time_limit, trajectories=trajectories)
     return run_batch(batch, client=client, workers=workers, out=out, progress=progress,
                      flush_seconds=flush_seconds)
-
-
-# =============================================================================== the CLI
-def _cli_cases(args: argparse.Namespace) -> list[Any]:
-    files = [FsPath(c) for c in args.cases]
-    if args.sweep is None:
-        if not files:
-            raise InvalidInputError("CASES", "give case files, or --sweep SWEEP.toml")
-        return [str(f) for f in files]
-    sw = Sweep.from_file(args.sweep)
-    if not files:
-        if not sw.has_base:
-            raise InvalidInputError("--sweep", "the sweep file has no base case (no [robot] "
-                                    "table); give CASES to sweep", value=args.sweep)
-        return [sw]
-    if sw.has_base:
-        raise InvalidInputError("--sweep", "the sweep file has a base case of its own; give "
-                                "no CASES, or keep only its [sweep] table", value=args.sweep)
-    out: list[Any] = []
-    for f in files:
-        data, text = read_case_data(f)
-        if "sweep" in data:
-            raise InvalidInputError(f"{f}", "has a [sweep] table and --sweep is given; give "
-                                    "the sweep in one place")
-        out.append(sw.with_base(data, base_dir=f.parent, source=str(f), text=text))
-    return out
-
-
-def _plot_axis(batch: Batch) -> str:
-    numeric = [k for k in batch.sweep_keys if batch.kinds[k] in ("int64", "float64")]
-    if not numeric:
-        raise InvalidInputError("--plot", "needs a sweep with a numeric key (e.g. "
-                                "robot.stiffness_scale) to put on the x axis")
-    return "robot.stiffness_scale" if "robot.stiffness_scale" in numeric else numeric[0]
-
-
-def _summary(df: Any, batch: Batch, resumed: int, out: FsPath) -> list[str]:
-    counts = df["status"].value_counts()
-    parts = [f"{int(counts[s])} {s}" for s in STATUSES if s in counts]
-    lines = [f"{len(df)} cases ({len(df) - resumed} planned now, {resumed} from {out}): "
-             + ", ".join(parts)]
-    if len(df) <= 40:
-        cols = ["id", *batch.sweep_keys, "method", "status", "T", "peak_motor_torque",
-                "peak_motor_velocity"]
-        show = df[cols].copy()
-        lines += ["  " + ln for ln in show.to_string(index=False, float_format=lambda x:
-                                                    f"{x:.5g}").splitlines()]
-    return lines
-
-
-def main_batch(args: argparse.Namespace) -> int:
-    """``flextopp batch`` (see :func:`flextopp.app.cli.build_parser`)."""
-    if args.scheduler is not None and args.workers is not None:
-        raise InvalidInputError("--workers", "give --scheduler or --workers, not both",
-                                value=args.workers)
-    for key, v in (("--time-limit", args.time_limit), ("--flush-seconds", args.flush_seconds)):
-        if v is not None and not (math.isfinite(v) and v > 0):
-            raise InvalidInputError(key, "must be a positive number of seconds", value=v)
-    flush = FLUSH_SECONDS if args.flush_seconds is None else args.flush_seconds
-    batch = prepare(_cli_cases(args), time_limit=args.time_limit,
-                    trajectories=args.trajectories)
-    x = None
-    if args.plot:
-        x = _plot_axis(batch)
-        import_extra("matplotlib", "figures", "plots")
-    out = FsPath(args.out)
-    resumed = _resumable(batch, out)        # (an output of another batch: exit 2 here)
-    client = None
-    if args.scheduler is not None:
-        distributed = import_extra("distributed", "batch planning", "batch")
-        try:
-            client = distributed.Client(args.scheduler, timeout=15)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise InvalidInputError("--scheduler", f"cannot connect ({exc})",
-                                    value=args.scheduler) from None
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    try:
-        df = run_batch(batch, client=client, workers=args.workers, out=out,
-                       progress=not args.quiet, flush_seconds=flush)
-    except BatchInterrupted as exc:
-        print(f"flextopp: {exc}; run the same command to resume", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        if client is not None:
-            client.close()
-    for line in _summary(df, batch, resumed, out):
-        print(line)
-    print(f"wrote {out}")
-    if args.plot:
-        from ..io.plots import plot_sweep
-        assert x is not None
-        others = [k for k in batch.sweep_keys if k != x and k != "plan.method"]
-        robots = ", ".join(dict.fromkeys(df["robot"]))
-        plot_sweep(df, args.plot, x=x, by=["method", *others],
-                   title=f"{robots}: T and dense peaks against {x} ({len(df)} cases; "
-                   "filled: optimal, hollow: over a bound, x: no plan)")
-        print(f"wrote plot: {args.plot}")
-    return 0 if bool((df["status"] == "optimal").all()) else EXIT_NOT_ALL_OPTIMAL
-
-
-def _resumable(batch: Batch, out: FsPath) -> int:
-    """How many cases of ``batch`` ``out`` holds already (raises if it holds others)."""
-    return Results(batch, out, FLUSH_SECONDS).resume()
-
-
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    """SIGTERM: as Ctrl-C (through the batch's SIGINT handler, see :class:`_Interrupt`)."""
-    handler = signal.getsignal(signal.SIGINT)
-    if callable(handler):
-        handler(signal.SIGINT, frame)
-    raise KeyboardInterrupt
 

@@ -341,7 +341,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_batch(args: argparse.Namespace) -> int:
-    from .batch import main_batch
+    from .batch_cli import main_batch
     return main_batch(args)
 
 
