@@ -49,7 +49,7 @@ def test_quartic_basis_spans_the_continuous_quartics():
 def test_relaxation_is_exact_for_the_convex_rigid_problem(qb):
     # R is convex in (b, a1): no products, so the relaxation's bound equals the optimum of
     # the problem it relaxes.  The relaxation is of the transcription before refinement
-    # (planner._certify), so the plan is kept on it: no refinement, and a contract of 1 %
+    # (flextopp.certify.certify), so the plan is kept on it: no refinement, and a contract of 1 %
     # for the peaks between its points (measured 1.0024 at N = 30)
     p = ft.plan(qb.robot, qb.path, qb.bounds, "r",
                 options=ft.PlanOptions(grid=30, bound=True, refinements=0,

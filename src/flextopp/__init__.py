@@ -8,6 +8,7 @@ The pipeline, one layer per folder, each importing only the layers before it:
   :mod:`flextopp.solvers` (the banded interior-point solver, the default; IPOPT; lifted
   program, relaxation, SCIP) ->
   :mod:`flextopp.result`, :mod:`flextopp.trajectory`, :mod:`flextopp.verify` ->
+  :mod:`flextopp.diagnosis` (infeasibilities), :mod:`flextopp.certify` (lower bounds) ->
   :mod:`flextopp.planner` (``plan``) -> :mod:`flextopp.segments` (plans over joined
   paths), :mod:`flextopp.simulation` (execution on the simulated robot) ->
   :mod:`flextopp.io` (exports, plots) -> :mod:`flextopp.app` (command line, case files,

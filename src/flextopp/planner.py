@@ -7,7 +7,7 @@ Strategy of the local solve (documented in docs/method.md):
 2. rest-to-rest feasibility is checked before solving: at both ends the robot is at rest, so
    every acceleration-level quantity equals its static value (motor angle q + K^-1 g, motor
    torque g ...) and must lie within its bound; a violation is an ``INFEASIBLE`` status
-   naming the bound, joint and s;
+   naming the bound, joint and s (:mod:`flextopp.diagnosis`);
 3. the initial guess is feasible: the constant b(u) = kappa (a smooth rest-to-rest motion
    with u' constant), with kappa the largest value for which every bound holds;
 4. the banded interior-point solver (:mod:`flextopp.solvers.banded`; IPOPT when it gives
@@ -16,7 +16,9 @@ Strategy of the local solve (documented in docs/method.md):
    at the ends of the re-timed path) on a finer sampling of the first and last intervals;
 5. the plan is verified on a dense resampling; points where a bound is exceeded by more than
    ``REFINE_SHARE`` of ``options.dense_tolerance`` are added to the constraint sampling
-   and the NLP is re-solved from the previous solution (at most ``refinements`` times).
+   and the NLP is re-solved from the previous solution (at most ``refinements`` times);
+6. with ``bound`` or ``solver="global"`` the plan gets its certificate
+   (:mod:`flextopp.certify`).
 """
 
 
@@ -24,133 +26,32 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Callable, Iterable
+from typing import Callable, Iterable
 
 import numpy as np
 
-from .core.constraints import Bounds, CanonicalConstraint, Method
+from .core.constraints import Bounds, Method
 from .core.path_constraints import Constraint as PathConstraint
-from .core.elastic import SpringForm, evaluate_any
-from .core.quantities import LinearForm, Quantity
+from .core.quantities import Quantity
 from .errors import FlexToppError
 from .progress import logger
 from .model.robot import Robot
 from .options import PlanOptions
 from .path import Path
-from .result import Certificate, Infeasibility, Plan, Status
+from .result import Infeasibility, Plan, Status
 from .solvers import local_solver
 from .solvers.base import Effort, LocalSolution, SolveOutcome
 from .path.states import PathState, RemainderRetiming, RobotState
-from .transcription.boundary import Ends, end_state_violation, resolve_boundary
+from .transcription.boundary import Ends, resolve_boundary
 from .transcription.problem import (Transcription, path_constraints, remainder_problem,
                                     scaled_constraints,
                                     transcribe)
 from .transcription.quartic import PiecewiseQuartic
-from .transcription.screening import screen
-from .verify import DenseSampling, Resampling, dense_sampling, resample_dense, normalised
-
-if TYPE_CHECKING:
-    from .solvers.scip import GlobalSolution
+from .verify import DenseSampling, Resampling, dense_sampling, resample_dense
+from .certify import certify
+from .diagnosis import screened, static_check, user_key, worst_violation
 
 __all__ = ["PlanOptions", "plan", "transcribe", "Transcription"]
-
-
-def _static_value(c: CanonicalConstraint, e: int) -> np.ndarray:
-    """The row's value per joint at point e at rest (b = a1 = a2 = a3 = 0)."""
-    f = c.form
-    if isinstance(f, SpringForm):
-        z = np.zeros(1)
-        return f.points(slice(e, e + 1)).evaluate(z, z, z, z)[0]
-    return 0.0 * f.coeffs[e, :, 0] if f.sqrt_b else f.coeffs[e, :, 0]
-
-
-def _static_check(tr: Transcription) -> Infeasibility | None:
-    """Before solving, at both ends.  At rest every quantity takes its static value (the
-    constant coefficient).  At an end in motion the boundary state fixes (b, a1, a2) up to
-    the order the bounds need (:func:`flextopp.transcription.boundary.fixed_count`): every
-    row that depends on no other state has a value there, and must lie within its bound
-    (up to BOUNDARY_TOLERANCE, inside which the transcription widens the bound at that point);
-    a row linear in one free state leaves it an interval, and these intervals must meet."""
-    u, s, names = tr.u, tr.s, tr.robot.joint_names
-    for which, state, e in (("start", tr.start, 0), ("end", tr.end, u.size - 1)):
-        if state.is_rest:
-            for c in tr.bound_rows:
-                static = _static_value(c, e)
-                for i, v in enumerate(static):
-                    if not (c.lower[e, i] <= v <= c.upper[e, i]):
-                        return Infeasibility(c.key, c.column_names(tr.robot)[i],
-                                             float(s[e]),
-                                             float(v), float(c.lower[e, i]),
-                                             float(c.upper[e, i]),
-                                             "static value at rest, before solving")
-            continue
-        bad = end_state_violation(tr.bound_rows, tr.path, e, which, state, names)
-        if bad is not None:
-            c, i, v, lo, hi, why = bad
-            return Infeasibility(c.key, c.column_names(tr.robot)[i], float(s[e]), float(v),
-                                 float(lo), float(hi),
-                                 f"{why} at the {which} state (s_dot = {state.s_dot:.6g}, "
-                                 f"s_ddot = {state.s_ddot:.6g}, s_dddot = "
-                                 f"{state.s_dddot:.6g}), before solving")
-    return None
-
-
-def _screened(tr: Transcription) -> Infeasibility | None:
-    """The necessary condition of :func:`flextopp.transcription.screening.screen` at every
-    constraint point, as an infeasibility over the failing range of s (on the rows of the
-    bounds: the boundary states are checked by :func:`_static_check`)."""
-    bad = screen(tr.bound_rows)
-    if bad is None:
-        return None
-    c, j, e, s = bad.constraint, bad.joint, bad.first, tr.s
-    assert isinstance(c.form, LinearForm)           # screen() reads the linear rows
-    value = 0.0 if c.form.sqrt_b else bad.value
-    return Infeasibility(c.key, c.column_names(tr.robot)[j], float(s[e]), value,
-                         float(c.lower[e, j]), float(c.upper[e, j]),
-                         "no state of the motion meets the bounds of link velocity, "
-                         "acceleration and the acceleration-level quantities there (checked "
-                         "before solving)", s_end=float(s[bad.last]))
-
-
-def _user_key(tr: Transcription, q: Quantity) -> str:
-    """The bound's name as the user set it (R's rigid_torque falls back to motor_torque)."""
-    if q is Quantity.RIGID_TORQUE and tr.bounds.rigid_torque is None:
-        return Quantity.MOTOR_TORQUE.value
-    return q.value
-
-
-def _worst_violation(canon: list[CanonicalConstraint], b: PiecewiseQuartic, u: np.ndarray,
-                     s: np.ndarray, robot: Robot, reason: str) -> Infeasibility:
-    """The most violated row at the solver's last iterate: its bound, joint, value and, where
-    the same row is violated at neighbouring constraint points too, the range of s."""
-    st = b.states(u)
-    best = None
-    for c in canon:
-        v = evaluate_any([c.form], *st)[0]
-        r = normalised(v, c.lower, c.upper)
-        e, i = np.unravel_index(np.argmax(r), r.shape)
-        if best is None or r[e, i] > best[0]:
-            out = r[:, i] > 1.0 + _RANGE_TOL
-            lo_e = hi_e = int(e)
-            if out[e]:
-                while lo_e > 0 and out[lo_e - 1]:
-                    lo_e -= 1
-                while hi_e < out.size - 1 and out[hi_e + 1]:
-                    hi_e += 1
-            best = (r[e, i], Infeasibility(c.key, c.column_names(robot)[i], float(s[e]),
-                                           float(v[e, i]), float(c.lower[e, i]),
-                                           float(c.upper[e, i]), reason,
-                                           s_end=float(s[hi_e]) if hi_e > lo_e else None))
-            if hi_e > lo_e:
-                # the range's start and end; the value is the worst one in it, at s[e]
-                best = (best[0], replace(best[1], s=float(s[lo_e]), s_worst=float(s[e])))
-    assert best is not None
-    return best[1]
-
-
-#: a row counts as violated in the range of s an infeasibility names above 1 + _RANGE_TOL of
-#: its normalised bound (the solvers' own tolerances are ~1e-8)
-_RANGE_TOL = 1e-6
 
 
 _OUTCOME_STATUS = {
@@ -160,109 +61,9 @@ _OUTCOME_STATUS = {
 }
 
 
-_GLOBAL_STATUS = {
-    SolveOutcome.OPTIMAL: Status.OPTIMAL, SolveOutcome.INFEASIBLE: Status.SOLVER_FAILURE,
-    SolveOutcome.ITERATION_LIMIT: Status.ITERATION_LIMIT,
-    SolveOutcome.TIME_LIMIT: Status.TIME_LIMIT, SolveOutcome.FAILURE: Status.SOLVER_FAILURE,
-}
-
-
-def _certify(tr: Transcription, base: Transcription, z: np.ndarray, objective: float,
-             opts: PlanOptions) -> tuple[Certificate, np.ndarray | None, Status, str]:
-    """Lower bound on T (and, with solver="global", SCIP's branch-and-bound) for the
-    problem whose local optimum is ``z``.  Returns the certificate, a better z if SCIP found
-    one, the status of the plan and a message.
-
-    Boxes: :func:`flextopp.solvers.relaxation.linear_boxes` with the cut-off T <= objective
-    (1 + 1e-6).  Bound: the convex relaxation on those boxes
-    (:func:`flextopp.solvers.relaxation.lower_bound`), and with solver="global" the larger of it and
-    SCIP's dual bound.  The relaxation is built on ``base``, the transcription before
-    verification-driven refinement: it has a subset of the constraint points of ``tr``, so
-    its bound holds for ``tr`` too, and it leaves out the clusters of added points that
-    make the LP badly conditioned and its boxes and LP 10-25x slower (qb-2dof ED, N = 8:
-    0.5 s against 5.8 s)."""
-    from .solvers.scip import solve_global_isolated
-    from .solvers.lifted import lift
-    from .solvers.relaxation import Boxes, linear_boxes, lower_bound
-
-    t0 = time.perf_counter()
-    cut = objective * (1 + 1e-6)
-    prog0 = lift(base.grid, base.u, base.canon)
-    boxes0 = linear_boxes(prog0, cut, prog0.coefficients(z))
-    root = lower_bound(prog0, boxes0)[0]
-    solved = bool(np.isfinite(root) and root <= cut)
-    if not solved:
-        # the relaxation holds the local optimum, so an LP declared infeasible (an infinite
-        # "bound") or a value above the optimum is a numerical failure, not a proof: the
-        # bound of the rows linear in the states alone, or the trivial bound 0
-        alt = lower_bound(prog0, Boxes.unbounded(prog0.E))[0]
-        root = float(alt) if np.isfinite(alt) and 0.0 <= alt <= cut else 0.0
-    if opts.solver != "global":
-        gap = (objective - root) / objective if np.isfinite(root) else 1.0
-        cert = Certificate(solver="relaxation", lower_bound=float(root),
-                           gap=float(max(0.0, gap)), root_bound=float(root), nodes=0,
-                           seconds=time.perf_counter() - t0, status="relaxation solved"
-                           if solved else "relaxation LP failed")
-        return cert, None, Status.OPTIMAL, f"lower bound by convex relaxation " \
-            f"{root:.6g} s"
-    # SCIP branches on the same program as the relaxation, the one before refinement: its
-    # bound holds for tr, an incumbent better than z is polished on tr below, and the
-    # summary says which problem the live line's incumbent is of (the refined program's
-    # boxes alone took 2.5 s of a 5 s limit on qb-2dof ED at N = 8).  SCIP stops in time
-    # for what comes after it (a polish, the dense verification): the plan's time limit is
-    # the whole plan's
-    left = _seconds_left(tr)
-    g = (_no_time_for_scip(left) if left < SCIP_START else
-         solve_global_isolated(prog0, boxes0, z, time_limit=opts.time_limit, gap=opts.gap,
-                               progress=opts.progress, deadline=time.time() + left))
-    lb = max(root, g.lower_bound if abs(g.lower_bound) < 1e19 else -np.inf)
-    # an incumbent of SCIP's less than 1e-6 below the local objective is the same point
-    # to SCIP's feasibility tolerance; only a clearly better one replaces the local plan
-    better = g.z is not None and g.objective < objective * (1 - 1e-6)
-    ref = g.objective if better else objective
-    cert = Certificate(solver="global", lower_bound=float(lb),
-                       gap=float(max(0.0, (ref - lb) / ref)) if np.isfinite(lb) else 1.0,
-                       root_bound=float(max(root, g.root_bound if abs(g.root_bound) < 1e19
-                                            else -np.inf)),
-                       nodes=g.nodes, seconds=time.perf_counter() - t0, status=g.message,
-                       incumbent=float(g.objective) if g.z is not None else float("nan"),
-                       before_refinement=tr.u.size != base.u.size)
-    status = _GLOBAL_STATUS[g.outcome]
-    if g.outcome is SolveOutcome.INFEASIBLE:
-        # the local optimum is feasible, so "infeasible" can only be numerical trouble
-        msg = "SCIP reported the problem infeasible although the local plan is feasible"
-    else:
-        msg = f"{g.message}, gap {100 * cert.gap:.3g} %"
-    return cert, g.z if better else None, status, msg
-
-
 #: the refinement re-solves while a dense peak exceeds 1 + REFINE_SHARE * dense_tolerance:
 #: the added points then hold the bound to well inside the contract at the next peaks
 REFINE_SHARE = 0.5
-
-
-#: s of the plan's time limit kept for the work after SCIP (polish, verification, outputs)
-AFTER_SCIP = 0.3
-#: s SCIP's child process needs before it branches (a fresh interpreter importing NumPy,
-#: SciPy, PySCIPOpt and the lifted program, then building the model: 1.9 s for the imports
-#: alone here); with less of the time limit left SCIP is not started
-SCIP_START = 2.5
-
-
-def _seconds_left(tr: Transcription) -> float:
-    """Of the plan's time limit, what SCIP may use."""
-    return tr.deadline - time.perf_counter() - AFTER_SCIP
-
-
-def _no_time_for_scip(left: float) -> "GlobalSolution":
-    """SCIP's outcome when ``left`` s are too few to start its process."""
-    from .solvers.scip import GlobalSolution
-    left = max(0.0, left)
-    return GlobalSolution(outcome=SolveOutcome.TIME_LIMIT, z=None, objective=float("nan"),
-                          lower_bound=float("-inf"), gap=float("inf"),
-                          root_bound=float("-inf"), nodes=0, seconds=0.0,
-                          message=f"SCIP not started: {left:.1f} s of the time limit left, "
-                                  f"less than its process needs to start (~{SCIP_START:g} s)")
 
 
 @dataclass
@@ -400,7 +201,7 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, effor
     trajectory says when it exceeds a bound (OPTIMAL becomes BOUND_EXCEEDED).  ``solver``:
     the local solver that produced ``b``."""
     if inf is not None and inf.quantity in {q.value for q in Quantity}:
-        inf = replace(inf, quantity=_user_key(tr, Quantity(inf.quantity)))
+        inf = replace(inf, quantity=user_key(tr, Quantity(inf.quantity)))
     if inf is not None and tr.span != (0.0, 1.0):
         # found in s of the part planned; reported in s of the path given
         s0, L = tr.span[0], tr.span[1] - tr.span[0]
@@ -433,7 +234,7 @@ def _certified(solved: _Solved, opts: PlanOptions) -> Plan:
     tr, sol = solved.tr, solved.sol
     effort, dense = solved.effort, solved.dense
     bq = PiecewiseQuartic(tr.grid, sol.z)
-    cert, z_glob, gstatus, gmsg = _certify(tr, solved.base, sol.z, sol.objective, opts)
+    cert, z_glob, gstatus, gmsg = certify(tr, solved.base, sol.z, sol.objective, opts)
     obj, msg = sol.objective, f"{sol.message}; {gmsg}"
     solver = sol.solver
     if z_glob is not None:
@@ -698,7 +499,7 @@ def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
     """One plan on the grid ``options.grid`` (``span``: :attr:`Transcription.span`)."""
     tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=options,
                             start=ends[0], end=ends[1], constraints=cons), span=span)
-    inf = _static_check(tr) or _screened(tr)
+    inf = static_check(tr) or screened(tr)
     if inf is not None:
         return _finish(tr, Status.INFEASIBLE, None, Effort(), "infeasible before solving", inf)
     constrained = tr.quantities
@@ -724,7 +525,7 @@ def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                    f"state is within them, but e.g. too fast to stop in time, or on the "
                    f"braking phase of a time-optimal plan, whose continuation meets the "
                    f"bounds only to that plan's discretisation error)")
-    inf = _worst_violation(tr.bound_rows, bq, tr.u, tr.s, tr.robot, reason)
+    inf = worst_violation(tr.bound_rows, bq, tr.u, tr.s, tr.robot, reason)
     ok_b = bool(np.all(bq.states(tr.grid.gauss(16)[0])[0] > 0))
     return _finish(tr, solved.status, bq if ok_b else None, solved.effort, sol.message, inf,
                    solver=sol.solver)

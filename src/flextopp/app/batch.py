@@ -1,6 +1,7 @@
 """Many plans at once: :func:`plan_many` on a Dask cluster (local or remote) or in-process,
 one row per case in a Parquet table (:func:`read_results`); ``flextopp batch`` on the
-command line.  The format, the statuses and the failure semantics are in docs/batch.md.
+command line (:mod:`flextopp.app.batch_cli`); what the workers run is
+:mod:`flextopp.app.tasks`.  The format, the statuses and the failure semantics are in docs/batch.md.
 
 How a batch runs:
 
