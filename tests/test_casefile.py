@@ -279,7 +279,7 @@ def test_spring_tables_arrive_and_scale():
                            "preset = 0.5\n").robot
     assert every.springs == (SinhSpring.antagonistic(0.0019, 8.9992, 0.5),) * 2
     # the pair with its two motors, its springs' torques scaled (the preset kept)
-    from flextopp.model.springs import AntagonisticPair
+    from flextopp.model.pairs import AntagonisticPair
     vsa = load_case_text(R + "stiffness_scale = 2.0\n[robot.spring]\nlaw = 'vsa'\n"
                          "k = 0.0019\na = 8.9992\npreset = 0.5\n").robot
     assert vsa.springs == (AntagonisticPair(SinhSpring(0.0038, 8.9992), 0.5),) * 2

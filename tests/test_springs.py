@@ -13,8 +13,10 @@ from flextopp.core.dynamics import project_dynamics
 from flextopp.core.elastic import SPRING_QUANTITIES, SpringRows, signal_form, spring_form
 from flextopp.core.quantities import evaluate_forms, linear_form
 from flextopp.errors import InvalidInputError
-from flextopp.model.springs import (AntagonisticPair, LinearSpring, PolynomialSpring, SinhSpring,
-                                    TabulatedSpring, inverse_jet, spring_from_spec)
+from flextopp.model.pairs import AntagonisticPair
+from flextopp.model.spring_specs import spring_from_spec
+from flextopp.model.springs import (LinearSpring, PolynomialSpring, SinhSpring,
+                                    TabulatedSpring, inverse_jet)
 from flextopp.path import EndClusteredPath
 
 from oracles import elastic_time_domain_ocp, time_domain_signals

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 import flextopp as ft
-from flextopp.model.springs import (QBMOVE_A, QBMOVE_K, AntagonisticPair, PolynomialSpring,
+from flextopp.model.pairs import AntagonisticPair
+from flextopp.model.spring_specs import spring_from_spec
+from flextopp.model.springs import (QBMOVE_A, QBMOVE_K, PolynomialSpring,
                                     SinhSpring)
 
 from oracles import elastic_time_domain_ocp, time_domain_signals
@@ -61,8 +63,8 @@ def test_pair_law_is_its_two_springs():
         np.testing.assert_allclose(s1 + s2, E, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(s1, law.spring.psi(law.inverse(E) + law.preset), rtol=1e-13)
     # the case-file form round-trips
-    assert ft.model.springs.spring_from_spec(pair.to_spec()) == pair
-    assert ft.model.springs.spring_from_spec(gen.to_spec()) == gen
+    assert spring_from_spec(pair.to_spec()) == pair
+    assert spring_from_spec(gen.to_spec()) == gen
 
 
 def test_motor_columns_name_both_motors(vsa_robot):

@@ -42,7 +42,7 @@ _LAZY = {
     "Robot": "model.robot",
     "Spring": "model.springs", "LinearSpring": "model.springs",
     "PolynomialSpring": "model.springs", "SinhSpring": "model.springs",
-    "TabulatedSpring": "model.springs", "AntagonisticPair": "model.springs",
+    "TabulatedSpring": "model.springs", "AntagonisticPair": "model.pairs",
     "PlanOptions": "options", "plan": "planner",
     "Plan": "result", "Status": "result", "Certificate": "result",
     "SampledTrajectory": "result", "Verification": "result", "Infeasibility": "result",
@@ -79,8 +79,9 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .core.constraints import Bound, Bounds, Method
     from .core.quantities import Quantity
     from .model.robot import Robot
-    from .model.springs import (AntagonisticPair, LinearSpring, PolynomialSpring,
-                                SinhSpring, Spring, TabulatedSpring)
+    from .model.pairs import AntagonisticPair
+    from .model.springs import (LinearSpring, PolynomialSpring, SinhSpring, Spring,
+                                TabulatedSpring)
     from .options import PlanOptions
     from .path import CartesianPath, EndClusteredPath, Path, SplinePath, StraightPath
     from .path.segments import JoinedPath

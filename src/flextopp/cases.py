@@ -11,7 +11,8 @@ from .core.constraints import Bound, Bounds
 from .errors import RobotModelError
 from .path import Path, StraightPath
 from .model.robot import Robot
-from .model.springs import QBMOVE_A, QBMOVE_K, AntagonisticPair
+from .model.pairs import AntagonisticPair
+from .model.springs import QBMOVE_A, QBMOVE_K
 
 __all__ = ["BuiltinCase", "BUILTIN_NAMES", "load_robot", "load_case", "qbmove_presets"]
 

@@ -32,7 +32,8 @@ import pinocchio as pin
 from .errors import InvalidInputError
 from .core.quantities import Quantity
 from .model.robot import Robot
-from .model.springs import AntagonisticPair, Spring, check_springs
+from .model.pairs import AntagonisticPair
+from .model.springs import Spring, check_springs
 from .result import PEAK_TOLERANCE, Plan, SampledTrajectory
 from .verify import normalised
 

@@ -17,7 +17,7 @@ Tables and keys::
     [robot.spring]  law = "linear" | "polynomial" | "sinh" | "qbmove" | "vsa" | "pair" |
               "table" and its parameters (vsa: the qbmove's pair with its two motors), for
               every joint; or [robot.spring.<joint>] tables, one per joint
-              named (the others keep their linear K): :func:`flextopp.model.springs.
+              named (the others keep their linear K): :func:`flextopp.model.spring_specs.
               spring_from_spec`; a joint's spring replaces its ``stiffness``
     [path]    type = "builtin" (the built-in robot's path; the default)
               type = "straight":  start, end
@@ -57,7 +57,8 @@ from ..core.path_constraints import Constraint as PathConstraint
 from ..core.quantities import Quantity
 from ..errors import InvalidInputError
 from ..model.robot import Robot, check_joint_vector
-from ..model.springs import LinearSpring, Spring, spring_from_spec
+from ..model.spring_specs import spring_from_spec
+from ..model.springs import LinearSpring, Spring
 from .tomllines import KeyPath, key_lines
 from ..options import PlanOptions
 from ..path import CartesianPath, Path, SplinePath, StraightPath

@@ -27,7 +27,8 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from ..model.robot import Robot
-from ..model.springs import AntagonisticPair, Spring
+from ..model.pairs import AntagonisticPair
+from ..model.springs import Spring
 from .dynamics import ProjectedDynamics
 from .monomials import FACTORS, INDEX, MONOMIALS
 from .quantities import LinearForm, Quantity, evaluate_forms, linear_form

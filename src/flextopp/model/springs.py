@@ -22,7 +22,9 @@ x = h(tau) by the inverse-function rule (:func:`inverse_jet`).
 
 The inverse is analytic for the linear and sinh laws; otherwise a safeguarded Newton
 iteration (bracketed, with bisection when a step leaves the bracket) to
-:data:`NEWTON_TOL` relative in x.
+:data:`NEWTON_TOL` relative in x.  Two motors per joint, each with its own spring:
+:class:`flextopp.model.pairs.AntagonisticPair`; springs from case-file tables:
+:func:`flextopp.model.spring_specs.spring_from_spec`.
 """
 
 from __future__ import annotations
@@ -36,9 +38,8 @@ import numpy as np
 from ..errors import InvalidInputError
 
 __all__ = ["Spring", "LinearSpring", "PolynomialSpring", "SinhSpring", "TabulatedSpring",
-           "AntagonisticPair", "QBMOVE_K", "QBMOVE_A",
-           "check_springs",
-           "inverse_jet", "spring_from_spec", "NEWTON_TOL"]
+           "QBMOVE_K", "QBMOVE_A", "check_springs", "inverse_jet", "newton_inverse", "positive",
+           "NEWTON_TOL"]
 
 #: the Newton inverse stops when a step changes x by at most this, relative to
 #: max(1, |x|) (a few ulps: the rows of the solvers are exact to ~1e-15 relative too)
@@ -92,7 +93,7 @@ class Spring:
 
     def inverse(self, tau: np.ndarray) -> np.ndarray:
         """x = h(tau), the motor-minus-link angle that gives the elastic torque tau."""
-        return _newton_inverse(self, np.asarray(tau, dtype=float))
+        return newton_inverse(self, np.asarray(tau, dtype=float))
 
     def guess(self, tau: np.ndarray) -> np.ndarray:
         """A first x for the Newton inverse: tau / psi'(0)."""
@@ -131,7 +132,7 @@ def inverse_jet(spring: Spring, tau: np.ndarray, order: int = 4) -> np.ndarray:
     return out
 
 
-def _newton_inverse(spring: Spring, tau: np.ndarray) -> np.ndarray:
+def newton_inverse(spring: Spring, tau: np.ndarray) -> np.ndarray:
     """Safeguarded Newton for psi(x) = tau, elementwise, from ``spring.guess(tau)``: every
     iterate tightens the bracket [lo, hi] (psi(lo) <= tau <= psi(hi), found from the signs
     of the residuals, psi being increasing), a step that would leave a known bracket is
@@ -166,7 +167,7 @@ def _newton_inverse(spring: Spring, tau: np.ndarray) -> np.ndarray:
     return np.where(done, x, np.nan).reshape(t.shape)
 
 
-def _positive(name: str, value: float, joint: str | None) -> float:
+def positive(name: str, value: float, joint: str | None) -> float:
     v = float(value)
     if not (math.isfinite(v) and v > 0):
         raise InvalidInputError(name, "must be a positive finite number", joint=joint,
@@ -182,7 +183,7 @@ class LinearSpring(Spring):
     kind: str = field(default="linear", init=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "K", _positive("robot.spring.stiffness", self.K, None))
+        object.__setattr__(self, "K", positive("robot.spring.stiffness", self.K, None))
 
     def psi(self, x: np.ndarray, order: int = 0) -> np.ndarray:
         x = np.asarray(x, dtype=float)
@@ -325,8 +326,8 @@ class SinhSpring(Spring):
     kind: str = field(default="sinh", init=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "gain", _positive("robot.spring.gain", self.gain, None))
-        object.__setattr__(self, "rate", _positive("robot.spring.rate", self.rate, None))
+        object.__setattr__(self, "gain", positive("robot.spring.gain", self.gain, None))
+        object.__setattr__(self, "rate", positive("robot.spring.rate", self.rate, None))
 
     @classmethod
     def antagonistic(cls, k: float, a: float, preset: float) -> "SinhSpring":
@@ -393,124 +394,6 @@ class SinhSpring(Spring):
 
     def to_spec(self) -> dict[str, Any]:
         return {"law": "sinh", "gain": self.gain, "rate": self.rate}
-
-
-@dataclass(frozen=True)
-class AntagonisticPair(Spring):
-    """A variable-stiffness actuator of the qbmove kind: two motors per joint, each coupled
-    to the link by its own spring phi (``spring``, a law of x_i = theta_i - q), the motors
-    at theta_{1,2} = theta_eq +- ``preset``.  Seen from the link it is one spring of
-    x = theta_eq - q, psi(x) = phi(x + p) + phi(x - p) (for phi = k sinh(a x):
-    2 k cosh(a p) sinh(a x), whose inverse is closed); the robot then has two motor columns
-    for this joint (:attr:`Robot.motor_names`), motor i with torque
-    B theta_i'' + phi(theta_i - q)."""
-
-    spring: Spring
-    preset: float                       #: p, rad
-    kind: str = field(default="pair", init=False)
-    _link: Any = field(default=None, init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.spring, Spring) or isinstance(self.spring, AntagonisticPair):
-            raise InvalidInputError("robot.spring.spring", "expected the law of one of the "
-                                    "pair's springs", value=type(self.spring).__name__)
-        p = float(self.preset)
-        if not math.isfinite(p) or p < 0:
-            raise InvalidInputError("robot.spring.preset", "must be a non-negative number "
-                                    "(rad)", value=self.preset)
-        object.__setattr__(self, "preset", p)
-        if isinstance(self.spring, SinhSpring):
-            sp = self.spring
-            link: Spring | None = SinhSpring(2.0 * sp.gain * math.cosh(sp.rate * p), sp.rate)
-        else:
-            link = None
-        object.__setattr__(self, "_link", link)
-
-    @classmethod
-    def qbmove(cls, preset: float, k: float = QBMOVE_K, a: float = QBMOVE_A
-               ) -> "AntagonisticPair":
-        """The qbmove's pair (docs/reference-robots.md): springs k sinh(a x_i)."""
-        return cls(SinhSpring(k, a), preset)
-
-    @property
-    def motors(self) -> int:
-        return 2
-
-    def psi(self, x: np.ndarray, order: int = 0) -> np.ndarray:
-        if self._link is not None:
-            return self._link.psi(x, order)
-        x = np.asarray(x, dtype=float)
-        p = self.preset
-        return self.spring.psi(x + p, order) + self.spring.psi(x - p, order)
-
-    def psi_expr(self, x: Any, order: int = 0) -> Any:
-        if self._link is not None:
-            return self._link.psi_expr(x, order)
-        p = self.preset
-        return self.spring.psi_expr(x + p, order) + self.spring.psi_expr(x - p, order)
-
-    def energy(self, x: np.ndarray) -> np.ndarray:
-        """Both springs' energy less their energy at x = 0 (the preset's own)."""
-        x = np.asarray(x, dtype=float)
-        p, e = self.preset, self.spring.energy
-        return e(x + p) + e(x - p) - (e(np.array(p)) + e(np.array(-p)))
-
-    def inverse_expr(self, tau: Any, order: int = 0) -> Any:
-        return None if self._link is None else self._link.inverse_expr(tau, order)
-
-    def scaled(self, factor: float) -> "AntagonisticPair":
-        return AntagonisticPair(self.spring.scaled(factor), self.preset)
-
-    def inverse(self, tau: np.ndarray) -> np.ndarray:
-        if self._link is not None:
-            return self._link.inverse(tau)
-        return _newton_inverse(self, np.asarray(tau, dtype=float))
-
-    def jet(self, tau: np.ndarray, order: int = 4) -> np.ndarray:
-        if self._link is not None:
-            return self._link.jet(tau, order)
-        return inverse_jet(self, np.asarray(tau, dtype=float), order)
-
-    def offset(self, side: int) -> float:
-        """theta_i - theta_eq of motor ``side`` (+1: motor 1, -1: motor 2)."""
-        return side * self.preset
-
-    def motor_torque(self, x: np.ndarray, side: int) -> np.ndarray:
-        """phi(x + side p): the spring torque of motor ``side`` at x = theta_eq - q."""
-        return self.spring.psi(np.asarray(x, dtype=float) + side * self.preset)
-
-    def motor_jet(self, tau: np.ndarray, side: int, order: int = 2) -> np.ndarray:
-        """sigma(tau) = phi(h(tau) + side p), the spring torque of motor ``side`` at the
-        link's elastic torque tau, and its derivatives up to ``order`` (<= 2):
-        sigma' = phi'(.) h', sigma'' = phi''(.) h'^2 + phi'(.) h''."""
-        return self.motor_jet_from(self.jet(tau, min(order, 2)), side, order)
-
-    def motor_jet_from(self, h: np.ndarray, side: int, order: int = 2) -> np.ndarray:
-        """:meth:`motor_jet` from h and its derivatives at tau (``h[:order + 1]``)."""
-        y = h[0] + side * self.preset
-        out = np.empty((order + 1,) + np.shape(h[0]))
-        out[0] = self.spring.psi(y)
-        if order >= 1:
-            d1 = self.spring.psi(y, 1)
-            out[1] = d1 * h[1]
-        if order >= 2:
-            out[2] = self.spring.psi(y, 2) * h[1] ** 2 + d1 * h[2]
-        return out
-
-    def motor_expr(self, x: Any, side: int) -> Any:
-        """phi(x + side p) for a CasADi expression x = theta_eq - q (the IPOPT NLP)."""
-        return self.spring.psi_expr(x + side * self.preset, 0)
-
-    def describe(self) -> str:
-        each = self.spring.describe().split(" (K at rest")[0]
-        return (f"antagonistic pair, two motors at +-{self.preset:g} rad, each spring "
-                f"{each} (K at rest {self.rest_stiffness:g} N*m/rad)")
-
-    def to_spec(self) -> dict[str, Any]:
-        sp = self.spring
-        if isinstance(sp, SinhSpring):
-            return {"law": "vsa", "k": sp.gain, "a": sp.rate, "preset": self.preset}
-        return {"law": "pair", "spring": sp.to_spec(), "preset": self.preset}
 
 
 @dataclass(frozen=True)
@@ -629,64 +512,6 @@ class TabulatedSpring(Spring):
     def to_spec(self) -> dict[str, Any]:
         return {"law": "table", "deflection": list(self.deflection),
                 "torque": list(self.torque)}
-
-
-_LAWS = ("linear", "polynomial", "sinh", "qbmove", "vsa", "pair", "table")
-
-
-def spring_from_spec(spec: dict[str, Any], joint: str | None = None) -> Spring:
-    """A spring from its case-file table: ``law`` = linear (stiffness), polynomial
-    (coefficients), sinh (gain, rate), qbmove (k, a, preset: an antagonistic sinh pair at a
-    fixed preset, driven by one motor: the pair's common mode), vsa (k, a, preset: the same
-    pair with its two motors, :class:`AntagonisticPair`), pair (spring: another law's table,
-    preset: two motors, each with that spring) or table (deflection, torque)."""
-    law = spec.get("law")
-    keys = {"linear": {"stiffness"}, "polynomial": {"coefficients"}, "sinh": {"gain", "rate"},
-            "qbmove": {"k", "a", "preset"}, "vsa": {"k", "a", "preset"},
-            "pair": {"spring", "preset"}, "table": {"deflection", "torque"}}
-    if law not in keys:
-        raise InvalidInputError("robot.spring.law", f"unknown spring law; use one of "
-                                f"{list(_LAWS)}", joint=joint, value=law)
-    given = set(spec) - {"law"}
-    if given != keys[law]:
-        missing, extra = sorted(keys[law] - given), sorted(given - keys[law])
-        what = (f"missing {missing}" if missing else "") + \
-               ("; " if missing and extra else "") + (f"unknown {extra}" if extra else "")
-        raise InvalidInputError("robot.spring", f"law {law!r} takes {sorted(keys[law])}: "
-                                f"{what}", joint=joint, value=sorted(given))
-    try:
-        if law == "linear":
-            return LinearSpring(spec["stiffness"])
-        if law == "polynomial":
-            return PolynomialSpring(tuple(spec["coefficients"]))
-        if law == "sinh":
-            return SinhSpring(spec["gain"], spec["rate"])
-        if law in ("qbmove", "vsa"):
-            k = _positive("robot.spring.k", spec["k"], joint)
-            a = _positive("robot.spring.a", spec["a"], joint)
-            p = float(spec["preset"])
-            if not math.isfinite(p) or p < 0:
-                raise InvalidInputError("robot.spring.preset", "must be a non-negative "
-                                        "number (rad)", joint=joint, value=spec["preset"])
-            if law == "vsa":
-                return AntagonisticPair(SinhSpring(k, a), p)
-            return SinhSpring.antagonistic(k, a, p)
-        if law == "pair":
-            inner = spec["spring"]
-            if not isinstance(inner, dict) or inner.get("law") in ("pair", "vsa", "qbmove"):
-                raise InvalidInputError("robot.spring.spring", "expected the table of one "
-                                        "spring of the pair (linear, polynomial, sinh or "
-                                        "table)", joint=joint, value=inner)
-            return AntagonisticPair(spring_from_spec(inner, joint), spec["preset"])
-        return TabulatedSpring(tuple(spec["deflection"]), tuple(spec["torque"]))
-    except InvalidInputError as exc:
-        if exc.joint is None and joint is not None:
-            raise InvalidInputError(exc.field, exc.message, joint=joint,
-                                    value=exc.value) from None
-        raise
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError("robot.spring", f"bad parameters for law {law!r}: {exc}",
-                                joint=joint, value=spec) from None
 
 
 def check_springs(springs: Sequence[Spring], joint_names: Sequence[str]) -> tuple[Spring, ...]:
