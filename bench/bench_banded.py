@@ -16,7 +16,7 @@ import time
 
 from threadpoolctl import threadpool_limits
 
-from flextopp.solvers import banded
+from flextopp.solvers import banded_nlp
 from flextopp.solvers.banded import BandedSolver
 from flextopp.solvers.ipopt import solver_for
 from common import first_nlp, write_section
@@ -32,7 +32,7 @@ def one_case(name: str, method: str, N: int, repeat: int = REPEAT) -> dict:
     t = time.perf_counter()
     ip = solver_for(grid, u, canon)
     ip_setup = time.perf_counter() - t
-    banded._CACHE.clear()                   # time the banded solver's structure too
+    banded_nlp.STRUCTURE_CACHE.clear()      # time the banded solver's structure too
     t = time.perf_counter()
     bd = BandedSolver(grid, u)
     bd_setup = time.perf_counter() - t

@@ -300,14 +300,14 @@ def test_bound_continuation_where_phase_1_fails():
     # forced on the same NLP.  IPOPT alone ran into the 60 s time limit on this NLP, so the
     # check is that IPOPT started at the banded point (options that keep a start) stays at
     # the same T: a KKT point of IPOPT's own NLP
-    from flextopp.solvers import _banded_kernels, banded
+    from flextopp.solvers import _banded_kernels, banded_nlp
     c, method, _, path, bounds = _bench_case(204)
     tr = transcribe(c.robot, path, bounds, method, options=ft.PlanOptions(grid=150))
     assert tr.kappa() == 0.0                       # no constant start is feasible
     solver = BandedSolver(tr.grid, tr.u)
     bd = solver.solve(tr.canon, tr.constant_guess())
     assert bd.outcome is SolveOutcome.OPTIMAL, bd.message
-    main = banded._MainNLP(solver._st, banded._Rows(solver._st, tr.canon))
+    main = banded_nlp.MainNLP(solver._st, banded_nlp.Rows(solver._st, tr.canon))
     solver._iters, solver._deadline = 0, float("inf")
     with _banded_kernels.blas_single_thread():
         outcome, cc, msg = solver._continuation(main, "forced by the test")
