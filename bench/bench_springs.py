@@ -19,7 +19,7 @@ from threadpoolctl import threadpool_limits
 
 import flextopp as ft
 from flextopp.model.springs import PolynomialSpring, SinhSpring, TabulatedSpring
-from common import DOCS, write_section
+from common import DOCS, executed_error_panel, write_section
 
 #: the qbmove's springs (docs/reference-robots.md)
 QB_K, QB_A = 0.0019, 8.9992
@@ -135,16 +135,9 @@ def _figure(case, lin, own, on_nl, on_own, ps, Ts) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
-    for r, p, lab, st in ((on_nl, lin, "plan for linear springs", "-"),
-                          (on_own, own, "plan for the sinh springs", "--")):
-        ref = p.sample(1000.0)
-        m = min(len(ref.t), len(r.t))
-        err = np.abs(r.signals["q"][:m] - ref.q[:m]).max(axis=1)
-        ax[0].semilogy(r.t[:m], np.maximum(err, 1e-9), st, label=lab)
-    ax[0].set_xlabel("t [s]")
-    ax[0].set_ylabel("max |q - q_planned| [rad]")
-    ax[0].set_title("executed on the qbmove's sinh springs")
-    ax[0].legend()
+    executed_error_panel(ax[0], ((on_nl, lin, "plan for linear springs", "-"),
+                                 (on_own, own, "plan for the sinh springs", "--")),
+                         "executed on the qbmove's sinh springs")
     ax[1].plot(ps, Ts, "o-")
     ax[1].axhline(lin.duration, color="gray", ls=":", label="linear model, paper's K")
     ax[1].set_xlabel("constant preset p [rad]")

@@ -19,7 +19,7 @@ from threadpoolctl import threadpool_limits
 
 import flextopp as ft
 from flextopp.model.springs import QBMOVE_A, QBMOVE_K, SinhSpring
-from common import DOCS, write_section
+from common import DOCS, executed_error_panel, write_section
 
 PRESETS = [round(float(p), 3) for p in np.arange(0.20, 0.751, 0.05)]
 
@@ -126,16 +126,9 @@ def _figure(linear, own, on_pair, on_own, df) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(1, 3, figsize=(15, 3.6))
-    for r, pl, lab, st in ((on_pair, linear, "(a) plan for linear springs", "-"),
-                           (on_own, own, "(b) plan for the pair", "--")):
-        ref = pl.sample(1000.0)
-        m = min(len(ref.t), len(r.t))
-        err = np.abs(r.signals["q"][:m] - ref.q[:m]).max(axis=1)
-        ax[0].semilogy(r.t[:m], np.maximum(err, 1e-9), st, label=lab)
-    ax[0].set_xlabel("t [s]")
-    ax[0].set_ylabel("max |q - q_planned| [rad]")
-    ax[0].set_title("executed on qbmove-2dof (two motors per joint)")
-    ax[0].legend(fontsize=8)
+    executed_error_panel(ax[0], ((on_pair, linear, "(a) plan for linear springs", "-"),
+                                 (on_own, own, "(b) plan for the pair", "--")),
+                         "executed on qbmove-2dof (two motors per joint)", fontsize=8)
     tr = own.sample(1000.0)
     for c, (nm, st) in enumerate(zip(own.robot.motor_names, ("-", "-.", "-", "-."))):
         ax[1].plot(tr.t, tr.signals["motor_torque"][:, c], st, label=nm,

@@ -36,3 +36,18 @@ def first_nlp(name: str, method: str, N: int) -> Transcription:
     """The first NLP that ``plan()`` solves for a built-in case."""
     c = ft.load_case(name)
     return transcribe(c.robot, c.path, c.bounds, method, options=ft.PlanOptions(grid=N))
+
+
+def executed_error_panel(ax, runs, title: str, fontsize: float | None = None) -> None:
+    """The panel of the spring benchmarks' figures: for each (executed result, the plan it
+    executed, label, line style) the largest link error |q - q_planned| over time."""
+    import numpy as np
+    for r, p, lab, st in runs:
+        ref = p.sample(1000.0)
+        m = min(len(ref.t), len(r.t))
+        err = np.abs(r.signals["q"][:m] - ref.q[:m]).max(axis=1)
+        ax.semilogy(r.t[:m], np.maximum(err, 1e-9), st, label=lab)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("max |q - q_planned| [rad]")
+    ax.set_title(title)
+    ax.legend(fontsize=fontsize)
