@@ -376,7 +376,8 @@ def _coarse_duration(robot: Robot, path: Path, bounds: Bounds, method: Method | 
     o = replace(opts, grid=max(8, opts.intervals // 2), bound=False,
                 solver="local" if opts.solver == "global" else opts.solver)
     tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=o,
-                            start=ends[0], end=ends[1], constraints=cons), deadline=deadline)
+                            start=ends[0], end=ends[1], constraints=cons, check=False),
+                 deadline=deadline)
     sol = _local_solve(tr, tr.constant_guess(), tr.time_scale(), tol=COARSE_TOL)
     if sol.outcome is not SolveOutcome.OPTIMAL:
         return None, sol.effort
@@ -393,7 +394,8 @@ def _coarse_remainder(robot: Robot, path: Path, bounds: Bounds, method: Method |
     o = replace(opts, grid=AUTO_START, bound=False,
                 solver="local" if opts.solver == "global" else opts.solver)
     tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=o,
-                            start=ends[0], end=ends[1], constraints=cons), deadline=deadline)
+                            start=ends[0], end=ends[1], constraints=cons, check=False),
+                 deadline=deadline)
     rem = remainder_problem(tr, stride=2)
     if rem is None:
         return None, Effort()

@@ -289,11 +289,14 @@ def verify_plan(plan: Plan, resampled: Resampling | None = None) -> Verification
     # the path given to plan() (a re-plan covers its part span = [s0, s1])
     s = plan.span[0] + (plan.span[1] - plan.span[0]) * plan.path.phi(u)
     peaks, where, when, active = {}, {}, {}, {}
-    for key, r in resampled.norm.items():        # every bounded quantity, normalised
+    at = {key: np.argmax(r, axis=0) for key, r in resampled.norm.items()}
+    # the time of every peak, one evaluation of t(u) for all of them
+    t_all = plan.b.time(u[np.concatenate(list(at.values()))]) if at else np.zeros(0)
+    edges = np.cumsum([0] + [a.size for a in at.values()])
+    for k, (key, r) in enumerate(resampled.norm.items()):   # every bounded quantity
         peaks[key] = r.max(axis=0)
-        at = np.argmax(r, axis=0)
-        where[key] = s[at]
-        when[key] = plan.b.time(u[at])
+        where[key] = s[at[key]]
+        when[key] = t_all[edges[k]:edges[k + 1]]
         active[key] = [_ranges(s, r[:, i] >= ACTIVE) for i in range(r.shape[1])]
     return Verification(peaks=peaks, where_s=where, where_t=when,
                         constrained=tuple(q.value for q in plan.constrained

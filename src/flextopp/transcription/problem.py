@@ -341,12 +341,15 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
                extra: Iterable[Quantity | str] = (),
                options: PlanOptions | None = None, start: PathState | None = None,
                end: PathState | None = None,
-               constraints: Iterable[PathConstraint] = ()) -> Transcription:
+               constraints: Iterable[PathConstraint] = (),
+               check: bool = True) -> Transcription:
     """Validate the inputs (typed errors) and build the problem's :class:`Transcription`.
 
     ``start``/``end``: the boundary states in the coordinate of ``path`` (rest if None); an
     end in motion gets contact order 1 in the re-timing and its equality rows
-    (:mod:`flextopp.transcription.boundary`)."""
+    (:mod:`flextopp.transcription.boundary`).  ``check``: the path's checks (joint limits
+    at 8 N + 1 points, regularity); off where the same path was checked on a grid at least
+    twice as fine, whose points include these."""
     t0 = time.perf_counter()
     opts = (options or PlanOptions()).validated()
     method = Method.parse(method)
@@ -359,7 +362,8 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
         raise PathError("path", f"path has {path.n} joints, robot {robot.name} has {robot.n}",
                         value=path.n)
     check_s(np.array([0.0, 1.0]))
-    check_path(robot, path, opts.intervals, joint_limits=opts.check_joint_limits)
+    if check:   # (off for a coarser grid of a path already checked on a finer one)
+        check_path(robot, path, opts.intervals, joint_limits=opts.check_joint_limits)
     bounds = bounds.validated(robot)
     try:
         extra_q = [Quantity(q) for q in extra]

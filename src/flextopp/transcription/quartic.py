@@ -16,6 +16,8 @@ smooth integral and a 4-point Gauss rule per interval integrates it to ~1e-9 rel
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +30,16 @@ __all__ = ["Grid", "PiecewiseQuartic", "state_maps", "continuity_matrix", "quart
 GAUSS_POINTS = 4
 _FACT = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
 
+
+
+@functools.lru_cache(maxsize=8)
+def _leggauss(points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on [-1, 1] (computed once per rule: NumPy's
+    eigenvalue solve costs ~0.3 ms a call, read-only arrays)."""
+    x, w = np.polynomial.legendre.leggauss(points)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
 
 @dataclass(frozen=True)
 class Grid:
@@ -61,7 +73,7 @@ class Grid:
 
     def gauss(self, points: int = GAUSS_POINTS) -> tuple[np.ndarray, np.ndarray]:
         """Gauss-Legendre points and weights on every interval (flattened)."""
-        x, w = np.polynomial.legendre.leggauss(points)
+        x, w = _leggauss(points)
         h = self.h[:, None]
         u = self.u[:-1, None] + h * (x[None, :] + 1) / 2
         return u.ravel(), (h * w[None, :] / 2).ravel()
@@ -172,7 +184,7 @@ class PiecewiseQuartic:
         u = np.asarray(u, dtype=float)
         tn = self.time_at_nodes(points)
         j, tau = self.grid.locate(u)
-        x, w = np.polynomial.legendre.leggauss(points)
+        x, w = _leggauss(points)
         ug = self.grid.u[j][:, None] + tau[:, None] * (x[None, :] + 1) / 2
         b = self._derivatives(ug.ravel(), 1)[0].reshape(ug.shape)
         return tn[j] + (tau[:, None] * w[None, :] / 2 / np.sqrt(b)).sum(axis=1)

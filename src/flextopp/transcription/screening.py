@@ -104,7 +104,11 @@ def _check_regular(path: Path) -> None:
     if scale == 0.0:
         raise PathError("path", "the path does not move (q'(s) = 0 everywhere)")
     inner = np.arange(1, s.size - 1)
-    local = inner[(norm[inner] <= norm[inner - 1]) & (norm[inner] <= norm[inner + 1])]
+    # sampled local minima; a run of equal samples (|q'| constant, e.g. a straight line in
+    # joint space) is none: nothing dips between samples that tie exactly
+    left, right = norm[inner - 1], norm[inner + 1]
+    here = norm[inner]
+    local = inner[(here <= left) & (here <= right) & ((here < left) | (here < right))]
     apart = np.flatnonzero(np.einsum("ij,ij->i", d[:-1], d[1:]) < 0)
     centre = np.unique(np.concatenate([local, apart, apart + 1, [0, s.size - 1]]))
     h = s[1] - s[0]
