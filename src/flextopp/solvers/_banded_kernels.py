@@ -17,6 +17,11 @@ NumPy error model (``error_model="numpy"``): no zero-division checks inside the 
 iterates never divide by zero; an inf or NaN is rejected by the line search).  The fused
 kernels at the end (``main_values``, ``linearize``, ``band_factor``, ``newton_pair`` ...)
 make one call of each stage of an iteration of the main NLP.
+
+The module is longer than the others (~870 lines) on purpose: the kernels share small
+``@njit`` helpers that numba inlines into each of them, and they are compiled into one
+on-disk cache; split across modules they would be loaded, and on a fresh install compiled,
+module by module.
 """
 
 from __future__ import annotations

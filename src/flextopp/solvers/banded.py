@@ -37,6 +37,12 @@ A re-solve of the same NLP with rows added at new evaluation points (the planner
 refinement) starts warm: :class:`WarmStart` (``LocalSolution.warm``) carries the final
 iterate, the rows shared with the new NLP keep their slacks and multipliers, the added ones
 start centred for a small mu (docs/method.md, section 9).
+
+The problem it solves (structure, rows, the main and phase-1 NLPs and their Newton systems)
+is :mod:`flextopp.solvers.banded_nlp`.  This module is above 600 lines because of
+:meth:`BandedSolver._ipm`, the filter line-search loop, one function of ~250 lines whose
+steps (the barrier update, the direction, the line search with its second-order
+corrections, the acceptance) share the iterate's arrays as loop variables.
 """
 
 from __future__ import annotations
