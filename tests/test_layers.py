@@ -267,6 +267,45 @@ def test_import_flextopp_loads_no_heavy_dependency():
     assert out == "[]"
 
 
+def test_a_plan_on_a_straight_path_does_not_import_scipy_interpolate():
+    # the command line's start: scipy.interpolate (and scipy.optimize behind it) cost
+    # ~0.4 s to import; the banded solver's B-spline maps are flextopp's own
+    code = ("import sys, flextopp as ft; c = ft.load_case('qb-2dof'); "
+            "p = ft.plan(c.robot, c.path, c.bounds, 'ed', options=ft.PlanOptions(grid=20)); "
+            "print(p.ok, 'scipy.interpolate' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "True False"
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 4, 5])
+def test_b_spline_design_matrix_is_scipys(k):
+    # flextopp's de Boor design matrix against SciPy's BSpline.design_matrix (the
+    # independent implementation), clamped knots with an interior repeated knot, points at
+    # every knot and at both ends: the same to the last bit (the same recurrence in the same
+    # order, so that the banded solver's plans are bit-identical to those built on SciPy's);
+    # and the quartic maps' derivatives against BSpline's own derivatives (round-off of the
+    # differentiation recurrence: 1e-15 of the largest entry, times 10)
+    from scipy.interpolate import BSpline
+
+    from flextopp.transcription.quartic import design_matrix, spline_maps
+    rng = np.random.default_rng(k)
+    inner = np.sort(rng.uniform(0, 1, 9))
+    u = np.sort(np.concatenate([[0.0], inner, [inner[4]], [1.0]]))
+    t = np.concatenate([[0.0] * k, u, [1.0] * k])
+    x = np.concatenate([rng.uniform(0, 1, 300), u])
+    np.testing.assert_array_equal(design_matrix(x, t, k).toarray(),
+                                  BSpline.design_matrix(x, t, k).toarray())
+    if k == 4:
+        g = np.unique(u)
+        t4 = np.concatenate([[0.0] * 4, g, [1.0] * 4])
+        basis = BSpline(t4, np.eye(t4.size - 5), 4)
+        for d, M in enumerate(spline_maps(g, x, 4)):
+            ref = basis(x, nu=d)
+            np.testing.assert_allclose(M.toarray(), ref, rtol=0,
+                                       atol=1e-15 * np.abs(ref).max() * 10)
+
+
 def test_mccormick_rows_hold_for_the_product_and_are_tight_at_the_corners():
     # the envelope of w = x y on a box (relaxation builder alone, no LP): every (x, y, x y)
     # of the box satisfies its rows (validity), and at a corner the two lower (or upper)

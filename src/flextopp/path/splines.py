@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.interpolate import BSpline, make_interp_spline
 
 from ..errors import PathError
 from .base import MAX_ORDER, as_waypoints, check_s
+
+if TYPE_CHECKING:  # pragma: no cover
+    from scipy.interpolate import BSpline
 
 __all__ = ["SplinePath", "StraightPath"]
 
@@ -51,6 +54,9 @@ class SplinePath:
                                 value=u.tolist())
         object.__setattr__(self, "waypoints", w)
         object.__setattr__(self, "knots_s", u)
+        # (imported here: scipy.interpolate costs ~0.4 s to import, and a plan on a
+        # straight line or a re-timed plan of its own never needs it)
+        from scipy.interpolate import make_interp_spline
         spl = make_interp_spline(u, w, k=self.degree)
         object.__setattr__(self, "_spl", [spl.derivative(k) if k else spl
                                           for k in range(MAX_ORDER + 1)])
@@ -61,7 +67,7 @@ class SplinePath:
 
     def __call__(self, s: np.ndarray, order: int = 0) -> np.ndarray:
         s = check_s(s, order)
-        spl: BSpline = self._spl[order]  # type: ignore[attr-defined]
+        spl: "BSpline" = self._spl[order]  # type: ignore[attr-defined]
         return np.asarray(spl(s))
 
 

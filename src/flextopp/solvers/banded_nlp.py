@@ -11,14 +11,13 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.interpolate import BSpline
 
 from ..cache import BoundedCache
 from ..core.constraints import CanonicalConstraint
 from ..core.elastic import SpringForm, SpringRows
 from ..core.monomials import INDEX
 from ..errors import InvalidInputError
-from ..transcription.quartic import Grid, state_maps
+from ..transcription.quartic import Grid, spline_maps, state_maps
 from . import _banded_kernels as K
 from .base import B_MIN, SolveOutcome
 
@@ -51,26 +50,6 @@ class Structure:
     wG: np.ndarray         # (G,) Gauss weights [u]
     node_maps: tuple[sp.csr_matrix, ...]   # c -> (b, a1, a2, a3) at the nodes, w at mids
     fitG: sp.csr_matrix    # z -> b at the Gauss points (start point fit)
-
-
-def spline_maps(u: np.ndarray, x: np.ndarray, dmax: int) -> list[sp.csr_matrix]:
-    """Sparse maps c -> d-th derivative at x of the quartic B-spline with coefficients c on
-    the knots u (5-fold at the ends), d = 0..dmax.  Derivatives by the exact recurrence on
-    the coefficients (a degree-(4 - d) spline on the inner knots), so no dense basis."""
-    k = 4
-    t = np.concatenate([[u[0]] * k, u, [u[-1]] * k])
-    n = t.size - k - 1
-    D = sp.identity(n, format="csr")
-    out = []
-    tt, kk = t, k
-    for d in range(dmax + 1):
-        if d > 0:
-            m = tt.size - kk - 1
-            f = kk / (tt[kk + 1: kk + m] - tt[1: m])
-            D = (sp.diags([-f, f], [0, 1], shape=(m - 1, m), format="csr") @ D).tocsr()
-            tt, kk = tt[1:-1], kk - 1
-        out.append(sp.csr_matrix(BSpline.design_matrix(x, tt, kk) @ D))
-    return out
 
 
 def blocks(maps: list[sp.csr_matrix], col: np.ndarray) -> np.ndarray:

@@ -17,15 +17,13 @@ smooth integral and a 4-point Gauss rule per interval integrates it to ~1e-9 rel
 from __future__ import annotations
 
 import functools
-
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.interpolate import BSpline
 
 __all__ = ["Grid", "PiecewiseQuartic", "state_maps", "continuity_matrix", "quartic_basis",
-           "GAUSS_POINTS"]
+           "design_matrix", "spline_maps", "GAUSS_POINTS"]
 
 GAUSS_POINTS = 4
 _FACT = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
@@ -114,17 +112,69 @@ def continuity_matrix(grid: Grid) -> sp.csr_matrix:
     return sp.vstack(blocks).tocsr()
 
 
+def design_matrix(x: np.ndarray, t: np.ndarray, k: int) -> sp.csr_matrix:
+    """(len(x), len(t) - k - 1) values of the degree-k B-splines on the knots t at the
+    points x in [t[k], t[-k-1]] (a point on the last knot in the last non-empty interval):
+    in each interval the k + 1 non-zero ones by de Boor's recurrence, all points at once; SciPy's ``BSpline.design_matrix`` without
+    importing ``scipy.interpolate``."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    n = t.size - k - 1
+    # the interval t[i] <= x < t[i + 1] with k <= i <= n - 1 (empty intervals skipped)
+    i = np.searchsorted(t, x, side="right") - 1
+    i = np.clip(i, k, n - 1)
+    last = np.flatnonzero(t[k:n + 1] < t[n])          # non-empty intervals
+    i = np.minimum(i, k + int(last[-1]) if last.size else k)
+    m = x.size
+    # de Boor's recurrence in the order of SciPy's evaluate_all_bspl (so its values are
+    # the same to the last bit): h[n] the n-th non-zero B-spline of degree j at x
+    h = np.zeros((m, k + 1))
+    h[:, 0] = 1.0
+    for j in range(1, k + 1):
+        hh = h[:, :j].copy()
+        h[:, 0] = 0.0
+        for nn in range(1, j + 1):
+            xb, xa = t[i + nn], t[i + nn - j]
+            same = xb == xa
+            with np.errstate(divide="ignore", invalid="ignore"):
+                w = np.where(same, 0.0, hh[:, nn - 1] / np.where(same, 1.0, xb - xa))
+            h[:, nn - 1] += w * (xb - x)
+            h[:, nn] = w * (x - xa)
+    N = h
+    cols = (i - k)[:, None] + np.arange(k + 1)[None, :]
+    rows = np.repeat(np.arange(m), k + 1)
+    return sp.csr_matrix((N.ravel(), (rows, cols.ravel())), shape=(m, n))
+
+
+def spline_maps(u: np.ndarray, x: np.ndarray, dmax: int) -> list[sp.csr_matrix]:
+    """Sparse maps c -> d-th derivative at x of the quartic B-spline with coefficients c on
+    the knots u (5-fold at the ends), d = 0..dmax.  Derivatives by the exact recurrence on
+    the coefficients (a degree-(4 - d) spline on the inner knots), so no dense basis."""
+    k = 4
+    t = np.concatenate([[u[0]] * k, u, [u[-1]] * k])
+    n = t.size - k - 1
+    D = sp.identity(n, format="csr")
+    out = []
+    tt, kk = t, k
+    for d in range(dmax + 1):
+        if d > 0:
+            m = tt.size - kk - 1
+            f = kk / (tt[kk + 1: kk + m] - tt[1: m])
+            D = (sp.diags([-f, f], [0, 1], shape=(m - 1, m), format="csr") @ D).tocsr()
+            tt, kk = tt[1:-1], kk - 1
+        out.append(sp.csr_matrix(design_matrix(x, tt, kk) @ D))
+    return out
+
+
 def quartic_basis(grid: Grid) -> sp.csr_matrix:
     """Z with z = Z c: the C^3 piecewise quartics on ``grid`` are exactly the quartic
     B-splines (N + 4 coefficients c, knots at the nodes, 5-fold at the ends).  Written in c
     the continuity equalities hold identically: no free values of a1..a3 where no row
     constrains them (at the two end nodes of the re-timed path every coefficient of a1..a3
     vanishes), which keep a branch-and-bound away from degenerate, badly scaled variables."""
-    k = 4
-    t = np.concatenate([[0.0] * k, grid.u, [1.0] * k])
-    n = t.size - k - 1
-    basis = BSpline(t, np.eye(n), k)
-    Z = np.vstack([basis(grid.u, nu=d) for d in range(4)] + [basis(grid.midpoints(), nu=4)])
+    nodes = spline_maps(grid.u, grid.u, 3)
+    Z = np.vstack([m.toarray() for m in nodes]
+                  + [spline_maps(grid.u, grid.midpoints(), 4)[4].toarray()])
     # round-off below 1e-13 of each row's largest entry is dropped (per row: the rows of
     # a3 and w scale like h^-3 and h^-4, so one threshold for all would drop real entries
     # of b on a non-uniform grid)
