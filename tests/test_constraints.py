@@ -320,3 +320,17 @@ def test_cartesian_table_errors_name_the_key():
         load_case_text(base)
     with pytest.raises(ft.InvalidInputError, match=r"cartesian.0.acceleration .*x > 0"):
         load_case_text(base + "acceleration = [1.0, 0.0, 1.0]\n")
+
+
+def test_cartesian_constraints_pickle_and_enter_a_batch_case_id():
+    # a case with Cartesian bounds goes to Dask workers pickled; its id depends on them
+    import pickle
+
+    from flextopp.app import batch as fb
+    from flextopp.app.casefile import load_case_text
+    base = '[robot]\nbuiltin = "qb-2dof"\n[plan]\ngrid = 30\n[[cartesian]]\nframe = "Tip"\n'
+    a, b = (load_case_text(base + f"speed = {v}\n") for v in (0.2, 0.3))
+    back = pickle.loads(pickle.dumps(a))
+    assert back.constraints[0].spec() == a.constraints[0].spec()
+    ids = [item.id for item in fb.prepare([a, b]).items]
+    assert len(set(ids)) == 2

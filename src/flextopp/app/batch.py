@@ -162,7 +162,9 @@ def _fingerprint(c: CaseFile) -> dict[str, Any]:
             "method": c.method.value, "extra": [q.value for q in c.extra], "options": opts,
             # only a case in motion has them (the ids of rest-to-rest cases stay as they were)
             **{w: list(st.derivatives()) for w, st in (("start", c.start), ("end", c.end))
-               if st is not None and not st.is_rest}}
+               if st is not None and not st.is_rest},
+            # and only a case with Cartesian or user constraints has them
+            **({"constraints": [k.spec() for k in c.constraints]} if c.constraints else {})}
 
 
 def _solver_label(requested: str) -> str:

@@ -237,31 +237,11 @@ class Constraint:
     @classmethod
     def _cartesian(cls, what: str, frame: str, bound: object, name: str | None
                    ) -> "Constraint":
-        import pinocchio as pin
         if not isinstance(frame, str) or not frame:
             raise InvalidInputError(f"cartesian_{what}.frame", "expected a frame name",
                                     value=frame)
         nm = name or f"cartesian_{what}_{_word(frame)}"
-        ref = getattr(pin.ReferenceFrame, _WORLD)
-
-        def rows(robot: Robot, pd: ProjectedDynamics) -> tuple[np.ndarray, ...]:
-            model = robot.model
-            data = model.createData()
-            fid = model.getFrameId(frame)
-            P = pd.q.shape[0]
-            V, Acc = np.empty((P, 3)), np.empty((P, 3))
-            for k in range(P):
-                if what == "acceleration":
-                    pin.forwardKinematics(model, data, pd.q[k], pd.q1[k], pd.q2[k])
-                    Acc[k] = pin.getFrameClassicalAcceleration(model, data, fid, ref).linear
-                else:
-                    pin.forwardKinematics(model, data, pd.q[k], pd.q1[k])
-                v = pin.getFrameVelocity(model, data, fid, ref)
-                V[k] = v.angular if what == "angular_speed" else v.linear
-            if what == "acceleration":
-                return np.zeros((P, 3)), Acc, 0.5 * V
-            return (V,)
-
+        rows = _FrameRows(what, frame)
         if what == "acceleration":
             b = _bound(nm, None, None, bound, width=3)
             out = cls(name=nm, order=2, rows=rows, bound=b,
@@ -283,6 +263,35 @@ class Constraint:
                 "upper": np.asarray(self.bound.upper).tolist(),
                 "s": None if self.bound.s_table is None else
                 np.asarray(self.bound.s_table).tolist()}
+
+
+@dataclass(frozen=True)
+class _FrameRows:
+    """The rows of a Cartesian constraint on ``frame`` (a picklable callable: a case with
+    Cartesian bounds goes to Dask workers as it is)."""
+
+    what: str
+    frame: str
+
+    def __call__(self, robot: Robot, pd: ProjectedDynamics) -> tuple[np.ndarray, ...]:
+        import pinocchio as pin
+        ref = getattr(pin.ReferenceFrame, _WORLD)
+        model = robot.model
+        data = model.createData()
+        fid = model.getFrameId(self.frame)
+        P = pd.q.shape[0]
+        V, Acc = np.empty((P, 3)), np.empty((P, 3))
+        for k in range(P):
+            if self.what == "acceleration":
+                pin.forwardKinematics(model, data, pd.q[k], pd.q1[k], pd.q2[k])
+                Acc[k] = pin.getFrameClassicalAcceleration(model, data, fid, ref).linear
+            else:
+                pin.forwardKinematics(model, data, pd.q[k], pd.q1[k])
+            v = pin.getFrameVelocity(model, data, fid, ref)
+            V[k] = v.angular if self.what == "angular_speed" else v.linear
+        if self.what == "acceleration":
+            return np.zeros((P, 3)), Acc, 0.5 * V
+        return (V,)
 
 
 def _word(frame: str) -> str:
