@@ -334,3 +334,44 @@ def test_cartesian_constraints_pickle_and_enter_a_batch_case_id():
     assert back.constraints[0].spec() == a.constraints[0].spec()
     ids = [item.id for item in fb.prepare([a, b]).items]
     assert len(set(ids)) == 2
+
+
+def test_a_moving_start_keeps_a_constraints_name_and_widening_keeps_its_bound():
+    # a boundary state in motion re-bounds the rows at the end point: a user row keeps its
+    # name and components there (3 components on a 2-joint robot), so an infeasibility
+    # names it; a widened re-plan (Transcription.relaxed) is still verified against the
+    # constraint's own bound
+    from flextopp.transcription.problem import transcribe
+    c = ft.load_case("qb-2dof")
+    con = ft.Constraint.second_order("tip", A=lambda q: np.zeros((3, 2)),
+                                     f=lambda q: np.array([0.0, 0.0, 6.0]), bound=[5.0] * 3)
+    for start in (None, ft.PathState(0.05)):
+        p = ft.plan(c.robot, c.path, c.bounds, "ed", constraints=[con], start=start,
+                    options=ft.PlanOptions(grid=20, accuracy=False))
+        assert p.status is ft.Status.INFEASIBLE
+        assert (p.infeasibility.quantity, p.infeasibility.joint) == ("tip", "tip[2]")
+    ok = ft.Constraint.cartesian_speed("Tip", 0.2)
+    tr = transcribe(c.robot, c.path, c.bounds, "ed", constraints=[ok],
+                    options=ft.PlanOptions(grid=20))
+    wide = tr.relaxed(0.1)
+    assert wide.path_constraints[0].bound.upper[0] == 0.2            # as given
+    widened = [k for k in wide.constraints if isinstance(k, ft.Constraint)][0]
+    assert widened.bound.upper[0] == pytest.approx(0.2 + 0.1 * 0.2)  # the rows' bound
+
+
+def test_constraint_names_and_shapes_are_checked():
+    c = ft.load_case("qb-2dof")
+    for taken in ("theta", "tau_m", "q_dot"):      # the sampled columns' own names
+        con = ft.Constraint.first_order(taken, A=lambda q: np.eye(2), bound=1.0)
+        with pytest.raises(ft.InvalidInputError, match="taken"):
+            ft.plan(c.robot, c.path, c.bounds, "r", constraints=[con])
+    mismatched = ft.Constraint.second_order("mix", A=lambda q: np.zeros((3, 2)),
+                                            B=lambda q: np.zeros((1, 2, 2)), bound=1.0,
+                                            labels=["a", "b", "c"])
+    with pytest.raises(ft.InvalidInputError, match="expected 3 components") as ei:
+        ft.plan(c.robot, c.path, c.bounds, "r", constraints=[mismatched])
+    assert ei.value.field == "constraints.mix.B"
+    # one number stands for every labelled component
+    three = ft.Constraint.second_order("three", A=lambda q: np.zeros((3, 2)), lower=-1.0,
+                                       upper=1.0, labels=["a", "b", "c"])
+    assert three.bound.upper.tolist() == [1.0, 1.0, 1.0]

@@ -44,8 +44,11 @@ from .quantities import LinearForm, Quantity
 __all__ = ["Constraint", "RESERVED_NAMES"]
 
 #: names a constraint may not take: the built-in quantities' and the sampled columns'
-RESERVED_NAMES = frozenset({q.value for q in Quantity} | {"t", "s", "s_dot", "s_ddot", "q",
-                                                          "link_stiffness", "preset"})
+RESERVED_NAMES = frozenset({q.value for q in Quantity} | {
+    "t", "s", "s_dot", "s_ddot", "q", "link_stiffness", "preset",
+    # the sampled columns' prefixes (CSV, NPZ) and evaluate()'s names for them
+    "q_dot", "q_ddot", "q_dddot", "q_ddddot", "theta", "theta_dot", "theta_ddot", "tau_m",
+    "tau_e", "delta", "k_link"})
 
 #: what a constraint evaluates at points: (robot, the path's jet there) -> coefficient arrays
 #: (points, m): order 1 (V,) with x = sqrt(b) V; order 2 (c0, cb, ca) with
@@ -87,19 +90,7 @@ class Constraint:
         symmetric ``bound``, or a :class:`Bound` tabulated in s), toppra's second-order form:
         ``A(q)`` is (m, n), ``B(q)`` (m, n, n) (component k is q_dot^T B[k] q_dot; None: 0),
         ``f(q)`` (m,) (None: 0).  Each is called once per point with q of shape (n,)."""
-        def rows(robot: Robot, pd: ProjectedDynamics) -> tuple[np.ndarray, ...]:
-            P = pd.q.shape[0]
-            c0, cb, ca = [], [], []
-            for k in range(P):
-                q, q1, q2 = pd.q[k], pd.q1[k], pd.q2[k]
-                Ak = _call(name, "A", A, q, 2)
-                Bq = 0.0 if B is None else np.einsum(
-                    "kij,i,j->k", _call(name, "B", B, q, 3), q1, q1)
-                fk = np.zeros(Ak.shape[0]) if f is None else _call(name, "f", f, q, 1)
-                c0.append(fk)
-                cb.append(Ak @ q2 + Bq)
-                ca.append(0.5 * (Ak @ q1))
-            return tuple(np.asarray(x, dtype=float).reshape(P, -1) for x in (c0, cb, ca))
+        rows = _SecondOrderRows(name, A, B, f)
         return replace(cls._make(name, 2, rows, lower, upper, bound, labels), unit=unit)
 
     @classmethod
@@ -111,10 +102,7 @@ class Constraint:
                     unit: str = "") -> "Constraint":
         """x = A(q) q_dot within its bounds (``A(q)``: (m, n)); ``norm``: ||A(q) q_dot|| <=
         ``bound`` (one row, a number)."""
-        def rows(robot: Robot, pd: ProjectedDynamics) -> tuple[np.ndarray, ...]:
-            V = np.array([_call(name, "A", A, pd.q[k], 2) @ pd.q1[k]
-                          for k in range(pd.q.shape[0])], dtype=float)
-            return (V.reshape(pd.q.shape[0], -1),)
+        rows = _FirstOrderRows(name, A)
         return replace(cls._make(name, 1, rows, lower, upper, bound, labels, norm=norm),
                        unit=unit)
 
@@ -220,7 +208,8 @@ class Constraint:
     def _make(cls, name: str, order: int, rows: Rows, lower: object, upper: object,
               bound: object, labels: Sequence[str] | None, *, norm: bool = False
               ) -> "Constraint":
-        b = _bound(name, lower, upper, bound)
+        width = None if labels is None or norm else len(labels)
+        b = _bound(name, lower, upper, bound, width=width)
         m = 1 if norm else int(np.atleast_1d(np.asarray(b.lower)).shape[-1])
         if norm:
             arr = np.atleast_1d(np.asarray(b.upper, dtype=float))
@@ -266,6 +255,45 @@ class Constraint:
 
 
 @dataclass(frozen=True)
+class _SecondOrderRows:
+    """The rows of :meth:`Constraint.second_order` (a callable object, picklable when the
+    user's functions are: module-level functions, not lambdas)."""
+
+    name: str
+    A: Callable[[np.ndarray], np.ndarray]
+    B: Callable[[np.ndarray], np.ndarray] | None
+    f: Callable[[np.ndarray], np.ndarray] | None
+
+    def __call__(self, robot: Robot, pd: ProjectedDynamics) -> tuple[np.ndarray, ...]:
+        P = pd.q.shape[0]
+        c0, cb, ca = [], [], []
+        for k in range(P):
+            q, q1, q2 = pd.q[k], pd.q1[k], pd.q2[k]
+            Ak = _call(self.name, "A", self.A, q, 2)
+            m = Ak.shape[0]
+            Bq = 0.0 if self.B is None else np.einsum(
+                "kij,i,j->k", _call(self.name, "B", self.B, q, 3, m), q1, q1)
+            fk = np.zeros(m) if self.f is None else _call(self.name, "f", self.f, q, 1, m)
+            c0.append(fk)
+            cb.append(Ak @ q2 + Bq)
+            ca.append(0.5 * (Ak @ q1))
+        return tuple(np.asarray(x, dtype=float).reshape(P, -1) for x in (c0, cb, ca))
+
+
+@dataclass(frozen=True)
+class _FirstOrderRows:
+    """The rows of :meth:`Constraint.first_order`: V = A(q) q_u per point."""
+
+    name: str
+    A: Callable[[np.ndarray], np.ndarray]
+
+    def __call__(self, robot: Robot, pd: ProjectedDynamics) -> tuple[np.ndarray, ...]:
+        V = np.array([_call(self.name, "A", self.A, pd.q[k], 2) @ pd.q1[k]
+                      for k in range(pd.q.shape[0])], dtype=float)
+        return (V.reshape(pd.q.shape[0], -1),)
+
+
+@dataclass(frozen=True)
 class _FrameRows:
     """The rows of a Cartesian constraint on ``frame`` (a picklable callable: a case with
     Cartesian bounds goes to Dask workers as it is)."""
@@ -300,8 +328,9 @@ def _word(frame: str) -> str:
 
 def _bound(name: str, lower: object, upper: object, bound: object, width: int | None = None
            ) -> Bound:
-    """The constraint's :class:`Bound` from ``bound`` (a Bound, or x: [-x, x]) or
-    ``lower``/``upper`` (a missing side unbounded)."""
+    """The constraint's :class:`Bound` from ``bound`` (a Bound, or x: [-x, x]) or both
+    ``lower`` and ``upper``; ``width``: the number of components a single number stands
+    for."""
     where = f"constraints.{name}.bound"
     if isinstance(bound, Bound):
         if lower is not None or upper is not None:
@@ -329,14 +358,17 @@ def _bound(name: str, lower: object, upper: object, bound: object, width: int | 
         hi = np.atleast_1d(np.asarray(upper, dtype=float))
     except (TypeError, ValueError):
         raise InvalidInputError(where, "expected numbers", value=(lower, upper)) from None
+    if width is not None:
+        lo = np.broadcast_to(lo, (width,)) if lo.size == 1 else lo
+        hi = np.broadcast_to(hi, (width,)) if hi.size == 1 else hi
     if lo.shape != hi.shape or lo.ndim != 1:
         raise InvalidInputError(where, "lower and upper need one value per component",
                                 value=(lo.tolist(), hi.tolist()))
-    return Bound(lo, hi)
+    return Bound(lo.copy(), hi.copy())
 
 
 def _call(name: str, which: str, fn: Callable[[np.ndarray], np.ndarray], q: np.ndarray,
-          ndim: int) -> np.ndarray:
+          ndim: int, rows: int | None = None) -> np.ndarray:
     try:
         out = np.asarray(fn(q.copy()), dtype=float)
     except Exception as exc:        # the user's function: its error, named
@@ -346,4 +378,7 @@ def _call(name: str, which: str, fn: Callable[[np.ndarray], np.ndarray], q: np.n
         shape = {1: "(m,)", 2: f"(m, {q.size})", 3: f"(m, {q.size}, {q.size})"}[ndim]
         raise InvalidInputError(f"constraints.{name}.{which}", f"expected an array of shape "
                                 f"{shape}", value=list(out.shape))
+    if rows is not None and out.shape[0] != rows:
+        raise InvalidInputError(f"constraints.{name}.{which}", f"expected {rows} components "
+                                f"(as many as A's rows)", value=list(out.shape))
     return out

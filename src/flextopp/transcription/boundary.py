@@ -17,7 +17,7 @@ s_dot always, s_ddot from p = 3 (jerk), s_dddot from p = 4 (snap, motor torque).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import replace, dataclass
 
 import numpy as np
 
@@ -373,7 +373,7 @@ def admit_boundary(rows: list[CanonicalConstraint], path: EndClusteredPath,
                 lo, hi = lo.copy(), hi.copy()
             lo[e] = np.where(ok, np.minimum(lo[e], np.where(ok, values, np.inf)), lo[e])
             hi[e] = np.where(ok, np.maximum(hi[e], np.where(ok, values, -np.inf)), hi[e])
-        out.append(c if lo is c.lower else CanonicalConstraint(c.form, lo, hi, c.boundary))
+        out.append(c if lo is c.lower else replace(c, lower=lo, upper=hi))
     return out
 
 

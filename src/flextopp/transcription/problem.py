@@ -197,6 +197,9 @@ class Transcription:
     #: the part [s0, s1] of the path given to plan() that ``path.base`` covers (a re-plan
     #: from s0 > 0): where the plan reports s
     span: tuple[float, float] = (0.0, 1.0)
+    #: the user and Cartesian constraints as given, when ``constraints`` holds them widened
+    #: (:meth:`relaxed`): a plan is verified against these, as against ``bounds``
+    given_constraints: tuple[PathConstraint, ...] | None = None
 
     @property
     def quantities(self) -> tuple[Quantity, ...]:
@@ -206,7 +209,10 @@ class Transcription:
 
     @property
     def path_constraints(self) -> tuple[PathConstraint, ...]:
-        """The user and Cartesian constraints."""
+        """The user and Cartesian constraints as given (not widened by :meth:`relaxed`):
+        what a plan of this problem is verified against."""
+        if self.given_constraints is not None:
+            return self.given_constraints
         return tuple(c for c in self.constraints if isinstance(c, PathConstraint))
 
     @property
@@ -226,7 +232,7 @@ class Transcription:
             lo, hi = np.asarray(c.bound.lower, float), np.asarray(c.bound.upper, float)
             d = slack * 0.5 * (hi - lo)
             cons.append(c.with_bound(Bound(lo - d, hi + d, c.bound.s_table)))
-        return replace(self, constraints=cons,
+        return replace(self, constraints=cons, given_constraints=self.path_constraints,
                        canon=_canonical(self.robot, self.path, cons, self.u, self.start,
                                         self.end, self.pd))
 
