@@ -6,7 +6,8 @@ import sys
 
 import pytest
 
-from flextopp.app.cli import EXIT_INVALID, load_case_file, main
+from flextopp.app.casefile import load_case_file
+from flextopp.app.cli import EXIT_INVALID, main
 from tolerances import PEAK
 
 

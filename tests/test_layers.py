@@ -278,6 +278,19 @@ def test_a_plan_on_a_straight_path_does_not_import_scipy_interpolate():
     assert out == "True False"
 
 
+def test_the_command_line_loads_the_case_schema_for_case_files_only(tmp_path):
+    # pydantic (the case-file schema, ~0.2 s to import) for a case file, not for --robot
+    code = ("import sys; from flextopp.app.cli import main; "
+            "rc = main(sys.argv[1:] + ['--grid', '20']); "
+            "print(rc, 'pydantic' in sys.modules)")
+    f = tmp_path / "c.toml"
+    f.write_text('[robot]\nbuiltin = "qb-2dof"\n')
+    for argv, loaded in ((["plan", "--robot", "qb-2dof"], "False"), (["plan", str(f)], "True")):
+        out = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True,
+                             text=True, check=True).stdout.strip().splitlines()[-1]
+        assert out == f"0 {loaded}", argv
+
+
 @pytest.mark.parametrize("k", [1, 2, 3, 4, 5])
 def test_b_spline_design_matrix_is_scipys(k):
     # flextopp's de Boor design matrix against SciPy's BSpline.design_matrix (the

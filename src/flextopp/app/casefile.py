@@ -44,7 +44,7 @@ import difflib
 import json
 import re
 import tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import fields, replace
 from pathlib import Path as FsPath
 from typing import Any, Mapping, MutableMapping, Sequence, Union, cast
 
@@ -67,6 +67,7 @@ from .case_errors import field_at, from_validation, located, relocated
 from .schema import (OUTPUT_KEYS, PLAN_KEYS, BoundTableSpec, BuiltinRobotSpec, CartesianPathSpec,
                      CartesianSpec, CaseSpec, PlanBase, SplinePathSpec, StraightPathSpec, Table,
                      UrdfRobotSpec)
+from .case import CaseFile, Output
 
 __all__ = ["CaseFile", "Output", "CaseSpec", "load_case_file", "load_case_text", "parse_spec",
            "parse_data", "read_case_data", "build_case", "key_lines", "PLAN_KEYS",
@@ -75,70 +76,6 @@ __all__ = ["CaseFile", "Output", "CaseSpec", "load_case_file", "load_case_text",
 #: built robots by :func:`robot_key` (with the built-in case they come from); the caller
 #: owns the mapping and its size policy (see :mod:`flextopp.app.batch`)
 RobotCache = MutableMapping[str, tuple[Robot, Union[BuiltinCase, None]]]
-
-
-# =============================================================================== the result
-@dataclass(frozen=True)
-class Output:
-    """Where the CLI writes a plan (``None``: not written); ``rate`` in Hz for the sampled
-    trajectory (CSV, NPZ, YAML)."""
-
-    rate: float = 1000.0
-    csv: str | None = None
-    npz: str | None = None
-    json: str | None = None
-    yaml: str | None = None
-    plot: str | None = None
-    #: a rosbag2 of the trajectory: "NAME.mcap" or "NAME.db3" writes the bag folder NAME
-    bag: str | None = None
-    #: a control_msgs/action/FollowJointTrajectory goal (YAML) of the motor references
-    goal: str | None = None
-    #: the ROS messages' motor names: the joint's name and this (a pair's motors 1, 2 after)
-    motor_suffix: str = "_motor"
-    #: the JointTrajectory YAML in ROS 1's fields (secs/nsecs, a header seq)
-    ros1: bool = False
-    #: the figure's horizontal axis: "s" (path coordinate) or "t" (time)
-    plot_x: str = "s"
-
-    def __post_init__(self) -> None:
-        if self.plot_x not in ("s", "t"):
-            raise InvalidInputError("output.plot_x", "the figure's axis is 's' (path "
-                                    "coordinate) or 't' (time)", value=self.plot_x)
-        r = self.rate
-        if isinstance(r, bool) or not isinstance(r, (int, float)) or not (np.isfinite(r)
-                                                                           and r > 0):
-            raise InvalidInputError("output.rate", "sampling rate must be a positive number "
-                                    "of Hz", value=r)
-        sfx = self.motor_suffix
-        if not isinstance(sfx, str) or not all(ch.isalnum() and ch.isascii() or ch == "_"
-                                               for ch in sfx):
-            raise InvalidInputError("output.motor_suffix", "a ROS name takes letters, digits "
-                                    "and underscores only", value=sfx)
-
-
-@dataclass(frozen=True, eq=False)
-class CaseFile:
-    """A validated case: everything :func:`flextopp.plan` needs, plus the outputs."""
-
-    robot: Robot
-    path: Path
-    bounds: Bounds
-    method: Method = Method.ED
-    options: PlanOptions = field(default_factory=PlanOptions)
-    extra: tuple[Quantity, ...] = ()
-    output: Output = field(default_factory=Output)
-    source: FsPath | None = None    #: the case file, or None for a built-in case
-    start: PathState | None = None  #: boundary states ([start], [end]; None: rest)
-    end: PathState | None = None
-    #: the Cartesian bounds ([[cartesian]]), :class:`flextopp.Constraint` s
-    constraints: tuple[PathConstraint, ...] = ()
-
-    @classmethod
-    def from_builtin(cls, name: str) -> "CaseFile":
-        """A built-in robot with its default path and bounds, method ED at its grid."""
-        case = load_case(name)
-        return cls(robot=case.robot, path=case.path, bounds=case.bounds, method=Method.ED,
-                   options=PlanOptions(grid=case.grid))
 
 
 # =============================================================================== reading

@@ -33,7 +33,7 @@ from ..path.states import PathState
 from ..planner import plan
 from ..progress import logger
 from ..result import Plan, Status
-from .casefile import CaseFile, Output, load_case_file
+from .case import CaseFile, Output
 from .outputs import check_outputs, targets, with_out, write_outputs
 from .reproduce import progress, reproduce_simulated, reproduce_table
 from ..simulation import SimulationOptions, simulate
@@ -55,8 +55,11 @@ AFTER_PLAN, MIN_PLAN_SECONDS = 0.2, 0.5
 def _resolve(args: argparse.Namespace) -> CaseFile:
     """Robot, path, bounds, method, options and outputs from a case file or --robot; the
     command line's options override the file's."""
-    c = (load_case_file(args.case) if getattr(args, "case", None)
-         else CaseFile.from_builtin(args.robot))
+    if getattr(args, "case", None):
+        from .casefile import load_case_file     # (the schema: pydantic, for files only)
+        c = load_case_file(args.case)
+    else:
+        c = CaseFile.from_builtin(args.robot)
     method = Method.parse(args.method) if getattr(args, "method", None) else c.method
     opts: dict[str, Any] = {key: getattr(args, key) for key in ("grid", "solver", "time_limit",
                                                                  "gap", "dense_tolerance")

@@ -13,7 +13,7 @@ from typing import Callable
 
 from ..errors import InvalidInputError, import_extra
 from ..result import Plan
-from .casefile import Output
+from .case import Output
 
 #: figure formats (matplotlib's Agg, PDF, SVG and PS back ends)
 PLOT_FORMATS = {"png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp"}
