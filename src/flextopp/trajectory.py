@@ -8,7 +8,7 @@ import numpy as np
 
 from .core.dynamics import ProjectedDynamics, project_dynamics
 from .core.elastic import evaluate_any, robot_signals
-from .core.quantities import Quantity
+from .core.quantities import COLUMN_PREFIXES, Quantity
 from .errors import InvalidInputError
 from .model.robot import Robot
 from .path import EndClusteredPath
@@ -84,11 +84,7 @@ def trajectory_at(plan: Plan, t: float | np.ndarray) -> SampledTrajectory:
 
 
 #: the names :func:`evaluate` takes besides the signals' own: the CSV's column prefixes
-ALIASES = {"q_dot": "link_velocity", "q_ddot": "link_acceleration", "q_dddot": "link_jerk",
-           "q_ddddot": "link_snap", "theta": "motor_angle", "theta_dot": "motor_velocity",
-           "theta_ddot": "motor_acceleration", "tau_m": "motor_torque",
-           "tau_e": "elastic_torque", "delta": "elastic_deflection",
-           "k_link": "link_stiffness"}
+ALIASES = {prefix: key for key, prefix in COLUMN_PREFIXES.items() if prefix != key}
 
 
 def evaluate(plan: Plan, t: float | np.ndarray,
@@ -105,10 +101,8 @@ def evaluate(plan: Plan, t: float | np.ndarray,
         signals += extra
     signals += [c.name for c in plan.constraints]
     known = list(tr_known) + signals + [a for a, k in ALIASES.items() if k in signals]
-    names = [q.value if isinstance(q, Quantity) else str(q) for q in
-             (known if quantities is None else quantities)]
-    if quantities is None:
-        names = list(tr_known) + signals
+    names = (list(tr_known) + signals if quantities is None else
+             [q.value if isinstance(q, Quantity) else str(q) for q in quantities])
     for nm in names:
         if nm not in known:
             near = difflib.get_close_matches(nm, known, n=1)

@@ -39,16 +39,13 @@ from ..model.robot import Robot
 from .constraints import Bound, CanonicalConstraint
 from .dynamics import ProjectedDynamics
 from .monomials import INDEX
-from .quantities import LinearForm, Quantity
+from .quantities import COLUMN_PREFIXES, LinearForm, Quantity
 
 __all__ = ["Constraint", "RESERVED_NAMES"]
 
 #: names a constraint may not take: the built-in quantities' and the sampled columns'
-RESERVED_NAMES = frozenset({q.value for q in Quantity} | {
-    "t", "s", "s_dot", "s_ddot", "q", "link_stiffness", "preset",
-    # the sampled columns' prefixes (CSV, NPZ) and evaluate()'s names for them
-    "q_dot", "q_ddot", "q_dddot", "q_ddddot", "theta", "theta_dot", "theta_ddot", "tau_m",
-    "tau_e", "delta", "k_link"})
+RESERVED_NAMES = frozenset({q.value for q in Quantity} | {"t", "s", "s_dot", "s_ddot", "q"}
+                           | set(COLUMN_PREFIXES) | set(COLUMN_PREFIXES.values()))
 
 #: what a constraint evaluates at points: (robot, the path's jet there) -> coefficient arrays
 #: (points, m): order 1 (V,) with x = sqrt(b) V; order 2 (c0, cb, ca) with

@@ -24,7 +24,7 @@ from .dynamics import ProjectedDynamics
 from .monomials import INDEX as _IDX
 from .monomials import MONOMIALS, monomial_values
 
-__all__ = ["MONOMIALS", "Quantity", "LinearForm", "linear_form", "monomials",
+__all__ = ["MONOMIALS", "Quantity", "COLUMN_PREFIXES", "LinearForm", "linear_form", "monomials",
            "evaluate", "evaluate_signals", "KINEMATIC", "needs_dynamics"]
 
 
@@ -44,6 +44,16 @@ class Quantity(str, Enum):
     MOTOR_TORQUE = "motor_torque"              # N*m, tau_m = B theta'' + tau_e
     RIGID_TORQUE = "rigid_torque"              # N*m, (M + B) q'' + C q' + G (method R)
 
+
+#: the column prefix of each sampled signal (CSV, NPZ, ``Plan.evaluate``'s short names)
+COLUMN_PREFIXES: dict[str, str] = {
+    Quantity.LINK_VELOCITY.value: "q_dot", Quantity.LINK_ACCELERATION.value: "q_ddot",
+    Quantity.LINK_JERK.value: "q_dddot", Quantity.LINK_SNAP.value: "q_ddddot",
+    Quantity.MOTOR_ANGLE.value: "theta", Quantity.MOTOR_VELOCITY.value: "theta_dot",
+    Quantity.MOTOR_ACCELERATION.value: "theta_ddot", Quantity.MOTOR_TORQUE.value: "tau_m",
+    Quantity.ELASTIC_TORQUE.value: "tau_e", Quantity.ELASTIC_DEFLECTION.value: "delta",
+    "link_stiffness": "k_link", "preset": "preset",
+}
 
 _SQRT_B = {Quantity.LINK_VELOCITY, Quantity.LINK_JERK, Quantity.MOTOR_VELOCITY}
 

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.quantities import Quantity
+from ..core.quantities import COLUMN_PREFIXES, Quantity
 from ..errors import import_extra
 from ..trajectory import UNITS, bounds_spec
 from ..result import Plan, SampledTrajectory
@@ -19,14 +19,8 @@ __all__ = ["columns", "headed_columns", "to_dataframe", "write_csv", "write_npz"
            "summary_dict",
            "write_json", "summary_text", "summary_html", "boundary_states", "COLUMN_NAMES"]
 
-COLUMN_NAMES = {
-    Quantity.LINK_VELOCITY.value: "q_dot", Quantity.LINK_ACCELERATION.value: "q_ddot",
-    Quantity.LINK_JERK.value: "q_dddot", Quantity.LINK_SNAP.value: "q_ddddot",
-    Quantity.MOTOR_ANGLE.value: "theta", Quantity.MOTOR_VELOCITY.value: "theta_dot",
-    Quantity.MOTOR_ACCELERATION.value: "theta_ddot", Quantity.MOTOR_TORQUE.value: "tau_m",
-    Quantity.ELASTIC_TORQUE.value: "tau_e", Quantity.ELASTIC_DEFLECTION.value: "delta",
-    "link_stiffness": "k_link", "preset": "preset",
-}
+#: the column prefix of each sampled signal (one table: core.quantities)
+COLUMN_NAMES = COLUMN_PREFIXES
 
 
 def _walk(traj: SampledTrajectory) -> list[tuple[str, str, str, np.ndarray]]:
