@@ -305,21 +305,44 @@ def time_domain_signals(plan, rate: float = 20000.0) -> dict:
     h = np.stack([sp.inverse(tau[:, i]) for i, sp in enumerate(robot.springs)], axis=1)
     h1 = np.stack([sp.jet(tau[:, i], 1)[1] for i, sp in enumerate(robot.springs)], axis=1)
     thd = qd + h1 * taud
+    pre = np.zeros_like(q)          # each pair's preset p(s(t)), its rate in time
+    pre_d = np.zeros_like(q)
+    for i, sp in enumerate(robot.springs):
+        sched = getattr(sp, "schedule", None)
+        if getattr(sp, "preset", None) is not None:
+            pre[:, i] = sp.preset
+        if sched is None:
+            continue
+        # theta_eq - q = x(tau, p) = asinh(tau / (2 k cosh(a p))) / a written out, its rate
+        # x_tau tau_dot + x_p p_dot with p_dot = p'(s) s_dot (a scipy spline of the table,
+        # independent of the plan's own forms)
+        from scipy.interpolate import CubicSpline
+        spl = CubicSpline(np.array(sched.s), np.array(sched.p))
+        k, a = sp.spring.gain, sp.spring.rate
+        p, pd_ = spl(s), spl(s, 1) * s1
+        c = 2 * k * np.cosh(a * p)
+        z = tau[:, i] / c
+        h[:, i] = np.arcsinh(z) / a
+        x_tau = 1 / (a * c * np.sqrt(1 + z * z))
+        x_p = -z * np.tanh(a * p) / np.sqrt(1 + z * z)
+        thd[:, i] = qd[:, i] + x_tau * taud[:, i] + x_p * pd_
+        pre[:, i], pre_d[:, i] = p, pd_
     thdd = np.gradient(thd, t, axis=0, edge_order=2)
     if robot.has_pairs:
         # a motor per column: theta_i = theta_eq + side p, torque B theta_i'' plus its own
         # spring's torque phi(theta_i - q)
         cols, sides = robot.motor_joints, robot.motor_sides
-        off = np.array([sd * getattr(robot.springs[j], "preset", 0.0)
-                        for j, sd in zip(cols, sides)])
+        off = pre[:, cols] * sides
+        thd = thd[:, cols] + pre_d[:, cols] * sides
+        thdd = np.gradient(thd, t, axis=0, edge_order=2)
         th = (q + h)[:, cols] + off
         x = th - q[:, cols]
         own = np.stack([robot.springs[j].spring.psi(x[:, c]) if sd else tau[:, j]
                         for c, (j, sd) in enumerate(zip(cols, sides))], axis=1)
         return {"link_velocity": qd, "link_acceleration": qdd, "link_jerk": qddd,
-                "link_snap": qdddd, "motor_angle": th, "motor_velocity": thd[:, cols],
-                "motor_acceleration": thdd[:, cols],
-                "motor_torque": B[cols] * thdd[:, cols] + own, "elastic_torque": tau,
+                "link_snap": qdddd, "motor_angle": th, "motor_velocity": thd,
+                "motor_acceleration": thdd,
+                "motor_torque": B[cols] * thdd + own, "elastic_torque": tau,
                 "elastic_deflection": -x, "rigid_torque": tau + B * qdd, "s": s}
     return {"link_velocity": qd, "link_acceleration": qdd, "link_jerk": qddd,
             "link_snap": qdddd, "motor_angle": q + h, "motor_velocity": thd,

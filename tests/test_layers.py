@@ -81,16 +81,16 @@ def test_gauss_rule_integrates_quartics_exactly():
 
 def test_every_solver_outcome_maps_to_a_plan_status():
     from flextopp.planner import _OUTCOME_STATUS
-    from flextopp.solvers.ipopt import _IPOPT_MAP
+    from flextopp.solvers.ipopt import IPOPT_OUTCOMES
     assert set(_OUTCOME_STATUS) == set(SolveOutcome)
     assert set(_OUTCOME_STATUS.values()) <= set(Status)
-    assert _IPOPT_MAP["Infeasible_Problem_Detected"] is SolveOutcome.INFEASIBLE
-    assert _IPOPT_MAP["Maximum_Iterations_Exceeded"] is SolveOutcome.ITERATION_LIMIT
+    assert IPOPT_OUTCOMES["Infeasible_Problem_Detected"] is SolveOutcome.INFEASIBLE
+    assert IPOPT_OUTCOMES["Maximum_Iterations_Exceeded"] is SolveOutcome.ITERATION_LIMIT
 
 
 #: each layer and the layers it may import (the pipeline order of the README)
 LAYERS = ["errors", "progress", "cache", "isolate", "options", "model", "path", "core", "transcription",
-          "solvers", "result", "trajectory", "verify", "diagnosis", "certify", "planner", "segments", "simulation",
+          "solvers", "result", "trajectory", "verify", "diagnosis", "certify", "planner", "preset", "segments", "simulation",
           "cases", "io", "parametrize", "app"]
 
 

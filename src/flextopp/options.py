@@ -50,6 +50,33 @@ class PlanOptions:
     #: dense contract: an optimal plan's dense peaks are within 1 + dense_tolerance of
     #: every bound of its method (the refinement adds constraint points until they are)
     dense_tolerance: float = 1e-3
+    #: an antagonistic pair's stiffness preset: "fixed" (the robot's, constant or a schedule
+    #: in s) or "planned" (p(s) chosen with the motion to minimise T, docs/formulation.md
+    #: §7.3; every joint a sinh pair)
+    preset: Literal["fixed", "planned"] = "fixed"
+    #: rad, (lowest, highest) preset of a planned one; None: (0, the deflection bound)
+    preset_bounds: tuple[float, float] | None = None
+    #: rad/s, the bound on |dp/dt| of a planned preset; None: none (the motors' velocity
+    #: bounds limit it)
+    preset_rate: float | None = None
+
+    def _check_preset(self) -> None:
+        if self.preset not in ("fixed", "planned"):
+            raise InvalidInputError("preset", "use 'fixed' or 'planned'", value=self.preset)
+        if self.preset_bounds is not None:
+            try:
+                lo, hi = (float(v) for v in self.preset_bounds)
+            except (TypeError, ValueError):
+                raise InvalidInputError("preset_bounds", "expected (lowest, highest) in rad",
+                                        value=self.preset_bounds) from None
+            if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi):
+                raise InvalidInputError("preset_bounds", "expected 0 <= lowest < highest "
+                                        "(rad)", value=self.preset_bounds)
+        if self.preset_rate is not None and not (
+                isinstance(self.preset_rate, (int, float)) and self.preset_rate > 0
+                and np.isfinite(self.preset_rate)):
+            raise InvalidInputError("preset_rate", "must be a positive number (rad/s)",
+                                    value=self.preset_rate)
 
     @property
     def intervals(self) -> int:
@@ -69,6 +96,7 @@ class PlanOptions:
                 and lo <= self.dense_tolerance <= hi):
             raise InvalidInputError("dense_tolerance", f"must be a number in [{lo:g}, {hi:g}] "
                                     "(a fraction of each bound)", value=self.dense_tolerance)
+        self._check_preset()
         if self.grid == "auto":
             return self
         if isinstance(self.grid, bool) or not isinstance(self.grid, (int, np.integer)) \

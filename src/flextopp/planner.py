@@ -297,6 +297,10 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     (-> second grid for the accuracy estimate).
     """
     opts = (options or PlanOptions()).validated()
+    if opts.preset == "planned":
+        from .preset import plan_planned_preset     # (it plans through this function)
+        return plan_planned_preset(robot, path, bounds, method, extra=extra, options=opts,
+                                   start=start, end=end, constraints=constraints)
     if opts.ipopt:
         from .solvers.ipopt import check_options
         check_options(dict(opts.ipopt))

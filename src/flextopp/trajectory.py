@@ -132,7 +132,7 @@ def sampled(robot: Robot, t: np.ndarray, s: np.ndarray, s_dot: np.ndarray,
     """A :class:`SampledTrajectory` of ``robot`` from its signals (with nonlinear springs
     the link stiffness and a pair's preset added), its motors named."""
     if not robot.linear_springs:
-        vals = {**vals, **spring_signals(robot, vals[Quantity.ELASTIC_TORQUE.value])}
+        vals = {**vals, **spring_signals(robot, vals[Quantity.ELASTIC_TORQUE.value], s)}
     return SampledTrajectory(t=t, s=s, s_dot=s_dot, s_ddot=s_ddot, q=q, signals=vals,
                              joint_names=tuple(robot.joint_names),
                              motor_names=tuple(robot.motor_names),
@@ -177,14 +177,27 @@ def _meta(plan: Plan) -> dict[str, object]:
             "constraints": [c.spec() for c in plan.constraints], "units": UNITS}
 
 
-def spring_signals(robot: Robot, tau_e: np.ndarray) -> dict[str, np.ndarray]:
+def spring_signals(robot: Robot, tau_e: np.ndarray, s: np.ndarray | None = None
+                   ) -> dict[str, np.ndarray]:
     """With nonlinear springs: the link stiffness psi'(h(tau_e)) = 1 / h'(tau_e) per joint
     (``link_stiffness``, N*m/rad) and, where a joint has an antagonistic pair, its preset
-    (``preset``, rad; NaN for a joint without one)."""
-    k = np.stack([1.0 / sp.jet(tau_e[:, i], 1)[1] for i, sp in enumerate(robot.springs)],
-                 axis=1)
-    out = {"link_stiffness": k}
+    (``preset``, rad; NaN for a joint without one); a preset that follows the path is taken
+    at the points s (the path coordinate of each row of tau_e)."""
+    cols, pre = [], []
+    for i, sp in enumerate(robot.springs):
+        sched = getattr(sp, "schedule", None)
+        if sched is None:
+            cols.append(1.0 / sp.jet(tau_e[:, i], 1)[1])
+            pre.append(np.full(tau_e.shape[0], getattr(sp, "preset", np.nan)))
+            continue
+        if s is None:
+            raise ValueError("a scheduled preset's signals need the path coordinate")
+        p = sched(np.asarray(s, dtype=float))      # psi' = 2 k a cosh(a p) cosh(a x)
+        k, a = sp.spring.gain, sp.spring.rate
+        x = np.arcsinh(tau_e[:, i] / (2 * k * np.cosh(a * p))) / a
+        cols.append(2 * k * a * np.cosh(a * p) * np.cosh(a * x))
+        pre.append(p)
+    out = {"link_stiffness": np.stack(cols, axis=1)}
     if robot.has_pairs:
-        p = np.array([getattr(sp, "preset", np.nan) for sp in robot.springs])
-        out["preset"] = np.broadcast_to(p, tau_e.shape).copy()
+        out["preset"] = np.stack(pre, axis=1)
     return out

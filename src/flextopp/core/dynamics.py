@@ -70,17 +70,39 @@ class ProjectedDynamics:
     g: np.ndarray
     g1: np.ndarray
     g2: np.ndarray
+    #: (len(s), 3): the path's own coordinate and its first two derivatives in this grid's
+    #: (a re-timed path's s = phi(u)); only for a robot whose preset follows the path
+    #: (:attr:`Robot.scheduled`), else None
+    coord: np.ndarray | None = None
 
     @property
     def n(self) -> int:
         return int(self.q.shape[1])
 
 
+def coordinate_jet(path: Path, x: np.ndarray) -> np.ndarray:
+    """(len(x), 3): the base path's coordinate s at the points x of ``path`` and ds/dx,
+    d2s/dx2 (through a re-timing's phi; x itself on a path that is no re-timing)."""
+    x = np.asarray(x, dtype=float)
+    phi = getattr(path, "phi", None)
+    if phi is None:
+        return np.stack([x, np.ones_like(x), np.zeros_like(x)], axis=1)
+    inner = coordinate_jet(path.base, phi(x))            # (a re-timing of a re-timing)
+    f1, f2 = phi(x, 1), phi(x, 2)
+    return np.stack([inner[:, 0], inner[:, 1] * f1,
+                     inner[:, 2] * f1 ** 2 + inner[:, 1] * f2], axis=1)
+
+
+def _coord(robot: Robot, path: Path, s: np.ndarray) -> np.ndarray | None:
+    return coordinate_jet(path, s) if robot.scheduled else None
+
+
 def take_dynamics(a: ProjectedDynamics, b: ProjectedDynamics,
                   index: np.ndarray) -> ProjectedDynamics:
     """The points ``index`` of ``a`` followed by ``b`` (indices from len(a.s) on are b's)."""
-    return ProjectedDynamics(**{f.name: np.concatenate([getattr(a, f.name),
-                                                        getattr(b, f.name)])[index]
+    return ProjectedDynamics(**{f.name: (None if getattr(a, f.name) is None else
+                                         np.concatenate([getattr(a, f.name),
+                                                         getattr(b, f.name)])[index])
                                 for f in fields(ProjectedDynamics)})
 
 
@@ -103,7 +125,7 @@ def path_jet(robot: Robot, path: Path, s: np.ndarray) -> ProjectedDynamics:
     nan.setflags(write=False)
     return ProjectedDynamics(s=s, q=jet[0], q1=jet[1], q2=jet[2], q3=jet[3], q4=jet[4],
                              m=nan, m1=nan, m2=nan, c=nan, c1=nan, c2=nan,
-                             g=nan, g1=nan, g2=nan)
+                             g=nan, g1=nan, g2=nan, coord=_coord(robot, path, s))
 
 
 def project_dynamics(robot: Robot, path: Path, s: np.ndarray, *,
@@ -146,7 +168,7 @@ def project_dynamics(robot: Robot, path: Path, s: np.ndarray, *,
         s=s, q=jet[0], q1=jet[1], q2=jet[2], q3=jet[3], q4=jet[4],
         m=m_st[:, mid], m1=d1(m_st), m2=d2(m_st),
         c=c_st[:, mid], c1=d1(c_st), c2=d2(c_st),
-        g=g_st[:, mid], g1=d1(g_st), g2=d2(g_st))
+        g=g_st[:, mid], g1=d1(g_st), g2=d2(g_st), coord=_coord(robot, path, s))
 
 
 # 5-point central differences (offsets -2..2) of the first and second derivative: exact for
@@ -206,4 +228,4 @@ def project_dynamics_sampled(robot: Robot, path: Path, s: np.ndarray,
         for k in ("m1", "m2", "c1", "c2", "g1", "g2"):
             out[k][rest] = getattr(st, k)
     return ProjectedDynamics(s=s, q=jet[0], q1=jet[1], q2=jet[2], q3=jet[3], q4=jet[4],
-                             **out)
+                             coord=_coord(robot, path, s), **out)

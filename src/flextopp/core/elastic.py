@@ -27,14 +27,18 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from ..model.robot import Robot
-from ..model.pairs import AntagonisticPair
-from ..model.springs import Spring
+from ..model.pairs import AntagonisticPair, PairHolding
+from ..model.springs import SinhSpring, Spring
 from .dynamics import ProjectedDynamics
-from .monomials import FACTORS, INDEX, MONOMIALS
+from .monomials import FACTORS, INDEX, MONOMIALS, STATES
+
+#: a monomial's index by its factors (largest state index first, as in FACTORS)
+_FACTOR_INDEX = {tuple(sorted(f, reverse=True)): k for k, f in enumerate(FACTORS)}
+STATE_INDEX = {name: i for i, name in enumerate(STATES)}
 from .quantities import LinearForm, Quantity, evaluate_forms, linear_form
 
 __all__ = ["SpringForm", "MotorTorque", "SPRING_QUANTITIES", "spring_form", "signal_form", "evaluate_any",
-           "robot_signals", "SpringRows", "form_jet"]
+           "robot_signals", "SpringRows", "form_jet", "torque_rate_forms"]
 
 #: the quantities whose value depends on the springs' characteristic
 SPRING_QUANTITIES = frozenset({Quantity.MOTOR_ANGLE, Quantity.MOTOR_VELOCITY,
@@ -150,7 +154,7 @@ def _empty(N: int, n: int) -> np.ndarray:
     return np.zeros((N, n, len(MONOMIALS)))
 
 
-def _torque_rate_forms(pd: ProjectedDynamics) -> tuple[LinearForm, LinearForm, LinearForm]:
+def torque_rate_forms(pd: ProjectedDynamics) -> tuple[LinearForm, LinearForm, LinearForm]:
     """E = tau_e, V = sqrt(b) tau_e' and A = b tau_e'' + a1 tau_e' / 2 (docs/formulation.md
     §3 and §7)."""
     N, n = pd.q.shape
@@ -168,6 +172,102 @@ def _torque_rate_forms(pd: ProjectedDynamics) -> tuple[LinearForm, LinearForm, L
             LinearForm(Q.ELASTIC_TORQUE, False, A))
 
 
+def _times(C: np.ndarray, state: str) -> np.ndarray:
+    """The coefficients of ``state`` (b or a1) times the form with coefficients C: each
+    monomial moved to its product with the state (an affine or b-linear form's products
+    are all in the table; anything else is an error)."""
+    out = np.zeros_like(C)
+    i = STATE_INDEX[state]
+    for k, f in enumerate(FACTORS):
+        if not np.any(C[..., k]):
+            continue
+        prod = tuple(sorted(f + (i,), reverse=True))
+        j = _FACTOR_INDEX.get(prod)
+        if j is None:
+            raise ValueError(f"{state} * {MONOMIALS[k]} is no monomial of the table")
+        out[..., j] += C[..., k]
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class _Schedule:
+    """What a preset that changes along the path does to a pair robot's spring forms
+    (docs/formulation.md §7.2), per point and motor column: the motors' offsets side p and
+    their u-derivatives (3, N, m), 1 / cosh(a p) and its u-derivatives (3, N, m; 1 where a
+    column has no scheduled pair), the link's law at p = 0 per scheduled column, and the
+    motor torque's holding term."""
+
+    offset: np.ndarray
+    r: np.ndarray
+    scheduled: np.ndarray              #: (m,) bool
+    laws: tuple[Spring | None, ...]
+    #: (N, m) the w0 weight of the motor torque: side sinh(a p) on a scheduled pair's
+    #: column, 1 on a constant pair's (its phi(h(E) +- p)), 0 on a joint's only motor
+    holding_weight: np.ndarray
+    holding: tuple["PairHolding | MotorTorque | None", ...]
+    #: (m,) the share of tau_e in the motor torque's base: 1/2 (scheduled pair), 0 (constant
+    #: pair: all in phi(h(E) +- p)), 1 (one motor)
+    link_share: np.ndarray
+
+    def scaled_forms(self, E: LinearForm, V: LinearForm, A: LinearForm,
+                     springs: tuple[Spring, ...]) -> tuple[LinearForm, LinearForm, LinearForm,
+                                                            tuple[Spring, ...]]:
+        """E~ = E / cosh(a p) and its time derivatives V~, A~ (linear forms: the scaling is
+        a known function of u), and the law 2 k sinh(a x) whose inverse h~ gives
+        theta_eq - q = h~(E~) on the scheduled columns."""
+        r, r1, r2 = (x[:, :, None] for x in self.r)
+        Ec, Vc, Ac = E.coeffs, V.coeffs, A.coeffs
+        Et = r * Ec
+        Vt = r * Vc + r1 * Ec
+        At = r * Ac + 2 * r1 * _times(Vc, "b") + r2 * _times(Ec, "b") + r1 / 2 * _times(Ec, "a1")
+        sp = tuple(law if law is not None else s for law, s in zip(self.laws, springs))
+        return (replace(E, coeffs=Et), replace(V, coeffs=Vt), replace(A, coeffs=At), sp)
+
+
+def _schedule(pd: ProjectedDynamics, springs: Sequence[Spring], sides: np.ndarray
+              ) -> _Schedule:
+    """:class:`_Schedule` on ``pd``'s grid (its coordinate jet ``pd.coord``)."""
+    if pd.coord is None:
+        raise ValueError("a scheduled preset needs the dynamics' coordinate jet")
+    N, m = pd.q.shape[0], len(springs)
+    s, s1, s2 = pd.coord.T
+    offset = np.zeros((3, N, m))
+    r = np.zeros((3, N, m)); r[0] = 1.0
+    weight = np.zeros((N, m))
+    share = np.ones(m)
+    scheduled = np.zeros(m, dtype=bool)
+    laws: list[Spring | None] = [None] * m
+    holding: list[PairHolding | MotorTorque | None] = [None] * m
+    made: dict[int, tuple[Spring, PairHolding]] = {}
+    for c, (sp, sd) in enumerate(zip(springs, sides)):
+        if not isinstance(sp, AntagonisticPair):
+            continue
+        side = int(sd)
+        if sp.schedule is None:
+            offset[0, :, c] = sp.offset(side)
+            holding[c] = MotorTorque(sp, side)
+            weight[:, c], share[c] = 1.0, 0.0
+            continue
+        law = sp.spring
+        assert isinstance(law, SinhSpring)
+        k, a = law.gain, law.rate
+        P, Ps, Pss = sp.schedule.jet(s, 2)
+        p, pu, puu = P, Ps * s1, Pss * s1 ** 2 + Ps * s2
+        ch, sh = np.cosh(a * p), np.sinh(a * p)
+        cu = a * sh * pu
+        cuu = a * a * ch * pu ** 2 + a * sh * puu
+        r[0, :, c] = 1.0 / ch
+        r[1, :, c] = -cu / ch ** 2
+        r[2, :, c] = -cuu / ch ** 2 + 2 * cu ** 2 / ch ** 3
+        offset[:, :, c] = side * np.stack([p, pu, puu])
+        weight[:, c], share[c] = side * sh, 0.5
+        scheduled[c] = True
+        if id(sp) not in made:
+            made[id(sp)] = (SinhSpring(2.0 * k, a), PairHolding(k, a))
+        laws[c], holding[c] = made[id(sp)]
+    return _Schedule(offset, r, scheduled, tuple(laws), weight, tuple(holding), share)
+
+
 def spring_form(quantity: Quantity, pd: ProjectedDynamics, robot: Robot) -> SpringForm:
     """The :class:`SpringForm` of a quantity of :data:`SPRING_QUANTITIES` on ``pd``'s grid,
     one column per motor (:attr:`Robot.motor_joints`; one per joint without a pair).  Motor
@@ -178,7 +278,7 @@ def spring_form(quantity: Quantity, pd: ProjectedDynamics, robot: Robot) -> Spri
     if quantity not in SPRING_QUANTITIES:
         raise ValueError(f"{quantity.value} does not depend on the springs")
     N = pd.q.shape[0]
-    E, V, A = _torque_rate_forms(pd)
+    E, V, A = torque_rate_forms(pd)
     B = np.asarray(robot.motor_inertia, dtype=float)
     n = pd.q.shape[1]
     K, Bz = np.ones(n), np.zeros(n)
@@ -188,41 +288,62 @@ def spring_form(quantity: Quantity, pd: ProjectedDynamics, robot: Robot) -> Spri
     springs = tuple(robot.springs)
     pair_col = None
     offset = None
+    sched = None
+    E_link = E
     if robot.has_pairs:                     # the joints' forms, one column per motor
         cols, sides = robot.motor_joints, robot.motor_sides
         E, V, A = (replace(f, coeffs=f.coeffs[:, cols]) for f in (E, V, A))
+        E_link = E
         lf = {k: replace(f, coeffs=f.coeffs[:, cols]) for k, f in lf.items()}
         B, q_path = B[cols], q_path[:, cols]
         springs = tuple(springs[j] for j in cols)
-        offset = np.array([sp.offset(int(sd)) if isinstance(sp, AntagonisticPair) else 0.0
-                           for sp, sd in zip(springs, sides)])
+        offset = np.zeros((3, N, len(cols)))    # theta_i - theta_eq and its u-derivatives
+        offset[0] = [sp.offset(int(sd)) if isinstance(sp, AntagonisticPair) else 0.0
+                     for sp, sd in zip(springs, sides)]
         pair_col = sides != 0
+        if robot.scheduled:
+            sched = _schedule(pd, springs, sides)
+            offset = sched.offset
+            E, V, A, springs = sched.scaled_forms(E, V, A, springs)
     m = len(springs)
     w = np.zeros((N, m, 3))
     Q = Quantity
     rate = square = None
     zeroth = None
+    I = INDEX
     if quantity is Q.MOTOR_ANGLE:
-        C = _empty(N, m); C[:, :, INDEX["1"]] = q_path
+        C = _empty(N, m); C[:, :, I["1"]] = q_path
         if offset is not None:
-            C[:, :, INDEX["1"]] += offset[None, :]
+            C[:, :, I["1"]] += offset[0]
         base = LinearForm(quantity, False, C); w[:, :, 0] = 1.0
     elif quantity is Q.ELASTIC_DEFLECTION:
         C = _empty(N, m)
         if offset is not None:
-            C[:, :, INDEX["1"]] = -offset[None, :]
+            C[:, :, I["1"]] = -offset[0]
         base = LinearForm(quantity, False, C); w[:, :, 0] = -1.0
     elif quantity is Q.MOTOR_VELOCITY:
         base = replace(lf[Q.LINK_VELOCITY], quantity=quantity)
+        if sched is not None:                   # + d/dt (side p) = side p_u sqrt(b)
+            C = base.coeffs.copy(); C[:, :, I["1"]] += offset[1]
+            base = replace(base, coeffs=C)
         rate = V; w[:, :, 1] = 1.0
     else:
         acc = lf[Q.LINK_ACCELERATION]
+        if sched is not None:                   # + side (p_uu b + p_u a1 / 2)
+            C = acc.coeffs.copy()
+            C[:, :, I["b"]] += offset[2]; C[:, :, I["a1"]] += offset[1] / 2
+            acc = replace(acc, coeffs=C)
         if quantity is Q.MOTOR_ACCELERATION:
             base = replace(acc, quantity=quantity)
             w[:, :, 1] = w[:, :, 2] = 1.0
         else:                                   # tau_m = B theta_ddot + tau_e
             if pair_col is None:
                 base = LinearForm(quantity, False, acc.coeffs * B[None, :, None] + E.coeffs)
+            elif sched is not None:             # tau_e / 2 + side sinh(a p) k cosh(a x~)
+                base = LinearForm(quantity, False, acc.coeffs * B[None, :, None]
+                                  + E_link.coeffs * sched.link_share[None, :, None])
+                w[:, :, 0] = sched.holding_weight
+                zeroth = sched.holding
             else:                               # a pair's motor: + phi(h(E) +- p) instead
                 base = LinearForm(quantity, False, acc.coeffs * B[None, :, None]
                                   + E.coeffs * (~pair_col)[None, :, None])

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -14,7 +14,90 @@ from ..errors import InvalidInputError
 
 from .springs import QBMOVE_A, QBMOVE_K, SinhSpring, Spring, inverse_jet, newton_inverse
 
-__all__ = ["AntagonisticPair"]
+__all__ = ["AntagonisticPair", "PresetSchedule", "PairHolding"]
+
+
+@dataclass(frozen=True)
+class PresetSchedule:
+    """A stiffness preset that changes along the path: p(s) through the points
+    (``s``, ``p``), the C^2 cubic spline through them (not-a-knot; a line through two, a
+    parabola through three).  ``s`` increases strictly from 0 to 1, every p is >= 0 (rad).
+    Tuples, so that a schedule is hashable (a solver's structure key)."""
+
+    s: tuple[float, ...]
+    p: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        try:
+            s = np.asarray(self.s, dtype=float).ravel()
+            p = np.asarray(self.p, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise InvalidInputError("robot.spring.preset", "a schedule is numbers s and p",
+                                    value=(self.s, self.p)) from None
+        if s.size < 2 or s.size != p.size:
+            raise InvalidInputError("robot.spring.preset.s", "a schedule needs as many s as "
+                                    "p, at least two", value=(s.size, p.size))
+        if not np.all(np.isfinite(s)) or abs(s[0]) > 1e-12 or abs(s[-1] - 1) > 1e-12 \
+                or not np.all(np.diff(s) > 0):
+            raise InvalidInputError("robot.spring.preset.s", "must increase strictly from "
+                                    "0 to 1", value=s.tolist())
+        bad = np.flatnonzero(~np.isfinite(p) | (p < 0))
+        if bad.size:
+            raise InvalidInputError("robot.spring.preset.p", f"must be non-negative numbers "
+                                    f"(rad); at s = {s[bad[0]]:g}", value=float(p[bad[0]]))
+        object.__setattr__(self, "s", tuple(float(v) for v in s))
+        object.__setattr__(self, "p", tuple(float(v) for v in p))
+        object.__setattr__(self, "_spline", None)
+
+    def jet(self, s: np.ndarray, order: int = 2) -> np.ndarray:
+        """p and its s-derivatives up to ``order`` at ``s``: (order + 1, len(s))."""
+        sp = self._spline
+        if sp is None:
+            from scipy.interpolate import CubicSpline   # (only a scheduled preset needs it)
+            sp = CubicSpline(np.array(self.s), np.array(self.p))
+            object.__setattr__(self, "_spline", sp)
+        x = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
+        return np.stack([sp(x, k) for k in range(order + 1)])
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        return self.jet(s, 0)[0]
+
+    @property
+    def constant(self) -> bool:
+        return max(self.p) == min(self.p)
+
+
+@dataclass(frozen=True)
+class PairHolding:
+    """k cosh(a x) of the sinh law k sinh(a x): with a scheduled preset p(s) a pair's motor
+    torque is B theta_i'' + tau_e / 2 +- sinh(a p) k cosh(a x~), x~ = h~(tau_e / cosh(a p)),
+    h~ the inverse of 2 k sinh(a x) (docs/formulation.md §7.2); this is the w0 term's
+    function of x~ (its side's sign is in the weight)."""
+
+    k: float
+    a: float
+
+    @property
+    def pair(self) -> "PairHolding":
+        return self
+
+    side = 0
+
+    def jet_from(self, h: np.ndarray, order: int = 2) -> np.ndarray:
+        """k cosh(a h(E)) and its E-derivatives from h and its derivatives at E."""
+        k, a = self.k, self.a
+        out = np.empty((order + 1,) + np.shape(h[0]))
+        ch, sh = np.cosh(a * h[0]), np.sinh(a * h[0])
+        out[0] = k * ch
+        if order >= 1:
+            out[1] = k * a * sh * h[1]
+        if order >= 2:
+            out[2] = k * a * a * ch * h[1] ** 2 + k * a * sh * h[2]
+        return out
+
+    def motor_expr(self, x: Any, side: int) -> Any:
+        import casadi as ca
+        return self.k * ca.cosh(self.a * x)
 
 
 @dataclass(frozen=True)
@@ -28,7 +111,9 @@ class AntagonisticPair(Spring):
     B theta_i'' + phi(theta_i - q)."""
 
     spring: Spring
-    preset: float                       #: p, rad
+    preset: float                       #: p, rad (with a schedule: p at s = 0)
+    #: p(s) along the path instead of a constant (the sinh law only; docs/formulation.md §7.2)
+    schedule: PresetSchedule | None = None
     kind: str = field(default="pair", init=False)
     _link: Any = field(default=None, init=False, repr=False, compare=False)
 
@@ -40,6 +125,15 @@ class AntagonisticPair(Spring):
         if not math.isfinite(p) or p < 0:
             raise InvalidInputError("robot.spring.preset", "must be a non-negative number "
                                     "(rad)", value=self.preset)
+        if self.schedule is not None:
+            if not isinstance(self.schedule, PresetSchedule):
+                raise InvalidInputError("robot.spring.preset", "expected a PresetSchedule",
+                                        value=type(self.schedule).__name__)
+            if not isinstance(self.spring, SinhSpring):
+                raise InvalidInputError("robot.spring.preset", "a preset that changes along "
+                                        "the path needs the sinh law (vsa, qbmove)",
+                                        value=self.spring.kind)
+            p = self.schedule.p[0]
         object.__setattr__(self, "preset", p)
         if isinstance(self.spring, SinhSpring):
             sp = self.spring
@@ -53,6 +147,24 @@ class AntagonisticPair(Spring):
                ) -> "AntagonisticPair":
         """The qbmove's pair (docs/reference-robots.md): springs k sinh(a x_i)."""
         return cls(SinhSpring(k, a), preset)
+
+    @classmethod
+    def scheduled(cls, spring: Spring, s: Sequence[float], p: Sequence[float]
+                  ) -> "AntagonisticPair":
+        """A pair whose preset follows p(s) through the points (s, p) (PresetSchedule)."""
+        return cls(spring, float(np.asarray(p, dtype=float).ravel()[0]),
+                   PresetSchedule(tuple(s), tuple(p)))
+
+    def at_preset(self, p: float) -> "AntagonisticPair":
+        """The same pair at the constant preset p."""
+        return AntagonisticPair(self.spring, float(p))
+
+    def preset_at(self, s: np.ndarray) -> np.ndarray:
+        """The preset at the path points s (the constant one, or the schedule's)."""
+        s = np.asarray(s, dtype=float)
+        if self.schedule is None:
+            return np.full(s.shape, self.preset)
+        return self.schedule(s)
 
     @property
     def motors(self) -> int:
@@ -81,7 +193,7 @@ class AntagonisticPair(Spring):
         return None if self._link is None else self._link.inverse_expr(tau, order)
 
     def scaled(self, factor: float) -> "AntagonisticPair":
-        return AntagonisticPair(self.spring.scaled(factor), self.preset)
+        return AntagonisticPair(self.spring.scaled(factor), self.preset, self.schedule)
 
     def inverse(self, tau: np.ndarray) -> np.ndarray:
         if self._link is not None:
@@ -125,13 +237,18 @@ class AntagonisticPair(Spring):
 
     def describe(self) -> str:
         each = self.spring.describe().split(" (K at rest")[0]
+        if self.schedule is not None:
+            return (f"antagonistic pair, two motors at +-p(s) rad, p from {min(self.schedule.p):g}"
+                    f" to {max(self.schedule.p):g} along the path, each spring {each}")
         return (f"antagonistic pair, two motors at +-{self.preset:g} rad, each spring "
                 f"{each} (K at rest {self.rest_stiffness:g} N*m/rad)")
 
     def to_spec(self) -> dict[str, Any]:
         sp = self.spring
+        preset: Any = (self.preset if self.schedule is None else
+                       {"s": list(self.schedule.s), "p": list(self.schedule.p)})
         if isinstance(sp, SinhSpring):
-            return {"law": "vsa", "k": sp.gain, "a": sp.rate, "preset": self.preset}
+            return {"law": "vsa", "k": sp.gain, "a": sp.rate, "preset": preset}
         return {"law": "pair", "spring": sp.to_spec(), "preset": self.preset}
 
 

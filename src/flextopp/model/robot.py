@@ -138,6 +138,11 @@ class Robot:
         return any(s.motors == 2 for s in self.springs)
 
     @property
+    def scheduled(self) -> bool:
+        """Whether a pair's preset changes along the path (a :class:`PresetSchedule`)."""
+        return any(getattr(s, "schedule", None) is not None for s in self.springs)
+
+    @property
     def motor_joints(self) -> np.ndarray:
         """The joint of each motor column: one column per joint, two for a joint with an
         antagonistic pair (its motors 1 and 2, side by side).  The motor-side quantities

@@ -30,7 +30,7 @@ from .base import B_MIN, LocalSolution, SolveOutcome
 
 __all__ = ["IpoptSolver", "solver_for", "check_options"]
 
-_IPOPT_MAP = {
+IPOPT_OUTCOMES = {
     "Solve_Succeeded": SolveOutcome.OPTIMAL,
     "Solved_To_Acceptable_Level": SolveOutcome.OPTIMAL,
     "Infeasible_Problem_Detected": SolveOutcome.INFEASIBLE,
@@ -220,7 +220,7 @@ class IpoptSolver:
         secs = time.perf_counter() - t0
         st = self._solver.stats()
         msg = str(st.get("return_status", "unknown"))
-        outcome = _IPOPT_MAP.get(msg, SolveOutcome.FAILURE)
+        outcome = IPOPT_OUTCOMES.get(msg, SolveOutcome.FAILURE)
         x = np.asarray(res["x"]).ravel()
         return LocalSolution(outcome, x[: self.grid.n_z], float(res["f"]),
                              int(st.get("iter_count", -1)), secs, msg)
