@@ -95,7 +95,7 @@ def snap_limited_lp(distance: float, v: float, a: float, j: float, snap: float,
 def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
                             T_guess: float = 2.0, x0=(0.0, 0.0, 0.0, 0.0),
                             x1=(1.0, 0.0, 0.0, 0.0), inverse=None, pairs=None,
-                            start_from=None) -> float:
+                            start_from=None, planned=None) -> float:
     """Minimum time of the ED problem on the straight path q0 -> q1 for the 2R arm.
 
     Piecewise constant snap on ``steps`` equal time intervals, exact integration, bounds
@@ -110,7 +110,17 @@ def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
     (every motor with its joint's bounds).  ``start_from``: a plan whose s(t) starts IPOPT,
     kept near it (where the problem has several local optima, as with two motors per joint:
     the OCP then finds the one next to the plan's, a check of its feasibility and local
-    optimality in another discretisation)."""
+    optimality in another discretisation).  ``planned``: (lo, hi) with ``pairs``, each
+    joint's preset a function of time planned with the motion (the p of ``pairs`` then only
+    the start without ``start_from``): states (p, p_dot, p_ddot) per joint driven by a
+    piecewise constant p_dddot on the same intervals, integrated exactly with the same dt,
+    lo <= p <= hi at every node, p free at both ends; theta_eq = q + asinh(tau /
+    (2 k cosh(a p))) / a, theta_1,2 = theta_eq +- p, their velocities and accelerations by
+    CasADi's differentiation along the extended state (s's chain and p's), each motor's
+    torque B theta_i'' + k sinh(a (theta_i - q)); with ``start_from`` p(t) starts from the
+    plan's ``robot.springs[j].schedule`` at its sampled s(t)."""
+    if planned is not None and pairs is None:
+        raise ValueError("a planned preset needs pairs (k, a, p) per joint")
     q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
     D = q1 - q0
     K = np.asarray(K, float)
@@ -133,7 +143,31 @@ def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
         theta = q + ca.vertcat(*[h(tau[i]) for i, h in enumerate(inverse)])
         thetad = ca.jtimes(theta, state, rate)
         thetadd = ca.jtimes(thetad, ca.vertcat(state, sdddd), ca.vertcat(rate, 0))
-    if pairs is not None:
+    n = len(D)
+    if planned is not None:
+        # the preset's chain per joint: (p, p_dot, p_ddot), control p_dddot
+        pv = ca.SX.sym("p", n)
+        pdv = ca.SX.sym("pd", n)
+        pddv = ca.SX.sym("pdd", n)
+        pdddv = ca.SX.sym("pddd", n)
+        xs = ca.vertcat(state, pv, pdv, pddv)
+        us = ca.vertcat(sdddd, pdddv)
+        xrate = ca.vertcat(rate, pdv, pddv, pdddv)
+        theq = q + ca.vertcat(*[ca.asinh(tau[i] / (2 * k * ca.cosh(a * pv[i]))) / a
+                                for i, (k, a, _) in enumerate(pairs)])
+        motors = [theq + side * pv for side in (1, -1)]
+        motord = [ca.jtimes(th, xs, xrate) for th in motors]
+        motordd = [ca.jtimes(thd, ca.vertcat(xs, us), ca.vertcat(xrate, ca.DM.zeros(1 + n)))
+                   for thd in motord]
+        torques = [ca.DM(Bm) * thdd + ca.vertcat(*[k * ca.sinh(a * (th[i] - q[i]))
+                                                   for i, (k, a, _) in enumerate(pairs)])
+                   for th, thdd in zip(motors, motordd)]
+        sig = ca.Function("sig", [xs, us], [ca.vertcat(
+            qd, qdd, *motors, *motord, *torques, *[q - th for th in motors])])
+        keys = ("link_velocity", "link_acceleration", "motor_angle", "motor_angle",
+                "motor_velocity", "motor_velocity", "motor_torque", "motor_torque",
+                "elastic_deflection", "elastic_deflection")
+    elif pairs is not None:
         inverse = [lambda t, k=k, a=a, p=p: ca.asinh(t / (2 * k * np.cosh(a * p))) / a
                    for k, a, p in pairs]
         theta = q + ca.vertcat(*[h(tau[i]) for i, h in enumerate(inverse)])
@@ -167,9 +201,21 @@ def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
     opti.subject_to(X[:, 1:] == ca.mtimes(A, X[:, :-1]) + ca.mtimes(Bv, U))
     opti.subject_to(X[:, 0] == ca.DM(list(x0)))
     opti.subject_to(X[:, M] == ca.DM(list(x1)))
+    if planned is not None:
+        Pv = opti.variable(3 * n, M + 1)         # rows p_1..p_n, p_dot_1.., p_ddot_1..
+        W = opti.variable(n, M)                 # p_dddot per interval
+        P0, P1, P2 = Pv[:n, :], Pv[n:2 * n, :], Pv[2 * n:, :]
+        opti.subject_to(P0[:, 1:] == P0[:, :-1] + dt * P1[:, :-1] + dt**2 / 2 * P2[:, :-1]
+                        + dt**3 / 6 * W)
+        opti.subject_to(P1[:, 1:] == P1[:, :-1] + dt * P2[:, :-1] + dt**2 / 2 * W)
+        opti.subject_to(P2[:, 1:] == P2[:, :-1] + dt * W)
+        opti.subject_to(opti.bounded(float(planned[0]), P0, float(planned[1])))
+        XS, US = ca.vertcat(X, Pv), ca.vertcat(U, W)
+    else:
+        XS, US = X, U
     sig_map = sig.map(M)
-    for cols, us in ((slice(0, M), U), (slice(1, M + 1), U)):
-        vals = sig_map(X[:, cols], us)
+    for cols, us in ((slice(0, M), US), (slice(1, M + 1), US)):
+        vals = sig_map(XS[:, cols], us)
         opti.subject_to(opti.bounded(-ca.repmat(ca.DM(lim), 1, M), vals,
                                      ca.repmat(ca.DM(lim), 1, M)))
     opti.subject_to(T >= 1e-3)
@@ -184,6 +230,10 @@ def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
         opti.set_initial(X, np.vstack([P.deriv(k)(tt) / T_guess**k if k else P(tt)
                                        for k in range(4)]))
         opti.set_initial(U, P.deriv(4)(tt[:-1] + 0.5 / M) / T_guess**4)
+        if planned is not None:
+            opti.set_initial(P0, np.repeat([[float(p)] for _, _, p in pairs], M + 1, 1))
+            opti.set_initial(Pv[n:, :], 0.0)
+            opti.set_initial(W, 0.0)
     else:
         # the plan's s(t) (its third and fourth derivatives by differences at 20 kHz),
         # and IPOPT kept near it: a warm start with a small barrier parameter
@@ -195,6 +245,16 @@ def elastic_time_domain_ocp(q0, q1, K, B, gy, bounds: dict, steps: int = 200,
         opti.set_initial(X, np.vstack([np.interp(tn, tr.t, v)
                                        for v in (tr.s, tr.s_dot, tr.s_ddot, s3)]))
         opti.set_initial(U, np.interp(tn[:-1] + 0.5 * tn[1], tr.t, s4))
+        if planned is not None:
+            # p(t) of the plan's schedule at its s(t), p's time derivatives by differences
+            for j, spj in enumerate(start_from.robot.springs):
+                p = np.asarray(spj.schedule(tr.s), float)
+                p1 = np.gradient(p, tr.t, edge_order=2)
+                p2 = np.gradient(p1, tr.t, edge_order=2)
+                p3 = np.gradient(p2, tr.t, edge_order=2)
+                for r, v in enumerate((p, p1, p2)):
+                    opti.set_initial(Pv[r * n + j, :], np.interp(tn, tr.t, v))
+                opti.set_initial(W[j, :], np.interp(tn[:-1] + 0.5 * tn[1], tr.t, p3))
         iopts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
                       "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8})
     opti.solver("ipopt", iopts)

@@ -33,7 +33,7 @@ import numpy as np
 from .core.constraints import Bounds, Method
 from .core.path_constraints import Constraint as PathConstraint
 from .core.quantities import Quantity
-from .errors import FlexToppError
+from .errors import FlexToppError, InvalidInputError
 from .progress import logger
 from .model.robot import Robot
 from .options import PlanOptions
@@ -306,6 +306,14 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         check_options(dict(opts.ipopt))
         if opts.solver == "banded":
             logger.warning(IPOPT_UNUSED)
+    if isinstance(robot, Robot) and robot.scheduled:
+        for name, st in (("start", start), ("end", end)):
+            if st is not None and not (isinstance(st, PathState) and st.is_rest
+                                       and st.s in (None, 0.0, 1.0)):
+                raise InvalidInputError(name, "a robot whose preset changes along the path "
+                                        "is planned from rest to rest (a state in motion "
+                                        "or a re-plan from s > 0: not yet)",
+                                        value=type(st).__name__)
     # a start with s > 0 plans the rest of the path: the sub-path from s, its part of path
     path, ends, span = resolve_boundary(robot, path, start, end)
     if span != (0.0, 1.0):

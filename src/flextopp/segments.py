@@ -157,6 +157,10 @@ def plan_segments(robot: Robot, segments: Sequence[Path | Sequence[Sequence[floa
             raise InvalidInputError(f"junctions[{i}]", f"must be one of {JUNCTIONS}",
                                     value=kd)
     for i, p in enumerate(segs):
+        if robot.scheduled:
+            raise InvalidInputError("robot.spring.preset", "a preset that changes along the "
+                                    "path is of one path: plan the joined path with plan()",
+                                    value="schedule")
         if p.n != robot.n:
             raise InvalidInputError(f"segments[{i}]", f"segment has {p.n} joints, robot "
                                     f"{robot.name} has {robot.n}", value=p.n)

@@ -15,8 +15,8 @@ Tables and keys::
               locked_joints, gravity, name; with either: stiffness_scale, motor_inertia_scale
               (a number or one per joint, > 0, multiplying K and B)
     [robot.spring]  law = "linear" | "polynomial" | "sinh" | "qbmove" | "vsa" | "pair" |
-              "table" and its parameters (vsa: the qbmove's pair with its two motors), for
-              every joint; or [robot.spring.<joint>] tables, one per joint
+              "table" and its parameters (vsa: the qbmove's pair with its two motors; its
+              preset a number or {s = [...], p = [...]} along the path), for every joint; or [robot.spring.<joint>] tables, one per joint
               named (the others keep their linear K): :func:`flextopp.model.spring_specs.
               spring_from_spec`; a joint's spring replaces its ``stiffness``
     [path]    type = "builtin" (the built-in robot's path; the default)
@@ -24,7 +24,8 @@ Tables and keys::
               type = "spline" (or "waypoints"):  waypoints, degree
               type = "cartesian": frame, points, q_init, axes, degree
     [bounds]  <quantity> = number | [one per joint] | {lower, upper, s (or s_table)}
-    [plan]    method ("r", "ic", "ed"), extra, and every field of PlanOptions
+    [plan]    method ("r", "ic", "ed"), extra, and every field of PlanOptions (preset =
+              "planned", preset_bounds = [lo, hi], preset_rate: the pairs' preset planned)
     [output]  rate (Hz, > 0), csv, npz, json, yaml, plot, bag (NAME.mcap or NAME.db3: the
               rosbag2 folder NAME), goal (a FollowJointTrajectory goal, YAML),
               motor_suffix (ROS motor names, default "_motor"), ros1 (ROS 1's YAML fields),
@@ -322,6 +323,8 @@ def _symmetric_bound(key: str, v: np.ndarray, names: Sequence[str]) -> Bound:
 
 def _build_options(spec: PlanBase, lines: Mapping[KeyPath, int]) -> PlanOptions:
     options = PlanOptions(**{f.name: getattr(spec, f.name) for f in fields(PlanOptions)})
+    if options.preset_bounds is not None:         # (a file's array; the record's a tuple)
+        options = replace(options, preset_bounds=tuple(options.preset_bounds))
     with located(lines, lambda k: f"plan.{k}" if k else "plan"):
         return options.validated()
 

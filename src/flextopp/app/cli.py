@@ -62,8 +62,11 @@ def _resolve(args: argparse.Namespace) -> CaseFile:
         c = CaseFile.from_builtin(args.robot)
     method = Method.parse(args.method) if getattr(args, "method", None) else c.method
     opts: dict[str, Any] = {key: getattr(args, key) for key in ("grid", "solver", "time_limit",
-                                                                 "gap", "dense_tolerance")
+                                                                 "gap", "dense_tolerance",
+                                                                 "preset", "preset_rate")
                             if getattr(args, key, None) is not None}
+    if getattr(args, "preset_bounds", None) is not None:
+        opts["preset_bounds"] = tuple(args.preset_bounds)
     if getattr(args, "bound", False):
         opts["bound"] = True
     options = replace(c.options, **opts).validated()
@@ -288,6 +291,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--end-speed", dest="end_speed", type=float, metavar="S_DOT",
                    help="path speed ds/dt at the end, 1/s (default: [end], else rest)")
     _add_output_args(p)
+    v = p.add_argument_group("variable-stiffness actuators (antagonistic pairs)")
+    v.add_argument("--preset", choices=["fixed", "planned"], help="fixed: the robot's "
+                   "presets (default); planned: each joint's preset p(s) chosen with the "
+                   "motion to minimise T (every joint a sinh pair, e.g. qbmove-2dof)")
+    v.add_argument("--preset-bounds", dest="preset_bounds", type=float, nargs=2,
+                   metavar=("LO", "HI"), help="rad, the range of a planned preset "
+                   "(default: 0 to the deflection bound)")
+    v.add_argument("--preset-rate", dest="preset_rate", type=float, metavar="RAD_S",
+                   help="rad/s, the bound on |dp/dt| of a planned preset (default: none)")
     g = p.add_argument_group("solver and global optimality (SCIP)")
     g.add_argument("--solver", choices=["banded", "ipopt", "local", "global"],
                    metavar="{banded,ipopt,global}", help="banded: flextopp's banded "

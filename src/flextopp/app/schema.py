@@ -248,7 +248,9 @@ class PlanBase(Table):
 
 
 #: case-file types of the PlanOptions fields whose Python annotation is too loose for a file
-_PLAN_TYPES: dict[str, object] = {"solver": SolverName, "ipopt": dict[str, IpoptValue]}
+_PLAN_TYPES: dict[str, object] = {"solver": SolverName, "ipopt": dict[str, IpoptValue],
+                                  "preset_bounds": Union[Annotated[list[float], Field(
+                                      min_length=2, max_length=2)], None]}
 
 
 def _plan_option_fields() -> dict[str, Any]:

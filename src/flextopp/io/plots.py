@@ -52,10 +52,15 @@ def _motor_columns(tr: SampledTrajectory, key: str) -> list[tuple[int, int, str,
 
 
 def _panels(tr: SampledTrajectory) -> tuple[tuple[str, str], ...]:
-    """PANELS, and the link stiffness where the springs are nonlinear."""
+    """PANELS, the link stiffness where the springs are nonlinear, and a pair's preset
+    where it changes along the motion."""
+    out = PANELS
     if "link_stiffness" in tr.signals:
-        return PANELS + (("link_stiffness", "link stiffness ψ'(θ − q) [N·m/rad]"),)
-    return PANELS
+        out = out + (("link_stiffness", "link stiffness ψ'(θ − q) [N·m/rad]"),)
+    pre = tr.signals.get("preset")
+    if pre is not None and np.any(np.nanmax(pre, axis=0) > np.nanmin(pre, axis=0)):
+        out = out + (("preset", "stiffness preset p [rad]"),)
+    return out
 
 
 def _draw_row(axes: Any, plan: Plan, tr: SampledTrajectory, x: str, title: str | None) -> None:

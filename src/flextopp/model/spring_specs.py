@@ -21,7 +21,8 @@ def spring_from_spec(spec: dict[str, Any], joint: str | None = None) -> Spring:
     """A spring from its case-file table: ``law`` = linear (stiffness), polynomial
     (coefficients), sinh (gain, rate), qbmove (k, a, preset: an antagonistic sinh pair at a
     fixed preset, driven by one motor: the pair's common mode), vsa (k, a, preset: the same
-    pair with its two motors, :class:`AntagonisticPair`), pair (spring: another law's table,
+    pair with its two motors, :class:`AntagonisticPair`; its preset a number or a table
+    ``{s = [...], p = [...]}``, the preset along the path), pair (spring: another law's table,
     preset: two motors, each with that spring) or table (deflection, torque)."""
     law = spec.get("law")
     keys = {"linear": {"stiffness"}, "polynomial": {"coefficients"}, "sinh": {"gain", "rate"},
@@ -47,6 +48,13 @@ def spring_from_spec(spec: dict[str, Any], joint: str | None = None) -> Spring:
         if law in ("qbmove", "vsa"):
             k = positive("robot.spring.k", spec["k"], joint)
             a = positive("robot.spring.a", spec["a"], joint)
+            if law == "vsa" and isinstance(spec["preset"], dict):    # p(s): a schedule
+                tab = spec["preset"]
+                if set(tab) != {"s", "p"}:
+                    raise InvalidInputError("robot.spring.preset", "a preset along the "
+                                            "path is a table {s = [...], p = [...]}",
+                                            joint=joint, value=sorted(tab))
+                return AntagonisticPair.scheduled(SinhSpring(k, a), tab["s"], tab["p"])
             p = float(spec["preset"])
             if not math.isfinite(p) or p < 0:
                 raise InvalidInputError("robot.spring.preset", "must be a non-negative "

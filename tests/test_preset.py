@@ -1,0 +1,183 @@
+"""A pair's stiffness preset along the path (docs/formulation.md §7.2, §7.3): a schedule p(s)
+against the constant preset it restates, the banded solver against IPOPT on the same NLP,
+the plan's motors recomputed in time from its s(t) alone (tests/oracles.py, the preset's
+own spline and the closed-form inverse, nothing of the planner's E~ forms), the simulator
+on the two-motor plant; and the planned preset: never slower than the presets it starts
+from, its schedule replanned as given, and against an independent time-domain optimal
+control with the presets as states."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import flextopp as ft
+from flextopp.model.pairs import AntagonisticPair, PresetSchedule
+from flextopp.model.springs import QBMOVE_A, QBMOVE_K, SinhSpring
+
+from oracles import time_domain_signals
+from test_vsa import BOUNDS, presets
+
+
+@pytest.fixture(scope="module")
+def case():
+    return ft.load_case("qb-2dof")
+
+
+def _scheduled(robot, s, p_of_joint):
+    law = SinhSpring(QBMOVE_K, QBMOVE_A)
+    return robot.with_springs([AntagonisticPair.scheduled(law, s, p) for p in p_of_joint])
+
+
+@pytest.fixture(scope="module")
+def dip(case):
+    """qb-2dof's arm with each joint's preset dipping by 0.1 rad in mid-path."""
+    P = presets(case.robot.stiffness)
+    return _scheduled(case.robot, [0.0, 0.5, 1.0], [[p, p - 0.1, p] for p in P])
+
+
+@pytest.fixture(scope="module")
+def dip_plan(case, dip):
+    return ft.plan(dip, case.path, ft.Bounds(**BOUNDS), "ed")
+
+
+@pytest.fixture(scope="module")
+def planned(case):
+    robot = ft.load_case("qbmove-2dof").robot
+    opts = ft.PlanOptions(preset="planned", preset_bounds=(0.05, 0.8))
+    return robot, ft.plan(robot, case.path, ft.Bounds(**BOUNDS), "ed", options=opts)
+
+
+def test_schedule_is_a_smooth_spline_through_its_points():
+    sch = PresetSchedule((0.0, 0.3, 1.0), (0.5, 0.2, 0.6))
+    np.testing.assert_allclose(sch(np.array([0.0, 0.3, 1.0])), [0.5, 0.2, 0.6], atol=1e-15)
+    # (three points: the not-a-knot spline is the parabola through them)
+    x = np.linspace(0, 1, 11)
+    par = np.polyfit([0.0, 0.3, 1.0], [0.5, 0.2, 0.6], 2)
+    np.testing.assert_allclose(sch(x), np.polyval(par, x), atol=1e-12)
+    np.testing.assert_allclose(sch.jet(x, 2)[2], 2 * par[0], atol=1e-9)
+
+
+@pytest.mark.parametrize("bad, field", [(dict(s=(0.0, 1.2), p=(0.5, 0.5)), "preset.s"),
+                                        (dict(s=(0.0, 1.0), p=(0.5, -0.1)), "preset.p"),
+                                        (dict(s=(0.0,), p=(0.5,)), "preset.s")])
+def test_a_bad_schedule_is_a_typed_error(bad, field):
+    with pytest.raises(ft.InvalidInputError) as e:
+        PresetSchedule(**bad)
+    assert field in e.value.field
+
+
+def test_only_the_sinh_law_takes_a_schedule():
+    from flextopp.model.springs import PolynomialSpring
+    with pytest.raises(ft.InvalidInputError, match="sinh law"):
+        AntagonisticPair.scheduled(PolynomialSpring((1.0, 0.0, 3.0)), [0, 1], [0.5, 0.4])
+
+
+def test_a_flat_schedule_plans_as_the_constant_preset(case):
+    # the same pair through another formulation: E~ = E / cosh(a p) with the law at p = 0
+    # and the holding term sinh(a p) k cosh(a x~), against the closed law 2 k cosh(a p)
+    # sinh(a x) of the constant preset: the same NLP, so T to the solver's tolerance
+    P = presets(case.robot.stiffness)
+    const = case.robot.with_springs([AntagonisticPair.qbmove(p) for p in P])
+    flat = _scheduled(case.robot, [0.0, 1.0], [[p, p] for p in P])
+    b = ft.Bounds(**BOUNDS)
+    a, f = ft.plan(const, case.path, b, "ed"), ft.plan(flat, case.path, b, "ed")
+    assert a.status is f.status is ft.Status.OPTIMAL
+    assert f.duration == pytest.approx(a.duration, rel=1e-10)
+    np.testing.assert_allclose(f.sample(500.0).signals["motor_torque"],
+                               a.sample(500.0).signals["motor_torque"], atol=1e-7)
+
+
+def test_banded_and_ipopt_agree_on_a_schedule(case, dip, dip_plan):
+    ip = ft.plan(dip, case.path, ft.Bounds(**BOUNDS), "ed",
+                 options=ft.PlanOptions(solver="ipopt"))
+    assert dip_plan.status is ip.status is ft.Status.OPTIMAL
+    # (measured 7e-11: both solve the same rows to their tolerances)
+    assert dip_plan.duration == pytest.approx(ip.duration, rel=1e-8)
+
+
+def test_a_scheduled_plan_holds_every_motors_bounds_in_time(dip_plan):
+    assert dip_plan.status is ft.Status.OPTIMAL
+    sig = time_domain_signals(dip_plan, rate=20000.0)
+    tr = dip_plan.sample(20000.0)
+    # the preset is the schedule's, and the motors sit at theta_eq +- p(s)
+    np.testing.assert_allclose(tr.signals["preset"][:, 0],
+                               dip_plan.robot.springs[0].schedule(tr.s), atol=1e-15)
+    th = tr.signals["motor_angle"]
+    np.testing.assert_allclose(th[:, 0] - th[:, 1], 2 * tr.signals["preset"][:, 0], atol=1e-12)
+    for q, bound in BOUNDS.items():
+        # 20 kHz and central differences of theta_dot for theta_ddot (O(dt^2)) but at the
+        # end samples (one-sided): 2e-3 on top of the contract, as for a constant preset
+        assert np.abs(sig[q]).max() / bound <= 1 + dip_plan.dense_tolerance + 2e-3, q
+    # every motor's signal equals the recomputation: the angles exactly, the velocity with
+    # the preset's own rate p'(s) s_dot, the torque with theta_ddot by differences (5e-3 of
+    # the bound where the quartic's a3 has a kink; measured 6.6e-3 N*m of 1.5)
+    for q, tol in (("motor_angle", 1e-12), ("elastic_deflection", 1e-12),
+                   ("motor_velocity", 1e-5), ("motor_torque", 1e-2)):
+        np.testing.assert_allclose(tr.signals[q], sig[q], atol=tol * BOUNDS[q])
+
+
+def test_a_scheduled_plan_is_followed_on_the_two_motor_plant(dip_plan):
+    # the simulator's plant: two motors per joint, each with its own spring k sinh(a x_i)
+    # on the link (no schedule in it: the motors' references carry it)
+    run = ft.simulate(dip_plan)
+    assert run.settled and not run.exceeded
+    assert run.tracking_error < 1e-4
+
+
+def test_a_case_file_takes_a_schedule_and_a_planned_preset(tmp_path):
+    from flextopp.app.casefile import load_case_file
+    f = tmp_path / "c.toml"
+    f.write_text('[robot]\nbuiltin = "qbmove-2dof"\n[robot.spring]\nlaw = "vsa"\n'
+                 'k = 0.0019\na = 8.9992\npreset = {s = [0, 0.5, 1], p = [0.5, 0.4, 0.5]}\n'
+                 '[plan]\npreset = "planned"\npreset_bounds = [0.05, 0.8]\npreset_rate = 2.0\n')
+    c = load_case_file(f)
+    assert c.robot.springs[1].schedule == PresetSchedule((0.0, 0.5, 1.0), (0.5, 0.4, 0.5))
+    assert (c.options.preset, c.options.preset_bounds, c.options.preset_rate) == \
+        ("planned", (0.05, 0.8), 2.0)
+    f.write_text('[robot]\nbuiltin = "qbmove-2dof"\n[robot.spring]\nlaw = "vsa"\n'
+                 'k = 0.0019\na = 8.9992\npreset = {s = [0, 1], q = [0.5, 0.4]}\n')
+    with pytest.raises(ft.InvalidInputError, match="preset"):
+        load_case_file(f)
+
+
+def test_a_planned_preset_needs_pairs_and_rest(case):
+    opts = ft.PlanOptions(preset="planned", preset_bounds=(0.05, 0.8))
+    with pytest.raises(ft.InvalidInputError, match="sinh pair") as e:
+        ft.plan(case.robot, case.path, ft.Bounds(**BOUNDS), "ed", options=opts)
+    assert e.value.joint == "J1"
+    with pytest.raises(ft.InvalidInputError, match="rest"):
+        ft.plan(ft.load_case("qbmove-2dof").robot, case.path, ft.Bounds(**BOUNDS), "ed",
+                options=opts, start=ft.PathState(s_dot=0.2))
+
+
+def test_the_planned_preset_is_never_slower_and_replans_as_given(case, planned):
+    robot, pl = planned
+    assert pl.status is ft.Status.OPTIMAL
+    fixed = ft.plan(robot, case.path, ft.Bounds(**BOUNDS), "ed")
+    # the robot's own presets are a feasible point of the planned problem
+    assert pl.duration < fixed.duration
+    sch = [s.schedule for s in pl.robot.springs]
+    assert all(s is not None for s in sch)
+    assert all(0.05 - 1e-12 <= min(s.p) and max(s.p) <= 0.8 + 1e-12 for s in sch)
+    # the plan is that of its schedule, verified densely as any: planned again from the
+    # schedule alone it is the same T
+    again = ft.plan(pl.robot, case.path, ft.Bounds(**BOUNDS), "ed")
+    assert again.duration == pytest.approx(pl.duration, rel=1e-12)
+    for q in ("motor_angle", "motor_velocity", "motor_torque", "elastic_deflection"):
+        assert pl.verification.peak(q) <= 1 + pl.dense_tolerance
+
+
+@pytest.mark.slow
+def test_a_planned_preset_holds_its_rate_bound(case):
+    robot = ft.load_case("qbmove-2dof").robot
+    rate = 0.2
+    opts = ft.PlanOptions(preset="planned", preset_bounds=(0.05, 0.8), preset_rate=rate)
+    pl = ft.plan(robot, case.path, ft.Bounds(**BOUNDS), "ed", options=opts)
+    assert pl.status is ft.Status.OPTIMAL
+    tr = pl.sample(5000.0)
+    pdot = np.gradient(tr.signals["preset"], tr.t, axis=0)
+    # (measured: 0.325 rad/s without the bound, 0.19999 with it; T 0.5970 -> 0.5994 s)
+    # the rate is bounded at the NLP's points; the schedule through 8 points per interval
+    # of the preset's grid and 5 kHz differences: 2 % on top
+    assert np.abs(pdot).max() <= rate * 1.02
