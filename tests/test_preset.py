@@ -41,10 +41,15 @@ def dip_plan(case, dip):
     return ft.plan(dip, case.path, ft.Bounds(**BOUNDS), "ed")
 
 
+#: the planned preset's tests at N = 60 (18 s instead of 30 s at 150; T 0.59768 against
+#: 0.59695 s)
+GRID = 60
+
+
 @pytest.fixture(scope="module")
 def planned(case):
     robot = ft.load_case("qbmove-2dof").robot
-    opts = ft.PlanOptions(preset="planned", preset_bounds=(0.05, 0.8))
+    opts = ft.PlanOptions(preset="planned", preset_bounds=(0.05, 0.8), grid=GRID)
     return robot, ft.plan(robot, case.path, ft.Bounds(**BOUNDS), "ed", options=opts)
 
 
@@ -154,15 +159,19 @@ def test_a_planned_preset_needs_pairs_and_rest(case):
 def test_the_planned_preset_is_never_slower_and_replans_as_given(case, planned):
     robot, pl = planned
     assert pl.status is ft.Status.OPTIMAL
-    fixed = ft.plan(robot, case.path, ft.Bounds(**BOUNDS), "ed")
-    # the robot's own presets are a feasible point of the planned problem
+    fixed = ft.plan(robot, case.path, ft.Bounds(**BOUNDS), "ed",
+                    options=ft.PlanOptions(grid=GRID))
+    # the robot's own presets are a feasible point of the planned problem (measured
+    # 0.7400 -> 0.5979 s), and so is the best of the common constant presets tried
     assert pl.duration < fixed.duration
+    assert "fastest of the constant presets" in pl.message
     sch = [s.schedule for s in pl.robot.springs]
     assert all(s is not None for s in sch)
     assert all(0.05 - 1e-12 <= min(s.p) and max(s.p) <= 0.8 + 1e-12 for s in sch)
     # the plan is that of its schedule, verified densely as any: planned again from the
     # schedule alone it is the same T
-    again = ft.plan(pl.robot, case.path, ft.Bounds(**BOUNDS), "ed")
+    again = ft.plan(pl.robot, case.path, ft.Bounds(**BOUNDS), "ed",
+                    options=ft.PlanOptions(grid=GRID))
     assert again.duration == pytest.approx(pl.duration, rel=1e-12)
     for q in ("motor_angle", "motor_velocity", "motor_torque", "elastic_deflection"):
         assert pl.verification.peak(q) <= 1 + pl.dense_tolerance
@@ -172,12 +181,14 @@ def test_the_planned_preset_is_never_slower_and_replans_as_given(case, planned):
 def test_a_planned_preset_holds_its_rate_bound(case):
     robot = ft.load_case("qbmove-2dof").robot
     rate = 0.2
-    opts = ft.PlanOptions(preset="planned", preset_bounds=(0.05, 0.8), preset_rate=rate)
+    opts = ft.PlanOptions(preset="planned", preset_bounds=(0.05, 0.8), preset_rate=rate,
+                          grid=GRID)
     pl = ft.plan(robot, case.path, ft.Bounds(**BOUNDS), "ed", options=opts)
     assert pl.status is ft.Status.OPTIMAL
     tr = pl.sample(5000.0)
     pdot = np.gradient(tr.signals["preset"], tr.t, axis=0)
-    # (measured: 0.325 rad/s without the bound, 0.19999 with it; T 0.5970 -> 0.5994 s)
+    # (measured at N = 150: 0.325 rad/s without the bound, 0.19999 with it; T 0.5970 ->
+    # 0.5994 s)
     # the rate is bounded at the NLP's points; the schedule through 8 points per interval
     # of the preset's grid and 5 kHz differences: 2 % on top
     assert np.abs(pdot).max() <= rate * 1.02

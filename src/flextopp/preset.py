@@ -1,10 +1,14 @@
 """Planning the stiffness preset with the motion (``PlanOptions(preset="planned")``,
 docs/formulation.md §7.3).
 
-1. Plan with the robot's own presets (constant, or a schedule): a feasible point of the
-   planned problem, and what the result is never slower than.
-2. On that plan's grid, IPOPT minimises T over b(u) and each joint's preset p(u) together
-   (:func:`flextopp.solvers.preset.solve_preset`), from that plan's motion and presets.
+1. Plan at constant presets: the robot's own (a schedule's mean) and START_PRESETS common
+   ones spread over the preset's range (T alone, no accuracy estimate).  The starts are
+   the robot's own and the fastest common one: feasible points of the planned problem,
+   and what the result is never slower than (T over a constant preset has several local
+   minima, docs/bench/vsa.md, and so has the planned problem: on qbmove-2dof IPOPT ends at
+   T = 0.597 s from the default presets, 0.674 s from the fastest common one).
+2. From each start's plan, on its grid, IPOPT minimises T over b(u) and each joint's
+   preset p(u) together (:func:`flextopp.solvers.preset.solve_preset`); the fastest wins.
 3. The presets found become a schedule p(s) (:class:`flextopp.PresetSchedule`, through the
    grid's nodes) and the robot with it is planned as any other (the banded solver, the
    refinement, the dense verification, the accuracy estimate): the plan returned, unless it
@@ -31,8 +35,10 @@ from .path.states import PathState, RobotState
 from .planner import plan
 from .result import Plan, Status
 from .solvers.base import SolveOutcome
-from .solvers.preset import check_planned_robot, solve_preset
-from .transcription.problem import transcribe
+from .solvers.preset import PresetNLP, check_planned_robot
+from .solvers.preset import PresetSolution
+from .transcription.problem import Transcription, transcribe
+from .transcription.quartic import PiecewiseQuartic
 
 __all__ = ["plan_planned_preset"]
 
@@ -69,47 +75,105 @@ def plan_planned_preset(robot: Robot, path: Path, bounds: Bounds, method: Method
     fixed = replace(opts, preset="fixed")
     cons = tuple(constraints)
     extra = tuple(extra)
-    first = plan(robot, path, bounds, method, extra=extra, options=fixed,
-                 constraints=cons)
-    if first.status is not Status.OPTIMAL or first.b is None:
-        return first
-    # the robot's presets as schedules (constant ones: flat), so that the transcription
-    # carries the path coordinate the presets are read in
-    p0 = np.array([float(np.mean(s.preset_at(np.linspace(0, 1, 33)))) for s in robot.springs])
-    for j, (name, p) in enumerate(zip(robot.joint_names, p0)):
-        if not lo[j] <= p <= hi[j]:
-            raise InvalidInputError("preset_bounds", f"the robot's preset {p:.6g} rad is "
-                                    f"outside ({lo[j]:g}, {hi[j]:g})", joint=name, value=p)
-    flat = robot.with_springs([AntagonisticPair.scheduled(s.spring, [0.0, 1.0], [p, p])
-                               for s, p in zip(robot.springs, p0)])
-    tr = transcribe(flat, path, bounds, method, extra=extra,
-                    options=replace(fixed, grid=first.grid), constraints=cons, check=False)
-    z0 = first.b.z if first.b.grid.N == tr.grid.N else None
-    if z0 is None:
-        raise InvalidInputError("grid", "the first plan's grid differs from the "
-                                "transcription's", value=first.grid)
-    sol = solve_preset(flat, tr.grid, tr.u, tr.pd, tr.canon, z0, p0, (lo, hi),
-                       None if opts.preset_rate is None else np.full(robot.n, opts.preset_rate),
-                       time_limit=opts.time_limit)
-    logger.info("planned preset: IPOPT %s in %d iterations, %.2f s: T %.6g s (fixed presets "
-                "%.6g s)", sol.message, sol.iterations, sol.seconds, sol.objective,
-                first.duration)
-    if sol.outcome is not SolveOutcome.OPTIMAL:
+    starts = _starts(robot, path, bounds, method, extra, fixed, cons, lo, hi)
+    if not starts:          # no constant preset plans: the robot's own plan says why
+        return plan(robot, path, bounds, method, extra=extra, options=fixed,
+                    constraints=cons)
+    law = [s.spring for s in robot.springs]
+    rate = None if opts.preset_rate is None else np.full(robot.n, opts.preset_rate)
+    best: tuple[PresetSolution, np.ndarray] | None = None
+    first: Plan | None = None
+    nlp: tuple[PresetNLP, Transcription] | None = None
+    for p0 in starts:
+        pl = plan(robot.with_springs([AntagonisticPair(w, p) for w, p in zip(law, p0)]),
+                  path, bounds, method, extra=extra, options=fixed, constraints=cons)
+        if pl.status is not Status.OPTIMAL or pl.b is None:
+            continue
+        if first is None or pl.duration < first.duration:
+            first = pl
+        if nlp is None:
+            nlp = _nlp(robot, law, p0, pl.grid, path, bounds, method, extra, fixed, cons,
+                       lo, hi, rate)
+        if pl.b.grid.N != nlp[1].grid.N:       # (grid "auto" may differ between starts)
+            continue
+        sol = nlp[0].solve(pl.b.z, p0)
+        logger.info("planned preset from %s rad: IPOPT %s in %d iterations, %.2f s: T "
+                    "%.6g s (constant presets: %.6g s)", np.round(p0, 4), sol.message,
+                    sol.iterations, sol.seconds, sol.objective, pl.duration)
+        if sol.outcome is SolveOutcome.OPTIMAL and (best is None
+                                                     or sol.objective < best[0].objective):
+            best = (sol, p0)
+    if first is None or nlp is None:
+        return plan(robot, path, bounds, method, extra=extra, options=fixed,
+                    constraints=cons)
+    start = "; ".join(", ".join(f"{p:.4g}" for p in p0) for p0 in starts)
+    if best is None:
         return replace(first, message=f"{first.message}; the planned preset was not found "
-                       f"({sol.message}): the robot's presets kept")
+                       f"from the constant presets {start} rad: the fastest of these kept")
     # the presets in the path's coordinate at 8 points per interval of their grid
-    from .transcription.quartic import PiecewiseQuartic
+    sol, tr = best[0], nlp[1]
     uu = np.linspace(0.0, 1.0, 8 * sol.pgrid.N + 1)
     s_nodes = tr.path.phi(uu)
     springs = []
-    for j, s in enumerate(robot.springs):
+    for j, w in enumerate(law):
         pj = np.clip(PiecewiseQuartic(sol.pgrid, sol.zp[j]).states(uu)[0], lo[j], hi[j])
-        springs.append(AntagonisticPair.scheduled(s.spring, s_nodes, pj))
+        springs.append(AntagonisticPair.scheduled(w, s_nodes, pj))
     planned = plan(robot.with_springs(springs), path, bounds, method, extra=extra,
                    options=fixed, constraints=cons)
     if planned.status is not Status.OPTIMAL or planned.duration >= first.duration:
         why = ("not faster" if planned.status is Status.OPTIMAL else planned.status.value)
         return replace(first, message=f"{first.message}; the planned preset was {why} "
-                       f"(T {planned.duration:.6g} s): the robot's presets kept")
+                       f"(T {planned.duration:.6g} s): the fastest constant presets kept")
     return replace(planned, message=f"{planned.message}; preset planned with the motion "
-                   f"(T {first.duration:.6g} s with the robot's)")
+                   f"(T {first.duration:.6g} s at the fastest of the constant presets "
+                   f"{start} rad)")
+
+
+def _nlp(robot: Robot, law: list, p0: np.ndarray, grid: int, path: Path, bounds: Bounds,
+         method: Method | str, extra: tuple, fixed: PlanOptions, cons: tuple,
+         lo: np.ndarray, hi: np.ndarray, rate: np.ndarray | None
+         ) -> tuple[PresetNLP, Transcription]:
+    """The planned preset's NLP on ``grid`` intervals and the transcription it is of (the
+    presets as flat schedules, so that the transcription carries the path coordinate the
+    presets are read in; its rows' bounds and link-side rows do not depend on p)."""
+    flat = robot.with_springs([AntagonisticPair.scheduled(w, [0.0, 1.0], [p, p])
+                               for w, p in zip(law, p0)])
+    tr = transcribe(flat, path, bounds, method, extra=extra,
+                    options=replace(fixed, grid=grid), constraints=cons, check=False)
+    return PresetNLP(flat, tr.grid, tr.u, tr.pd, tr.canon, (lo, hi), rate,
+                     time_limit=fixed.time_limit), tr
+
+
+#: constant presets tried for the start, spread over the preset's range
+START_PRESETS = 8
+
+
+def _starts(robot: Robot, path: Path, bounds: Bounds, method: Method | str, extra: tuple,
+            fixed: PlanOptions, cons: tuple, lo: np.ndarray, hi: np.ndarray
+            ) -> list[np.ndarray]:
+    """The constant presets the planned one starts from: the robot's own (if it plans) and
+    the fastest of START_PRESETS common ones spread over (lo, hi) (plans without the
+    accuracy estimate); the result is never slower than these."""
+    own = np.array([float(np.mean(s.preset_at(np.linspace(0, 1, 33)))) for s in robot.springs])
+    for j, (name, p) in enumerate(zip(robot.joint_names, own)):
+        if not lo[j] <= p <= hi[j]:
+            raise InvalidInputError("preset_bounds", f"the robot's preset {p:.6g} rad is "
+                                    f"outside ({lo[j]:g}, {hi[j]:g})", joint=name, value=p)
+    top, bottom = float(np.min(hi)), float(np.max(lo))
+    quick = replace(fixed, accuracy=False)
+    out, best, best_T = [], None, np.inf
+    for k, p in enumerate([own] + [np.full(robot.n, v) for v in
+                                   np.linspace(bottom, top, START_PRESETS + 2)[1:-1]]):
+        r = robot.with_springs([AntagonisticPair(s.spring, float(v))
+                                for s, v in zip(robot.springs, p)])
+        pl = plan(r, path, bounds, method, extra=extra, options=quick, constraints=cons)
+        logger.debug("planned preset: start %s rad: %s, T %.6g s", np.round(p, 4),
+                     pl.status.value, pl.duration)
+        if pl.status is not Status.OPTIMAL:
+            continue
+        if k == 0:
+            out.append(p)
+        elif pl.duration < best_T:
+            best, best_T = p, pl.duration
+    return out + ([best] if best is not None else [])
+

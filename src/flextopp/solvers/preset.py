@@ -44,7 +44,7 @@ from ..transcription.quartic import Grid, continuity_matrix, state_maps
 from .base import B_MIN, SolveOutcome
 from .ipopt import IPOPT_OUTCOMES
 
-__all__ = ["PresetSolution", "solve_preset", "check_planned_robot"]
+__all__ = ["PresetSolution", "PresetNLP", "check_planned_robot"]
 
 
 def _dm(m: sp.spmatrix) -> ca.DM:
@@ -93,128 +93,144 @@ def _evaluate(C: np.ndarray, mono: list[Any], sqrt_b: bool, sig: Any) -> list[An
     return out
 
 
-def solve_preset(robot: Robot, grid: Grid, u: np.ndarray, pd: Any,
-                 canon: Sequence[CanonicalConstraint], z0: np.ndarray, p0: np.ndarray,
+class PresetNLP:
+    """The NLP of one problem (built once: IPOPT's symbolic derivatives take seconds);
+    :meth:`solve` from any start on the same grid."""
+
+    def __init__(self, robot: Robot, grid: Grid, u: np.ndarray, pd: Any,
+                 canon: Sequence[CanonicalConstraint],
                  p_bounds: tuple[np.ndarray, np.ndarray], p_rate: np.ndarray | None,
-                 knots: int = 16, max_iter: int = 3000, time_limit: float = 600.0
-                 ) -> PresetSolution:
-    """Minimise T over b(u) and the presets p_i(u) from (z0, p0 constant per joint).
+                 knots: int = 16, max_iter: int = 3000, time_limit: float = 600.0) -> None:
+        """``canon``: the transcription's rows at the points u (their spring rows only give
+        the bounds; ``pd`` the projected dynamics there)."""
+        self.grid, self.u, self.n = grid, u, robot.n
+        self._body(robot, grid, u, pd, canon, p_bounds, p_rate, knots, max_iter, time_limit)
 
-    ``canon``: the transcription's rows at the points u (their spring rows only give the
-    bounds; ``pd`` the projected dynamics there)."""
-    laws = check_planned_robot(robot)
-    n, E, nz = robot.n, u.size, grid.n_z
-    z = ca.SX.sym("z", nz)
-    sig = ca.SX.sym("sigma", E)
-    pgrid = Grid.uniform(knots)
-    npz = pgrid.n_z
-    zp = ca.SX.sym("zp", npz * n)
-    maps = [_dm(m) for m in state_maps(grid, u)]
-    pmaps = [_dm(m) for m in state_maps(pgrid, u)]
-    b, a1, a2, a3 = (ca.mtimes(m, z) for m in maps)
-    mono = monomial_values([b, a1, a2, a3], ca.DM.ones(E))
-    ug, wg = grid.gauss()
-    bg = ca.mtimes(_dm(state_maps(grid, ug)[0]), z)
-    f = ca.sum1(ca.DM(wg) / ca.sqrt(ca.fmax(bg, B_MIN)))
-    cont = _dm(continuity_matrix(grid))
-    g: list[Any] = [ca.mtimes(cont, z), sig * sig - b]
-    lbg: list[np.ndarray] = [np.zeros(grid.N * 4 + E)]
-    ubg: list[np.ndarray] = [np.zeros(grid.N * 4 + E)]
-    P = []
-    pcont = _dm(continuity_matrix(pgrid))
-    for i in range(n):
-        zi = zp[i * npz:(i + 1) * npz]
-        g.append(ca.mtimes(pcont, zi)); lbg.append(np.zeros(pgrid.N * 4))
-        ubg.append(np.zeros(pgrid.N * 4))
-        P.append([ca.mtimes(pmaps[d], zi) for d in range(3)])      # p, p_u, p_uu
-        # p flat at the ends (p_u = p_uu = p_uuu = 0): p - p(0) ~ u^4 ~ s there, so that
-        # p(s) is smooth in the path's coordinate (the re-timing has s ~ u^4 at rest)
-        ends = [d * (pgrid.N + 1) + e for d in (1, 2, 3) for e in (0, pgrid.N)]
-        g.append(zi[ends]); lbg.append(np.zeros(6)); ubg.append(np.zeros(6))
+    def _body(self, robot: Robot, grid: Grid, u: np.ndarray, pd: Any,
+              canon: Sequence[CanonicalConstraint],
+              p_bounds: tuple[np.ndarray, np.ndarray], p_rate: np.ndarray | None,
+              knots: int, max_iter: int, time_limit: float) -> None:
+        """Build the NLP (the module docstring) and its IPOPT solver."""
+        laws = check_planned_robot(robot)
+        n, E, nz = robot.n, u.size, grid.n_z
+        z = ca.SX.sym("z", nz)
+        sig = ca.SX.sym("sigma", E)
+        pgrid = Grid.uniform(knots)
+        npz = pgrid.n_z
+        zp = ca.SX.sym("zp", npz * n)
+        maps = [_dm(m) for m in state_maps(grid, u)]
+        pmaps = [_dm(m) for m in state_maps(pgrid, u)]
+        b, a1, a2, a3 = (ca.mtimes(m, z) for m in maps)
+        mono = monomial_values([b, a1, a2, a3], ca.DM.ones(E))
+        ug, wg = grid.gauss()
+        bg = ca.mtimes(_dm(state_maps(grid, ug)[0]), z)
+        f = ca.sum1(ca.DM(wg) / ca.sqrt(ca.fmax(bg, B_MIN)))
+        cont = _dm(continuity_matrix(grid))
+        g: list[Any] = [ca.mtimes(cont, z), sig * sig - b]
+        lbg: list[np.ndarray] = [np.zeros(grid.N * 4 + E)]
+        ubg: list[np.ndarray] = [np.zeros(grid.N * 4 + E)]
+        P = []
+        pcont = _dm(continuity_matrix(pgrid))
+        for i in range(n):
+            zi = zp[i * npz:(i + 1) * npz]
+            g.append(ca.mtimes(pcont, zi)); lbg.append(np.zeros(pgrid.N * 4))
+            ubg.append(np.zeros(pgrid.N * 4))
+            P.append([ca.mtimes(pmaps[d], zi) for d in range(3)])      # p, p_u, p_uu
+            # p flat at the ends (p_u = p_uu = p_uuu = 0): p - p(0) ~ u^4 ~ s there, so that
+            # p(s) is smooth in the path's coordinate (the re-timing has s ~ u^4 at rest)
+            ends = [d * (pgrid.N + 1) + e for d in (1, 2, 3) for e in (0, pgrid.N)]
+            g.append(zi[ends]); lbg.append(np.zeros(6)); ubg.append(np.zeros(6))
 
-    # the link's elastic torque E, E_u (V without sqrt(b)) and A per joint
-    Ef, Vf, Af = torque_rate_forms(pd)
-    Ev = _evaluate(Ef.coeffs, mono, False, sig)
-    Eu = _evaluate(Vf.coeffs, mono, False, sig)
-    Av = _evaluate(Af.coeffs, mono, False, sig)
-    one, zero = np.ones(n), np.zeros(n)
-    qv = _evaluate(linear_form(Quantity.LINK_VELOCITY, pd, one, zero).coeffs, mono, True, sig)
-    qa = _evaluate(linear_form(Quantity.LINK_ACCELERATION, pd, one, zero).coeffs, mono,
-                   False, sig)
-    Bm = np.asarray(robot.motor_inertia, dtype=float)
-    motor: dict[tuple[Quantity, int, int], Any] = {}
-    for i, law in enumerate(laws):
-        k, a = law.gain, law.rate
-        p, pu, puu = P[i]
-        c = ca.cosh(a * p)
-        cu = a * ca.sinh(a * p) * pu
-        cuu = a * a * c * pu ** 2 + a * ca.sinh(a * p) * puu
-        r, ru, ruu = 1 / c, -cu / c ** 2, -cuu / c ** 2 + 2 * cu ** 2 / c ** 3
-        Et = r * Ev[i]
-        Vt = sig * (r * Eu[i] + ru * Ev[i])
-        At = r * Av[i] + 2 * ru * b * Eu[i] + ruu * b * Ev[i] + ru * a1 * Ev[i] / 2
-        g2 = 4 * k * k + Et * Et
-        x = ca.asinh(Et / (2 * k)) / a
-        h1 = 1 / (a * ca.sqrt(g2))
-        h2 = -Et / (a * g2 * ca.sqrt(g2))
-        for side in (1, -1):
-            acc = qa[i] + h1 * At + h2 * Vt * Vt + side * (puu * b + pu * a1 / 2)
-            motor[(Quantity.MOTOR_ANGLE, i, side)] = x + side * p      # (+ q: a constant)
-            motor[(Quantity.ELASTIC_DEFLECTION, i, side)] = -x - side * p
-            motor[(Quantity.MOTOR_VELOCITY, i, side)] = qv[i] + h1 * Vt + side * pu * sig
-            motor[(Quantity.MOTOR_ACCELERATION, i, side)] = acc
-            motor[(Quantity.MOTOR_TORQUE, i, side)] = (
-                Bm[i] * acc + Ev[i] / 2 + side * ca.sinh(a * p) * k * ca.cosh(a * x))
-        lo, hi = p_bounds
-        g.append(p); lbg.append(np.full(E, lo[i])); ubg.append(np.full(E, hi[i]))
-        if p_rate is not None:
-            g.append(pu * sig); lbg.append(np.full(E, -p_rate[i]))
-            ubg.append(np.full(E, p_rate[i]))
-    cols, sides = robot.motor_joints, robot.motor_sides
-    for cc in canon:
-        lower, upper = np.asarray(cc.lower, float), np.asarray(cc.upper, float)
-        if isinstance(cc.form, SpringForm):
-            for m, (j, sd) in enumerate(zip(cols, sides)):
-                lo_m, hi_m = lower[:, m], upper[:, m]
-                if not (np.isfinite(lo_m).any() or np.isfinite(hi_m).any()):
-                    continue
-                row = motor[(cc.form.quantity, int(j), int(sd))]
-                if cc.form.quantity is Quantity.MOTOR_ANGLE:   # theta - q: bounds less q
-                    lo_m, hi_m = lo_m - pd.q[:, j], hi_m - pd.q[:, j]
-                g.append(row); lbg.append(lo_m); ubg.append(hi_m)
-            continue
-        assert isinstance(cc.form, LinearForm)
-        rows = _evaluate(cc.form.coeffs, mono, bool(cc.form.sqrt_b), sig)
-        for m, row in enumerate(rows):
-            if np.isfinite(lower[:, m]).any() or np.isfinite(upper[:, m]).any():
-                g.append(row); lbg.append(lower[:, m]); ubg.append(upper[:, m])
-    g += [bg, b]
-    lbg += [np.full(ug.size + E, B_MIN)]
-    ubg += [np.full(ug.size + E, np.inf)]
-    # the same IPOPT settings as the reference solver (solvers/ipopt.py)
-    opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                            "ipopt.tol": 1e-9, "ipopt.acceptable_tol": 1e-7,
-                            "ipopt.acceptable_iter": 3, "ipopt.max_iter": int(max_iter),
-                            "ipopt.max_wall_time": float(time_limit),
-                            "ipopt.mu_strategy": "adaptive", "ipopt.mu_oracle": "probing",
-                            "ipopt.mumps_pivot_order": 2}
-    solver = ca.nlpsol("flextopp_preset", "ipopt",
-                       {"x": ca.vertcat(z, sig, zp), "f": f, "g": ca.vertcat(*g)}, opts)
-    b0 = np.asarray(state_maps(grid, u)[0] @ z0)
-    zp0 = np.zeros(npz * n)
-    for i in range(n):
-        zp0[i * npz: i * npz + pgrid.N + 1] = p0[i]
-    x0 = np.concatenate([z0, np.sqrt(np.maximum(b0, B_MIN)), zp0])
-    lbx = np.full(x0.size, -np.inf)
-    lbx[nz:nz + E] = 0.0
-    t0 = time.perf_counter()
-    try:
-        res = solver(x0=x0, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg), lbx=lbx)
-    except RuntimeError as exc:  # pragma: no cover - CasADi evaluation errors
-        raise SolverError(f"IPOPT failed on the planned preset: {exc}") from exc
-    st = solver.stats()
-    msg = str(st.get("return_status", "unknown"))
-    xs = np.asarray(res["x"]).ravel()
-    return PresetSolution(IPOPT_OUTCOMES.get(msg, SolveOutcome.FAILURE), xs[:nz],
-                          pgrid, xs[nz + E:].reshape(n, npz), float(res["f"]),
-                          int(st.get("iter_count", -1)), time.perf_counter() - t0, msg)
+        # the link's elastic torque E, E_u (V without sqrt(b)) and A per joint
+        Ef, Vf, Af = torque_rate_forms(pd)
+        Ev = _evaluate(Ef.coeffs, mono, False, sig)
+        Eu = _evaluate(Vf.coeffs, mono, False, sig)
+        Av = _evaluate(Af.coeffs, mono, False, sig)
+        one, zero = np.ones(n), np.zeros(n)
+        qv = _evaluate(linear_form(Quantity.LINK_VELOCITY, pd, one, zero).coeffs, mono, True, sig)
+        qa = _evaluate(linear_form(Quantity.LINK_ACCELERATION, pd, one, zero).coeffs, mono,
+                       False, sig)
+        Bm = np.asarray(robot.motor_inertia, dtype=float)
+        motor: dict[tuple[Quantity, int, int], Any] = {}
+        for i, law in enumerate(laws):
+            k, a = law.gain, law.rate
+            p, pu, puu = P[i]
+            c = ca.cosh(a * p)
+            cu = a * ca.sinh(a * p) * pu
+            cuu = a * a * c * pu ** 2 + a * ca.sinh(a * p) * puu
+            r, ru, ruu = 1 / c, -cu / c ** 2, -cuu / c ** 2 + 2 * cu ** 2 / c ** 3
+            Et = r * Ev[i]
+            Vt = sig * (r * Eu[i] + ru * Ev[i])
+            At = r * Av[i] + 2 * ru * b * Eu[i] + ruu * b * Ev[i] + ru * a1 * Ev[i] / 2
+            g2 = 4 * k * k + Et * Et
+            x = ca.asinh(Et / (2 * k)) / a
+            h1 = 1 / (a * ca.sqrt(g2))
+            h2 = -Et / (a * g2 * ca.sqrt(g2))
+            for side in (1, -1):
+                acc = qa[i] + h1 * At + h2 * Vt * Vt + side * (puu * b + pu * a1 / 2)
+                motor[(Quantity.MOTOR_ANGLE, i, side)] = x + side * p      # (+ q: a constant)
+                motor[(Quantity.ELASTIC_DEFLECTION, i, side)] = -x - side * p
+                motor[(Quantity.MOTOR_VELOCITY, i, side)] = qv[i] + h1 * Vt + side * pu * sig
+                motor[(Quantity.MOTOR_ACCELERATION, i, side)] = acc
+                motor[(Quantity.MOTOR_TORQUE, i, side)] = (
+                    Bm[i] * acc + Ev[i] / 2 + side * ca.sinh(a * p) * k * ca.cosh(a * x))
+            lo, hi = p_bounds
+            g.append(p); lbg.append(np.full(E, lo[i])); ubg.append(np.full(E, hi[i]))
+            if p_rate is not None:
+                g.append(pu * sig); lbg.append(np.full(E, -p_rate[i]))
+                ubg.append(np.full(E, p_rate[i]))
+        cols, sides = robot.motor_joints, robot.motor_sides
+        for cc in canon:
+            lower, upper = np.asarray(cc.lower, float), np.asarray(cc.upper, float)
+            if isinstance(cc.form, SpringForm):
+                for m, (j, sd) in enumerate(zip(cols, sides)):
+                    lo_m, hi_m = lower[:, m], upper[:, m]
+                    if not (np.isfinite(lo_m).any() or np.isfinite(hi_m).any()):
+                        continue
+                    row = motor[(cc.form.quantity, int(j), int(sd))]
+                    if cc.form.quantity is Quantity.MOTOR_ANGLE:   # theta - q: bounds less q
+                        lo_m, hi_m = lo_m - pd.q[:, j], hi_m - pd.q[:, j]
+                    g.append(row); lbg.append(lo_m); ubg.append(hi_m)
+                continue
+            assert isinstance(cc.form, LinearForm)
+            rows = _evaluate(cc.form.coeffs, mono, bool(cc.form.sqrt_b), sig)
+            for m, row in enumerate(rows):
+                if np.isfinite(lower[:, m]).any() or np.isfinite(upper[:, m]).any():
+                    g.append(row); lbg.append(lower[:, m]); ubg.append(upper[:, m])
+        g += [bg, b]
+        lbg += [np.full(ug.size + E, B_MIN)]
+        ubg += [np.full(ug.size + E, np.inf)]
+        # the same IPOPT settings as the reference solver (solvers/ipopt.py)
+        opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                                "ipopt.tol": 1e-9, "ipopt.acceptable_tol": 1e-7,
+                                "ipopt.acceptable_iter": 3, "ipopt.max_iter": int(max_iter),
+                                "ipopt.max_wall_time": float(time_limit),
+                                "ipopt.mu_strategy": "adaptive", "ipopt.mu_oracle": "probing",
+                                "ipopt.mumps_pivot_order": 2}
+        self._solver = ca.nlpsol("flextopp_preset", "ipopt",
+                                 {"x": ca.vertcat(z, sig, zp), "f": f, "g": ca.vertcat(*g)},
+                                 opts)
+        self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
+        self._pgrid, self._nz, self._npz, self._E = pgrid, nz, npz, E
+
+    def solve(self, z0: np.ndarray, p0: np.ndarray) -> PresetSolution:
+        """Minimise T over b(u) and the presets p_i(u) from (z0, p0 constant per joint)."""
+        grid, nz, npz, E, n = self.grid, self._nz, self._npz, self._E, self.n
+        b0 = np.asarray(state_maps(grid, self.u)[0] @ z0)
+        zp0 = np.zeros(npz * n)
+        for i in range(n):
+            zp0[i * npz: i * npz + self._pgrid.N + 1] = p0[i]
+        x0 = np.concatenate([z0, np.sqrt(np.maximum(b0, B_MIN)), zp0])
+        lbx = np.full(x0.size, -np.inf)
+        lbx[nz:nz + E] = 0.0
+        t0 = time.perf_counter()
+        try:
+            res = self._solver(x0=x0, lbg=self._lbg, ubg=self._ubg, lbx=lbx)
+        except RuntimeError as exc:  # pragma: no cover - CasADi evaluation errors
+            raise SolverError(f"IPOPT failed on the planned preset: {exc}") from exc
+        st = self._solver.stats()
+        msg = str(st.get("return_status", "unknown"))
+        xs = np.asarray(res["x"]).ravel()
+        return PresetSolution(IPOPT_OUTCOMES.get(msg, SolveOutcome.FAILURE), xs[:nz],
+                              self._pgrid, xs[nz + E:].reshape(n, npz), float(res["f"]),
+                              int(st.get("iter_count", -1)), time.perf_counter() - t0, msg)
