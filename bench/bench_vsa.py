@@ -2,7 +2,9 @@
 qbmove's sinh springs): plan() time against qb-2dof's linear ED side by side (alternating,
 medians, BLAS threads pinned to one), IPOPT against the banded solver on the same NLP, and
 the issue's study: (a) the linear model's plan executed on the pair, (b) the pair's plan at
-the default presets, (c) the best constant preset by a `flextopp batch` sweep.  Writes
+the default presets, (c) the best constant preset by a `flextopp batch` sweep, (d) the
+preset planned with the motion (``PlanOptions(preset="planned")``), from the default
+presets and from (c)'s.  Writes
 docs/bench/vsa.md and docs/figures/vsa.png.
 
     python bench/bench_vsa.py [REPEAT]      (default 7)
@@ -18,6 +20,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 import flextopp as ft
+from flextopp.model.pairs import AntagonisticPair
 from flextopp.model.springs import QBMOVE_A, QBMOVE_K, SinhSpring
 from common import DOCS, executed_error_panel, write_section
 
@@ -106,7 +109,32 @@ def main(repeat: int = 7) -> None:
                  f"{best['robot.spring.preset']:.2f} rad (both joints) | {best['T']:.4f} | "
                  f"| | {best['peak_motor_velocity']:.3f} (dense) | "
                  f"{best['peak_motor_torque']:.3f} (dense) |")
-    lines += ["| (d) the preset planned with the motion | not built yet | | | | |"]
+    # (d): the preset planned with the motion, from the default presets and from (c)'s
+    planned = {}
+    at_c = vsa.robot.with_springs([AntagonisticPair.qbmove(float(best["robot.spring.preset"]))
+                                   for _ in vsa.robot.springs])
+    for name, robot in (("the default presets", vsa.robot), ("(c)'s preset", at_c)):
+        t = time.perf_counter()
+        pl = ft.plan(robot, vsa.path, vsa.bounds, "ed",
+                     options=ft.PlanOptions(preset="planned"))
+        planned[name] = (pl, time.perf_counter() - t, ft.simulate(pl))
+    for name, (pl, secs, r) in planned.items():
+        rng = ", ".join(f"{min(s.schedule.p):.3f}-{max(s.schedule.p):.3f}"
+                        if s.schedule is not None else f"{s.preset:.3f}"
+                        for s in pl.robot.springs)
+        lines.append(f"| (d) the preset planned with the motion, from {name} (p(s) per joint: "
+                     f"{rng} rad; plan() {secs:.1f} s) | {pl.duration:.4f} | "
+                     f"{r.tracking_error:.2e} | {'yes' if r.settled else 'no'} | "
+                     f"{r.peaks['motor_velocity']:.3f} | {r.peaks['motor_torque']:.3f} |")
+    d_best = min(pl.duration for pl, _, _ in planned.values())
+    lines += ["", f"The planned preset is {100 * (1 - d_best / best['T']):.1f} % faster than "
+              f"the best constant preset of the sweep (c) and "
+              f"{100 * (1 - d_best / own.duration):.1f} % faster than the default presets (b): "
+              "the two joints take different presets (the sweep gives both the same), "
+              "and each changes along the path. From (c)'s preset it is never slower than "
+              "(c) (that preset is one of its starts, a feasible point). The issue's target "
+              "for a planned preset, within 4x of qb-2dof's ED plan(), is not met: the "
+              "planned preset is IPOPT's (seconds), not the banded solver's."]
     lines += ["", "## T over a constant preset p (`flextopp batch`, "
               "\"robot.spring.preset\" swept)", "",
               "| p [rad] | K at rest [N m/rad] | status | T [s] | motor torque peak | "
@@ -118,14 +146,14 @@ def main(repeat: int = 7) -> None:
         lines.append(f"| {pp:.2f} | {k0:.3f} | {row['status']} | {T} | "
                      f"{row['peak_motor_torque']:.3f} | {row['peak_elastic_deflection']:.3f} |")
     write_section("vsa", lines)
-    _figure(linear, own, on_pair, on_own, df)
+    _figure(linear, own, on_pair, on_own, df, planned)
 
 
-def _figure(linear, own, on_pair, on_own, df) -> None:
+def _figure(linear, own, on_pair, on_own, df, planned) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(1, 3, figsize=(15, 3.6))
+    fig, ax = plt.subplots(1, 4, figsize=(20, 3.6))
     executed_error_panel(ax[0], ((on_pair, linear, "(a) plan for linear springs", "-"),
                                  (on_own, own, "(b) plan for the pair", "--")),
                          "executed on qbmove-2dof (two motors per joint)", fontsize=8)
@@ -142,10 +170,21 @@ def _figure(linear, own, on_pair, on_own, df) -> None:
     ok = df["status"] == "optimal"
     ax[2].plot(df["robot.spring.preset"][ok], df["T"][ok], "o-", label="(c) constant preset")
     ax[2].axhline(own.duration, color="C1", ls="--", label="(b) default presets")
+    d = min((v[0] for v in planned.values()), key=lambda pl: pl.duration)
+    ax[2].axhline(d.duration, color="C2", ls="-.", label="(d) planned preset")
     ax[2].set_xlabel("preset p [rad] (both joints)")
     ax[2].set_ylabel("T [s]")
     ax[2].set_title("T over the preset")
     ax[2].legend(fontsize=8)
+    trd = d.sample(1000.0)
+    for j, nm in enumerate(d.robot.joint_names):
+        ax[3].plot(trd.s, trd.signals["preset"][:, j], color=f"C{j}", label=f"{nm} (d)")
+        ax[3].axhline(own.robot.springs[j].preset, color=f"C{j}", ls=":", lw=0.9,
+                      label=f"{nm} default")
+    ax[3].set_xlabel("path coordinate s")
+    ax[3].set_ylabel("preset p [rad]")
+    ax[3].set_title(f"(d): the preset planned with the motion, T = {d.duration:.3f} s")
+    ax[3].legend(fontsize=8, ncol=2)
     fig.tight_layout()
     out = DOCS / "figures"
     out.mkdir(parents=True, exist_ok=True)
