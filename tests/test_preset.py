@@ -192,3 +192,27 @@ def test_a_planned_preset_holds_its_rate_bound(case):
     # the rate is bounded at the NLP's points; the schedule through 8 points per interval
     # of the preset's grid and 5 kHz differences: 2 % on top
     assert np.abs(pdot).max() <= rate * 1.02
+
+
+@pytest.mark.slow
+def test_planned_preset_against_time_domain_optimal_control(case):
+    # an independent discretisation: piecewise constant snap of s(t) and piecewise constant
+    # third derivative of each preset p_j(t) (states p, p_dot, p_ddot, free ends), every
+    # motor's rows from CasADi's own derivatives of theta = q + asinh(tau / (2 k
+    # cosh(a p))) / a +- p, started from the plan.  Measured: the plan at N = 300
+    # 0.593268 s (its accuracy estimate 2.0e-4 s); the OCP 0.592912, 0.592790, 0.592720 s
+    # at 200, 300, 400 steps (+0.060 %, +0.081 %, +0.092 %; the same from the 16-interval
+    # preset's plan: one optimum).  The OCP still falls with its step: its bounds hold at
+    # its nodes only and its p_dddot is free (between nodes its motor velocity exceeds the
+    # bound by 0.66 % at 400 steps; with rows at the midpoints too it is 0.59277 s).  1e-3
+    # is the target
+    from oracles import elastic_time_domain_ocp
+    robot = ft.load_case("qbmove-2dof").robot
+    opts = ft.PlanOptions(preset="planned", preset_bounds=(0.05, 0.8), grid=300)
+    pl = ft.plan(robot, case.path, ft.Bounds(**BOUNDS), "ed", options=opts)
+    assert pl.status is ft.Status.OPTIMAL
+    pairs = [(s.spring.gain, s.spring.rate, s.preset) for s in pl.robot.springs]
+    T = elastic_time_domain_ocp(case.path.q_start, case.path.q_end, robot.stiffness,
+                                robot.motor_inertia, 0.0, BOUNDS, steps=400, pairs=pairs,
+                                planned=(0.05, 0.8), start_from=pl)
+    assert pl.duration == pytest.approx(T, rel=1e-3)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import replace
-from typing import Iterable
+from typing import Iterable, cast
 
 import numpy as np
 
@@ -29,6 +29,7 @@ from .core.quantities import Quantity
 from .errors import InvalidInputError
 from .model.pairs import AntagonisticPair
 from .model.robot import Robot
+from .model.springs import Spring
 from .options import PlanOptions
 from .path.base import Path
 from .path.states import PathState, RobotState
@@ -43,6 +44,11 @@ from .transcription.quartic import PiecewiseQuartic
 __all__ = ["plan_planned_preset"]
 
 logger = logging.getLogger("flextopp")
+
+
+def _pairs(robot: Robot) -> list[AntagonisticPair]:
+    """The robot's pairs (every joint has one: :func:`check_planned_robot`)."""
+    return [cast(AntagonisticPair, s) for s in robot.springs]
 
 
 def _preset_bounds(robot: Robot, bounds: Bounds, opts: PlanOptions
@@ -79,7 +85,7 @@ def plan_planned_preset(robot: Robot, path: Path, bounds: Bounds, method: Method
     if not starts:          # no constant preset plans: the robot's own plan says why
         return plan(robot, path, bounds, method, extra=extra, options=fixed,
                     constraints=cons)
-    law = [s.spring for s in robot.springs]
+    law = [s.spring for s in _pairs(robot)]
     rate = None if opts.preset_rate is None else np.full(robot.n, opts.preset_rate)
     best: tuple[PresetSolution, np.ndarray] | None = None
     first: Plan | None = None
@@ -106,15 +112,15 @@ def plan_planned_preset(robot: Robot, path: Path, bounds: Bounds, method: Method
     if first is None or nlp is None:
         return plan(robot, path, bounds, method, extra=extra, options=fixed,
                     constraints=cons)
-    start = "; ".join(", ".join(f"{p:.4g}" for p in p0) for p0 in starts)
+    tried = "; ".join(", ".join(f"{p:.4g}" for p in p0) for p0 in starts)
     if best is None:
         return replace(first, message=f"{first.message}; the planned preset was not found "
-                       f"from the constant presets {start} rad: the fastest of these kept")
+                       f"from the constant presets {tried} rad: the fastest of these kept")
     # the presets in the path's coordinate at 8 points per interval of their grid
     sol, tr = best[0], nlp[1]
     uu = np.linspace(0.0, 1.0, 8 * sol.pgrid.N + 1)
     s_nodes = tr.path.phi(uu)
-    springs = []
+    springs: list[Spring] = []
     for j, w in enumerate(law):
         pj = np.clip(PiecewiseQuartic(sol.pgrid, sol.zp[j]).states(uu)[0], lo[j], hi[j])
         springs.append(AntagonisticPair.scheduled(w, s_nodes, pj))
@@ -126,7 +132,7 @@ def plan_planned_preset(robot: Robot, path: Path, bounds: Bounds, method: Method
                        f"(T {planned.duration:.6g} s): the fastest constant presets kept")
     return replace(planned, message=f"{planned.message}; preset planned with the motion "
                    f"(T {first.duration:.6g} s at the fastest of the constant presets "
-                   f"{start} rad)")
+                   f"{tried} rad)")
 
 
 def _nlp(robot: Robot, law: list, p0: np.ndarray, grid: int, path: Path, bounds: Bounds,
@@ -141,7 +147,15 @@ def _nlp(robot: Robot, law: list, p0: np.ndarray, grid: int, path: Path, bounds:
     tr = transcribe(flat, path, bounds, method, extra=extra,
                     options=replace(fixed, grid=grid), constraints=cons, check=False)
     return PresetNLP(flat, tr.grid, tr.u, tr.pd, tr.canon, (lo, hi), rate,
-                     time_limit=fixed.time_limit), tr
+                     knots=max(MIN_KNOTS, grid // 2), time_limit=fixed.time_limit), tr
+
+
+#: the presets' grid: half of b's intervals, at least MIN_KNOTS.  On qbmove-2dof at N = 150
+#: (T of IPOPT's NLP, iterations): 16 intervals 0.59695 s (38), 32 0.59473 (41), 64 0.59389
+#: (38), 75 0.59381 (40), 100 0.59357 (72), 150 = N not converged (1190 iterations); at
+#: N = 300 with 150 intervals 0.59326 (43), against an independent time-domain optimal
+#: control with the presets as states 0.59272 at 400 steps (tests/test_preset.py)
+MIN_KNOTS = 16
 
 
 #: constant presets tried for the start, spread over the preset's range
@@ -154,7 +168,8 @@ def _starts(robot: Robot, path: Path, bounds: Bounds, method: Method | str, extr
     """The constant presets the planned one starts from: the robot's own (if it plans) and
     the fastest of START_PRESETS common ones spread over (lo, hi) (plans without the
     accuracy estimate); the result is never slower than these."""
-    own = np.array([float(np.mean(s.preset_at(np.linspace(0, 1, 33)))) for s in robot.springs])
+    pairs = _pairs(robot)
+    own = np.array([float(np.mean(s.preset_at(np.linspace(0, 1, 33)))) for s in pairs])
     for j, (name, p) in enumerate(zip(robot.joint_names, own)):
         if not lo[j] <= p <= hi[j]:
             raise InvalidInputError("preset_bounds", f"the robot's preset {p:.6g} rad is "
@@ -165,7 +180,7 @@ def _starts(robot: Robot, path: Path, bounds: Bounds, method: Method | str, extr
     for k, p in enumerate([own] + [np.full(robot.n, v) for v in
                                    np.linspace(bottom, top, START_PRESETS + 2)[1:-1]]):
         r = robot.with_springs([AntagonisticPair(s.spring, float(v))
-                                for s, v in zip(robot.springs, p)])
+                                for s, v in zip(pairs, p)])
         pl = plan(r, path, bounds, method, extra=extra, options=quick, constraints=cons)
         logger.debug("planned preset: start %s rad: %s, T %.6g s", np.round(p, 4),
                      pl.status.value, pl.duration)

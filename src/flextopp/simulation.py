@@ -242,10 +242,14 @@ def _controller(plan: Plan, ref: SampledTrajectory, opts: SimulationOptions,
     # the static gravity torque (a pair's motors at +- p about it, each holding its own
     # spring's torque)
     tau_rest = robot.static_elastic_torque(ref.q[-1][None, :])[0]
+    # the springs at the goal: a preset that follows the path is held at its value there
+    at_end = [sp.at_preset(float(sp.preset_at(np.array([1.0]))[0]))
+              if isinstance(sp, AntagonisticPair) and sp.schedule is not None else sp
+              for sp in robot.springs]
     x_rest = (tau_rest / robot.stiffness if robot.linear_springs else
-              np.array([s.inverse(np.array([t]))[0] for s, t in zip(robot.springs, tau_rest)]))
+              np.array([s.inverse(np.array([t]))[0] for s, t in zip(at_end, tau_rest)]))
     cols, sides = robot.motor_joints, robot.motor_sides
-    pairs = [robot.springs[j] for j in cols]
+    pairs = [at_end[j] for j in cols]
     off = np.array([sp.offset(int(sd)) if isinstance(sp, AntagonisticPair) else 0.0
                     for sp, sd in zip(pairs, sides)])
     th_rest = (ref.q[-1] + x_rest)[cols] + off

@@ -193,7 +193,8 @@ def spring_signals(robot: Robot, tau_e: np.ndarray, s: np.ndarray | None = None
         if s is None:
             raise ValueError("a scheduled preset's signals need the path coordinate")
         p = sched(np.asarray(s, dtype=float))      # psi' = 2 k a cosh(a p) cosh(a x)
-        k, a = sp.spring.gain, sp.spring.rate
+        law = getattr(sp, "spring")             # (a scheduled pair's law: sinh)
+        k, a = law.gain, law.rate
         x = np.arcsinh(tau_e[:, i] / (2 * k * np.cosh(a * p))) / a
         cols.append(2 * k * a * np.cosh(a * p) * np.cosh(a * x))
         pre.append(p)

@@ -324,7 +324,8 @@ def _symmetric_bound(key: str, v: np.ndarray, names: Sequence[str]) -> Bound:
 def _build_options(spec: PlanBase, lines: Mapping[KeyPath, int]) -> PlanOptions:
     options = PlanOptions(**{f.name: getattr(spec, f.name) for f in fields(PlanOptions)})
     if options.preset_bounds is not None:         # (a file's array; the record's a tuple)
-        options = replace(options, preset_bounds=tuple(options.preset_bounds))
+        lo, hi = options.preset_bounds
+        options = replace(options, preset_bounds=(float(lo), float(hi)))
     with located(lines, lambda k: f"plan.{k}" if k else "plan"):
         return options.validated()
 

@@ -22,6 +22,7 @@ an automatic-differentiation reference in the tests).
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -87,7 +88,7 @@ def coordinate_jet(path: Path, x: np.ndarray) -> np.ndarray:
     phi = getattr(path, "phi", None)
     if phi is None:
         return np.stack([x, np.ones_like(x), np.zeros_like(x)], axis=1)
-    inner = coordinate_jet(path.base, phi(x))            # (a re-timing of a re-timing)
+    inner = coordinate_jet(getattr(path, "base"), phi(x))            # (a re-timing of a re-timing)
     f1, f2 = phi(x, 1), phi(x, 2)
     return np.stack([inner[:, 0], inner[:, 1] * f1,
                      inner[:, 2] * f1 ** 2 + inner[:, 1] * f2], axis=1)
@@ -100,10 +101,11 @@ def _coord(robot: Robot, path: Path, s: np.ndarray) -> np.ndarray | None:
 def take_dynamics(a: ProjectedDynamics, b: ProjectedDynamics,
                   index: np.ndarray) -> ProjectedDynamics:
     """The points ``index`` of ``a`` followed by ``b`` (indices from len(a.s) on are b's)."""
-    return ProjectedDynamics(**{f.name: (None if getattr(a, f.name) is None else
-                                         np.concatenate([getattr(a, f.name),
-                                                         getattr(b, f.name)])[index])
-                                for f in fields(ProjectedDynamics)})
+    vals: dict[str, Any] = {f.name: (None if getattr(a, f.name) is None else
+                                     np.concatenate([getattr(a, f.name),
+                                                     getattr(b, f.name)])[index])
+                            for f in fields(ProjectedDynamics)}
+    return ProjectedDynamics(**vals)
 
 
 def _check(robot: Robot, path: Path, s: np.ndarray) -> np.ndarray:

@@ -63,7 +63,7 @@ class SpringForm:
     #: per column, what the w0 term is a function of E instead of h (None: h itself), an
     #: object with ``jet(E, order)`` (order <= 2): the spring torque phi(h(E) +- p) of one
     #: motor of an antagonistic pair in its motor torque; None: h everywhere
-    zeroth: tuple["MotorTorque | None", ...] | None = None
+    zeroth: tuple["MotorTorque | PairHolding | None", ...] | None = None
 
     @property
     def width(self) -> int:
@@ -131,7 +131,8 @@ class MotorTorque:
         return self.pair.motor_jet_from(h, self.side, order)
 
 
-def _zeroth_values(zeroth: Sequence[MotorTorque | None], h: np.ndarray) -> np.ndarray:
+def _zeroth_values(zeroth: Sequence[MotorTorque | PairHolding | None], h: np.ndarray
+                   ) -> np.ndarray:
     """The w0 term's function per column from h there (points, columns): h, or a
     column's own (:class:`MotorTorque`)."""
     out = h.copy()
@@ -324,12 +325,14 @@ def spring_form(quantity: Quantity, pd: ProjectedDynamics, robot: Robot) -> Spri
     elif quantity is Q.MOTOR_VELOCITY:
         base = replace(lf[Q.LINK_VELOCITY], quantity=quantity)
         if sched is not None:                   # + d/dt (side p) = side p_u sqrt(b)
+            assert offset is not None
             C = base.coeffs.copy(); C[:, :, I["1"]] += offset[1]
             base = replace(base, coeffs=C)
         rate = V; w[:, :, 1] = 1.0
     else:
         acc = lf[Q.LINK_ACCELERATION]
         if sched is not None:                   # + side (p_uu b + p_u a1 / 2)
+            assert offset is not None
             C = acc.coeffs.copy()
             C[:, :, I["b"]] += offset[2]; C[:, :, I["a1"]] += offset[1] / 2
             acc = replace(acc, coeffs=C)
@@ -464,7 +467,7 @@ class SpringRows:
         self.springs = [form.springs[j] for form, j in forms]
         #: the families whose w0 term is another function of E than h (a pair's motor
         #: torque): (family, its MotorTorque)
-        self._zeroth: list[tuple[int, MotorTorque]] = [
+        self._zeroth: list[tuple[int, MotorTorque | PairHolding]] = [
             (f, z) for f, (form, j) in enumerate(forms)
             if form.zeroth is not None and (z := form.zeroth[j]) is not None]
         self._l1, self._l2 = np.maximum(idx[:, 2], 0), np.maximum(idx[:, 3], 0)

@@ -54,7 +54,7 @@ def _motor_columns(tr: SampledTrajectory, key: str) -> list[tuple[int, int, str,
 def _panels(tr: SampledTrajectory) -> tuple[tuple[str, str], ...]:
     """PANELS, the link stiffness where the springs are nonlinear, and a pair's preset
     where it changes along the motion."""
-    out = PANELS
+    out: tuple[tuple[str, str], ...] = PANELS
     if "link_stiffness" in tr.signals:
         out = out + (("link_stiffness", "link stiffness ψ'(θ − q) [N·m/rad]"),)
     pre = tr.signals.get("preset")

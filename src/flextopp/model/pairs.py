@@ -26,6 +26,7 @@ class PresetSchedule:
 
     s: tuple[float, ...]
     p: tuple[float, ...]
+    _spline: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         try:
@@ -47,7 +48,6 @@ class PresetSchedule:
                                     f"(rad); at s = {s[bad[0]]:g}", value=float(p[bad[0]]))
         object.__setattr__(self, "s", tuple(float(v) for v in s))
         object.__setattr__(self, "p", tuple(float(v) for v in p))
-        object.__setattr__(self, "_spline", None)
 
     def jet(self, s: np.ndarray, order: int = 2) -> np.ndarray:
         """p and its s-derivatives up to ``order`` at ``s``: (order + 1, len(s))."""
@@ -149,11 +149,12 @@ class AntagonisticPair(Spring):
         return cls(SinhSpring(k, a), preset)
 
     @classmethod
-    def scheduled(cls, spring: Spring, s: Sequence[float], p: Sequence[float]
-                  ) -> "AntagonisticPair":
+    def scheduled(cls, spring: Spring, s: Sequence[float] | np.ndarray,
+                  p: Sequence[float] | np.ndarray) -> "AntagonisticPair":
         """A pair whose preset follows p(s) through the points (s, p) (PresetSchedule)."""
         return cls(spring, float(np.asarray(p, dtype=float).ravel()[0]),
-                   PresetSchedule(tuple(s), tuple(p)))
+                   PresetSchedule(tuple(float(v) for v in np.asarray(s, float).ravel()),
+                              tuple(float(v) for v in np.asarray(p, float).ravel())))
 
     def at_preset(self, p: float) -> "AntagonisticPair":
         """The same pair at the constant preset p."""

@@ -3,10 +3,10 @@ robot whose every joint is an antagonistic sinh pair, with the preset p(u) of ea
 decision variable beside b(u), solved by IPOPT (CasADi, exact derivatives).
 
 p(u) is a piecewise quartic (the same state layout and continuity rows as b(u), so p, p_u,
-p_uu are continuous) on a uniform grid of ``knots`` intervals, coarser than b's: a preset
-is a slow setting (two motors moving together), and with as many degrees of freedom as
-b(u) the NLP is degenerate (IPOPT took over 500 iterations on qbmove-2dof at N = 150
-without converging; 16 intervals converge).  Along the path, with c = cosh(a p), E~ = E / c and
+p_uu are continuous) on a uniform grid of ``knots`` intervals, coarser than b's: with as
+many degrees of freedom as b(u) the NLP is degenerate (IPOPT took over 1000 iterations on
+qbmove-2dof at N = 150 without converging; half as many converge in 40,
+flextopp.preset.MIN_KNOTS).  Along the path, with c = cosh(a p), E~ = E / c and
 x~ = asinh(E~ / (2 k)) / a (theta_eq - q), each motor sigma = +-1 of joint i has
 
     theta_s  = q + x~ + s p
