@@ -41,8 +41,8 @@ def dip_plan(case, dip):
     return ft.plan(dip, case.path, ft.Bounds(**BOUNDS), "ed")
 
 
-#: the planned preset's tests at N = 60 (18 s instead of 30 s at 150; T 0.59768 against
-#: 0.59695 s)
+#: the planned preset's tests at N = 60 (12 s instead of 17 s at 150; T 0.59572 against
+#: 0.59386 s)
 GRID = 60
 
 
@@ -187,8 +187,8 @@ def test_a_planned_preset_holds_its_rate_bound(case):
     assert pl.status is ft.Status.OPTIMAL
     tr = pl.sample(5000.0)
     pdot = np.gradient(tr.signals["preset"], tr.t, axis=0)
-    # (measured at N = 150: 0.325 rad/s without the bound, 0.19999 with it; T 0.5970 ->
-    # 0.5994 s)
+    # (measured at N = 150 with the 16-interval preset: 0.325 rad/s without the bound,
+    # 0.19999 with it)
     # the rate is bounded at the NLP's points; the schedule through 8 points per interval
     # of the preset's grid and 5 kHz differences: 2 % on top
     assert np.abs(pdot).max() <= rate * 1.02
