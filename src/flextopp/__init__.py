@@ -43,6 +43,7 @@ _LAZY = {
     "Spring": "model.springs", "LinearSpring": "model.springs",
     "PolynomialSpring": "model.springs", "SinhSpring": "model.springs",
     "TabulatedSpring": "model.springs", "AntagonisticPair": "model.pairs",
+    "PresetSchedule": "model.pairs", "replan": "replan",
     "PlanOptions": "options", "plan": "planner",
     "Plan": "result", "Status": "result", "Certificate": "result",
     "SampledTrajectory": "result", "Verification": "result", "Infeasibility": "result",
@@ -79,7 +80,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .core.constraints import Bound, Bounds, Method
     from .core.quantities import Quantity
     from .model.robot import Robot
-    from .model.pairs import AntagonisticPair
+    from .model.pairs import AntagonisticPair, PresetSchedule
     from .model.springs import (LinearSpring, PolynomialSpring, SinhSpring, Spring,
                                 TabulatedSpring)
     from .options import PlanOptions
@@ -88,6 +89,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .path.states import PathState, RobotState, SubPath
     from .parametrize import retime, retime_plan
     from .planner import plan
+    from .replan import replan
     from .segments import SegmentedPlan, plan_segments
     from .simulation import SimulationOptions, simulate
     from .result import Certificate, Infeasibility, Plan, SampledTrajectory, Status, Verification

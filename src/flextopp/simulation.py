@@ -23,6 +23,7 @@ relative stiffness error and a relative motor inertia error.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -62,6 +63,11 @@ class SimulationOptions:
     #: the plant's springs, one per joint (None: the plan's robot's), e.g. the nonlinear
     #: actuator a plan made for linear springs runs on
     springs: tuple[Spring, ...] | None = None
+    #: Hz: re-plan the rest of the motion from the measured state this often
+    #: (:func:`flextopp.replan`; None: the plan runs open loop)
+    replan_rate: float | None = None
+    #: the re-plan's projection of the measured state (:data:`flextopp.replan.REPLAN_TOLERANCE`)
+    replan_tolerance: float = 0.05
 
     def validated(self) -> "SimulationOptions":
         for name in ("control_rate", "bandwidth_hz", "damping_ratio"):
@@ -74,6 +80,10 @@ class SimulationOptions:
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise InvalidInputError(f"simulation.{name}", "must be >= 0", value=v)
+        if self.replan_rate is not None and not (np.isfinite(self.replan_rate)
+                                                 and 0 < self.replan_rate <= self.control_rate):
+            raise InvalidInputError("simulation.replan_rate", "must be a positive rate up "
+                                    "to the control rate (Hz)", value=self.replan_rate)
         for name in ("stiffness_error", "inertia_error"):
             v = getattr(self, name)
             if not np.isfinite(v) or v <= -1:
@@ -101,6 +111,10 @@ class SimulationResult:
     springs: tuple[Spring, ...] = ()          #: the plant's springs
     #: the joint of each motor column of the motor-side signals (the plant's motors)
     motor_joints: np.ndarray | None = None
+    #: with re-planning: each re-plan's wall time (s), and the re-plans that failed (the
+    #: motion then went on with the plan before)
+    replan_seconds: tuple[float, ...] = ()
+    replan_failures: int = 0
 
     @property
     def exceeded(self) -> dict[str, float]:
@@ -112,6 +126,13 @@ class SimulationResult:
              f"not settled within {SETTLE_TOL:g} rad by t = {self.t[-1]:.3f} s")
         lines = [f"executed: {T} (planned {self.planned_duration:.4f} s), "
                  f"max link tracking error {self.tracking_error:.3g} rad"]
+        if self.replan_seconds or self.replan_failures:
+            ms = np.array(self.replan_seconds) * 1e3
+            lat = (f", latency median {np.median(ms):.1f} ms, p99 {np.percentile(ms, 99):.1f} "
+                   f"ms" if ms.size else "")
+            lines.append(f"re-planned {ms.size} times{lat}"
+                         + (f"; {self.replan_failures} re-plans failed (the plan before "
+                            "went on)" if self.replan_failures else ""))
         over = self.exceeded
         for k, v in self.peaks.items():
             flag = f"  > 1 + {self.tolerance:g}: exceeds its bound" if k in over else ""
@@ -272,9 +293,9 @@ def _controller(plan: Plan, ref: SampledTrajectory, opts: SimulationOptions,
 
 
 def _integrate(plant: _Plant, control: _Controller, x: np.ndarray, steps: int,
-               opts: SimulationOptions) -> tuple[np.ndarray, np.ndarray]:
+               opts: SimulationOptions, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Classical RK4 with ``opts.substeps`` sub-steps per control period; the states and the
-    applied motor torques at the control instants."""
+    applied motor torques at the control instants (the controller's time from ``t0``)."""
     dt = 1.0 / opts.control_rate
     h = dt / opts.substeps
 
@@ -287,7 +308,7 @@ def _integrate(plant: _Plant, control: _Controller, x: np.ndarray, steps: int,
     X[0] = x
     for k in range(steps):
         for m in range(opts.substeps):
-            tt = k * dt + m * h
+            tt = t0 + k * dt + m * h
             k1, tau = f(tt, x)
             if m == 0:
                 TAU[k] = tau
@@ -296,8 +317,84 @@ def _integrate(plant: _Plant, control: _Controller, x: np.ndarray, steps: int,
             k4 = f(tt + h, x + h * k3)[0]
             x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         X[k + 1] = x
-    TAU[-1] = control(steps * dt, x)
+    TAU[-1] = control(t0 + steps * dt, x)
     return X, TAU
+
+
+@dataclass
+class _Executed:
+    """The executed states and torques at the control instants, and what they were planned
+    to be: the references of the plans in force, spliced in time (t, s, q)."""
+
+    X: np.ndarray
+    TAU: np.ndarray
+    t_ref: np.ndarray
+    s_ref: np.ndarray
+    q_ref: np.ndarray
+    planned_end: float                #: s, when the last plan in force ends
+    seconds: tuple[float, ...] = ()
+    failures: int = 0
+
+
+def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
+               opts: SimulationOptions) -> _Executed:
+    """Run the plan, re-planning the rest of the motion from the measured state every
+    1 / replan_rate s (:func:`flextopp.replan.replan`) while more than two re-plan periods
+    of it are left; each new plan's references take over at once (its latency reported,
+    not simulated)."""
+    from .replan import replan
+    from .path.states import RobotState
+    from .errors import FlexToppError
+    dt = 1.0 / opts.control_rate
+    assert opts.replan_rate is not None
+    chunk = max(1, int(round(opts.control_rate / opts.replan_rate)))
+    n, m = plant.n, plant.m
+    cur, cur_ref, since = plan, ref, 0       # the plan in force, from control step `since`
+    control = _controller(cur, cur_ref, opts, plant)
+    Xs: list[np.ndarray] = [x[None, :]]
+    TAUs: list[np.ndarray] = []
+    pieces: list[tuple[SampledTrajectory, int, int | None]] = []
+    seconds: list[float] = []
+    failures = k = 0
+    while True:
+        left = since * dt + cur.duration - k * dt      # planned time left
+        active = left > 2.0 / opts.replan_rate
+        count = chunk if active else int(np.ceil((left + opts.settle) / dt))
+        X, TAU = _integrate(plant, control, x, count, opts, t0=(k - since) * dt)
+        Xs.append(X[1:]); TAUs.append(TAU[:-1])
+        x, k = X[-1], k + count
+        if not active or since * dt + cur.duration - k * dt <= 2.0 / opts.replan_rate:
+            if active:                       # too little left to re-plan: run it out
+                left = since * dt + cur.duration - k * dt
+                X, TAU = _integrate(plant, control, x, int(np.ceil((left + opts.settle) / dt)),
+                                    opts, t0=(k - since) * dt)
+                Xs.append(X[1:]); TAUs.append(TAU[:-1])
+                x, k = X[-1], k + X.shape[0] - 1
+            break
+        q, qd = x[:n], x[n:2 * n]
+        state = RobotState(q=q, q_dot=qd, theta=x[2 * n:2 * n + m], theta_dot=x[2 * n + m:])
+        t_wall = time.perf_counter()
+        try:
+            new = replan(cur, state, tolerance=opts.replan_tolerance)
+        except FlexToppError:
+            new = None
+        seconds.append(time.perf_counter() - t_wall)
+        if new is None or new.b is None or new.status.value != "optimal":
+            failures += 1
+            continue
+        pieces.append((cur_ref, since, k))
+        cur, since = new, k
+        cur_ref = cur.sample(opts.control_rate)
+        control = _controller(cur, cur_ref, opts, plant)
+    pieces.append((cur_ref, since, None))
+    t_ref, s_ref, q_ref = [], [], []
+    for r, a, e in pieces:                      # each plan's samples while it was in force
+        keep = r.t < ((e - a) * dt if e is not None else np.inf) - 1e-12
+        t_ref.append(a * dt + r.t[keep]); s_ref.append(r.s[keep]); q_ref.append(r.q[keep])
+    X_all = np.concatenate(Xs)
+    TAU_all = np.concatenate(TAUs + [control(k * dt - since * dt, x)[None, :]])
+    return _Executed(X_all, TAU_all, np.concatenate(t_ref), np.concatenate(s_ref),
+                     np.concatenate(q_ref), since * dt + cur.duration, tuple(seconds), failures)
 
 
 def simulate(plan: Plan, options: SimulationOptions | None = None) -> SimulationResult:
@@ -326,13 +423,23 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
     plant = _Plant(model=robot.model, data=robot.model.createData(), springs=springs,
                    B=robot.motor_inertia[joints] * (1 + opts.inertia_error), opts=opts,
                    joints=joints)
-    control = _controller(plan, ref, opts, plant)
     dt = 1.0 / opts.control_rate
-    steps = int(np.ceil((plan.duration + opts.settle) / dt))
     q_init = ref.q[0] + np.broadcast_to(np.asarray(opts.initial_link_offset, float), (n,))
     # the robot starts in the plan's start state (rest, or a start in motion)
     qd0 = sig0[Quantity.LINK_VELOCITY.value][0]
-    X, TAU = _integrate(plant, control, np.concatenate([q_init, qd0, th0, thd0]), steps, opts)
+    x0 = np.concatenate([q_init, qd0, th0, thd0])
+    if opts.replan_rate is None:
+        steps = int(np.ceil((plan.duration + opts.settle) / dt))
+        X, TAU = _integrate(plant, _controller(plan, ref, opts, plant), x0, steps, opts)
+        ex = _Executed(X, TAU, ref.t, ref.s, ref.q, plan.duration)
+    else:
+        if int(joints.size) != len(robot.motor_names):
+            raise InvalidInputError("simulation.replan_rate", "re-planning needs the plant's "
+                                    "motors to be the plan's (a measured state per motor)",
+                                    value=opts.replan_rate)
+        ex = _replanned(plan, ref, plant, x0, opts)
+        X, TAU = ex.X, ex.TAU
+        steps = X.shape[0] - 1
     t = np.arange(steps + 1) * dt
     m = plant.m
     q, qd = X[:, :n], X[:, n:2 * n]
@@ -347,12 +454,14 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
     err_goal = np.abs(q - ref.q[-1]).max(axis=1)
     outside = np.flatnonzero(err_goal > SETTLE_TOL)
     settled = not (outside.size and outside[-1] == steps)
-    duration = max(plan.duration, float(t[min(outside[-1] + 1, steps)]) if outside.size
+    duration = max(ex.planned_end, float(t[min(outside[-1] + 1, steps)]) if outside.size
                    else 0.0) if settled else float("nan")
-    m = min(len(ref.t), steps + 1)
-    track = float(np.abs(q[:m] - ref.q[:m]).max())
+    during = t <= ex.t_ref[-1] + 1e-12                    # the planned motion's instants
+    q_plan = np.stack([np.interp(t[during], ex.t_ref, ex.q_ref[:, j]) for j in range(n)],
+                      axis=1)
+    track = float(np.abs(q[during] - q_plan).max())
     peaks = {}
-    s_of_t = np.clip(np.interp(t, ref.t, ref.s), 0, 1)    # planned s (1 after the end)
+    s_of_t = np.clip(np.interp(t, ex.t_ref, ex.s_ref, right=1.0), 0, 1)   # planned s
     for key in (Quantity.MOTOR_ANGLE, Quantity.MOTOR_VELOCITY, Quantity.MOTOR_TORQUE,
                 Quantity.ELASTIC_DEFLECTION):
         bound = plan.bounds.get(key)
@@ -362,12 +471,13 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
         if sig[key.value].shape[1] != n:         # a bound per joint holds for its motors
             lo, hi = lo[:, joints], hi[:, joints]
         peaks[key.value] = float(normalised(sig[key.value], lo, hi).max())
-    return SimulationResult(t=t, signals=sig, planned_duration=plan.duration,
+    return SimulationResult(t=t, signals=sig, planned_duration=ex.planned_end,
                             duration=duration, stiffness=K, settled=settled, peaks=peaks,
                             tracking_error=track,
                             constrained=tuple(q.value for q in plan.constrained),
                             tolerance=plan.dense_tolerance, springs=springs,
-                            motor_joints=joints)
+                            motor_joints=joints, replan_seconds=ex.seconds,
+                            replan_failures=ex.failures)
 
 
 def locked_motor_energy(plan: Plan, result: SimulationResult) -> np.ndarray:

@@ -151,7 +151,8 @@ def _sim_options(args: argparse.Namespace) -> SimulationOptions:
                              coulomb_friction=args.coulomb_friction,
                              stiffness_error=args.stiffness_error / 100.0,
                              inertia_error=args.inertia_error / 100.0,
-                             torque_limit=args.torque_limit)
+                             torque_limit=args.torque_limit,
+                             replan_rate=getattr(args, "replan", None))
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -224,6 +225,9 @@ def _add_sim_args(p: argparse.ArgumentParser) -> None:
                    help="true motor inertia = planned * (1 + PERCENT/100)")
     g.add_argument("--torque-limit", type=float, default=None, metavar="NM",
                    help="saturate the commanded motor torque at this value, N*m")
+    g.add_argument("--replan", type=float, default=None, metavar="HZ",
+                   help="re-plan the rest of the motion from the measured state HZ times a "
+                   "second (flextopp.replan; default: open loop)")
 
 
 def _grid_arg(text: str) -> int | str:
