@@ -90,7 +90,7 @@ def test_every_solver_outcome_maps_to_a_plan_status():
 
 #: each layer and the layers it may import (the pipeline order of the README)
 LAYERS = ["errors", "progress", "cache", "isolate", "options", "model", "path", "core", "transcription",
-          "solvers", "result", "trajectory", "verify", "diagnosis", "certify", "planner", "preset", "replan", "segments", "simulation",
+          "solvers", "result", "trajectory", "verify", "diagnosis", "certify", "planner", "preset", "replanning", "segments", "simulation",
           "cases", "io", "parametrize", "app"]
 
 

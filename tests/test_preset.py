@@ -89,6 +89,8 @@ def test_a_flat_schedule_plans_as_the_constant_preset(case):
     a, f = ft.plan(const, case.path, b, "ed"), ft.plan(flat, case.path, b, "ed")
     assert a.status is f.status is ft.Status.OPTIMAL
     assert f.duration == pytest.approx(a.duration, rel=1e-10)
+    # the motions agree to the solver's tolerance (1e-9 relative in b): the torques to
+    # 1e-7 N*m of their 1.5 N*m bound (measured 1.6e-9)
     np.testing.assert_allclose(f.sample(500.0).signals["motor_torque"],
                                a.sample(500.0).signals["motor_torque"], atol=1e-7)
 
@@ -105,9 +107,13 @@ def test_a_scheduled_plan_holds_every_motors_bounds_in_time(dip_plan):
     assert dip_plan.status is ft.Status.OPTIMAL
     sig = time_domain_signals(dip_plan, rate=20000.0)
     tr = dip_plan.sample(20000.0)
-    # the preset is the schedule's, and the motors sit at theta_eq +- p(s)
-    np.testing.assert_allclose(tr.signals["preset"][:, 0],
-                               dip_plan.robot.springs[0].schedule(tr.s), atol=1e-15)
+    # the preset is the table's parabola p - 0.4 s (1 - s) (three points: the not-a-knot
+    # spline), least at s = 0.5 with p - 0.1 (the 20 kHz sample next to it is within
+    # 0.4 ds^2 < 1e-8 of it), and the motors sit at theta_eq +- p(s)
+    p0 = presets(ft.load_case("qb-2dof").robot.stiffness)[0]
+    pre = tr.signals["preset"][:, 0]
+    np.testing.assert_allclose(pre, p0 - 0.4 * tr.s * (1 - tr.s), atol=1e-12)
+    assert pre.min() == pytest.approx(p0 - 0.1, abs=1e-8)
     th = tr.signals["motor_angle"]
     np.testing.assert_allclose(th[:, 0] - th[:, 1], 2 * tr.signals["preset"][:, 0], atol=1e-12)
     for q, bound in BOUNDS.items():
@@ -127,6 +133,8 @@ def test_a_scheduled_plan_is_followed_on_the_two_motor_plant(dip_plan):
     # on the link (no schedule in it: the motors' references carry it)
     run = ft.simulate(dip_plan)
     assert run.settled and not run.exceeded
+    # the exact model with a 30 Hz PD loop and 1 kHz references: 3e-6 rad for the
+    # constant pair (test_vsa), 1e-4 leaves room for the preset's moving motors
     assert run.tracking_error < 1e-4
 
 
@@ -185,13 +193,17 @@ def test_a_planned_preset_holds_its_rate_bound(case):
                           grid=GRID)
     pl = ft.plan(robot, case.path, ft.Bounds(**BOUNDS), "ed", options=opts)
     assert pl.status is ft.Status.OPTIMAL
+    # planned (not the fallback to constant presets, whose rate is 0)
+    assert all(s.schedule is not None for s in pl.robot.springs)
+    assert "preset planned with the motion" in pl.message
     tr = pl.sample(5000.0)
     pdot = np.gradient(tr.signals["preset"], tr.t, axis=0)
-    # (measured at N = 150 with the 16-interval preset: 0.325 rad/s without the bound,
-    # 0.19999 with it)
-    # the rate is bounded at the NLP's points; the schedule through 8 points per interval
-    # of the preset's grid and 5 kHz differences: 2 % on top
-    assert np.abs(pdot).max() <= rate * 1.02
+    # measured at N = 60: 0.330 rad/s on joint 2 without the bound, 0.199998 with it (T
+    # 0.5957 -> 0.6001 s).  The plan of the schedule keeps the bound as its constraint
+    # preset_rate (verified densely to the contract); the 5 kHz differences of the sampled
+    # preset (O(dt^2) ~ 1e-7 relative) on top
+    assert pl.verification.peak("preset_rate") <= 1 + pl.dense_tolerance
+    assert rate * 0.95 < np.abs(pdot).max() <= rate * (1 + pl.dense_tolerance + 1e-4)
 
 
 @pytest.mark.slow

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import flextopp as ft
-from flextopp.replan import replan
+from flextopp.replanning import replan
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +92,25 @@ def test_the_command_line_simulates_with_replanning():
     # every switch (by up to 4 % of its bound here) and the loop's answer peaks at 1.0047
     # (docs/method.md §12); 0 once it does not
     assert out.returncode in (0, 5), out.stderr
-    assert "re-planned 12 times, latency median" in out.stdout
+    assert "12 re-plans, latency median" in out.stdout
     if out.returncode == 5:
         assert "the executed motor_torque peaks at" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_replan_is_the_function_after_its_module_is_imported():
+    import flextopp.replanning  # noqa: F401  (what simulate(replan_rate=...) imports)
+    assert callable(ft.replan) and ft.replan is replan
+
+
+def test_a_replan_keeps_the_plans_extra_bounds_and_options(case):
+    bounds = ft.Bounds(**{**{k: getattr(case.bounds, k) for k in
+                             ("link_velocity", "link_acceleration", "motor_angle",
+                              "motor_velocity", "motor_torque", "elastic_deflection")},
+                          "link_jerk": 60.0})
+    p = ft.plan(case.robot, case.path, bounds, "ed", extra=["link_jerk"],
+                options=ft.PlanOptions(grid=100, solver="ipopt"))
+    r = replan(p, p.state_at(0.2))
+    assert ft.Quantity.LINK_JERK in r.constrained
+    assert r.grid == 100 and r.solver == "ipopt"
+    assert r.verification.peak("link_jerk") <= 1 + r.dense_tolerance

@@ -43,7 +43,7 @@ _LAZY = {
     "Spring": "model.springs", "LinearSpring": "model.springs",
     "PolynomialSpring": "model.springs", "SinhSpring": "model.springs",
     "TabulatedSpring": "model.springs", "AntagonisticPair": "model.pairs",
-    "PresetSchedule": "model.pairs", "replan": "replan",
+    "PresetSchedule": "model.pairs", "replan": "replanning",
     "PlanOptions": "options", "plan": "planner",
     "Plan": "result", "Status": "result", "Certificate": "result",
     "SampledTrajectory": "result", "Verification": "result", "Infeasibility": "result",
@@ -89,7 +89,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .path.states import PathState, RobotState, SubPath
     from .parametrize import retime, retime_plan
     from .planner import plan
-    from .replan import replan
+    from .replanning import replan
     from .segments import SegmentedPlan, plan_segments
     from .simulation import SimulationOptions, simulate
     from .result import Certificate, Infeasibility, Plan, SampledTrajectory, Status, Verification

@@ -217,7 +217,7 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, effor
              constrained=tr.quantities, constraints=tr.path_constraints, b=b,
              solve_seconds=effort.seconds, iterations=effort.iterations, message=msg,
              infeasibility=inf, objective=obj, solver=solver,
-             dense_tolerance=tr.options.dense_tolerance)
+             dense_tolerance=tr.options.dense_tolerance, options=tr.options)
     if b is None:
         return p
     ver = p.verify(resampled)

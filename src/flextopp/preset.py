@@ -18,16 +18,18 @@ docs/formulation.md §7.3).
 from __future__ import annotations
 
 import logging
-from dataclasses import replace
+import time
+from dataclasses import dataclass, replace
 from typing import Iterable, cast
 
 import numpy as np
 
-from .core.constraints import Bounds, Method
+from .core.constraints import Bound, Bounds, Method
+from .core.dynamics import ProjectedDynamics
 from .core.path_constraints import Constraint as PathConstraint
 from .core.quantities import Quantity
 from .errors import InvalidInputError
-from .model.pairs import AntagonisticPair
+from .model.pairs import AntagonisticPair, PresetSchedule
 from .model.robot import Robot
 from .model.springs import Spring
 from .options import PlanOptions
@@ -74,70 +76,100 @@ def plan_planned_preset(robot: Robot, path: Path, bounds: Bounds, method: Method
     opts = options.validated()
     check_planned_robot(robot)
     for name, st in (("start", start), ("end", end)):
-        if st is not None and not (isinstance(st, PathState) and st.is_rest):
-            raise InvalidInputError(name, "a planned preset is planned from rest to rest",
-                                    value=type(st).__name__)
+        if st is not None and not (isinstance(st, PathState) and st.is_rest
+                                   and st.s in (None, 0.0, 1.0)):
+            raise InvalidInputError(name, "a planned preset is planned from rest to rest, "
+                                    "on the whole path", value=type(st).__name__)
     lo, hi = _preset_bounds(robot, bounds, opts)
+    deadline = time.perf_counter() + opts.time_limit
     fixed = replace(opts, preset="fixed")
     cons = tuple(constraints)
     extra = tuple(extra)
-    starts = _starts(robot, path, bounds, method, extra, fixed, cons, lo, hi)
+
+    def within(o: PlanOptions) -> PlanOptions:
+        """``o`` with the time left of the whole plan's limit."""
+        return replace(o, time_limit=max(1e-3, deadline - time.perf_counter()))
+
+    def fixed_plan(r: Robot, extra_cons: tuple = ()) -> Plan:
+        return plan(r, path, bounds, method, extra=extra, options=within(fixed),
+                    constraints=cons + extra_cons)
+
+    starts = _starts(robot, path, bounds, method, extra, within(fixed), cons, lo, hi)
     if not starts:          # no constant preset plans: the robot's own plan says why
-        return plan(robot, path, bounds, method, extra=extra, options=fixed,
-                    constraints=cons)
+        return fixed_plan(robot)
     law = [s.spring for s in _pairs(robot)]
     rate = None if opts.preset_rate is None else np.full(robot.n, opts.preset_rate)
-    best: tuple[PresetSolution, np.ndarray] | None = None
-    first: Plan | None = None
-    nlp: tuple[PresetNLP, Transcription] | None = None
-    for p0 in starts:
-        pl = plan(robot.with_springs([AntagonisticPair(w, p) for w, p in zip(law, p0)]),
-                  path, bounds, method, extra=extra, options=fixed, constraints=cons)
-        if pl.status is not Status.OPTIMAL or pl.b is None:
-            continue
-        if first is None or pl.duration < first.duration:
-            first = pl
-        if nlp is None:
-            nlp = _nlp(robot, law, p0, pl.grid, path, bounds, method, extra, fixed, cons,
-                       lo, hi, rate)
-        if pl.b.grid.N != nlp[1].grid.N:       # (grid "auto" may differ between starts)
-            continue
-        sol = nlp[0].solve(pl.b.z, p0)
+    best: PresetSolution | None = None
+    p_first, first = min(starts, key=lambda st: st[1].duration)
+    grid = first.grid
+    nlp, tr = _nlp(robot, law, p_first, grid, path, bounds, method, extra, fixed, cons,
+                   lo, hi, rate, deadline - time.perf_counter())
+    for p0, pl in starts:
+        if pl.b is None or pl.b.grid.N != grid or time.perf_counter() >= deadline:
+            continue                        # (grid "auto" may differ between starts)
+        sol = nlp.solve(pl.b.z, p0)
         logger.info("planned preset from %s rad: IPOPT %s in %d iterations, %.2f s: T "
                     "%.6g s (constant presets: %.6g s)", np.round(p0, 4), sol.message,
                     sol.iterations, sol.seconds, sol.objective, pl.duration)
         if sol.outcome is SolveOutcome.OPTIMAL and (best is None
-                                                     or sol.objective < best[0].objective):
-            best = (sol, p0)
-    if first is None or nlp is None:
-        return plan(robot, path, bounds, method, extra=extra, options=fixed,
-                    constraints=cons)
-    tried = "; ".join(", ".join(f"{p:.4g}" for p in p0) for p0 in starts)
+                                                     or sol.objective < best.objective):
+            best = sol
+    tried = "; ".join(", ".join(f"{p:.4g}" for p in p0) for p0, _ in starts)
+
+    def keep_first(why: str) -> Plan:
+        """The fastest constant presets' plan (with the options asked for)."""
+        p = fixed_plan(robot.with_springs([AntagonisticPair(w, v)
+                                           for w, v in zip(law, p_first)]))
+        return replace(p, message=f"{p.message}; {why}: the fastest of the constant presets "
+                       f"{tried} rad kept")
+
     if best is None:
-        return replace(first, message=f"{first.message}; the planned preset was not found "
-                       f"from the constant presets {tried} rad: the fastest of these kept")
+        return keep_first("the planned preset was not found")
     # the presets in the path's coordinate at 8 points per interval of their grid
-    sol, tr = best[0], nlp[1]
-    uu = np.linspace(0.0, 1.0, 8 * sol.pgrid.N + 1)
+    uu = np.linspace(0.0, 1.0, 8 * best.pgrid.N + 1)
     s_nodes = tr.path.phi(uu)
     springs: list[Spring] = []
     for j, w in enumerate(law):
-        pj = np.clip(PiecewiseQuartic(sol.pgrid, sol.zp[j]).states(uu)[0], lo[j], hi[j])
+        pj = np.clip(PiecewiseQuartic(best.pgrid, best.zp[j]).states(uu)[0], lo[j], hi[j])
         springs.append(AntagonisticPair.scheduled(w, s_nodes, pj))
-    planned = plan(robot.with_springs(springs), path, bounds, method, extra=extra,
-                   options=fixed, constraints=cons)
+    scheduled = robot.with_springs(springs)
+    # a rate bound stays a bound of the plan of the schedule (with p fixed, a bound on b)
+    rate_row = () if rate is None else (preset_rate_constraint(scheduled, float(rate[0])),)
+    planned = fixed_plan(scheduled, rate_row)
     if planned.status is not Status.OPTIMAL or planned.duration >= first.duration:
         why = ("not faster" if planned.status is Status.OPTIMAL else planned.status.value)
-        return replace(first, message=f"{first.message}; the planned preset was {why} "
-                       f"(T {planned.duration:.6g} s): the fastest constant presets kept")
+        return keep_first(f"the planned preset was {why} (T {planned.duration:.6g} s)")
     return replace(planned, message=f"{planned.message}; preset planned with the motion "
                    f"(T {first.duration:.6g} s at the fastest of the constant presets "
                    f"{tried} rad)")
 
 
+@dataclass(frozen=True)
+class _PresetRate:
+    """The rows of the preset's rate p_dot = p_s(s) s_dot = sqrt(b) p_s(s) s_u per joint
+    (a picklable callable: a :class:`flextopp.Constraint`'s rows; ``pd.coord`` is the
+    path coordinate's jet, there for a robot with a schedule)."""
+
+    schedules: tuple[PresetSchedule, ...]
+
+    def __call__(self, robot: Robot, pd: ProjectedDynamics) -> tuple[np.ndarray, ...]:
+        assert pd.coord is not None
+        s, s1 = pd.coord[:, 0], pd.coord[:, 1]
+        return (np.stack([sch.jet(s, 1)[1] * s1 for sch in self.schedules], axis=1),)
+
+
+def preset_rate_constraint(robot: Robot, rate: float) -> PathConstraint:
+    """|p_dot| <= ``rate`` (rad/s) for each joint's scheduled preset, as a user constraint
+    named ``preset_rate``: planned, verified densely and sampled like any other."""
+    sch = tuple(cast(PresetSchedule, getattr(s, "schedule")) for s in robot.springs)
+    return PathConstraint(name="preset_rate", order=1, rows=_PresetRate(sch),
+                          bound=Bound.symmetric(np.full(robot.n, rate)),
+                          labels=tuple(robot.joint_names), kind="preset_rate", unit="rad/s")
+
+
 def _nlp(robot: Robot, law: list, p0: np.ndarray, grid: int, path: Path, bounds: Bounds,
          method: Method | str, extra: tuple, fixed: PlanOptions, cons: tuple,
-         lo: np.ndarray, hi: np.ndarray, rate: np.ndarray | None
+         lo: np.ndarray, hi: np.ndarray, rate: np.ndarray | None, seconds: float
          ) -> tuple[PresetNLP, Transcription]:
     """The planned preset's NLP on ``grid`` intervals and the transcription it is of (the
     presets as flat schedules, so that the transcription carries the path coordinate the
@@ -147,7 +179,7 @@ def _nlp(robot: Robot, law: list, p0: np.ndarray, grid: int, path: Path, bounds:
     tr = transcribe(flat, path, bounds, method, extra=extra,
                     options=replace(fixed, grid=grid), constraints=cons, check=False)
     return PresetNLP(flat, tr.grid, tr.u, tr.pd, tr.canon, (lo, hi), rate,
-                     knots=max(MIN_KNOTS, grid // 2), time_limit=fixed.time_limit), tr
+                     knots=max(MIN_KNOTS, grid // 2), time_limit=max(1e-3, seconds)), tr
 
 
 #: the presets' grid: half of b's intervals, at least MIN_KNOTS.  On qbmove-2dof at N = 150
@@ -164,10 +196,10 @@ START_PRESETS = 8
 
 def _starts(robot: Robot, path: Path, bounds: Bounds, method: Method | str, extra: tuple,
             fixed: PlanOptions, cons: tuple, lo: np.ndarray, hi: np.ndarray
-            ) -> list[np.ndarray]:
-    """The constant presets the planned one starts from: the robot's own (if it plans) and
-    the fastest of START_PRESETS common ones spread over (lo, hi) (plans without the
-    accuracy estimate); the result is never slower than these."""
+            ) -> list[tuple[np.ndarray, Plan]]:
+    """The constant presets the planned one starts from and their plans (without the
+    accuracy estimate): the robot's own (if it plans) and the fastest of START_PRESETS
+    common ones spread over (lo, hi); the result is never slower than these."""
     pairs = _pairs(robot)
     own = np.array([float(np.mean(s.preset_at(np.linspace(0, 1, 33)))) for s in pairs])
     for j, (name, p) in enumerate(zip(robot.joint_names, own)):
@@ -176,7 +208,8 @@ def _starts(robot: Robot, path: Path, bounds: Bounds, method: Method | str, extr
                                     f"outside ({lo[j]:g}, {hi[j]:g})", joint=name, value=p)
     top, bottom = float(np.min(hi)), float(np.max(lo))
     quick = replace(fixed, accuracy=False)
-    out, best, best_T = [], None, np.inf
+    out: list[tuple[np.ndarray, Plan]] = []
+    best: tuple[np.ndarray, Plan] | None = None
     for k, p in enumerate([own] + [np.full(robot.n, v) for v in
                                    np.linspace(bottom, top, START_PRESETS + 2)[1:-1]]):
         r = robot.with_springs([AntagonisticPair(s.spring, float(v))
@@ -187,8 +220,7 @@ def _starts(robot: Robot, path: Path, bounds: Bounds, method: Method | str, extr
         if pl.status is not Status.OPTIMAL:
             continue
         if k == 0:
-            out.append(p)
-        elif pl.duration < best_T:
-            best, best_T = p, pl.duration
+            out.append((p, pl))
+        elif best is None or pl.duration < best[1].duration:
+            best = (p, pl)
     return out + ([best] if best is not None else [])
-

@@ -16,6 +16,7 @@ from .core.constraints import Bounds, Method
 from .core.quantities import Quantity
 from .errors import InvalidInputError
 from .model.robot import Robot
+from .options import PlanOptions
 from .path import EndClusteredPath
 from .path.states import REST, PathState
 from .transcription.quartic import PiecewiseQuartic
@@ -251,6 +252,8 @@ class Plan:
     duration_error_note: str | None = None
     #: the user and Cartesian constraints planned with (:class:`flextopp.Constraint`)
     constraints: tuple[Any, ...] = field(default=(), repr=False)
+    #: the options it was planned with (its grid's), None where unknown
+    options: PlanOptions | None = field(default=None, repr=False)
 
     def column_names(self, key: str) -> list[str]:
         """The names of the columns of a bounded quantity or constraint ``key`` (joints,

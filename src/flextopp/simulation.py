@@ -23,6 +23,7 @@ relative stiffness error and a relative motor inertia error.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,6 +38,8 @@ from .model.pairs import AntagonisticPair
 from .model.springs import Spring, check_springs
 from .result import PEAK_TOLERANCE, Plan, SampledTrajectory
 from .verify import normalised
+
+logger = logging.getLogger("flextopp")
 
 #: rad: the link counts as arrived once it stays this close to the goal
 SETTLE_TOL = 1e-3
@@ -66,7 +69,7 @@ class SimulationOptions:
     #: Hz: re-plan the rest of the motion from the measured state this often
     #: (:func:`flextopp.replan`; None: the plan runs open loop)
     replan_rate: float | None = None
-    #: the re-plan's projection of the measured state (:data:`flextopp.replan.REPLAN_TOLERANCE`)
+    #: the re-plan's projection of the measured state (:data:`flextopp.replanning.REPLAN_TOLERANCE`)
     replan_tolerance: float = 0.05
 
     def validated(self) -> "SimulationOptions":
@@ -84,6 +87,9 @@ class SimulationOptions:
                                                  and 0 < self.replan_rate <= self.control_rate):
             raise InvalidInputError("simulation.replan_rate", "must be a positive rate up "
                                     "to the control rate (Hz)", value=self.replan_rate)
+        if not (np.isfinite(self.replan_tolerance) and 0 < self.replan_tolerance < 1):
+            raise InvalidInputError("simulation.replan_tolerance", "must be in (0, 1)",
+                                    value=self.replan_tolerance)
         for name in ("stiffness_error", "inertia_error"):
             v = getattr(self, name)
             if not np.isfinite(v) or v <= -1:
@@ -111,7 +117,7 @@ class SimulationResult:
     springs: tuple[Spring, ...] = ()          #: the plant's springs
     #: the joint of each motor column of the motor-side signals (the plant's motors)
     motor_joints: np.ndarray | None = None
-    #: with re-planning: each re-plan's wall time (s), and the re-plans that failed (the
+    #: with re-planning: each re-plan's wall time (s), and how many of them failed (the
     #: motion then went on with the plan before)
     replan_seconds: tuple[float, ...] = ()
     replan_failures: int = 0
@@ -130,8 +136,8 @@ class SimulationResult:
             ms = np.array(self.replan_seconds) * 1e3
             lat = (f", latency median {np.median(ms):.1f} ms, p99 {np.percentile(ms, 99):.1f} "
                    f"ms" if ms.size else "")
-            lines.append(f"re-planned {ms.size} times{lat}"
-                         + (f"; {self.replan_failures} re-plans failed (the plan before "
+            lines.append(f"{ms.size} re-plans{lat}"
+                         + (f"; {self.replan_failures} of them failed (the plan before "
                             "went on)" if self.replan_failures else ""))
         over = self.exceeded
         for k, v in self.peaks.items():
@@ -339,12 +345,11 @@ class _Executed:
 def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
                opts: SimulationOptions) -> _Executed:
     """Run the plan, re-planning the rest of the motion from the measured state every
-    1 / replan_rate s (:func:`flextopp.replan.replan`) while more than two re-plan periods
+    1 / replan_rate s (:func:`flextopp.replanning.replan`) while more than two re-plan periods
     of it are left; each new plan's references take over at once (its latency reported,
     not simulated)."""
-    from .replan import replan
+    from .replanning import replan
     from .path.states import RobotState
-    from .errors import FlexToppError
     dt = 1.0 / opts.control_rate
     assert opts.replan_rate is not None
     chunk = max(1, int(round(opts.control_rate / opts.replan_rate)))
@@ -376,7 +381,8 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
         t_wall = time.perf_counter()
         try:
             new = replan(cur, state, tolerance=opts.replan_tolerance)
-        except FlexToppError:
+        except Exception as exc:     # any failure of one re-plan: the plan before goes on
+            logger.info("re-plan at t = %.4f s failed: %s: %s", k * dt, type(exc).__name__, exc)
             new = None
         seconds.append(time.perf_counter() - t_wall)
         if new is None or new.b is None or new.status.value != "optimal":
@@ -433,6 +439,10 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
         X, TAU = _integrate(plant, _controller(plan, ref, opts, plant), x0, steps, opts)
         ex = _Executed(X, TAU, ref.t, ref.s, ref.q, plan.duration)
     else:
+        if robot.scheduled:
+            raise InvalidInputError("simulation.replan_rate", "re-planning a robot whose "
+                                    "preset changes along the path: not yet",
+                                    value=opts.replan_rate)
         if int(joints.size) != len(robot.motor_names):
             raise InvalidInputError("simulation.replan_rate", "re-planning needs the plant's "
                                     "motors to be the plan's (a measured state per motor)",

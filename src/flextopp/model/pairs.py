@@ -48,6 +48,14 @@ class PresetSchedule:
                                     f"(rad); at s = {s[bad[0]]:g}", value=float(p[bad[0]]))
         object.__setattr__(self, "s", tuple(float(v) for v in s))
         object.__setattr__(self, "p", tuple(float(v) for v in p))
+        # the spline between the points too (it can undershoot a table's least value)
+        x = np.unique(np.concatenate([np.linspace(a, b, 33) for a, b in zip(s[:-1], s[1:])]))
+        v = self(x)
+        if np.min(v) < 0:
+            k = int(np.argmin(v))
+            raise InvalidInputError("robot.spring.preset.p", f"the spline through the points "
+                                    f"is negative at s = {x[k]:.4g}: add points there",
+                                    value=float(v[k]))
 
     def jet(self, s: np.ndarray, order: int = 2) -> np.ndarray:
         """p and its s-derivatives up to ``order`` at ``s``: (order + 1, len(s))."""

@@ -44,9 +44,9 @@ def replan(previous: Plan, state: RobotState | PathState, *,
            tolerance: float = REPLAN_TOLERANCE) -> Plan:
     """The rest of ``previous``'s path planned from ``state`` (a measured
     :class:`RobotState`, or a :class:`PathState` with its ``s`` on the path given to the
-    first plan), warm-started from ``previous``'s motion; ``options``: by default the
-    previous plan's grid and dense contract without the accuracy estimate (a re-plan is
-    about latency)."""
+    first plan), warm-started from ``previous``'s motion, with its quantities bounded (its
+    method's and ``extra``'s); ``options``: by default the previous plan's, on its grid and
+    without the accuracy estimate (a re-plan is about latency)."""
     if not isinstance(previous, Plan) or previous.b is None:
         raise InvalidInputError("previous", "a plan with a trajectory is needed",
                                 value=type(previous).__name__ if not isinstance(previous, Plan)
@@ -59,6 +59,9 @@ def replan(previous: Plan, state: RobotState | PathState, *,
                                 "whole path)")
     path = given_path(previous)
     robot = previous.robot
+    if robot.scheduled:
+        raise InvalidInputError("previous.robot", "re-planning a robot whose preset changes "
+                                "along the path: not yet (a schedule is of one whole path)")
     if isinstance(state, RobotState):
         state = path_state_from_robot(robot, path, state, tolerance=tolerance)
     if not isinstance(state, PathState):
@@ -70,7 +73,8 @@ def replan(previous: Plan, state: RobotState | PathState, *,
     if not previous.end.is_rest:
         raise InvalidInputError("previous.end", "re-planning toward an end in motion: not "
                                 "yet (re-plan to rest)", value=previous.end.derivatives())
-    opts = options if options is not None else PlanOptions(
-        grid=previous.grid, dense_tolerance=previous.dense_tolerance, accuracy=False)
-    return plan(robot, path, previous.bounds, previous.method, options=opts, start=state,
-                constraints=previous.constraints)
+    if options is None:
+        base = previous.options or PlanOptions(dense_tolerance=previous.dense_tolerance)
+        options = replace(base, grid=previous.grid, accuracy=False)
+    return plan(robot, path, previous.bounds, previous.method, extra=previous.constrained,
+                options=options, start=state, constraints=previous.constraints)
