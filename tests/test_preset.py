@@ -228,3 +228,23 @@ def test_planned_preset_against_time_domain_optimal_control(case):
                                 robot.motor_inertia, 0.0, BOUNDS, steps=400, pairs=pairs,
                                 planned=(0.05, 0.8), start_from=pl)
     assert pl.duration == pytest.approx(T, rel=1e-3)
+
+
+@pytest.mark.slow
+def test_the_command_line_plans_the_preset(tmp_path):
+    import json
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-m", "flextopp", "plan", "--robot", "qbmove-2dof",
+                          "--method", "ed", "--preset", "planned", "--grid", str(GRID),
+                          "--json", "--out", str(tmp_path / "p.csv")],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout)
+    assert d["status"] == "optimal" and "preset planned with the motion" in d["message"]
+    head = (tmp_path / "p.csv").read_text().splitlines()[0]
+    assert "preset:J1 [rad]" in head and "theta:J2.m2 [rad]" in head
+    bad = subprocess.run([sys.executable, "-m", "flextopp", "plan", "--robot", "qb-2dof",
+                          "--method", "ed", "--preset", "planned"],
+                         capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "sinh pair" in bad.stderr and "Traceback" not in bad.stderr
