@@ -61,9 +61,18 @@ def cli(*args: str, cwd: Path, timeout: float = 300,
                           capture_output=True, text=True, timeout=timeout)
 
 
+def _default_sigint() -> None:
+    """In the child before exec: Ctrl-C's default action, so that Python installs its
+    KeyboardInterrupt handler (a suite started in the background, ``cmd &`` in a shell
+    without job control, passes SIGINT on ignored, and an ignored signal stays ignored
+    across exec: the batch then ran to its end through the test's Ctrl-C)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def popen_cli(*args: str, cwd: Path) -> subprocess.Popen[str]:
     return subprocess.Popen([PY, "-m", "flextopp", "batch", *args], cwd=cwd, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=_default_sigint)
 
 
 def same_rows(a: pd.DataFrame, b: pd.DataFrame) -> None:
@@ -480,27 +489,8 @@ def test_a_worker_killed_mid_batch(cluster, sweep_dir, serial):
     same_rows(serial[ok].reset_index(drop=True), df[ok].reset_index(drop=True))
 
 
-#: the interrupted batch's sweep: 60 cases, so that after its first row (the first case
-#: pays the kernels' loading, ~7 s) the rest takes ~4 s, not the 20-case sweep's ~1.2 s, in
-#: which the test's Ctrl-C came too late on a quiet machine (the batch had finished)
-SWEEP60 = SWEEP20.replace('[0.5, 0.75, 1, 1.5, 2]',
-                          '[0.5, 0.6, 0.7, 0.8, 0.9, 1, 1.1, 1.2, 1.3, 1.5, 1.7, 2, 2.5, 3, 4]')
-
-
-@pytest.fixture(scope="module")
-def sweep60(tmp_path_factory) -> tuple[Path, pd.DataFrame]:
-    d = tmp_path_factory.mktemp("sweep60")
-    (d / "sweep.toml").write_text(SWEEP60)
-    r = cli("sweep.toml", "--workers", "0", "--out", "serial.parquet", "--quiet", cwd=d)
-    assert r.returncode == 0, r.stderr
-    df = ft.read_results(d / "serial.parquet")
-    assert len(df) == 60
-    return d, df
-
-
-@pytest.mark.slow      # (~45 s: four runs of the real command line, one interrupted, one killed)
-def test_an_interrupted_batch_resumes_to_the_same_table(sweep60):
-    sweep_dir, serial = sweep60
+@pytest.mark.slow      # (31 s: three runs of the real command line, one interrupted, one killed)
+def test_an_interrupted_batch_resumes_to_the_same_table(sweep_dir, serial):
     out = sweep_dir / "interrupted.parquet"
     # the output rewritten every 0.1 s: rows show up while the batch runs, however fast
     # the planner is
@@ -513,17 +503,17 @@ def test_an_interrupted_batch_resumes_to_the_same_table(sweep60):
     assert proc.returncode == fb.EXIT_INTERRUPTED, err
     assert "Traceback" not in err and "run the same command to resume" in err
     first = rows_in(out)
-    assert 1 <= first < 60
+    assert 1 <= first < 20
     # a crash (SIGKILL, nothing flushed at the end) after more rows: still a valid table
     proc = popen_cli(*args, cwd=sweep_dir)
     wait_for(lambda: rows_in(out) > first, 120, "more rows")
     proc.kill()
     proc.communicate(timeout=60)
     second = rows_in(out)
-    assert first < second <= 60
+    assert first < second <= 20
     r = cli(*args, cwd=sweep_dir)
     assert r.returncode == 0, r.stderr
-    assert f"({60 - second} planned now, {second} from {out.name})" in r.stdout
+    assert f"({20 - second} planned now, {second} from {out.name})" in r.stdout
     same_rows(serial, ft.read_results(out))
 
 
