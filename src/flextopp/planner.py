@@ -297,6 +297,13 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     (-> second grid for the accuracy estimate).
     """
     opts = (options or PlanOptions()).validated()
+    if (opts.solver == "global" or opts.bound) and isinstance(robot, Robot) \
+            and not robot.linear_springs:
+        # (before any solving: the lifted program of the lower bound and SCIP is linear in
+        # the monomials; a local solve that ends at its time limit would never reach it)
+        raise InvalidInputError("plan.solver", "the global solver takes linear springs "
+                                "only; use the local solver (banded or ipopt) for "
+                                "nonlinear ones", value=opts.solver)
     if opts.preset == "planned":
         from .preset import plan_planned_preset     # (it plans through this function)
         return plan_planned_preset(robot, path, bounds, method, extra=extra, options=opts,
