@@ -38,8 +38,7 @@ from .path.states import PathState, RobotState
 from .planner import plan
 from .result import Plan, Status
 from .solvers.base import SolveOutcome
-from .solvers.preset import PresetNLP, check_planned_robot
-from .solvers.preset import PresetSolution
+from .solvers.preset import PresetNLP, PresetSolution, check_planned_robot
 from .transcription.problem import Transcription, transcribe
 from .transcription.quartic import PiecewiseQuartic
 

@@ -101,16 +101,10 @@ class PresetNLP:
                  canon: Sequence[CanonicalConstraint],
                  p_bounds: tuple[np.ndarray, np.ndarray], p_rate: np.ndarray | None,
                  knots: int = 16, max_iter: int = 3000, time_limit: float = 600.0) -> None:
-        """``canon``: the transcription's rows at the points u (their spring rows only give
-        the bounds; ``pd`` the projected dynamics there)."""
+        """Build the NLP (the module docstring) and its IPOPT solver; ``canon``: the
+        transcription's rows at the points u (their spring rows only give the bounds;
+        ``pd`` the projected dynamics there)."""
         self.grid, self.u, self.n = grid, u, robot.n
-        self._body(robot, grid, u, pd, canon, p_bounds, p_rate, knots, max_iter, time_limit)
-
-    def _body(self, robot: Robot, grid: Grid, u: np.ndarray, pd: Any,
-              canon: Sequence[CanonicalConstraint],
-              p_bounds: tuple[np.ndarray, np.ndarray], p_rate: np.ndarray | None,
-              knots: int, max_iter: int, time_limit: float) -> None:
-        """Build the NLP (the module docstring) and its IPOPT solver."""
         laws = check_planned_robot(robot)
         n, E, nz = robot.n, u.size, grid.n_z
         z = ca.SX.sym("z", nz)
