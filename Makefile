@@ -13,11 +13,14 @@ LOCK_FLAGS := --python-version 3.11 --python-platform x86_64-manylinux_2_28 --ge
 
 .PHONY: demo test test-slow test-installed test-latest lock bench dist clean
 
+# bytecode compiled at install (pip's default, not uv's): without it every process compiles
+# the sources of NumPy, SciPy, numba again (the command line's start: 2.0-2.3 s instead of 0.9)
 $(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet uv==$(UV_VERSION)
-	$(UV) pip sync --quiet --python $(PY) --require-hashes $(LOCK)
+	$(UV) pip sync --quiet --compile-bytecode --python $(PY) --require-hashes $(LOCK)
 	$(UV) pip install --quiet --python $(PY) --no-deps --no-build-isolation -e .
+	$(PY) -m compileall -q src
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -45,7 +48,8 @@ dist: $(STAMP)
 test-latest: $(STAMP)
 	rm -rf .venv-latest
 	$(PYTHON) -m venv .venv-latest
-	$(UV) pip install --quiet --python .venv-latest/bin/python --upgrade -e '.[test]'
+	$(UV) pip install --quiet --compile-bytecode --python .venv-latest/bin/python --upgrade \
+	    -e '.[test]'
 	.venv-latest/bin/python -m mypy
 	.venv-latest/bin/python -m pytest -q
 

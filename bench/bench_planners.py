@@ -133,6 +133,14 @@ def main(repeat: int = 5) -> None:
                                 solver], capture_output=True, check=False)
                 ts.append(time.perf_counter() - t)
             lines.append(f"| {name} | {solver} | {statistics.median(ts):.2f} |")
+    # the start of a process: `import flextopp` (lazy) and the command line's imports
+    for what in ("flextopp", "flextopp.app.cli"):
+        ts = []
+        for _ in range(5):
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-c", f"import {what}"], check=True)
+            ts.append(time.perf_counter() - t)
+        lines.append(f"| `python -c 'import {what}'` | - | {statistics.median(ts):.2f} |")
 
     lines += ["", "## Convergence of T with N (ED, banded)", "",
               "| case | N | T [s] | (T - T_finest) / T_finest | duration_error / T |",

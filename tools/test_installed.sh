@@ -39,8 +39,10 @@ WHEEL=$(ls "$DIST"/flextopp-*.whl)
 
 step "clean environment from the lock: $VENV"
 "$PY" -m venv --without-pip "$VENV"
-"$UV" pip sync --quiet --python "$VENV/bin/python" --require-hashes "$LOCK"
-"$UV" pip install --quiet --python "$VENV/bin/python" --no-deps "$WHEEL"
+# (--compile-bytecode: what pip does by default; without bytecode every process compiles
+# the sources of NumPy, SciPy and numba again, ~1.2 s of a command's start)
+"$UV" pip sync --quiet --compile-bytecode --python "$VENV/bin/python" --require-hashes "$LOCK"
+"$UV" pip install --quiet --compile-bytecode --python "$VENV/bin/python" --no-deps "$WHEEL"
 
 mkdir "$UNPACKED"
 tar xzf "$SDIST" -C "$UNPACKED"
