@@ -19,10 +19,10 @@ from ..core.monomials import INDEX
 from ..errors import InvalidInputError
 from ..transcription.quartic import Grid, spline_maps, state_maps
 from . import _banded_kernels as K
-from .base import B_MIN, SolveOutcome
+from .base import B_MIN
 
 __all__ = ["Structure", "structure", "cached_structure", "STRUCTURE_CACHE", "Rows",
-           "merge_shifted", "Limit", "Failure", "factor_band", "MainNLP", "ElasticNLP"]
+           "merge_shifted", "Failure", "factor_band", "MainNLP", "ElasticNLP"]
 
 _BOUND_RELAX = 1e-8        # rows relaxed by this fraction of max(1, |bound|), as IPOPT does
 _DELTA_0 = 1e-4            # inertia correction: first shift of the diagonal (IPOPT's)
@@ -209,14 +209,6 @@ def merge_shifted(spring: list[tuple[SpringForm, int]], lo: list[np.ndarray],
 
 
 # ----------------------------------------------------------------------------- the NLPs
-class Limit(Exception):
-    """The iteration or time limit was reached inside a phase."""
-
-    def __init__(self, outcome: SolveOutcome) -> None:
-        super().__init__(outcome.value)
-        self.outcome = outcome
-
-
 class Failure(Exception):
     """The method cannot continue (no positive definite shift was found)."""
 
