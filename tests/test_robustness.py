@@ -123,6 +123,35 @@ def test_duration_error_estimate_brackets_the_true_error(get_case):
     assert d["duration_error_rel"] == pytest.approx(p.duration_error / p.duration, rel=1e-12)
 
 
+@pytest.mark.parametrize("name, method", [("qb-2dof", "ed"), ("panda-sea", "ed"),
+                                          ("qb-2dof", "r")])
+def test_the_second_grid_reusing_the_plans_dynamics_is_the_fresh_second_grid(get_case, name,
+                                                                           method):
+    # the accuracy estimate's grid N / 2 built from the plan's transcription (its dynamics
+    # at the shared points, differenced on the fine grid) against one transcribed afresh
+    # (7-point stencils at every point): the same NLP up to the derivatives' truncation
+    # (~1e-9 relative), so the same T_N/2, and the same points and bounds
+    from dataclasses import replace
+    from flextopp.planner import COARSE_TOL, _local_solve
+    from flextopp.transcription.quartic import PiecewiseQuartic
+    c = get_case(name)
+    o = ft.PlanOptions(grid=150)
+    fine = transcribe(c.robot, c.path, c.bounds, method, options=o)
+    half = replace(o, grid=75)
+    reused = fine.coarsened(half)
+    fresh = transcribe(c.robot, c.path, c.bounds, method, options=half, check=False)
+    assert np.array_equal(reused.u, fresh.u) and reused.grid.N == 75
+    T = []
+    for tr in (reused, fresh):
+        for a, b in zip(tr.canon, fresh.canon):
+            assert np.array_equal(a.lower, b.lower) and np.array_equal(a.upper, b.upper)
+        sol = _local_solve(tr, tr.constant_guess(), tr.time_scale(), tol=COARSE_TOL)
+        assert sol.outcome.value == "optimal"
+        T.append(PiecewiseQuartic(tr.grid, sol.z).duration)
+    # (T_REL_SAME_PROBLEM: two KKT points of one NLP; measured 0 (R: no dynamics), 2.4e-10 and 3.7e-10 relative)
+    assert abs(T[0] - T[1]) <= T_REL_SAME_PROBLEM * T[1], T
+
+
 def test_auto_grid_meets_its_tolerance(get_case):
     # grid="auto" doubles N from 50 until the estimate is below tolerance * T; the true
     # error against the 8x refined grid must then be below the tolerance too (the estimate

@@ -25,6 +25,7 @@ Strategy of the local solve (documented in docs/method.md):
 from __future__ import annotations
 
 import time
+from functools import partial
 from dataclasses import dataclass, replace
 from typing import Callable, Iterable
 
@@ -330,10 +331,11 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
     cons = tuple(path_constraints(constraints, robot))
     if span != (0.0, 1.0):          # (as the bounds: a table in s is of the path given)
         cons = tuple(c.with_bound(c.bound.restricted(*span)) for c in cons)
+    fresh: Transcription | None = None
     if opts.grid == "auto":
         p = _plan_auto(robot, path, bounds, method, extra, opts, ends, span, cons)
     else:
-        p = _plan_grid(robot, path, bounds, method, extra, opts, ends, span, cons)
+        p, fresh = _plan_grid_tr(robot, path, bounds, method, extra, opts, ends, span, cons)
     coarse: Callable[..., tuple[float | None, Effort]] | None = None
     if isinstance(p.path, RemainderRetiming):
         # planned on the remainder of the plan its start was sampled from (on that plan's
@@ -342,7 +344,7 @@ def plan(robot: Robot, path: Path, bounds: Bounds, method: Method | str = Method
         if opts.accuracy or opts.grid == "auto":
             coarse = _coarse_remainder
     elif opts.grid != "auto" and opts.accuracy:
-        coarse = _coarse_duration
+        coarse = partial(_coarse_duration, fine=fresh)
     if opts.ipopt and p.solver == "banded":
         p = replace(p, message=f"{p.message}; {IPOPT_UNUSED} (unused here)")
     if coarse is not None and p.status is Status.OPTIMAL:
@@ -388,15 +390,19 @@ COARSE_TOL = 1e-7
 
 def _coarse_duration(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                      extra: Iterable[Quantity | str], opts: PlanOptions, deadline: float,
-                     ends: Ends = (None, None), cons: tuple[PathConstraint, ...] = ()
-                     ) -> tuple[float | None, Effort]:
+                     ends: Ends = (None, None), cons: tuple[PathConstraint, ...] = (), *,
+                     fine: Transcription | None = None) -> tuple[float | None, Effort]:
     """T on half the grid (one local solve, no refinement or verification: only T is
-    needed), the effort it took."""
+    needed), the effort it took.  ``fine``: the plan's fresh transcription, whose re-timing
+    and dynamics the coarse grid reuses (:meth:`Transcription.coarsened`)."""
     o = replace(opts, grid=max(8, opts.intervals // 2), bound=False,
                 solver="local" if opts.solver == "global" else opts.solver)
-    tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=o,
-                            start=ends[0], end=ends[1], constraints=cons, check=False),
-                 deadline=deadline)
+    if fine is not None:
+        tr = replace(fine.coarsened(o), deadline=deadline)
+    else:
+        tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=o,
+                                start=ends[0], end=ends[1], constraints=cons, check=False),
+                     deadline=deadline)
     sol = _local_solve(tr, tr.constant_guess(), tr.time_scale(), tol=COARSE_TOL)
     if sol.outcome is not SolveOutcome.OPTIMAL:
         return None, sol.effort
@@ -518,8 +524,24 @@ def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                ends: Ends = (None, None), span: tuple[float, float] = (0.0, 1.0),
                cons: tuple[PathConstraint, ...] = ()) -> Plan:
     """One plan on the grid ``options.grid`` (``span``: :attr:`Transcription.span`)."""
+    return _plan_grid_tr(robot, path, bounds, method, extra, options, ends, span, cons)[0]
+
+
+def _plan_grid_tr(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
+                  extra: Iterable[Quantity | str], options: PlanOptions,
+                  ends: Ends = (None, None), span: tuple[float, float] = (0.0, 1.0),
+                  cons: tuple[PathConstraint, ...] = ()) -> tuple[Plan, Transcription]:
+    """:func:`_plan_grid`, and the transcription it began from (the bounds as given, the
+    grid's own evaluation points: the accuracy estimate's coarse grid reuses its
+    dynamics)."""
     tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=options,
                             start=ends[0], end=ends[1], constraints=cons), span=span)
+    return _plan_on(tr), tr
+
+
+def _plan_on(tr: Transcription) -> Plan:
+    """The plan of the fresh transcription ``tr``: the checks before solving, the solve
+    with refinement, then the certificate or the verification."""
     inf = static_check(tr) or screened(tr)
     if inf is not None:
         return _finish(tr, Status.INFEASIBLE, None, Effort(), "infeasible before solving", inf)

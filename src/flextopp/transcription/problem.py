@@ -240,17 +240,38 @@ class Transcription:
         """The same problem constrained also at ``extra_u`` (the dynamics projected afresh
         only there)."""
         u = eval_points(self.grid, self.options, extra_u)
-        pd = None
-        if self.pd is not None:
-            old = np.searchsorted(self.u, u).clip(0, self.u.size - 1)
-            have = self.u[old] == u
-            new = _dynamics(self.robot, self.path, self.constraints, u[~have])
-            # a kept point's index in self.pd, an added one's in new (after self.pd's)
-            index = np.where(have, old, self.u.size + np.cumsum(~have) - 1)
-            pd = take_dynamics(self.pd, new, index)
+        pd = self._dynamics_at(u)
         return replace(self, u=u, pd=pd,
                        canon=_canonical(self.robot, self.path, self.constraints, u,
                                         self.start, self.end, pd))
+
+    def coarsened(self, options: PlanOptions) -> "Transcription":
+        """The same problem on the uniform grid of ``options`` (the accuracy estimate's
+        second grid, N / 2: its nodes and midpoints are nodes of this one), the dynamics
+        reused at the points it shares with this one and projected afresh at the others (a
+        coarse grid's own would take the 7-point stencil at every point: its spacing is above
+        MAX_SAMPLED_SPACING)."""
+        grid = Grid.uniform(options.intervals)
+        u = eval_points(grid, options)
+        pd = self._dynamics_at(u)
+        return replace(self, options=options, grid=grid, u=u, pd=pd,
+                       canon=_canonical(self.robot, self.path, self.constraints, u,
+                                        self.start, self.end, pd))
+
+    def _dynamics_at(self, u: np.ndarray) -> ProjectedDynamics | None:
+        """The projected dynamics at the increasing points u: this transcription's where it
+        has the point, computed afresh at the others (None when it keeps none: the rows
+        of link quantities need none)."""
+        if self.pd is None:
+            return None
+        old = np.searchsorted(self.u, u).clip(0, self.u.size - 1)
+        have = self.u[old] == u
+        if have.all():
+            return take_dynamics(self.pd, self.pd, old)
+        new = _dynamics(self.robot, self.path, self.constraints, u[~have])
+        # a kept point's index in self.pd, an added one's in new (after self.pd's)
+        index = np.where(have, old, self.u.size + np.cumsum(~have) - 1)
+        return take_dynamics(self.pd, new, index)
 
     @cached_property
     def _kappa(self) -> float:
