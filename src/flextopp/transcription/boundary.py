@@ -458,15 +458,23 @@ class SampledMotion:
     def __call__(self, s: np.ndarray) -> np.ndarray:
         a, e = self.span
         sigma = np.clip((np.asarray(s, dtype=float) - a) / (e - a), 0.0, 1.0)
-        u = np.interp(sigma, self._sd, self._ud)
+        u = np.atleast_1d(np.interp(sigma, self._sd, self._ud))
+        sig = np.broadcast_to(sigma, u.shape)
+        live = np.arange(u.size)
         for _ in range(60):   # Newton on phi(u) = sigma: linear near an end at rest (a root
             # of order p of phi - sigma), ratio (p - 1) / p
-            f1 = self.path.phi(u, 1)
-            step = np.where(f1 > 1e-12, (self.path.phi(u) - sigma) / np.maximum(f1, 1e-12),
-                            0.0)
-            if not step.any():
-                break                 # converged to round-off: further steps change nothing
-            u = np.clip(u - step, 0.0, 1.0)
+            ul = u[live]
+            f1 = self.path.phi(ul, 1)
+            step = np.where(f1 > 1e-12, (self.path.phi(ul) - sig[live])
+                            / np.maximum(f1, 1e-12), 0.0)
+            # a point is left once its step is within 4 ulp of it (converged to round-off:
+            # further steps change nothing, or flip it between neighbouring doubles)
+            moved = np.abs(step) > 4.0 * np.finfo(float).eps * np.maximum(np.abs(ul), 1e-300)
+            if not moved.any():
+                break
+            u[live] = np.clip(ul - step, 0.0, 1.0)
+            live = live[moved]
+        u = u.reshape(np.shape(sigma))
         return (e - a) * self.path.phi(u, 1) * np.sqrt(np.maximum(self.b.states(u)[0], 0.0))
 
     def remainder_start(self, s: float) -> float:
