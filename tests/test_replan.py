@@ -37,9 +37,12 @@ def test_the_rest_of_an_optimal_motion_is_optimal(base, t):
     r = replan(base, _measured(base, t))
     assert r.status is ft.Status.OPTIMAL
     # Bellman: the rest of the motion is a feasible motion of the rest of the path, and the
-    # whole is optimal: t + T_rest = T up to the two discretisations (measured -2.5e-5 and
-    # -6.7e-5 relative at t = 0.1, 0.3; the plan's own error estimate is ~1e-4 relative)
-    assert t + r.duration == pytest.approx(base.duration, rel=2e-4)
+    # whole is optimal: t + T_rest = T.  The re-plan is the remainder of the plan's own NLP
+    # (its points, warm from its iterate), so only the solver's tolerance and the state's
+    # projection separate them: measured -1.6e-9 and 5.5e-8 relative at t = 0.1, 0.3
+    # (-2.5e-5 and -6.7e-5 on a fresh grid of the rest, the two discretisations')
+    assert t + r.duration == pytest.approx(base.duration, rel=1e-6)
+    assert "(warm start)" in r.message and "remainder" in r.message
     assert r.span[0] == pytest.approx(float(base.state_at(t).s), abs=1e-9)
 
 
@@ -114,3 +117,68 @@ def test_a_replan_keeps_the_plans_extra_bounds_and_options(case):
     assert ft.Quantity.LINK_JERK in r.constrained
     assert r.grid == 100 and r.solver == "ipopt"
     assert r.verification.peak("link_jerk") <= 1 + r.dense_tolerance
+
+
+def test_rescaled_dynamics_are_the_remainders_own(case, base):
+    # the old plan's projected dynamics, rescaled to the remainder's coordinate v (each
+    # u-derivative times x_t^order), against the dynamics projected afresh on the
+    # RemainderRetiming at the same points (the 7-point stencil: an independent
+    # computation, truncation ~1e-9 relative, round-off ~1e-16 / h^2 with h ~ 1e-3)
+    from flextopp.core.dynamics import project_dynamics, rescaled_dynamics, take_dynamics
+    from flextopp.path.states import RemainderRetiming, SubPath
+    from flextopp.transcription import transcribe
+    tr = transcribe(case.robot, case.path, case.bounds, "ed", options=ft.PlanOptions(grid=60))
+    motion = base.state_at(0.3).origin
+    s0 = float(base.state_at(0.3).s)
+    x_t = motion.remainder_start(s0)
+    keep = tr.u > 1.0 - x_t + 1e-6
+    v = 1.0 - (1.0 - tr.u[keep]) / x_t
+    rem = RemainderRetiming(SubPath(case.path, s0), tr.path, x_t)
+    old = take_dynamics(tr.pd, tr.pd, np.flatnonzero(keep))
+    got = rescaled_dynamics(old, x_t, v)
+    want = project_dynamics(case.robot, rem, v, stencil=7)
+    for name in ("q", "q1", "q2", "q3", "q4", "m", "m1", "m2", "c", "c1", "c2", "g", "g1",
+                 "g2"):
+        a, b = getattr(got, name), getattr(want, name)
+        scale = max(1.0, float(np.abs(b).max()))
+        assert np.abs(a - b).max() <= 1e-6 * scale, name
+
+
+def test_a_replan_starts_from_the_plans_own_solve(case, base):
+    # the re-plan of a plan's state is the remainder of that plan's NLP on its own points,
+    # warm from its final iterate (flextopp.solvers.banded.MappedWarm): the same T as the
+    # plan's own rest to 1e-6 (Bellman on one discretisation: measured -1.6e-9 to 5.5e-8),
+    # and the same NLP solved from its constant start (a cold solve, no multipliers: an
+    # independent solve of it) gives the same T to 1e-6 in more iterations
+    from dataclasses import replace
+    from flextopp.planner import Seed, _solve_refined
+    from flextopp.transcription.problem import (free_fixed_start_rows, remainder_problem,
+                                                transcribe)
+    from flextopp.transcription.quartic import PiecewiseQuartic
+    assert isinstance(base.seed, Seed)
+    for t in (0.1, 0.3, 0.5):
+        st = base.state_at(t)
+        r = replan(base, st)
+        assert r.status is ft.Status.OPTIMAL and "(warm start)" in r.message
+        assert "remainder" in r.message
+        assert abs(t + r.duration - base.duration) <= 1e-6 * base.duration
+        tr = transcribe(case.robot, ft.SubPath(case.path, float(st.s)), case.bounds, "ed",
+                        options=replace(base.options, accuracy=False),
+                        start=ft.SubPath(case.path, float(st.s)).state(st), check=False)
+        rem_tr, z0, _ = remainder_problem(tr, seed=base.seed.tr)
+        cold = _solve_refined(free_fixed_start_rows(rem_tr, z0), tr.quantities)
+        T_cold = PiecewiseQuartic(cold.tr.grid, cold.sol.z).duration
+        assert abs(T_cold - r.duration) <= 1e-6 * r.duration
+        assert r.iterations < cold.effort.iterations
+
+
+def test_a_plan_without_its_seed_replans_the_usual_way(base):
+    # without the seed (a plan of IPOPT, or rebuilt from its fields) a re-plan takes a fresh
+    # transcription of the rest of the path: the same T to the two discretisations (the
+    # plan's own error estimate is ~1e-4 relative)
+    from dataclasses import replace
+    p2 = replace(base, seed=None)
+    a, b = replan(base, base.state_at(0.3)), replan(p2, p2.state_at(0.3))
+    assert a.status is b.status is ft.Status.OPTIMAL
+    assert "remainder" in a.message and "remainder" not in b.message
+    assert b.duration == pytest.approx(a.duration, rel=2e-4)

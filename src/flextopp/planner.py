@@ -27,7 +27,7 @@ from __future__ import annotations
 import time
 from functools import partial
 from dataclasses import dataclass, replace
-from typing import Callable, Iterable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
@@ -44,7 +44,8 @@ from .solvers import local_solver
 from .solvers.base import Effort, LocalSolution, SolveOutcome
 from .path.states import PathState, RemainderRetiming, RobotState
 from .transcription.boundary import Ends, resolve_boundary
-from .transcription.problem import (Transcription, path_constraints, remainder_problem,
+from .transcription.problem import (Transcription, free_fixed_start_rows, path_constraints,
+                                    remainder_problem,
                                     scaled_constraints,
                                     transcribe)
 from .transcription.quartic import PiecewiseQuartic
@@ -79,15 +80,29 @@ class _Solved:
     dense: Resampling | None
 
 
+class Seed:
+    """What a re-plan from a state of a plan starts from (:attr:`Plan.seed`): the
+    transcription the plan's final solve ran on (its refinement's points included), that
+    solve's time scale and the banded solver's final iterate."""
+
+    __slots__ = ("tr", "warm", "scale")
+
+    def __init__(self, tr: Transcription, warm: Any, scale: float) -> None:
+        self.tr, self.warm, self.scale = tr, warm, scale
+
+
 def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
-                   z0: np.ndarray | None = None) -> _Solved:
+                   z0: np.ndarray | None = None, warm0: object | None = None,
+                   fallback: bool = True) -> _Solved:
     """Solve from the constant start (or ``z0``: a re-plan on the remainder of the plan its
     start state was sampled from starts from that plan's motion); while the dense
     resampling of the solution exceeds a bound by more than REFINE_SHARE of the dense
     tolerance, add those points to the constraint sampling and re-solve from the previous
     solution (at most ``options.refinements`` times); the
     banded solver's re-solve starts warm, from its own final iterate (multipliers and slacks
-    of the rows it shares with the previous NLP, docs/method.md §9)."""
+    of the rows it shares with the previous NLP, docs/method.md §9); ``warm0``: the first
+    solve's warm start (a re-plan's, :class:`MappedWarm`); ``fallback``: IPOPT after a
+    banded solver that gave up (see :func:`_local_solve`)."""
     opts, grid = tr.options, tr.grid
     base = tr
     scale = tr.time_scale()
@@ -95,10 +110,10 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
     effort = Effort()
     extra_u: np.ndarray | None = None
     dense = None
-    warm: object | None = None
+    warm: object | None = warm0
     sampled: DenseSampling | None = None     # what the dense checks of this grid share
     for it in range(opts.refinements + 1):
-        sol = _local_solve(tr, z, scale, warm)
+        sol = _local_solve(tr, z, scale, warm, fallback=fallback)
         effort += sol.effort
         status = _OUTCOME_STATUS[sol.outcome]
         if status is not Status.OPTIMAL:
@@ -127,13 +142,16 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
 
 
 def _local_solve(tr: Transcription, z0: np.ndarray, scale: float,
-                 warm: object | None = None, tol: float | None = None) -> LocalSolution:
+                 warm: object | None = None, tol: float | None = None,
+                 fallback: bool = True) -> LocalSolution:
     """One local solve of ``tr`` from ``z0``, in the scaled state b~ = b / scale (b of order
     one whatever the units of the bounds: a monomial of degree d scales by scale^d, a
     velocity-level row by sqrt(scale) more), returned in the original units.  ``warm``:
     ``LocalSolution.warm`` of an earlier banded solve in the same scaled units (the banded
     solver uses it where its rows match, see BandedSolver.solve; IPOPT ignores it).
-    ``tol``: the solver's KKT tolerance instead of its default (1e-9)."""
+    ``tol``: the solver's KKT tolerance instead of its default (1e-9); ``fallback``: IPOPT
+    from the same start when the banded solver gives up (not for a re-plan's warm attempt,
+    which has the usual way to fall back on)."""
     opts = tr.options
 
     def run(k: float, name: str) -> LocalSolution:
@@ -159,7 +177,8 @@ def _local_solve(tr: Transcription, z0: np.ndarray, scale: float,
         if opts.solver != "banded":
             return run(k, "ipopt")
         sol = run(k, "banded")
-        if sol.outcome not in _FALLBACK or time.perf_counter() >= tr.deadline:
+        if sol.outcome not in _FALLBACK or time.perf_counter() >= tr.deadline \
+                or not fallback:
             return sol
         # the banded solver gave up (not: proved infeasibility): IPOPT from the same start
         alt = run(k, "ipopt")
@@ -197,7 +216,7 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, effor
             msg: str, inf: Infeasibility | None = None,
             obj: float = float("nan"),
             resampled: Resampling | None = None,
-            solver: str = "none") -> Plan:
+            solver: str = "none", seed: Seed | None = None) -> Plan:
     """The plan, densely verified when it has a trajectory: every status that returns a
     trajectory says when it exceeds a bound (OPTIMAL becomes BOUND_EXCEEDED).  ``solver``:
     the local solver that produced ``b``."""
@@ -218,7 +237,7 @@ def _finish(tr: Transcription, status: Status, b: PiecewiseQuartic | None, effor
              constrained=tr.quantities, constraints=tr.path_constraints, b=b,
              solve_seconds=effort.seconds, iterations=effort.iterations, message=msg,
              infeasibility=inf, objective=obj, solver=solver,
-             dense_tolerance=tr.options.dense_tolerance, options=tr.options)
+             dense_tolerance=tr.options.dense_tolerance, options=tr.options, seed=seed)
     if b is None:
         return p
     ver = p.verify(resampled)
@@ -488,7 +507,11 @@ def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
     widened by NO_SLACK (every plan is verified against the bounds themselves,
     docs/method.md §11)."""
     moving = not (tr.start.is_rest and tr.end.is_rest)
+    fast, spent = _from_seed(tr, constrained)
+    if fast is not None:
+        return fast, _ON_REMAINDER
     solved = _solve_refined(tr, constrained)
+    solved = replace(solved, effort=solved.effort + spent)   # (a warm attempt's too)
     effort = solved.effort
     held = solved.status is Status.OPTIMAL and (
         solved.dense is None
@@ -517,6 +540,31 @@ def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
             break
     # (not solved: the fresh transcription's verdict, against the exact bounds, is reported)
     return replace(solved, effort=effort), note
+
+
+def _from_seed(tr: Transcription, constrained: tuple[Quantity, ...]
+               ) -> tuple[_Solved | None, Effort]:
+    """A re-plan from a state sampled from a plan that has a :class:`Seed` (banded solver,
+    linear springs): the remainder of that plan on its own points and dynamics, the banded
+    solve warm from its final iterate (:class:`MappedWarm`, docs/method.md §12); the solve
+    when it is optimal and holds the bounds densely, else None (the re-plan then goes the
+    usual way: a fresh transcription, then the remainder); and the effort it took."""
+    seed = getattr(tr.start.origin, "seed", None)
+    if not isinstance(seed, Seed) or tr.options.solver != "banded" \
+            or not tr.robot.linear_springs or not tr.end.is_rest:
+        return None, Effort()
+    rem = remainder_problem(tr, seed=seed.tr)
+    if rem is None:
+        return None, Effort()
+    from .solvers.banded import MappedWarm       # (the banded solver's own warm start)
+    rem_tr, z0, point_of = rem
+    rem_tr = free_fixed_start_rows(rem_tr, z0)
+    warm = MappedWarm(seed.warm, point_of, float(np.sqrt(rem_tr.time_scale() / seed.scale)))
+    solved = _solve_refined(rem_tr, constrained, z0, warm0=warm, fallback=False)
+    held = solved.status is Status.OPTIMAL and (
+        solved.dense is None
+        or float(solved.dense.worst.max()) <= 1.0 + tr.options.dense_tolerance)
+    return (solved if held else None), solved.effort
 
 
 def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
@@ -552,10 +600,12 @@ def _plan_on(tr: Transcription) -> Plan:
         if tr.options.solver == "global" or tr.options.bound:
             return _certified(solved, tr.options)
         # an optimal exit always comes right after the dense resampling of this solution
+        seed = (Seed(tr, sol.warm, tr.time_scale())
+                if sol.solver == "banded" and sol.warm is not None else None)
         return _finish(tr, Status.OPTIMAL, PiecewiseQuartic(tr.grid, sol.z), solved.effort,
                        sol.message + note, obj=sol.objective,
                        resampled=solved.dense,
-                       solver=sol.solver)
+                       solver=sol.solver, seed=seed)
     # every non-optimal status names the most violated bound at the solver's last iterate
     bq = PiecewiseQuartic(tr.grid, sol.z)
     reason = f"{_SOLVER_NAMES.get(sol.solver, sol.solver)}: {sol.message}"

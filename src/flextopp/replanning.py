@@ -69,7 +69,8 @@ def replan(previous: Plan, state: RobotState | PathState, *,
                                 value=type(state).__name__)
     if state.s is None:
         raise InvalidInputError("state.s", "a re-plan's state needs its path coordinate s")
-    state = replace(state, origin=SampledMotion(previous.b, previous.path, previous.span))
+    state = replace(state, origin=SampledMotion(previous.b, previous.path, previous.span,
+                                                previous.seed))
     if not previous.end.is_rest:
         raise InvalidInputError("previous.end", "re-planning toward an end in motion: not "
                                 "yet (re-plan to rest)", value=previous.end.derivatives())

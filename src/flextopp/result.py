@@ -254,6 +254,10 @@ class Plan:
     constraints: tuple[Any, ...] = field(default=(), repr=False)
     #: the options it was planned with (its grid's), None where unknown
     options: PlanOptions | None = field(default=None, repr=False)
+    #: what a re-plan from a state of this plan starts from: the transcription it was
+    #: solved on and the banded solver's final iterate (:class:`flextopp.planner.Seed`;
+    #: None for other solvers and statuses)
+    seed: object | None = field(default=None, repr=False)
 
     def column_names(self, key: str) -> list[str]:
         """The names of the columns of a bounded quantity or constraint ``key`` (joints,
@@ -338,7 +342,7 @@ class Plan:
         s0, s1 = self.span
         L = s1 - s0
         return PathState(L * sd, L * sdd, L * sddd, s0 + L * s,
-                         origin=SampledMotion(self.b, self.path, self.span))
+                         origin=SampledMotion(self.b, self.path, self.span, self.seed))
 
     def evaluate(self, t: float | np.ndarray,
                  quantities: "Sequence[Quantity | str] | None" = None) -> dict[str, np.ndarray]:

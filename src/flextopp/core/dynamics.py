@@ -30,7 +30,7 @@ from ..path.base import Path, check_s, evaluate_jet
 from ..model.robot import Robot
 
 __all__ = ["ProjectedDynamics", "project_dynamics", "project_dynamics_sampled", "path_jet",
-           "take_dynamics"]
+           "take_dynamics", "rescaled_dynamics"]
 
 # 7-point central-difference weights (offsets -3..3) for the first and second derivative,
 # both exact for polynomials of degree <= 6 (truncation O(h^6)).
@@ -106,6 +106,25 @@ def take_dynamics(a: ProjectedDynamics, b: ProjectedDynamics,
                                                      getattr(b, f.name)])[index])
                             for f in fields(ProjectedDynamics)}
     return ProjectedDynamics(**vals)
+
+
+#: the power of the coordinate's scale in each derivative of the projected dynamics: a
+#: coordinate v with u = u_t + x_t v has d/dv = x_t d/du, and m = M q', c = M q'' + C(q, q') q'
+#: carry one and two derivatives of q themselves
+_SCALE_POWERS = {"q": 0, "q1": 1, "q2": 2, "q3": 3, "q4": 4, "m": 1, "m1": 2, "m2": 3,
+                 "c": 2, "c1": 3, "c2": 4, "g": 0, "g1": 1, "g2": 2}
+
+
+def rescaled_dynamics(pd: ProjectedDynamics, x_t: float, v: np.ndarray
+                      ) -> ProjectedDynamics | None:
+    """The projected dynamics of the same points in the coordinate v = (u - u_t) / x_t (the
+    remainder of a re-timed path, :class:`flextopp.path.states.RemainderRetiming`): every
+    u-derivative times x_t to its order (:data:`_SCALE_POWERS`), at the points ``v``; None
+    when ``pd`` has a preset's coordinate (a schedule is of one whole path)."""
+    if pd.coord is not None:
+        return None
+    vals = {k: getattr(pd, k) * x_t ** p for k, p in _SCALE_POWERS.items()}
+    return ProjectedDynamics(s=np.asarray(v, dtype=float), **vals)
 
 
 def _check(robot: Robot, path: Path, s: np.ndarray) -> np.ndarray:

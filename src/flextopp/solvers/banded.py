@@ -61,7 +61,7 @@ from .base import B_MIN, LocalSolution, SolveOutcome
 from .banded_nlp import ElasticNLP, Failure, MainNLP, Rows, cached_structure
 from .ipm import LIMITS, Budget, Exit, IpmOptions, Snapshot, run_ipm
 
-__all__ = ["BandedSolver", "DEFAULT_OPTIONS", "WarmStart", "banded_solver_for"]
+__all__ = ["BandedSolver", "DEFAULT_OPTIONS", "WarmStart", "MappedWarm", "banded_solver_for"]
 
 #: options of :class:`BandedSolver` (all optional), the fields of
 #: :class:`flextopp.solvers.ipm.IpmOptions` (their meaning there)
@@ -108,11 +108,33 @@ class WarmStart:
     lo: np.ndarray
     hi: np.ndarray
     iterate: Snapshot
+    #: the families' keys (:attr:`Rows.keys`), None with nonlinear springs
+    families: tuple | None = None
+
+
+@dataclass(frozen=True)
+class MappedWarm:
+    """A warm start of another NLP on the same physical rows at other points: the final
+    iterate ``warm`` of a plan's solve, for the remainder of that plan (a re-plan from a
+    state on it, docs/method.md §12): ``point_of[e]`` is the old evaluation point of the
+    new point e (-1: a new point, whose rows start as added ones), families are matched by
+    their keys, the row multipliers and mu scaled by ``factor`` (the objective's scale,
+    sqrt(T's unit), changes with the time scale of b); the coefficients c are those of the
+    start z0 given to :meth:`BandedSolver.solve` (the old motion on the new grid)."""
+
+    warm: WarmStart
+    point_of: np.ndarray
+    factor: float
+    #: iterations the warm attempt may take; it ends there, or when not optimal, without
+    #: the cold solve a WarmStart is followed by (its caller has a way of its own)
+    max_iter: int = 40
 
 
 #: a warm start begins at mu = max(_WARM_MU, the previous final mu) (free mode re-probes
 #: mu at the first iteration); the carried-over rows keep their slacks and multipliers
 _WARM_MU = 1e-9
+#: a mapped warm start's rows at new points start this far inside their bounds
+_WARM_PUSH_NEW = 1e-6
 
 # ----------------------------------------------------------------------------- the solver
 class BandedSolver:
@@ -146,14 +168,22 @@ class BandedSolver:
         self._final = None
         with K.blas_single_thread():
             main = MainNLP(self._st, Rows(self._st, constraints))
-            start = self._warm_rows(main, warm) if isinstance(warm, WarmStart) else None
+            start = (self._warm_rows(main, warm) if isinstance(warm, WarmStart) else
+                     self._mapped_rows(main, warm, np.asarray(z0, dtype=float))
+                     if isinstance(warm, MappedWarm) else None)
             outcome = None
+            mapped = isinstance(warm, MappedWarm)
+            if mapped and start is None:
+                outcome, c, msg = SolveOutcome.FAILURE, self.c_of(np.asarray(z0, float)), \
+                    "the warm start does not map onto this NLP"
             if start is not None:
                 self._budget.last = start[0]
+                if isinstance(warm, MappedWarm):
+                    self._budget.max_iter = min(self._budget.max_iter, warm.max_iter)
                 ex = self._ipm(main, start[0], self.options.tol, warm=start[1:])
                 outcome, c, msg = ex.outcome, ex.x, ex.message + " (warm start)"
                 if outcome is not SolveOutcome.OPTIMAL and outcome not in LIMITS:
-                    outcome = None
+                    outcome = SolveOutcome.FAILURE if mapped else None
                     self._final = None
             if outcome is None:
                 outcome, c, msg = self._run(main, np.asarray(z0, dtype=float))
@@ -164,7 +194,8 @@ class BandedSolver:
         if outcome is SolveOutcome.OPTIMAL and self._final is not None and \
                 self._final[0] is main:
             rw = main.rw
-            ws = WarmStart(self.grid.u, self.eval_u, rw.kinds, rw.lo, rw.hi, self._final[1])
+            ws = WarmStart(self.grid.u, self.eval_u, rw.kinds, rw.lo, rw.hi, self._final[1],
+                           rw.keys)
         return LocalSolution(outcome, z, obj, self._budget.iterations,
                              time.perf_counter() - t0, msg, self.name, ws)
 
@@ -207,6 +238,89 @@ class BandedSolver:
             b[new_rows] = a[old_rows]
             out.append(b)
         return (snap.x.copy(), *out, carried, max(_WARM_MU, float(snap.mu)))
+
+    def _mapped_rows(self, main: MainNLP, mw: MappedWarm, z0: np.ndarray) -> tuple | None:
+        """(c, s, y, zl, zu, carried, mu) for main from the warm start of another NLP on the
+        same physical rows (:class:`MappedWarm`): c from z0, the rows of the old points
+        and families with equal bounds carried (multipliers times ``factor``), the others
+        starting as added rows; None when either NLP has nonlinear springs' families."""
+        w, rw = mw.warm, main.rw
+        if w.families is None or rw.keys is None or mw.point_of.size != rw.E:
+            return None
+        old_f = {k: f for f, k in enumerate(w.families)}
+        f_new = np.array([f for f, k in enumerate(rw.keys) if k in old_f], dtype=np.int64)
+        f_old = np.array([old_f[rw.keys[f]] for f in f_new], dtype=np.int64)
+        e_new = np.flatnonzero(mw.point_of >= 0)
+        e_old = mw.point_of[e_new]
+        Ro, Eo = len(w.families), w.eval_u.size
+        if e_new.size == 0 or (e_old.size and e_old.max() >= Eo):
+            return None
+        new_rows = np.concatenate([(e_new[:, None] * rw.R + f_new[None, :]).ravel(),
+                                   rw.nl + e_new])
+        old_rows = np.concatenate([(e_old[:, None] * Ro + f_old[None, :]).ravel(),
+                                   Ro * Eo + e_old])
+        same = (rw.lo[new_rows] == w.lo[old_rows]) & (rw.hi[new_rows] == w.hi[old_rows])
+        new_rows, old_rows = new_rows[same], old_rows[same]
+        snap = w.iterate
+        carried = np.zeros(rw.m, dtype=np.bool_)
+        carried[new_rows] = True
+        out = [np.zeros(rw.m) for _ in range(4)]
+        out[0][new_rows] = snap.s[old_rows]
+        for a, src in zip(out[1:], (snap.y, snap.zl, snap.zu)):
+            a[new_rows] = mw.factor * src[old_rows]
+        c = self.c_of(z0)
+        mu = max(_WARM_MU, mw.factor * float(snap.mu))
+        v = main.values(c)
+        if v is None:
+            return None
+        self._equality_multipliers(main, c, carried, out, mu)
+        # the other rows of the new points: slack at the row's value at c (pushed inside
+        # its bounds as the carried ones), multipliers centred for mu (the start is the old
+        # motion: these rows hold there as they did between the old points)
+        rest = np.flatnonzero(~carried)
+        s_, y_, zl_, zu_ = out
+        s_[rest] = np.clip(v[0][rest], rw.lo[rest], rw.hi[rest])
+        gap = np.minimum(_WARM_PUSH_NEW, 0.5 * (rw.hi[rest] - rw.lo[rest]))
+        s_[rest] = np.clip(s_[rest], rw.lo[rest] + gap, rw.hi[rest] - gap)
+        zl_[rest] = np.where(rw.hasl[rest], mu / np.maximum(s_[rest] - rw.lo[rest], 1e-300), 0.0)
+        zu_[rest] = np.where(rw.hasu[rest], mu / np.maximum(rw.hi[rest] - s_[rest], 1e-300), 0.0)
+        y_[rest] = zu_[rest] - zl_[rest]
+        carried[rest] = True
+        # (the carried slacks keep the old optimum's gaps: the start is its continuation)
+        return (c, *out, carried, mu, 0.0)
+
+    def _equality_multipliers(self, main: MainNLP, c: np.ndarray, carried: np.ndarray,
+                              out: list[np.ndarray], mu: float) -> None:
+        """The multipliers of the rows not carried that fix a value (a boundary state's
+        rows: the cut of the old plan's motion at the state is theirs to hold) by least
+        squares on the dual residual grad f + J' y of the carried ones, in place (those
+        rows then count as carried, their slack at their value)."""
+        rw = main.rw
+        eq = np.flatnonzero(~carried & rw.hasl & rw.hasu & (rw.lo_orig == rw.hi_orig))
+        v = main.values(c)
+        if eq.size == 0 or v is None or eq.size > 16:
+            return
+        s, y, zl, zu = out
+        rd, _ = main.linearize(c, y)
+        A = np.empty((c.size, eq.size))
+        e = np.zeros(rw.m)
+        for k, i in enumerate(eq):
+            e[i] = 1.0
+            A[:, k] = main.jt(e)
+            e[i] = 0.0
+        yb = np.linalg.lstsq(A, -rd, rcond=None)[0]
+        if not (np.all(np.isfinite(yb))
+                and np.max(np.abs(rd + A @ yb)) < np.max(np.abs(rd))):
+            return               # (no better than without: the rows start as added ones)
+        # (the row's value at c, inside its relaxed band: a start fitted on a first interval
+        # merged with the next, SLIVER, meets the fixed state to ~1e-6, not to the band)
+        s[eq] = np.clip(v[0][eq], rw.lo[eq] + 0.25 * (rw.hi[eq] - rw.lo[eq]),
+                        rw.hi[eq] - 0.25 * (rw.hi[eq] - rw.lo[eq]))
+        sl, su = s[eq] - rw.lo[eq], rw.hi[eq] - s[eq]
+        zu[eq] = np.maximum(yb, 0.0) + mu / np.maximum(su, 1e-300)
+        zl[eq] = np.maximum(-yb, 0.0) + mu / np.maximum(sl, 1e-300)
+        y[eq] = zu[eq] - zl[eq]
+        carried[eq] = True
 
     def z_of(self, c: np.ndarray) -> np.ndarray:
         """The piecewise-quartic state vector z of the spline with coefficients c."""

@@ -100,6 +100,7 @@ class Rows:
     def __init__(self, st: Structure, constraints: list[CanonicalConstraint]) -> None:
         E = st.colE.size
         C, sq, lo, hi = [], [], [], []
+        keys: list[tuple[str, str | None, int]] = []
         spring: list[tuple[SpringForm, int]] = []
         slo, shi = [], []
         for c in constraints:
@@ -121,13 +122,17 @@ class Rows:
                 if not (np.isfinite(lower[:, i]).any() or np.isfinite(upper[:, i]).any()):
                     continue        # no bound at any point (transcription/presolve.py)
                 C.append(coeffs[:, i, :]); lo.append(lower[:, i]); hi.append(upper[:, i])
-                sq.append(bool(c.form.sqrt_b))
+                sq.append(bool(c.form.sqrt_b)); keys.append((c.key, c.boundary, i))
         if len(spring) > 1:
             spring, slo, shi = merge_shifted(spring, slo, shi)
         #: the rows of nonlinear springs (families after the linear ones at every point),
         #: or None: a robot with linear springs is solved exactly as before
         self.spring = SpringRows(spring) if spring else None
         self.R_lin = len(C)
+        #: each family's bound, boundary label and column (a warm start on another set of
+        #: points maps its rows by these); None with nonlinear springs' families
+        self.keys: tuple[tuple[str, str | None, int], ...] | None = \
+            None if spring else tuple(keys)
         self.kinds = np.array([int(v) for v in sq] + [2] * len(spring), dtype=np.int64)
         R = len(C)
         lo, hi = lo + slo, hi + shi

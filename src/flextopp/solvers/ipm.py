@@ -270,7 +270,8 @@ def start_iterate(nlp: Any, x: np.ndarray, mu: float, warm: tuple | None = None
     their bounds (IPOPT's bound_push and bound_frac; the exact (linear) rows keep s = row
     value), multipliers 1 (IPOPT's bound_mult_init_val) or on the central path of mu
     (``nlp.centred_start``, phase 1: thousands of rows against one objective gradient, so
-    z = 1 would swamp it); ``warm``: (s, y, zl, zu, carried, mu), see :func:`_warm_into`."""
+    z = 1 would swamp it); ``warm``: (s, y, zl, zu, carried, mu[, push]), see
+    :func:`_warm_into`."""
     hasl, hasu, lo, hi = nlp.hasl, nlp.hasu, nlp.lo, nlp.hi
     v = nlp.values(x)
     if v is None:  # pragma: no cover - callers pass points with b > 0
@@ -308,9 +309,12 @@ def _warm_into(nlp: Any, it: Iterate, lo0: np.ndarray, hi0: np.ndarray, width: n
     them by more, so the fraction-to-boundary rule cut the first steps to alpha ~ 1e-4);
     the added rows with multipliers centred for WARM_NEW_MU (not z = 1: a one-sided row
     then starts with y = -+1 and a complementarity of its whole gap, and the step lengths
-    stayed near 0 for 20 iterations on panda-sea ED); mu the snapshot's."""
+    stayed near 0 for 20 iterations on panda-sea ED); mu the snapshot's.  ``warm``: (s, y,
+    zl, zu, carried, mu[, push]), push replacing WARM_PUSH (a start that is the old
+    optimum's own continuation keeps its gaps: 0)."""
     hasl, hasu = nlp.hasl, nlp.hasu
-    ws, wy, wzl, wzu, carried, mu = warm
+    ws, wy, wzl, wzu, carried, mu = warm[:6]
+    push = WARM_PUSH if len(warm) < 7 else float(warm[6])
     sl, su = it.sl, it.su
     keep = carried & ~nlp.exact   # the exact rows keep s = row value
     s = np.where(keep, ws, it.s)
@@ -320,7 +324,7 @@ def _warm_into(nlp: Any, it: Iterate, lo0: np.ndarray, hi0: np.ndarray, width: n
     keep_b = carried & nlp.exact  # ... but their multipliers are carried over
     y = np.where(keep_b, wy, y)
     zl = np.where(keep_b, wzl, zl)
-    gap = np.minimum(WARM_PUSH, 0.5 * width)
+    gap = np.minimum(push, 0.5 * width)
     s = np.where(keep, np.minimum(np.maximum(s, np.where(hasl, lo0 + gap, -np.inf)),
                                   np.where(hasu, hi0 - gap, np.inf)), s)
     sl = np.where(hasl, s - lo0, 1.0)

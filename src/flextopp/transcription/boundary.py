@@ -450,8 +450,11 @@ class SampledMotion:
     from it).  Called with s in that path's coordinate: the path speed s_dot(s)."""
 
     def __init__(self, b: PiecewiseQuartic, path: EndClusteredPath,
-                 span: tuple[float, float]) -> None:
+                 span: tuple[float, float], seed: object | None = None) -> None:
         self.b, self.path, self.span = b, path, (float(span[0]), float(span[1]))
+        #: the plan's solver state (:attr:`flextopp.Plan.seed`): a re-plan from a state of
+        #: this motion starts from it (docs/method.md §12)
+        self.seed = seed
         self._ud = np.linspace(0.0, 1.0, 16 * b.grid.N + 1)
         self._sd = path.phi(self._ud)
 

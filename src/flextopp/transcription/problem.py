@@ -15,7 +15,7 @@ from ..core.constraints import (Bound, Bounds, CanonicalConstraint, Method,
                                 QuantityConstraint, constraints_for, method_quantities)
 from ..core.path_constraints import Constraint as PathConstraint
 from ..core.dynamics import (ProjectedDynamics, path_jet, project_dynamics_sampled,
-                             take_dynamics)
+                             rescaled_dynamics, take_dynamics)
 from ..core.monomials import FACTORS, INDEX
 from ..core.elastic import SpringForm, SpringRows
 from ..core.quantities import LinearForm, Quantity, needs_dynamics
@@ -27,7 +27,7 @@ from ..path.states import REST, PathState, RemainderRetiming, SubPath
 from .presolve import drop_implied
 from .boundary import (SampledMotion, admit_boundary, boundary_rows, fixed_count,
                        retimed_state)
-from .quartic import Grid
+from .quartic import Grid, PiecewiseQuartic
 from .screening import check_path
 
 #: a bound the transcription turns into rows: a built-in quantity's, or a user or Cartesian
@@ -441,16 +441,19 @@ def path_constraints(constraints: Iterable[PathConstraint], robot: Robot
 REMAINDER_MIN_H = 1e-9
 
 
-def remainder_problem(tr: Transcription, stride: int = 1
-                      ) -> tuple[Transcription, np.ndarray] | None:
+def remainder_problem(tr: Transcription, stride: int = 1, seed: Transcription | None = None
+                      ) -> tuple[Transcription, np.ndarray, np.ndarray] | None:
     """The re-plan ``tr`` (a start in motion sampled from a plan, ``tr.start.origin`` a
     :class:`~flextopp.transcription.boundary.SampledMotion`) transcribed on the remainder of
     that plan instead: the re-timing :class:`~flextopp.path.states.RemainderRetiming` and a
     grid whose nodes are the old plan's nodes after the state (and the state's point), so that the old motion is a
     point of this problem (returned as the second element, z).  ``stride`` = 2 keeps every
     second of those nodes (the coarse grid of the accuracy estimate; z is then only the old
-    motion's node states, not a C^3 quartic on that grid).  None when the state is not
-    sampled from a plan, or that plan does not end where ``tr`` does."""
+    motion's node states, not a C^3 quartic on that grid).  ``seed``: the transcription the
+    old plan was solved on, whose points (after the state) and dynamics the remainder takes
+    over (:func:`_on_old_points`; the third element maps each point to its index there, -1
+    for a new one: a warm start carries that plan's multipliers by it).  None when the
+    state is not sampled from a plan, or that plan does not end where ``tr`` does."""
     motion = tr.start.origin
     if not isinstance(motion, SampledMotion) or tr.start.is_rest or not tr.end.is_rest:
         return None
@@ -467,6 +470,12 @@ def remainder_problem(tr: Transcription, stride: int = 1
         return None
     if stride > 1:
         keep = keep[::-1][::stride][::-1]                   # every stride-th, the end kept
+    if seed is not None and keep.size > 2 and \
+            uo[keep[0]] - (1.0 - x_t) < SLIVER * (uo[keep[1]] - uo[keep[0]]):
+        # a sliver of an interval before the first old node: that node is dropped (the old
+        # motion is then fitted there; a first interval of 3e-5 against 2e-2 made the
+        # warm-started Newton matrix need shifts of 1e14)
+        keep = keep[1:]
     u_nodes = np.concatenate([[1.0 - x_t], uo[keep]])
     v = np.concatenate([[0.0], 1.0 - (1.0 - uo[keep]) / x_t])
     v[-1] = 1.0
@@ -482,10 +491,86 @@ def remainder_problem(tr: Transcription, stride: int = 1
     j, _ = old.grid.locate(0.5 * (u_nodes[:-1] + u_nodes[1:]))
     z[4 * (N + 1):] = old.z[4 * (old.grid.N + 1):][j] * x_t ** 2
     path = RemainderRetiming(base, motion.path, x_t)
-    u = eval_points(grid, tr.options)
-    pd = _dynamics(tr.robot, path, tr.constraints, u)     # (tr.pd is of tr's path and u)
+    if seed is not None:
+        on = _on_old_points(tr, seed, path, grid, x_t)
+        if on is None:
+            return None
+        u, pd, point_of = on
+    else:
+        u = eval_points(grid, tr.options)
+        pd = _dynamics(tr.robot, path, tr.constraints, u)  # (tr.pd is of tr's path and u)
+        point_of = np.full(u.size, -1)
     canon = _canonical(tr.robot, path, tr.constraints, u, tr.start, tr.end, pd)
-    return replace(tr, path=path, grid=grid, u=u, canon=canon, pd=pd), z
+    return replace(tr, path=path, grid=grid, u=u, canon=canon, pd=pd), z, point_of
+
+
+def free_fixed_start_rows(tr: Transcription, z: np.ndarray) -> Transcription:
+    """``tr`` (a start in motion) without the bound rows at the start point that the fixed
+    states (b~, a1, a2 up to the order the boundary rows fix) determine, where they hold
+    at the motion ``z`` (whose start states are the fixed ones): constants within their
+    bounds, which next to the boundary rows fixing the same states make the constraints
+    at that point dependent (a velocity bound active at the state, say); a row that does not
+    hold there is kept (the problem stays infeasible, as it is)."""
+    if tr.start.is_rest:
+        return tr
+    k = fixed_count(tr.path.order)
+    determined = np.array([all(i < k for i in f) for f in FACTORS])
+    st = PiecewiseQuartic(tr.grid, z).states(np.array([tr.u[0]]))
+    mono = np.array([np.prod([float(st[i][0]) for i in f]) if f else 1.0 for f in FACTORS])
+    out = []
+    for c in tr.canon:
+        if c.boundary is not None or not isinstance(c.form, LinearForm):
+            out.append(c)
+            continue
+        C = c.form.coeffs[0]                                   # (n, 11) at the start point
+        val = C @ mono * (np.sqrt(max(float(st[0][0]), 0.0)) if c.form.sqrt_b else 1.0)
+        free = (np.all(C[:, ~determined] == 0.0, axis=1)
+                & (val >= c.lower[0]) & (val <= c.upper[0]))
+        if not free.any():
+            out.append(c)
+            continue
+        lo, hi = c.lower.copy(), c.upper.copy()
+        lo[0, free], hi[0, free] = -np.inf, np.inf
+        out.append(replace(c, lower=lo, upper=hi))
+    return replace(tr, canon=out)
+
+
+def _on_old_points(tr: Transcription, seed: Transcription, path: RemainderRetiming,
+                   grid: Grid, x_t: float
+                   ) -> tuple[np.ndarray, ProjectedDynamics | None, np.ndarray] | None:
+    """The remainder's constraint points and dynamics on the points of the transcription
+    ``seed`` the old plan was solved on (its refinement's too): those after u_t mapped to
+    v = 1 - (1 - u) / x_t with their dynamics rescaled (no projection afresh), and the new
+    grid's own points in its first interval (the state's point v = 0 among them) projected
+    afresh; with each point's index in ``seed`` (-1: a new point).  None when the seed's
+    dynamics cannot be rescaled or the points do not increase."""
+    u_t = 1.0 - x_t
+    idx = np.flatnonzero(seed.u > u_t + REMAINDER_MIN_H)
+    v_old = 1.0 - (1.0 - seed.u[idx]) / x_t
+    v_old[seed.u[idx] == 1.0] = 1.0
+    first = eval_points(grid, tr.options)
+    first = first[(first < grid.u[1]) & ~np.isin(first, v_old)]
+    u = np.concatenate([first, v_old])
+    order = np.argsort(u, kind="stable")
+    u = u[order]
+    if np.any(np.diff(u) <= 0) or u[0] != 0.0:
+        return None
+    point_of = np.concatenate([np.full(first.size, -1), idx])[order]
+    if seed.pd is None:
+        return u, None, point_of
+    old_pd = take_dynamics(seed.pd, seed.pd, idx)
+    scaled = rescaled_dynamics(old_pd, x_t, v_old)
+    if scaled is None:
+        return None
+    new = _dynamics(tr.robot, path, tr.constraints, first)
+    # (first's points are indexed 0.. in new, the old ones after them)
+    index = np.concatenate([np.arange(first.size), first.size + np.arange(idx.size)])[order]
+    return u, take_dynamics(new, scaled, index), point_of
+
+
+#: a re-plan on the old plan's points (``remainder_problem(seed=...)``) merges a first
+#: interval shorter than this fraction of the next one into it
+SLIVER = 0.25
 
 
 #: grid of the fallback estimate of u' at the ends (:func:`_moving_retiming`)
