@@ -33,7 +33,7 @@ import numpy as np
 
 from .core.constraints import Bounds, Method
 from .core.path_constraints import Constraint as PathConstraint
-from .core.quantities import Quantity
+from .core.quantities import Quantity, needs_dynamics
 from .errors import FlexToppError, InvalidInputError
 from .progress import logger
 from .model.robot import Robot
@@ -42,7 +42,7 @@ from .path import Path
 from .result import Infeasibility, Plan, Status
 from .solvers import local_solver
 from .solvers.base import Effort, LocalSolution, SolveOutcome
-from .path.states import PathState, RemainderRetiming, RobotState
+from .path.states import PathState, RemainderRetiming, RobotState, SubPath
 from .transcription.boundary import Ends, resolve_boundary
 from .transcription.problem import (Transcription, free_fixed_start_rows, path_constraints,
                                     remainder_problem,
@@ -492,8 +492,8 @@ _NO_SLACK_NOTE = ("; the boundary state leaves no slack under the bounds (its on
                   "with the bounds widened by {:g} of their half-width")
 
 
-def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
-                    ) -> tuple[_Solved, str]:
+def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...],
+                    spent: Effort = Effort()) -> tuple[_Solved, str]:
     """The local solve with refinement, and a note for the plan's message.
 
     The fresh transcription first (the grid and accuracy the options ask for).  If its plan
@@ -507,11 +507,8 @@ def _solve_boundary(tr: Transcription, constrained: tuple[Quantity, ...]
     widened by NO_SLACK (every plan is verified against the bounds themselves,
     docs/method.md §11)."""
     moving = not (tr.start.is_rest and tr.end.is_rest)
-    fast, spent = _from_seed(tr, constrained)
-    if fast is not None:
-        return fast, _ON_REMAINDER
     solved = _solve_refined(tr, constrained)
-    solved = replace(solved, effort=solved.effort + spent)   # (a warm attempt's too)
+    solved = replace(solved, effort=solved.effort + spent)   # (a seeded attempt's too)
     effort = solved.effort
     held = solved.status is Status.OPTIMAL and (
         solved.dense is None
@@ -551,8 +548,12 @@ def _from_seed(tr: Transcription, constrained: tuple[Quantity, ...]
     usual way: a fresh transcription, then the remainder); and the effort it took."""
     seed = getattr(tr.start.origin, "seed", None)
     if not isinstance(seed, Seed) or tr.options.solver != "banded" \
-            or not tr.robot.linear_springs or not tr.end.is_rest:
+            or not tr.robot.linear_springs or tr.robot.scheduled or not tr.end.is_rest \
+            or seed.tr.robot is not tr.robot or not _same_given_path(seed.tr, tr):
         return None, Effort()
+    old_pd = seed.tr.pd
+    if old_pd is not None and needs_dynamics(tr.quantities) and np.isnan(old_pd.m).any():
+        return None, Effort()           # (the old plan's rows were kinematic: no dynamics)
     rem = remainder_problem(tr, seed=seed.tr)
     if rem is None:
         return None, Effort()
@@ -567,34 +568,79 @@ def _from_seed(tr: Transcription, constrained: tuple[Quantity, ...]
     return (solved if held else None), solved.effort
 
 
+def _same_given_path(old: Transcription, new: Transcription) -> bool:
+    """Whether the re-plan ``new`` (its path the sub-path of a path from its start) is on the
+    path the plan of ``old`` was given (that path itself, or a sub-path of it)."""
+    sub = new.path.base
+    if not isinstance(sub, SubPath):
+        return False
+    given = old.path.base
+    if isinstance(given, SubPath) and old.span != (0.0, 1.0):
+        given = given.base
+    return sub.base is given
+
+
+def _seeded(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
+            extra: Iterable[Quantity | str], options: PlanOptions, ends: Ends,
+            span: tuple[float, float], cons: tuple[PathConstraint, ...]
+            ) -> tuple[Plan | None, Effort]:
+    """The plan of a re-plan from a state of a plan with a :class:`Seed`, solved on that
+    plan's own points before any fresh transcription (:func:`_from_seed`; the inputs
+    validated, the path not checked again: it is the sub-path of a path that plan checked),
+    or None with the effort spent (the re-plan then goes the usual way)."""
+    start = ends[0]
+    if start is None or not isinstance(getattr(start.origin, "seed", None), Seed):
+        return None, Effort()
+    ctx = replace(transcribe(robot, path, bounds, method, extra=extra, options=options,
+                             start=start, end=ends[1], constraints=cons, check=False,
+                             rows=False), span=span)
+    solved, spent = _from_seed(ctx, ctx.quantities)
+    if solved is None:
+        return None, spent
+    tr, sol = solved.tr, solved.sol
+    seed = Seed(tr, sol.warm, tr.time_scale()) if sol.warm is not None else None
+    return _finish(tr, Status.OPTIMAL, PiecewiseQuartic(tr.grid, sol.z), solved.effort,
+                   sol.message + _ON_REMAINDER, obj=sol.objective, resampled=solved.dense,
+                   solver=sol.solver, seed=seed), spent
+
+
 def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                extra: Iterable[Quantity | str], options: PlanOptions,
                ends: Ends = (None, None), span: tuple[float, float] = (0.0, 1.0),
                cons: tuple[PathConstraint, ...] = ()) -> Plan:
     """One plan on the grid ``options.grid`` (``span``: :attr:`Transcription.span`)."""
-    return _plan_grid_tr(robot, path, bounds, method, extra, options, ends, span, cons)[0]
+    # (grid="auto" doubles N: a re-plan on the old plan's points has no N of its own)
+    return _plan_grid_tr(robot, path, bounds, method, extra, options, ends, span, cons,
+                         seeded=False)[0]
 
 
 def _plan_grid_tr(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
                   extra: Iterable[Quantity | str], options: PlanOptions,
                   ends: Ends = (None, None), span: tuple[float, float] = (0.0, 1.0),
-                  cons: tuple[PathConstraint, ...] = ()) -> tuple[Plan, Transcription]:
+                  cons: tuple[PathConstraint, ...] = (), seeded: bool = True
+                  ) -> tuple[Plan, Transcription | None]:
     """:func:`_plan_grid`, and the transcription it began from (the bounds as given, the
     grid's own evaluation points: the accuracy estimate's coarse grid reuses its
-    dynamics)."""
+    dynamics; None for a re-plan solved on its plan's own points, :func:`_seeded`)."""
+    if seeded:
+        p, spent = _seeded(robot, path, bounds, method, extra, options, ends, span, cons)
+        if p is not None:
+            return p, None
+    else:
+        spent = Effort()
     tr = replace(transcribe(robot, path, bounds, method, extra=extra, options=options,
                             start=ends[0], end=ends[1], constraints=cons), span=span)
-    return _plan_on(tr), tr
+    return _plan_on(tr, spent), tr
 
 
-def _plan_on(tr: Transcription) -> Plan:
+def _plan_on(tr: Transcription, spent: Effort = Effort()) -> Plan:
     """The plan of the fresh transcription ``tr``: the checks before solving, the solve
     with refinement, then the certificate or the verification."""
     inf = static_check(tr) or screened(tr)
     if inf is not None:
         return _finish(tr, Status.INFEASIBLE, None, Effort(), "infeasible before solving", inf)
     constrained = tr.quantities
-    solved, note = _solve_boundary(tr, constrained)
+    solved, note = _solve_boundary(tr, constrained, spent)
     tr, sol = solved.tr, solved.sol
     if solved.status is Status.OPTIMAL:
         if tr.options.solver == "global" or tr.options.bound:

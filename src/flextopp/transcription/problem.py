@@ -369,8 +369,11 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
                options: PlanOptions | None = None, start: PathState | None = None,
                end: PathState | None = None,
                constraints: Iterable[PathConstraint] = (),
-               check: bool = True) -> Transcription:
+               check: bool = True, rows: bool = True) -> Transcription:
     """Validate the inputs (typed errors) and build the problem's :class:`Transcription`.
+    ``rows`` False: the inputs validated alone, without the re-timing of an end in motion,
+    the points, dynamics and rows (what a re-plan on its plan's own points,
+    :func:`remainder_problem` with ``seed``, takes from it).
 
     ``start``/``end``: the boundary states in the coordinate of ``path`` (rest if None); an
     end in motion gets contact order 1 in the re-timing and its equality rows
@@ -409,9 +412,13 @@ def transcribe(robot: Robot, path: Path, bounds: Bounds, method: Method | str = 
     st = REST if start is None else _state(start, "start")
     en = REST if end is None else _state(end, "end")
     rpath = EndClusteredPath(path, order)
+    grid = Grid.uniform(opts.intervals)
+    if not rows:
+        return Transcription(robot=robot, bounds=bounds, method=method, options=opts,
+                             constraints=cons, path=rpath, grid=grid, u=np.zeros(0),
+                             canon=[], deadline=t0 + opts.time_limit, start=st, end=en)
     if not (st.is_rest and en.is_rest):
         rpath = _moving_retiming(robot, rpath, cons, st, en)
-    grid = Grid.uniform(opts.intervals)
     u = eval_points(grid, opts)
     pd = _dynamics(robot, rpath, cons, u)
     return Transcription(robot=robot, bounds=bounds, method=method, options=opts,
