@@ -10,6 +10,7 @@ import bench_dynamics
 import bench_global
 import bench_multistart
 import bench_planners
+import bench_replan
 import bench_robustness
 import bench_springs
 import bench_vsa
@@ -19,6 +20,7 @@ if __name__ == "__main__":
     bench_planners.main()
     bench_banded.main()
     bench_boundary.main()
+    bench_replan.main()
     bench_robustness.main()
     bench_backends.main()
     bench_batch.main()
