@@ -152,7 +152,7 @@ def test_a_replan_starts_from_the_plans_own_solve(case, base):
     # independent solve of it) gives the same T to 1e-6 in more iterations
     from dataclasses import replace
     from flextopp.planner import Seed, _solve_refined
-    from flextopp.transcription.problem import (free_fixed_start_rows, remainder_problem,
+    from flextopp.transcription.problem import (seeded_start_rows, remainder_problem,
                                                 transcribe)
     from flextopp.transcription.quartic import PiecewiseQuartic
     assert isinstance(base.seed, Seed)
@@ -165,8 +165,8 @@ def test_a_replan_starts_from_the_plans_own_solve(case, base):
         tr = transcribe(case.robot, ft.SubPath(case.path, float(st.s)), case.bounds, "ed",
                         options=replace(base.options, accuracy=False),
                         start=ft.SubPath(case.path, float(st.s)).state(st), check=False)
-        rem_tr, z0, _ = remainder_problem(tr, seed=base.seed.tr)
-        cold = _solve_refined(free_fixed_start_rows(rem_tr, z0), tr.quantities)
+        rem_tr, z0, point_of = remainder_problem(tr, seed=base.seed.tr)
+        cold = _solve_refined(seeded_start_rows(rem_tr, point_of < 0, z0), tr.quantities)
         T_cold = PiecewiseQuartic(cold.tr.grid, cold.sol.z).duration
         assert abs(T_cold - r.duration) <= 1e-6 * r.duration
         assert r.iterations < cold.effort.iterations

@@ -44,7 +44,7 @@ from .solvers import local_solver
 from .solvers.base import Effort, LocalSolution, SolveOutcome
 from .path.states import PathState, RemainderRetiming, RobotState, SubPath
 from .transcription.boundary import Ends, resolve_boundary
-from .transcription.problem import (Transcription, free_fixed_start_rows, path_constraints,
+from .transcription.problem import (Transcription, seeded_start_rows, path_constraints,
                                     remainder_problem,
                                     scaled_constraints,
                                     transcribe)
@@ -559,7 +559,7 @@ def _from_seed(tr: Transcription, constrained: tuple[Quantity, ...]
         return None, Effort()
     from .solvers.banded import MappedWarm       # (the banded solver's own warm start)
     rem_tr, z0, point_of = rem
-    rem_tr = free_fixed_start_rows(rem_tr, z0)
+    rem_tr = seeded_start_rows(rem_tr, point_of < 0, z0)
     warm = MappedWarm(seed.warm, point_of, float(np.sqrt(rem_tr.time_scale() / seed.scale)))
     solved = _solve_refined(rem_tr, constrained, z0, warm0=warm, fallback=False)
     held = solved.status is Status.OPTIMAL and (

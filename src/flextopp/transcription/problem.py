@@ -511,33 +511,50 @@ def remainder_problem(tr: Transcription, stride: int = 1, seed: Transcription | 
     return replace(tr, path=path, grid=grid, u=u, canon=canon, pd=pd), z, point_of
 
 
-def free_fixed_start_rows(tr: Transcription, z: np.ndarray) -> Transcription:
-    """``tr`` (a start in motion) without the bound rows at the start point that the fixed
-    states (b~, a1, a2 up to the order the boundary rows fix) determine, where they hold
-    at the motion ``z`` (whose start states are the fixed ones): constants within their
-    bounds, which next to the boundary rows fixing the same states make the constraints
-    at that point dependent (a velocity bound active at the state, say); a row that does not
-    hold there is kept (the problem stays infeasible, as it is)."""
+def seeded_start_rows(tr: Transcription, new: np.ndarray, z: np.ndarray) -> Transcription:
+    """``tr`` (a re-plan on its plan's own points, a start in motion) with the bound rows at
+    its ``new`` points (those of its first interval, the state's among them: the old plan
+    had no point there) relaxed to what the old plan held there: at the state's point the
+    rows the fixed states (b~, a1, a2 up to the order the boundary rows fix) determine are
+    freed (constants, which next to the boundary rows fixing the same states make the
+    constraints at that point dependent: a velocity bound active at the state, say); the
+    others widened to the old motion ``z``'s value where it lies outside, by at most the
+    dense tolerance (the old plan held its bounds at its points and to that tolerance
+    between them: its continuation, the only one from a state on an active bound, meets
+    them there only so).  The re-plan is verified densely against the bounds themselves,
+    its first interval included."""
     if tr.start.is_rest:
         return tr
     k = fixed_count(tr.path.order)
     determined = np.array([all(i < k for i in f) for f in FACTORS])
-    st = PiecewiseQuartic(tr.grid, z).states(np.array([tr.u[0]]))
-    mono = np.array([np.prod([float(st[i][0]) for i in f]) if f else 1.0 for f in FACTORS])
+    tol = tr.options.dense_tolerance
+    st = PiecewiseQuartic(tr.grid, z).states(tr.u[new])
+    mono = np.stack([np.prod([st[i] for i in f], axis=0) if f else np.ones(st[0].shape)
+                     for f in FACTORS], axis=1)                          # (points, 11)
+    root = np.sqrt(np.maximum(st[0], 0.0))
     out = []
     for c in tr.canon:
         if c.boundary is not None or not isinstance(c.form, LinearForm):
             out.append(c)
             continue
-        C = c.form.coeffs[0]                                   # (n, 11) at the start point
-        val = C @ mono * (np.sqrt(max(float(st[0][0]), 0.0)) if c.form.sqrt_b else 1.0)
-        free = (np.all(C[:, ~determined] == 0.0, axis=1)
-                & (val >= c.lower[0]) & (val <= c.upper[0]))
-        if not free.any():
-            out.append(c)
-            continue
         lo, hi = c.lower.copy(), c.upper.copy()
-        lo[0, free], hi[0, free] = -np.inf, np.inf
+        with np.errstate(invalid="ignore"):
+            half = np.where(np.isfinite(hi[new] - lo[new]), 0.5 * (hi[new] - lo[new]),
+                            np.maximum(1.0, np.abs(np.where(np.isfinite(lo[new]), lo[new],
+                                                            hi[new]))))
+        val = np.einsum("eik,ek->ei", c.form.coeffs[new], mono)
+        if c.form.sqrt_b:
+            val = val * root[:, None]
+        with np.errstate(invalid="ignore"):
+            lo[new] = np.where(np.isfinite(lo[new]),
+                               np.minimum(lo[new], np.maximum(val, lo[new] - tol * half)),
+                               lo[new])
+            hi[new] = np.where(np.isfinite(hi[new]),
+                               np.maximum(hi[new], np.minimum(val, hi[new] + tol * half)),
+                               hi[new])
+        free = np.all(c.form.coeffs[0][:, ~determined] == 0.0, axis=1)
+        lo[0] = np.where(free, -np.inf, lo[0])
+        hi[0] = np.where(free, np.inf, hi[0])
         out.append(replace(c, lower=lo, upper=hi))
     return replace(tr, canon=out)
 
