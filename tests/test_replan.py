@@ -120,55 +120,62 @@ def test_a_replan_keeps_the_plans_extra_bounds_and_options(case):
 
 
 def test_rescaled_dynamics_are_the_remainders_own(case, base):
-    # the old plan's projected dynamics, rescaled to the remainder's coordinate v (each
-    # u-derivative times x_t^order), against the dynamics projected afresh on the
-    # RemainderRetiming at the same points (the 7-point stencil: an independent
-    # computation, truncation ~1e-9 relative, round-off ~1e-16 / h^2 with h ~ 1e-3)
+    # the plan's own projected dynamics (its final transcription at N = 150: derivatives
+    # from 5-point differences of neighbouring points), rescaled to the remainder's
+    # coordinate v (each u-derivative times x_t^order), against the dynamics projected
+    # afresh on the RemainderRetiming at the same points with the 7-point stencil (an
+    # independent computation); the differences' truncation is ~3e-6 relative in the second
+    # derivatives at this spacing (core.dynamics.MAX_SAMPLED_SPACING), so 1e-5 of the largest
     from flextopp.core.dynamics import project_dynamics, rescaled_dynamics, take_dynamics
     from flextopp.path.states import RemainderRetiming, SubPath
-    from flextopp.transcription import transcribe
-    tr = transcribe(case.robot, case.path, case.bounds, "ed", options=ft.PlanOptions(grid=60))
-    motion = base.state_at(0.3).origin
-    s0 = float(base.state_at(0.3).s)
-    x_t = motion.remainder_start(s0)
-    keep = tr.u > 1.0 - x_t + 1e-6
+    tr = base.seed.tr
+    st = base.state_at(0.3)
+    s0 = float(st.s)
+    x_t = st.origin.remainder_start(s0)
+    keep = np.flatnonzero(tr.u > 1.0 - x_t + 1e-6)
     v = 1.0 - (1.0 - tr.u[keep]) / x_t
     rem = RemainderRetiming(SubPath(case.path, s0), tr.path, x_t)
-    old = take_dynamics(tr.pd, tr.pd, np.flatnonzero(keep))
-    got = rescaled_dynamics(old, x_t, v)
+    got = rescaled_dynamics(take_dynamics(tr.pd, tr.pd, keep), x_t, v)
     want = project_dynamics(case.robot, rem, v, stencil=7)
     for name in ("q", "q1", "q2", "q3", "q4", "m", "m1", "m2", "c", "c1", "c2", "g", "g1",
                  "g2"):
         a, b = getattr(got, name), getattr(want, name)
-        scale = max(1.0, float(np.abs(b).max()))
-        assert np.abs(a - b).max() <= 1e-6 * scale, name
+        assert np.abs(a - b).max() <= 1e-5 * max(1.0, float(np.abs(b).max())), name
 
 
 def test_a_replan_starts_from_the_plans_own_solve(case, base):
     # the re-plan of a plan's state is the remainder of that plan's NLP on its own points,
-    # warm from its final iterate (flextopp.solvers.banded.MappedWarm): the same T as the
-    # plan's own rest to 1e-6 (Bellman on one discretisation: measured -1.6e-9 to 5.5e-8),
-    # and the same NLP solved from its constant start (a cold solve, no multipliers: an
-    # independent solve of it) gives the same T to 1e-6 in more iterations
+    # warm from its final iterate (flextopp.solvers.banded.MappedWarm): t + T_rest = T to
+    # T_REL_SAME_PROBLEM (Bellman on one discretisation, two KKT points to tol 1e-9:
+    # measured -1.6e-9 to 5.5e-8), and the same NLP solved without the old multipliers
+    # (from the old motion alone) reaches the same T, in more iterations
     from dataclasses import replace
-    from flextopp.planner import Seed, _solve_refined
-    from flextopp.transcription.problem import (seeded_start_rows, remainder_problem,
-                                                transcribe)
+    from flextopp.planner import ON_SEED, Seed, _solve_refined
+    from flextopp.transcription.problem import remainder_problem, transcribe
     from flextopp.transcription.quartic import PiecewiseQuartic
+    from tolerances import T_REL_SAME_PROBLEM
     assert isinstance(base.seed, Seed)
+    assert base.seed.tr.start.origin is None        # (no chain of plans before it)
     for t in (0.1, 0.3, 0.5):
         st = base.state_at(t)
         r = replan(base, st)
-        assert r.status is ft.Status.OPTIMAL and "(warm start)" in r.message
-        assert "remainder" in r.message
-        assert abs(t + r.duration - base.duration) <= 1e-6 * base.duration
-        tr = transcribe(case.robot, ft.SubPath(case.path, float(st.s)), case.bounds, "ed",
-                        options=replace(base.options, accuracy=False),
-                        start=ft.SubPath(case.path, float(st.s)).state(st), check=False)
+        assert r.status is ft.Status.OPTIMAL and ON_SEED in r.message
+        assert "acceptable level" not in r.message
+        assert abs(t + r.duration - base.duration) <= T_REL_SAME_PROBLEM * base.duration
+        assert r.seed is not None and r.seed.tr.start.origin is None
+        sub = ft.SubPath(case.path, float(st.s))
+        tr = transcribe(case.robot, sub, case.bounds, "ed",
+                        options=replace(base.options, accuracy=False), start=sub.state(st),
+                        check=False)
         rem_tr, z0, point_of = remainder_problem(tr, seed=base.seed.tr)
-        cold = _solve_refined(seeded_start_rows(rem_tr, point_of < 0, z0), tr.quantities)
+        assert not rem_tr.own_points and np.all(point_of[rem_tr.u >= rem_tr.grid.u[1]] >= 0)
+        # a refinement keeps the old points (it adds its own to them)
+        extra = 0.5 * (rem_tr.u[-3:-1] + rem_tr.u[-2:])
+        assert np.isin(rem_tr.u, rem_tr.resample(extra).u).all()
+        cold = _solve_refined(rem_tr, tr.quantities)
+        assert "acceptable level" not in cold.sol.message
         T_cold = PiecewiseQuartic(cold.tr.grid, cold.sol.z).duration
-        assert abs(T_cold - r.duration) <= 1e-6 * r.duration
+        assert abs(T_cold - r.duration) <= T_REL_SAME_PROBLEM * r.duration
         assert r.iterations < cold.effort.iterations
 
 
@@ -177,8 +184,41 @@ def test_a_plan_without_its_seed_replans_the_usual_way(base):
     # transcription of the rest of the path: the same T to the two discretisations (the
     # plan's own error estimate is ~1e-4 relative)
     from dataclasses import replace
+    from flextopp.planner import ON_SEED
     p2 = replace(base, seed=None)
     a, b = replan(base, base.state_at(0.3)), replan(p2, p2.state_at(0.3))
     assert a.status is b.status is ft.Status.OPTIMAL
-    assert "remainder" in a.message and "remainder" not in b.message
+    assert ON_SEED in a.message and ON_SEED not in b.message
     assert b.duration == pytest.approx(a.duration, rel=2e-4)
+
+
+def test_a_replan_of_a_plan_that_ended_in_motion_stops_at_the_end(case, base):
+    # a plan to an end in motion, re-planned to rest: its own remainder would end in
+    # motion (a rest end has no rows of its own: its re-timing, phi'(1) = 0, is the stop),
+    # so the re-plan is not taken from it; it stops at s = 1 (s_dot there 0 to round-off
+    # of the path speed) and its T is that of the fresh rest-to-rest plan of the rest from
+    # the same state (planned without the origin; T_REL_SAME_PROBLEM: the same NLP)
+    from dataclasses import replace
+    from flextopp.planner import ON_SEED
+    moving = ft.plan(case.robot, case.path, case.bounds, "ed",
+                     end=ft.PathState(s_dot=0.5 / base.duration))
+    assert moving.status is ft.Status.OPTIMAL and moving.seed is not None
+    st = moving.state_at(0.3 * moving.duration)
+    r = ft.plan(case.robot, case.path, case.bounds, "ed", start=st)
+    assert r.status is ft.Status.OPTIMAL and ON_SEED not in r.message
+    from tolerances import T_REL_SAME_PROBLEM
+    assert r.path.end_speed == 0.0
+    assert abs(r.state_at(r.duration).s_dot) <= 1e-9 * abs(st.s_dot)
+    fresh = ft.plan(case.robot, case.path, case.bounds, "ed", start=replace(st, origin=None))
+    assert r.duration == pytest.approx(fresh.duration, rel=T_REL_SAME_PROBLEM)
+
+
+def test_a_replan_with_a_lower_bound_is_certified(case):
+    # options.bound asks for the relaxation's certificate: a seeded re-plan does not skip it
+    # (a coarse grid: the relaxation's cost grows fast with N)
+    from dataclasses import replace
+    small = ft.plan(case.robot, case.path, case.bounds, "r", options=ft.PlanOptions(grid=20))
+    assert small.seed is not None
+    r = replan(small, small.state_at(0.3 * small.duration),
+               options=replace(small.options, accuracy=False, bound=True))
+    assert r.certificate is not None and r.lower_bound <= r.duration * (1 + 1e-9)

@@ -44,7 +44,7 @@ from .solvers import local_solver
 from .solvers.base import Effort, LocalSolution, SolveOutcome
 from .path.states import PathState, RemainderRetiming, RobotState, SubPath
 from .transcription.boundary import Ends, resolve_boundary
-from .transcription.problem import (Transcription, seeded_start_rows, path_constraints,
+from .transcription.problem import (Transcription, path_constraints,
                                     remainder_problem,
                                     scaled_constraints,
                                     transcribe)
@@ -546,10 +546,16 @@ def _from_seed(tr: Transcription, constrained: tuple[Quantity, ...]
     solve warm from its final iterate (:class:`MappedWarm`, docs/method.md §12); the solve
     when it is optimal and holds the bounds densely, else None (the re-plan then goes the
     usual way: a fresh transcription, then the remainder); and the effort it took."""
-    seed = getattr(tr.start.origin, "seed", None)
-    if not isinstance(seed, Seed) or tr.options.solver != "banded" \
+    motion = tr.start.origin
+    seed = getattr(motion, "seed", None)
+    if not isinstance(seed, Seed) or tr.options.solver != "banded" or tr.options.bound \
             or not tr.robot.linear_springs or tr.robot.scheduled or not tr.end.is_rest \
-            or seed.tr.robot is not tr.robot or not _same_given_path(seed.tr, tr):
+            or not seed.tr.end.is_rest or seed.tr.robot is not tr.robot \
+            or seed.tr.path is not getattr(motion, "path", None) \
+            or not np.array_equal(seed.tr.grid.u, getattr(motion, "b").grid.u) \
+            or not _same_given_path(seed.tr, tr):
+        # (a lower bound, a plan that ended in motion, another robot, path or motion:
+        # the usual way)
         return None, Effort()
     old_pd = seed.tr.pd
     if old_pd is not None and needs_dynamics(tr.quantities) and np.isnan(old_pd.m).any():
@@ -559,8 +565,10 @@ def _from_seed(tr: Transcription, constrained: tuple[Quantity, ...]
         return None, Effort()
     from .solvers.banded import MappedWarm       # (the banded solver's own warm start)
     rem_tr, z0, point_of = rem
-    rem_tr = seeded_start_rows(rem_tr, point_of < 0, z0)
-    warm = MappedWarm(seed.warm, point_of, float(np.sqrt(rem_tr.time_scale() / seed.scale)))
+    k_new = rem_tr.time_scale()
+    x_t = float(getattr(rem_tr.path, "x_t"))
+    warm = MappedWarm(seed.warm, point_of, float(np.sqrt(k_new / seed.scale)),
+                      b_ratio=seed.scale / (x_t ** 2 * k_new))
     solved = _solve_refined(rem_tr, constrained, z0, warm0=warm, fallback=False)
     held = solved.status is Status.OPTIMAL and (
         solved.dense is None
@@ -598,10 +606,26 @@ def _seeded(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
     if solved is None:
         return None, spent
     tr, sol = solved.tr, solved.sol
-    seed = Seed(tr, sol.warm, tr.time_scale()) if sol.warm is not None else None
     return _finish(tr, Status.OPTIMAL, PiecewiseQuartic(tr.grid, sol.z), solved.effort,
-                   sol.message + _ON_REMAINDER, obj=sol.objective, resampled=solved.dense,
-                   solver=sol.solver, seed=seed), spent
+                   sol.message + ON_SEED, obj=sol.objective, resampled=solved.dense,
+                   solver=sol.solver, seed=_seed_of(solved)), spent
+
+
+#: what a plan's message says of a re-plan solved on its plan's own NLP
+ON_SEED = ("; re-planned on the remainder of its plan's own points, warm from that plan's "
+           "final iterate")
+
+
+def _seed_of(solved: _Solved) -> Seed | None:
+    """The :class:`Seed` of an optimal banded solve: its transcription (the start's
+    origin dropped: a seed keeps no chain of the plans before it) and final iterate, in
+    the time scale the solve ran in (the transcription's before refinement)."""
+    sol = solved.sol
+    if sol.solver != "banded" or sol.warm is None:
+        return None
+    tr = solved.tr
+    return Seed(replace(tr, start=replace(tr.start, origin=None)), sol.warm,
+                solved.base.time_scale())
 
 
 def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,
@@ -638,7 +662,7 @@ def _plan_on(tr: Transcription, spent: Effort = Effort()) -> Plan:
     with refinement, then the certificate or the verification."""
     inf = static_check(tr) or screened(tr)
     if inf is not None:
-        return _finish(tr, Status.INFEASIBLE, None, Effort(), "infeasible before solving", inf)
+        return _finish(tr, Status.INFEASIBLE, None, spent, "infeasible before solving", inf)
     constrained = tr.quantities
     solved, note = _solve_boundary(tr, constrained, spent)
     tr, sol = solved.tr, solved.sol
@@ -646,8 +670,7 @@ def _plan_on(tr: Transcription, spent: Effort = Effort()) -> Plan:
         if tr.options.solver == "global" or tr.options.bound:
             return _certified(solved, tr.options)
         # an optimal exit always comes right after the dense resampling of this solution
-        seed = (Seed(tr, sol.warm, tr.time_scale())
-                if sol.solver == "banded" and sol.warm is not None else None)
+        seed = _seed_of(solved)
         return _finish(tr, Status.OPTIMAL, PiecewiseQuartic(tr.grid, sol.z), solved.effort,
                        sol.message + note, obj=sol.objective,
                        resampled=solved.dense,

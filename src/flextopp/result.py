@@ -256,7 +256,7 @@ class Plan:
     options: PlanOptions | None = field(default=None, repr=False)
     #: what a re-plan from a state of this plan starts from: the transcription it was
     #: solved on and the banded solver's final iterate (:class:`flextopp.planner.Seed`;
-    #: None for other solvers and statuses)
+    #: None for other solvers and for plans the solver did not end optimal)
     seed: object | None = field(default=None, repr=False)
 
     def column_names(self, key: str) -> list[str]:

@@ -77,13 +77,14 @@ _P1_DONE = 1e-6
 #: where the largest normalised violation of the rows at c is clearly positive, above
 #: this; the consistency of its elastic variables (its primal error) does not enter: the
 #: violation is measured at c itself
-_P1_CLEAR = 1e-3
 #: ... or with the dual error <= P1_DUAL (flextopp.solvers.ipm) while its objective
 #: changes by <= 1e-8 (of max(1, |objective|)) per iteration, or when its line search fails
 #: with the dual error <= P1_DUAL and the last change <= 1e-5 (measured on the randomized
 #: benchmark: near its optimum phase 1 sits at mu = mu_min with a dual error alternating
 #: between 1e-3 and 1e-9, its objective fixed to 6-10 digits, and its line search fails
 #: there)
+_P1_CLEAR = 1e-3
+
 #: bound continuation (when phase 1 fails): every bound is widened by t times its
 #: half-width (one-sided rows: max(1, |bound|)), t starting at twice the smallest largest
 #: normalised violation of a constant start (plus _HOM_PAD) and divided by _HOM_FACTOR
@@ -128,6 +129,9 @@ class MappedWarm:
     #: iterations the warm attempt may take; it ends there, or when not optimal, without
     #: the cold solve a WarmStart is followed by (its caller has a way of its own)
     max_iter: int = 40
+    #: b~_new / b~_old at a point (the b floors' rows change units so: their multipliers
+    #: scale by factor / b_ratio, keeping their complementarity)
+    b_ratio: float = 1.0
 
 
 #: a warm start begins at mu = max(_WARM_MU, the previous final mu) (free mode re-probes
@@ -266,8 +270,9 @@ class BandedSolver:
         carried[new_rows] = True
         out = [np.zeros(rw.m) for _ in range(4)]
         out[0][new_rows] = snap.s[old_rows]
+        scale = np.where(new_rows >= rw.nl, mw.factor / mw.b_ratio, mw.factor)
         for a, src in zip(out[1:], (snap.y, snap.zl, snap.zu)):
-            a[new_rows] = mw.factor * src[old_rows]
+            a[new_rows] = scale * src[old_rows]
         c = self.c_of(z0)
         mu = max(_WARM_MU, mw.factor * float(snap.mu))
         v = main.values(c)

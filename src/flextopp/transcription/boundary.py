@@ -461,8 +461,8 @@ class SampledMotion:
     def __call__(self, s: np.ndarray) -> np.ndarray:
         a, e = self.span
         sigma = np.clip((np.asarray(s, dtype=float) - a) / (e - a), 0.0, 1.0)
-        u = np.atleast_1d(np.interp(sigma, self._sd, self._ud))
-        sig = np.broadcast_to(sigma, u.shape)
+        u = np.atleast_1d(np.interp(sigma, self._sd, self._ud)).ravel()
+        sig = np.broadcast_to(sigma, np.shape(sigma)).ravel()
         live = np.arange(u.size)
         for _ in range(60):   # Newton on phi(u) = sigma: linear near an end at rest (a root
             # of order p of phi - sigma), ratio (p - 1) / p

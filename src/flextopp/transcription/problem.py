@@ -27,7 +27,7 @@ from ..path.states import REST, PathState, RemainderRetiming, SubPath
 from .presolve import drop_implied
 from .boundary import (SampledMotion, admit_boundary, boundary_rows, fixed_count,
                        retimed_state)
-from .quartic import Grid, PiecewiseQuartic
+from .quartic import Grid, PiecewiseQuartic, quartic_basis, spline_maps
 from .screening import check_path
 
 #: a bound the transcription turns into rows: a built-in quantity's, or a user or Cartesian
@@ -200,6 +200,16 @@ class Transcription:
     #: the user and Cartesian constraints as given, when ``constraints`` holds them widened
     #: (:meth:`relaxed`): a plan is verified against these, as against ``bounds``
     given_constraints: tuple[PathConstraint, ...] | None = None
+    #: the points are not the grid's own (a re-plan on its plan's points,
+    #: :func:`remainder_problem` with ``seed``): a refinement adds its points to them
+    own_points: bool = field(default=True, compare=False)
+    #: applied to the rows after every rebuild of them (:meth:`resample`, :meth:`relaxed`):
+    #: a seeded re-plan's start rows (:func:`seeded_start_rows`)
+    rows_hook: Callable[["Transcription"], "Transcription"] | None = field(
+        default=None, repr=False, compare=False)
+
+    def _hooked(self) -> "Transcription":
+        return self if self.rows_hook is None else self.rows_hook(self)
 
     @property
     def quantities(self) -> tuple[Quantity, ...]:
@@ -234,16 +244,19 @@ class Transcription:
             cons.append(c.with_bound(Bound(lo - d, hi + d, c.bound.s_table)))
         return replace(self, constraints=cons, given_constraints=self.path_constraints,
                        canon=_canonical(self.robot, self.path, cons, self.u, self.start,
-                                        self.end, self.pd))
+                                        self.end, self.pd))._hooked()
 
     def resample(self, extra_u: np.ndarray | None) -> "Transcription":
         """The same problem constrained also at ``extra_u`` (the dynamics projected afresh
-        only there)."""
-        u = eval_points(self.grid, self.options, extra_u)
+        only there; points not the grid's own are kept as they are)."""
+        if self.own_points:
+            u = eval_points(self.grid, self.options, extra_u)
+        else:
+            u = self.u if extra_u is None else np.union1d(self.u, extra_u)
         pd = self._dynamics_at(u)
         return replace(self, u=u, pd=pd,
                        canon=_canonical(self.robot, self.path, self.constraints, u,
-                                        self.start, self.end, pd))
+                                        self.start, self.end, pd))._hooked()
 
     def coarsened(self, options: PlanOptions) -> "Transcription":
         """The same problem on the uniform grid of ``options`` (the accuracy estimate's
@@ -467,7 +480,10 @@ def remainder_problem(tr: Transcription, stride: int = 1, seed: Transcription | 
     base = tr.path.base
     s0 = float(base.s0) if isinstance(base, SubPath) else 0.0
     if motion.span[1] != 1.0 or (isinstance(base, SubPath) and base.s1 != 1.0) \
-            or motion.path.order != tr.path.order or not motion.span[0] <= s0 < 1.0:
+            or motion.path.order != tr.path.order or not motion.span[0] <= s0 < 1.0 \
+            or motion.path.end_speed != 0.0:
+        # (a plan that ended in motion: its remainder would end so too, and a rest end
+        # has no rows of its own to stop it)
         return None
     x_t = motion.remainder_start(s0)
     old = motion.b
@@ -483,6 +499,9 @@ def remainder_problem(tr: Transcription, stride: int = 1, seed: Transcription | 
         # motion is then fitted there; a first interval of 3e-5 against 2e-2 made the
         # warm-started Newton matrix need shifts of 1e14)
         keep = keep[1:]
+        merged = True
+    else:
+        merged = False
     u_nodes = np.concatenate([[1.0 - x_t], uo[keep]])
     v = np.concatenate([[0.0], 1.0 - (1.0 - uo[keep]) / x_t])
     v[-1] = 1.0
@@ -497,6 +516,14 @@ def remainder_problem(tr: Transcription, stride: int = 1, seed: Transcription | 
         z[k * (N + 1):(k + 1) * (N + 1)] = st[k] * x_t ** (k - 2)
     j, _ = old.grid.locate(0.5 * (u_nodes[:-1] + u_nodes[1:]))
     z[4 * (N + 1):] = old.z[4 * (old.grid.N + 1):][j] * x_t ** 2
+    if merged:
+        # (the old motion is no C^3 quartic on the merged first interval: the closest one,
+        # at 8 points an interval, so that z is a point of this problem as the solver sees it)
+        xg = grid.gauss(8)[0]
+        A = spline_maps(grid.u, xg, 0)[0].toarray()      # (no scipy.interpolate import)
+        coef = np.linalg.lstsq(A, old.states(1.0 - x_t * (1.0 - xg))[0] / x_t ** 2,
+                               rcond=None)[0]
+        z = quartic_basis(grid) @ coef
     path = RemainderRetiming(base, motion.path, x_t)
     if seed is not None:
         on = _on_old_points(tr, seed, path, grid, x_t)
@@ -508,13 +535,18 @@ def remainder_problem(tr: Transcription, stride: int = 1, seed: Transcription | 
         pd = _dynamics(tr.robot, path, tr.constraints, u)  # (tr.pd is of tr's path and u)
         point_of = np.full(u.size, -1)
     canon = _canonical(tr.robot, path, tr.constraints, u, tr.start, tr.end, pd)
-    return replace(tr, path=path, grid=grid, u=u, canon=canon, pd=pd), z, point_of
+    out = replace(tr, path=path, grid=grid, u=u, canon=canon, pd=pd)
+    if seed is not None:
+        out = replace(out, own_points=False,
+                      rows_hook=lambda t: seeded_start_rows(t, z))._hooked()
+    return out, z, point_of
 
 
-def seeded_start_rows(tr: Transcription, new: np.ndarray, z: np.ndarray) -> Transcription:
+def seeded_start_rows(tr: Transcription, z: np.ndarray) -> Transcription:
     """``tr`` (a re-plan on its plan's own points, a start in motion) with the bound rows at
-    its ``new`` points (those of its first interval, the state's among them: the old plan
-    had no point there) relaxed to what the old plan held there: at the state's point the
+    the points of its first interval (the state's among them; the old plan had no point at
+    the state, and a first interval merged with a sliver before it is the old motion's
+    fit ``z``) relaxed to what the old plan held there: at the state's point the
     rows the fixed states (b~, a1, a2 up to the order the boundary rows fix) determine are
     freed (constants, which next to the boundary rows fixing the same states make the
     constraints at that point dependent: a velocity bound active at the state, say); the
@@ -525,6 +557,9 @@ def seeded_start_rows(tr: Transcription, new: np.ndarray, z: np.ndarray) -> Tran
     its first interval included."""
     if tr.start.is_rest:
         return tr
+    # (the old points of the first interval too: where a sliver was merged into it, z is
+    # the old motion's fit there, not the motion itself)
+    new = tr.u < tr.grid.u[1]
     k = fixed_count(tr.path.order)
     determined = np.array([all(i < k for i in f) for f in FACTORS])
     tol = tr.options.dense_tolerance
