@@ -126,3 +126,25 @@ def test_bad_simulation_options_are_refused_before_planning(args, key):
     r = run(*args)
     assert r.returncode == EXIT_INVALID, r.stderr
     assert key in r.stderr and "planning" not in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_command_run_in_process_counts_its_time_limit_from_its_call(monkeypatch):
+    # main() called with arguments long after the module's import (a test suite, an
+    # application running commands): its time limit is its own, from the call, not what is
+    # left of one counted from the import (that was 0.5 s here, MIN_PLAN_SECONDS, and a
+    # qbmove example then ended at its time limit); the command line's process (argv None)
+    # still counts its imports
+    import time as _time
+    from flextopp.app import cli
+    seen = []
+    real = cli.plan
+
+    def spy(*a, **k):
+        seen.append(k["options"].time_limit)
+        return real(*a, **k)
+
+    monkeypatch.setattr(cli, "plan", spy)
+    monkeypatch.setattr(cli, "_STARTED", _time.perf_counter() - 1000.0)
+    assert cli.main(["plan", "--robot", "qb-2dof", "--grid", "20", "--time-limit", "30"]) == 0
+    # (what follows the plan, AFTER_PLAN, and the argument parsing come off it)
+    assert seen and 29.0 < seen[0] <= 30.0 - cli.AFTER_PLAN, seen

@@ -17,7 +17,8 @@ import sys
 import time
 
 #: when this command began (before the planner's imports, ~0.9 s): a time limit is the
-#: whole command's
+#: whole command's.  :func:`main` called with arguments (a process that runs commands in
+#: it, a test suite, long after this import) starts the clock at the call
 _STARTED = time.perf_counter()
 
 from contextlib import contextmanager  # noqa: E402 - after the clock starts
@@ -421,6 +422,10 @@ def _log_to_stderr() -> Iterator[None]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    global _STARTED
+    if argv is not None:
+        # (the command line of this process, argv None, counts from the import above)
+        _STARTED = time.perf_counter()
     args = build_parser().parse_args(argv)
     with _log_to_stderr():
         return _run(args)
