@@ -203,10 +203,57 @@ def test_compiled_spring_kernel_matches_the_numpy_derivation(qbmove_robot, dynam
     iv = inner.reshape(X.shape[0], -1)
     h = rows.inverse_jets(iv, 4)
     z = np.ascontiguousarray(rows.zeroth_jets(iv, h))
-    kv, kg, kH = K.spring_jet(rows.C, rows.sq, rows.idx, rows.weights, h, z, X)
+    kv, kg, iG, iH, coef = K.spring_parts(rows.C, rows.sq, rows.idx, rows.weights, h, z, X)
     # the same sums in another order (fast-math reassociation): round-off only
-    for a, b in ((kv, v), (kg, g), (kH, H)):
+    for a, b in ((kv, v), (kg, g)):
         np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-12 * np.abs(b).max())
+    # the blocks' contraction: multiplier 1 on one row, 0 elsewhere, gives its Hessian;
+    # sigma 1 on one row gives g g'
+    P, F = v.shape
+    for f in range(F):
+        one = np.zeros((P, F))
+        one[:, f] = 1.0
+        A = K.spring_blocks(one, np.zeros((P, F)), rows.idx, kg, iG, iH, coef)
+        np.testing.assert_allclose(A, H[:, f], rtol=1e-11, atol=1e-12 * np.abs(H).max())
+        A = K.spring_blocks(np.zeros((P, F)), one, rows.idx, kg, iG, iH, coef)
+        np.testing.assert_allclose(A, g[:, f, :, None] * g[:, f, None, :], rtol=1e-11,
+                                   atol=1e-12 * np.abs(g).max() ** 2)
+
+
+#: closed-form laws the compiled evaluation covers: sinh and linear springs side by side,
+#: and sinh pairs (motor torques k sinh(a (h + p)) in the w0 terms)
+CLOSED_SPRINGS = {"sinh-linear": [SinhSpring(0.4, 9.0), LinearSpring(2.0)],
+                  "sinh-pairs": [AntagonisticPair(SinhSpring(0.2, 9.0), 0.3),
+                                 AntagonisticPair(SinhSpring(0.0019, 8.9992), 0.0)]}
+
+
+@pytest.mark.parametrize("which", sorted(CLOSED_SPRINGS))
+def test_compiled_closed_form_laws_match_the_numpy_springs(qbmove_robot, dynamics, which):
+    from flextopp.solvers import _banded_kernels as K
+    fast, forms = _rows(qbmove_robot.with_springs(CLOSED_SPRINGS[which]), dynamics)
+    assert fast.closed_forms() is not None
+    rows = SpringRows(forms, compiled=False)
+    for seed, spread in ((5, 1.0), (6, 30.0)):     # (30: the sinh laws' far tails)
+        X = _states(dynamics.s.size, seed=seed) * spread
+        inner = np.empty(X.shape[0] * rows.C.shape[1])
+        K.family_values(rows.C, rows.sq, X, inner)
+        iv = inner.reshape(X.shape[0], -1)
+        h = rows.inverse_jets(iv, 4)
+        z = rows.zeroth_jets(iv, h)
+        kh, kz = fast.jets(iv)
+        # the closed forms by other operations (asinh by log1p, sinh and cosh from one
+        # exponential): a few ulps of each value, and of the largest one of its kind where
+        # two terms cancel (a pair's motor torque's second derivative at p = 0)
+        pairs = list(zip(kh, h)) + list(zip(kz, z)) + [(fast.values_from_inner(iv),
+                                                        rows.values_from_inner(iv))]
+        for a, b in pairs:
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15 * np.abs(b).max())
+
+
+def test_laws_without_a_closed_form_are_left_to_numpy(qbmove_robot, dynamics):
+    for springs in ROW_SPRINGS.values():       # (a polynomial law: Newton's inverse)
+        rows, _ = _rows(qbmove_robot.with_springs(springs), dynamics)
+        assert rows.closed_forms() is None
 
 
 # ------------------------------------------------------------------ plans

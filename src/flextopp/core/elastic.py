@@ -38,7 +38,7 @@ STATE_INDEX = {name: i for i, name in enumerate(STATES)}
 from .quantities import LinearForm, Quantity, evaluate_forms, linear_form
 
 __all__ = ["SpringForm", "MotorTorque", "SPRING_QUANTITIES", "spring_form", "signal_form", "evaluate_any",
-           "robot_signals", "SpringRows", "form_jet", "torque_rate_forms"]
+           "robot_signals", "SpringRows", "ClosedForms", "form_jet", "torque_rate_forms"]
 
 #: the quantities whose value depends on the springs' characteristic
 SPRING_QUANTITIES = frozenset({Quantity.MOTOR_ANGLE, Quantity.MOTOR_VELOCITY,
@@ -432,13 +432,62 @@ def form_jet(C: np.ndarray, sqrt_b: np.ndarray, X: np.ndarray
     return val, grad, hess
 
 
+#: the inverse laws h of :class:`ClosedForms`: h(t) = t / K, h(t) = asinh(t / g) / a
+LAW_LINEAR, LAW_SINH = 0, 1
+#: the w0 terms' functions of :class:`ClosedForms`: h itself, a pair's motor torque
+#: k sinh(a (h + offset)) (:class:`MotorTorque` of sinh springs), k cosh(a h)
+#: (:class:`~flextopp.model.pairs.PairHolding`)
+ZEROTH_H, ZEROTH_MOTOR_SINH, ZEROTH_HOLDING = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class ClosedForms:
+    """The laws of :class:`SpringRows` as numbers (:meth:`SpringRows.closed_forms`): per
+    distinct (E, spring) q its inner slot ``slot[q]``, law ``law[q]`` (LAW_*) and parameters
+    ``par[q]`` (K, 0) or (g, a); per family f its pair ``fam_pair[f]``, its w0 function
+    ``zcode[f]`` (ZEROTH_*) and parameters ``zpar[f]`` (k, a, offset)."""
+
+    slot: np.ndarray
+    law: np.ndarray
+    par: np.ndarray
+    fam_pair: np.ndarray
+    zcode: np.ndarray
+    zpar: np.ndarray
+
+
+def _inverse_law(s: Spring) -> tuple[int, tuple[float, float]] | None:
+    """The closed form of h for :class:`ClosedForms`, or None."""
+    from ..model.springs import LinearSpring
+    link = getattr(s, "_link", None) if isinstance(s, AntagonisticPair) else s
+    if isinstance(s, AntagonisticPair) and s.schedule is not None:
+        return None
+    if isinstance(link, LinearSpring):
+        return LAW_LINEAR, (link.K, 0.0)
+    if isinstance(link, SinhSpring):
+        return LAW_SINH, (link.gain, link.rate)
+    return None
+
+
+def _zeroth_law(z: "MotorTorque | PairHolding") -> tuple[int, tuple[float, float, float]] | None:
+    """The closed form of a family's w0 function for :class:`ClosedForms`, or None."""
+    if isinstance(z, PairHolding):
+        return ZEROTH_HOLDING, (z.k, z.a, 0.0)
+    if isinstance(z, MotorTorque) and isinstance(z.pair.spring, SinhSpring):
+        sp = z.pair.spring
+        return ZEROTH_MOTOR_SINH, (sp.gain, sp.rate, z.side * z.pair.preset)
+    return None
+
+
 class SpringRows:
     """Many spring rows at the same P points, flattened to families f (a row's joint):
     their inner forms stacked once, the weights (P, F, 3) and each family's spring."""
 
-    def __init__(self, forms: Sequence[tuple[SpringForm, int]]) -> None:
+    def __init__(self, forms: Sequence[tuple[SpringForm, int]], compiled: bool = True
+                 ) -> None:
         """``forms``: (form, joint) per family, the forms already scaled as the solver sees
-        them (every form on the same points)."""
+        them (every form on the same points); ``compiled``: :meth:`jets` and
+        :meth:`values_from_inner` by the compiled closed forms where every law has one
+        (:meth:`closed_forms`), else (and with False) by NumPy."""
         inner: list[np.ndarray] = []
         sq: list[bool] = []
         index: dict[tuple[bytes, int], int] = {}
@@ -480,6 +529,34 @@ class SpringRows:
             pairs.setdefault((int(idx[f, 1]), id(s)), (s, []))[1].append(f)
         self._pairs = [(k[0], s, np.array(fs, dtype=np.int64))
                        for k, (s, fs) in pairs.items()]
+        self._fast: object | None = None
+        if compiled and (laws := self.closed_forms()) is not None:
+            from ._spring_kernels import CompiledSprings   # (loaded for such springs only)
+            self._fast = CompiledSprings(self.idx, self.weights, laws)
+
+    def closed_forms(self) -> ClosedForms | None:
+        """The laws of these rows as numbers, for a compiled evaluation of
+        :meth:`inverse_jets`, :meth:`zeroth_jets` and :meth:`values_from_inner` (the banded
+        solver's, :mod:`flextopp.solvers._spring_kernels`); None when a law has no closed
+        form there (a polynomial or tabulated spring, a pair of other springs than sinh:
+        their inverse is Newton's, evaluated by NumPy)."""
+        laws = [_inverse_law(s) for _, s, _ in self._pairs]
+        if any(law is None for law in laws):
+            return None
+        fam_pair = np.empty(self.F, dtype=np.int64)
+        for q, (_, _, fs) in enumerate(self._pairs):
+            fam_pair[fs] = q
+        zcode = np.zeros(self.F, dtype=np.int64)
+        zpar = np.zeros((self.F, 3))
+        for f, z in self._zeroth:
+            law = _zeroth_law(z)
+            if law is None:
+                return None
+            zcode[f], zpar[f] = law
+        return ClosedForms(np.array([e for e, _, _ in self._pairs], dtype=np.int64),
+                           np.array([law[0] for law in laws], dtype=np.int64),
+                           np.array([law[1] for law in laws], dtype=float).reshape(-1, 2),
+                           fam_pair, zcode, zpar)
 
     def jet(self, X: np.ndarray, derivatives: bool = True
             ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
@@ -541,8 +618,18 @@ class SpringRows:
             z[:, :, f] = mt.jet_from(h[:order + 1, :, f], order)
         return z
 
+    def jets(self, inner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(:meth:`inverse_jets` to order 4, :meth:`zeroth_jets` to order 2) from the inner
+        forms' values (P, Fi), C-contiguous."""
+        if self._fast is not None:
+            return self._fast.jets(inner)
+        h = self.inverse_jets(inner, 4)
+        return h, np.ascontiguousarray(self.zeroth_jets(inner, h))
+
     def values_from_inner(self, inner: np.ndarray) -> np.ndarray:
         """The rows' values (P, F) from the inner forms' values (P, Fi)."""
+        if self._fast is not None:
+            return self._fast.values(inner)
         h = self.inverse_jets(inner, 2)
         z0 = self.zeroth_jets(inner, h, 0)[0]
         w = self.weights

@@ -40,7 +40,7 @@ _FAST = {"reassoc", "contract"}
 
 __all__ = ["blas_single_thread", "point_states", "gauss_b", "family_values", "family_grads",
            "objective_derivs", "jt_vec", "j_vec", "assemble", "add_point_blocks", "band_gauss",
-           "scatter_gauss", "spring_jet", "spring_blocks",
+           "scatter_gauss", "spring_parts", "spring_blocks",
            "main_values", "linearize", "band_factor", "band_solve", "newton_step",
            "newton_pair", "combine"]
 
@@ -798,18 +798,21 @@ def _inner_jet(Cf, sq, b, a1, a2, a3, g, H):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def spring_jet(C, sq, idx, W, h, z, X):  # pragma: no cover - compiled
-    """Values (P, F), gradients (P, F, 4) and Hessians (P, F, 4, 4) in the states of the
-    spring rows; C (P, Fi, 11) and sq (Fi,) the inner forms, W (P, F, 3) the weights,
+def spring_parts(C, sq, idx, W, h, z, X):  # pragma: no cover - compiled
+    """The spring rows' values (P, F) and gradients (P, F, 4) in the states, and what their
+    Hessians are made of (:func:`spring_blocks` contracts them with the multipliers): the
+    inner forms' gradients iG (P, Fi, 4) and Hessians iH (P, Fi, 4, 4), and per row the
+    chain rule's coefficients (P, F, 7): d val / d (E, L1, L2) and d2 val / d (EE, E L1,
+    E L2, L2 L2).  C (P, Fi, 11) and sq (Fi,) the inner forms, W (P, F, 3) the weights,
     h (5, P, F) the inverse's derivatives at each row's E, z (3, P, F) those of the w0
     term's function (h's own, but for a pair's motor torque)."""
     P, F, Fi = X.shape[0], idx.shape[0], C.shape[1]
     val = np.zeros((P, F))
     grad = np.zeros((P, F, 4))
-    hess = np.zeros((P, F, 4, 4))
+    iG = np.zeros((P, Fi, 4))
+    iH = np.zeros((P, Fi, 4, 4))
+    coef = np.zeros((P, F, 7))
     iv = np.zeros(Fi)
-    ig = np.zeros((Fi, 4))
-    iH = np.zeros((Fi, 4, 4))
     g = np.zeros(4)
     H = np.zeros((4, 4))
     for p in range(P):
@@ -817,9 +820,9 @@ def spring_jet(C, sq, idx, W, h, z, X):  # pragma: no cover - compiled
         for k in range(Fi):
             iv[k] = _inner_jet(C[p, k], sq[k], b, a1, a2, a3, g, H)
             for i in range(4):
-                ig[k, i] = g[i]
+                iG[p, k, i] = g[i]
                 for j in range(4):
-                    iH[k, i, j] = H[i, j]
+                    iH[p, k, i, j] = H[i, j]
         for f in range(F):
             kb, kE, k1, k2 = idx[f, 0], idx[f, 1], idx[f, 2], idx[f, 3]
             w0, w1, w2 = W[p, f, 0], W[p, f, 1], W[p, f, 2]
@@ -831,40 +834,72 @@ def spring_jet(C, sq, idx, W, h, z, X):  # pragma: no cover - compiled
             dE = w0 * z1 + w1 * h2 * l1 + w2 * h3 * l2 * l2
             d1 = w1 * h1
             d2 = 2.0 * w2 * h2 * l2
-            eEE = w0 * z2 + w1 * h3 * l1 + w2 * h4 * l2 * l2
-            eE1 = w1 * h2
-            eE2 = 2.0 * w2 * h3 * l2
-            e22 = 2.0 * w2 * h2
+            coef[p, f, 0], coef[p, f, 1], coef[p, f, 2] = dE, d1, d2
+            coef[p, f, 3] = w0 * z2 + w1 * h3 * l1 + w2 * h4 * l2 * l2
+            coef[p, f, 4] = w1 * h2
+            coef[p, f, 5] = 2.0 * w2 * h3 * l2
+            coef[p, f, 6] = 2.0 * w2 * h2
             for i in range(4):
-                gi = ig[kb, i] + dE * ig[kE, i]
+                gi = iG[p, kb, i] + dE * iG[p, kE, i]
                 if k1 >= 0:
-                    gi += d1 * ig[k1, i]
+                    gi += d1 * iG[p, k1, i]
                 if k2 >= 0:
-                    gi += d2 * ig[k2, i]
+                    gi += d2 * iG[p, k2, i]
                 grad[p, f, i] = gi
-                for j in range(4):
-                    v = iH[kb, i, j] + dE * iH[kE, i, j] + eEE * ig[kE, i] * ig[kE, j]
-                    if k1 >= 0:
-                        v += d1 * iH[k1, i, j] + eE1 * (ig[kE, i] * ig[k1, j]
-                                                        + ig[k1, i] * ig[kE, j])
-                    if k2 >= 0:
-                        v += (d2 * iH[k2, i, j] + eE2 * (ig[kE, i] * ig[k2, j]
-                                                          + ig[k2, i] * ig[kE, j])
-                              + e22 * ig[k2, i] * ig[k2, j])
-                    hess[p, f, i, j] = v
-    return val, grad, hess
+    return val, grad, iG, iH, coef
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def spring_blocks(ys, ss, grad, hess):  # pragma: no cover - compiled
-    """(E, 4, 4): sum over the spring rows f of a point of y Hess + sig grad grad'."""
-    E, F = ys.shape[0], ys.shape[1]
+def spring_blocks(ys, ss, idx, grad, iG, iH, coef):  # pragma: no cover - compiled
+    """(E, 4, 4): per point the sum over its spring rows f of y_f Hess_f + sig_f g_f g_f',
+    Hess_f by the chain rule from :func:`spring_parts`' pieces: the inner Hessians
+    weighted by d val / d (base, E, L1, L2), summed per inner form first, and the products
+    of the inner gradients gE, g1, g2 weighted by the second derivatives in (E, L1, L2):
+    eEE gE gE' + gE w' + w gE' + e22 g2 g2' with w = eE1 g1 + eE2 g2 (symmetric: the
+    upper triangle, mirrored)."""
+    E, F, Fi = ys.shape[0], ys.shape[1], iG.shape[1]
     A = np.zeros((E, 4, 4))
+    cH = np.zeros(Fi)
+    gE = np.zeros(4)
+    w = np.zeros(4)
+    g2 = np.zeros(4)
+    g = np.zeros(4)
     for e in range(E):
+        for k in range(Fi):
+            cH[k] = 0.0
         for f in range(F):
             y, s = ys[e, f], ss[e, f]
+            kb, kE, k1, k2 = idx[f, 0], idx[f, 1], idx[f, 2], idx[f, 3]
+            cH[kb] += y
+            cH[kE] += y * coef[e, f, 0]
+            eEE, e22 = y * coef[e, f, 3], y * coef[e, f, 6]
             for i in range(4):
-                gi = s * grad[e, f, i]
-                for j in range(4):
-                    A[e, i, j] += y * hess[e, f, i, j] + gi * grad[e, f, j]
+                gE[i] = iG[e, kE, i]
+                g[i] = grad[e, f, i]
+                w[i] = 0.0
+                g2[i] = 0.0
+            if k1 >= 0:
+                cH[k1] += y * coef[e, f, 1]
+                c = y * coef[e, f, 4]
+                for i in range(4):
+                    w[i] += c * iG[e, k1, i]
+            if k2 >= 0:
+                cH[k2] += y * coef[e, f, 2]
+                c = y * coef[e, f, 5]
+                for i in range(4):
+                    g2[i] = iG[e, k2, i]
+                    w[i] += c * g2[i]
+            for i in range(4):
+                for j in range(i, 4):
+                    A[e, i, j] += (s * g[i] * g[j] + eEE * gE[i] * gE[j] + gE[i] * w[j]
+                                   + w[i] * gE[j] + e22 * g2[i] * g2[j])
+        for k in range(Fi):
+            c = cH[k]
+            if c != 0.0:
+                for i in range(4):
+                    for j in range(i, 4):
+                        A[e, i, j] += c * iH[e, k, i, j]
+        for i in range(4):
+            for j in range(i):
+                A[e, i, j] = A[e, j, i]
     return A

@@ -338,14 +338,12 @@ class MainNLP:
         inner = np.empty(self.X.shape[0] * sr.C.shape[1])
         K.family_values(sr.C, sr.sq, self.X, inner)
         iv = inner.reshape(self.X.shape[0], -1)
-        h = sr.inverse_jets(iv, 4)
-        z = np.ascontiguousarray(sr.zeroth_jets(iv, h))
-        _, g, H = K.spring_jet(sr.C, sr.sq, sr.idx, sr.weights, h, z, self.X)
+        h, z = sr.jets(iv)
+        _, g, iG, iH, coef = K.spring_parts(sr.C, sr.sq, sr.idx, sr.weights, h, z, self.X)
         if rw.any_free:
             free = rw.spring_free
             g = np.where(free[:, :, None], 0.0, g)
-            H = np.where(free[:, :, None, None], 0.0, H)
-        self.spring_hess = H
+        self.spring_parts = (iG, iH, coef)
         self.spring_grad = g
         self.gr = np.ascontiguousarray(np.concatenate([self.gr_lin, g], axis=1))
         self.r_lin = self.r[rw.lin_rows]
@@ -371,7 +369,9 @@ class MainNLP:
                         np.ascontiguousarray(self.gr_lin), self.r_lin, y[li], sig[li], gh,
                         st.n)
         ys, ss = y[rw.spring_rows], sig[rw.spring_rows]           # (E, families)
-        A = K.spring_blocks(ys, ss, self.spring_grad, self.spring_hess)
+        if rw.any_free:             # (a free row is no row: its Hessian counts nowhere)
+            ys = np.where(rw.spring_free, 0.0, ys)
+        A = K.spring_blocks(ys, ss, rw.spring.idx, self.spring_grad, *self.spring_parts)
         return K.add_point_blocks(st.colE, st.SE, A, ab)
 
     def factor(self, y: np.ndarray, sig: np.ndarray) -> float:
