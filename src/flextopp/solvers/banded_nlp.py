@@ -17,7 +17,7 @@ from ..core.constraints import CanonicalConstraint
 from ..core.elastic import SpringForm, SpringRows
 from ..core.monomials import INDEX
 from ..errors import InvalidInputError
-from ..transcription.quartic import Grid, spline_maps, state_maps
+from ..transcription.quartic import Grid, spline_bands, spline_maps, state_maps
 from . import _banded_kernels as K
 from .base import B_MIN
 
@@ -65,14 +65,23 @@ def blocks(maps: list[sp.csr_matrix], col: np.ndarray) -> np.ndarray:
     return out
 
 
+def _point_blocks(grid: Grid, x: np.ndarray, dmax: int) -> tuple[np.ndarray, np.ndarray]:
+    """(interval of each point, its (len(x), dmax + 1, 5) block): the B-spline bands of
+    :func:`spline_bands`, whose first coefficient is the point's interval index."""
+    j, _ = grid.locate(x)
+    first, bands = spline_bands(grid.u, x, dmax)
+    if not np.array_equal(first, j):  # pragma: no cover - a node's span is its interval's
+        return j, blocks(spline_maps(grid.u, x, dmax), j)
+    return j, bands.transpose(1, 0, 2)
+
+
 def structure(grid: Grid, eval_u: np.ndarray) -> Structure:
     u = grid.u
     n = grid.N + 4
-    je, _ = grid.locate(eval_u)
-    SE = blocks(spline_maps(u, eval_u, 3), je)
+    je, SE = _point_blocks(grid, eval_u, 3)
     ug, wg = grid.gauss()
-    jg, _ = grid.locate(ug)
-    SG = blocks(spline_maps(u, ug, 0), jg)[:, 0, :]
+    jg, SG3 = _point_blocks(grid, ug, 0)
+    SG = SG3[:, 0, :]
     nodes = spline_maps(u, u, 3)
     w = spline_maps(u, grid.midpoints(), 4)[4]
     return Structure(n=n, colE=je.astype(np.int64), SE=np.ascontiguousarray(SE),

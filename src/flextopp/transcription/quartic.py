@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["Grid", "PiecewiseQuartic", "state_maps", "continuity_matrix", "quartic_basis",
-           "design_matrix", "spline_maps", "GAUSS_POINTS"]
+           "design_matrix", "spline_maps", "spline_bands", "GAUSS_POINTS"]
 
 GAUSS_POINTS = 4
 _FACT = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
@@ -117,8 +117,16 @@ def design_matrix(x: np.ndarray, t: np.ndarray, k: int) -> sp.csr_matrix:
     points x in [t[k], t[-k-1]] (a point on the last knot in the last non-empty interval):
     in each interval the k + 1 non-zero ones by de Boor's recurrence, all points at once; SciPy's ``BSpline.design_matrix`` without
     importing ``scipy.interpolate``."""
-    t = np.asarray(t, dtype=float)
-    x = np.asarray(x, dtype=float)
+    first, h = _design_band(np.asarray(x, dtype=float), np.asarray(t, dtype=float), k)
+    m, n = h.shape[0], np.asarray(t).size - k - 1
+    cols = first[:, None] + np.arange(k + 1)[None, :]
+    rows = np.repeat(np.arange(m), k + 1)
+    return sp.csr_matrix((h.ravel(), (rows, cols.ravel())), shape=(m, n))
+
+
+def _design_band(x: np.ndarray, t: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(first, h): the k + 1 non-zero degree-k B-splines at each point x, h[:, q] the one of
+    index first + q (:func:`design_matrix`'s values, as a band)."""
     n = t.size - k - 1
     # the interval t[i] <= x < t[i + 1] with k <= i <= n - 1 (empty intervals skipped)
     i = np.searchsorted(t, x, side="right") - 1
@@ -140,29 +148,63 @@ def design_matrix(x: np.ndarray, t: np.ndarray, k: int) -> sp.csr_matrix:
                 w = np.where(same, 0.0, hh[:, nn - 1] / np.where(same, 1.0, xb - xa))
             h[:, nn - 1] += w * (xb - x)
             h[:, nn] = w * (x - xa)
-    N = h
-    cols = (i - k)[:, None] + np.arange(k + 1)[None, :]
-    rows = np.repeat(np.arange(m), k + 1)
-    return sp.csr_matrix((N.ravel(), (rows, cols.ravel())), shape=(m, n))
+    return i - k, h
+
+
+def spline_bands(u: np.ndarray, x: np.ndarray, dmax: int) -> tuple[np.ndarray, np.ndarray]:
+    """(first, bands): the d-th derivative (d = 0..dmax) at x of the quartic B-spline with
+    coefficients c on the knots u (5-fold at the ends) is
+    sum_p bands[d, :, p] c[first + p], p = 0..4: :func:`spline_maps` as dense bands.
+    Derivatives by the exact recurrence on the coefficients (a degree-(4 - d) spline on the
+    inner knots, D_d = diag-difference products), the sums in the order of the sparse
+    products it replaces (the same numbers to the last bit, at a fraction of the cost)."""
+    k = 4
+    x = np.asarray(x, dtype=float)
+    t = np.concatenate([[u[0]] * k, u, [u[-1]] * k])
+    n = t.size - k - 1
+    m = x.size
+    out = np.zeros((dmax + 1, m, k + 1))
+    first = np.zeros(m, dtype=np.int64)
+    D = np.ones((n, 1))               # D_d[r, o]: coefficient of c[r + o] in the d-th
+    tt, kk = t, k                     # derivative spline's coefficient r
+    for d in range(dmax + 1):
+        if d > 0:
+            mm = tt.size - kk - 1
+            f = kk / (tt[kk + 1: kk + mm] - tt[1: mm])
+            new = np.zeros((mm - 1, d + 1))
+            # row r of diags([-f, f], [0, 1]) @ D: (-f_r) D[r] then + f_r D[r + 1]
+            new[:, :d] = -f[:, None] * D[:-1, :]
+            new[:, 1:] = new[:, 1:] + f[:, None] * D[1:, :] if d > 1 else f[:, None] * D[1:, :]
+            if d > 1:
+                new[:, d] = f * D[1:, d - 1]
+            D = new
+            tt, kk = tt[1:-1], kk - 1
+        lo, h = _design_band(x, tt, kk)         # columns lo .. lo + kk of the level-d basis
+        if d == 0:
+            first = lo
+        band = np.zeros((m, k + 1))
+        shift = lo - first                       # (= 0: the spans agree level by level)
+        assert not np.any(shift), "B-spline spans differ between derivative levels"
+        for q in range(kk + 1):                  # ascending in the left factor's columns
+            rows = D[lo + q]                     # (m, d + 1)
+            for o in range(d + 1):
+                band[:, q + o] += h[:, q] * rows[:, o]
+        out[d] = band
+    return first, out
 
 
 def spline_maps(u: np.ndarray, x: np.ndarray, dmax: int) -> list[sp.csr_matrix]:
     """Sparse maps c -> d-th derivative at x of the quartic B-spline with coefficients c on
-    the knots u (5-fold at the ends), d = 0..dmax.  Derivatives by the exact recurrence on
-    the coefficients (a degree-(4 - d) spline on the inner knots), so no dense basis."""
-    k = 4
-    t = np.concatenate([[u[0]] * k, u, [u[-1]] * k])
-    n = t.size - k - 1
-    D = sp.identity(n, format="csr")
+    the knots u (5-fold at the ends), d = 0..dmax (:func:`spline_bands`)."""
+    first, bands = spline_bands(u, x, dmax)
+    n, m = u.size + 3, first.size
+    indices = (first[:, None] + np.arange(5)[None, :]).ravel()
+    indptr = 5 * np.arange(m + 1)
     out = []
-    tt, kk = t, k
-    for d in range(dmax + 1):
-        if d > 0:
-            m = tt.size - kk - 1
-            f = kk / (tt[kk + 1: kk + m] - tt[1: m])
-            D = (sp.diags([-f, f], [0, 1], shape=(m - 1, m), format="csr") @ D).tocsr()
-            tt, kk = tt[1:-1], kk - 1
-        out.append(sp.csr_matrix(design_matrix(x, tt, kk) @ D))
+    for band in bands:
+        M = sp.csr_matrix((band.ravel(), indices, indptr), shape=(m, n))
+        M.eliminate_zeros()                     # (a node's vanishing B-spline values)
+        out.append(M)
     return out
 
 
