@@ -22,7 +22,7 @@ to the states (b, a1, a2, a3) at once, for the banded solver.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -529,7 +529,8 @@ class SpringRows:
             pairs.setdefault((int(idx[f, 1]), id(s)), (s, []))[1].append(f)
         self._pairs = [(k[0], s, np.array(fs, dtype=np.int64))
                        for k, (s, fs) in pairs.items()]
-        self._fast: object | None = None
+        #: a _spring_kernels.CompiledSprings (that module imports this one), or None
+        self._fast: Any = None
         if compiled and (laws := self.closed_forms()) is not None:
             from ._spring_kernels import CompiledSprings   # (loaded for such springs only)
             self._fast = CompiledSprings(self.idx, self.weights, laws)
@@ -537,11 +538,12 @@ class SpringRows:
     def closed_forms(self) -> ClosedForms | None:
         """The laws of these rows as numbers, for a compiled evaluation of
         :meth:`inverse_jets`, :meth:`zeroth_jets` and :meth:`values_from_inner` (the banded
-        solver's, :mod:`flextopp.solvers._spring_kernels`); None when a law has no closed
+        solver's, :mod:`flextopp.core._spring_kernels`); None when a law has no closed
         form there (a polynomial or tabulated spring, a pair of other springs than sinh:
         their inverse is Newton's, evaluated by NumPy)."""
-        laws = [_inverse_law(s) for _, s, _ in self._pairs]
-        if any(law is None for law in laws):
+        found = [_inverse_law(s) for _, s, _ in self._pairs]
+        laws = [law for law in found if law is not None]
+        if len(laws) < len(found):
             return None
         fam_pair = np.empty(self.F, dtype=np.int64)
         for q, (_, _, fs) in enumerate(self._pairs):
@@ -555,7 +557,8 @@ class SpringRows:
             zcode[f], zpar[f] = law
         return ClosedForms(np.array([e for e, _, _ in self._pairs], dtype=np.int64),
                            np.array([law[0] for law in laws], dtype=np.int64),
-                           np.array([law[1] for law in laws], dtype=float).reshape(-1, 2),
+                           np.array([law[1] for law in laws], dtype=np.float64
+                                    ).reshape(-1, 2),
                            fam_pair, zcode, zpar)
 
     def jet(self, X: np.ndarray, derivatives: bool = True
