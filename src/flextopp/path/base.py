@@ -37,6 +37,13 @@ def check_s(s: np.ndarray | Sequence[float] | float, order: int = 0) -> np.ndarr
     arr = np.atleast_1d(np.asarray(s, dtype=float))
     if arr.ndim != 1:
         raise PathError("s", "expected a 1-D array of path coordinates", value=arr.shape)
+    if order not in range(MAX_ORDER + 1):
+        raise PathError("order", f"derivative order must be 0..{MAX_ORDER}", value=order)
+    if arr.size == 0:
+        return arr.copy()
+    lo, hi = float(arr.min()), float(arr.max())     # (NaN: both NaN, caught below)
+    if 0.0 <= lo and hi <= 1.0:
+        return arr.copy()           # (the common case: two reductions, no clip)
     if not np.all(np.isfinite(arr)):
         raise PathError("s", "path coordinate is not finite",
                         value=float(arr[~np.isfinite(arr)][0]))
@@ -44,8 +51,6 @@ def check_s(s: np.ndarray | Sequence[float] | float, order: int = 0) -> np.ndarr
     bad = (arr < -tol) | (arr > 1 + tol)
     if np.any(bad):
         raise PathError("s", "path coordinate outside [0, 1]", value=float(arr[bad][0]))
-    if order not in range(MAX_ORDER + 1):
-        raise PathError("order", f"derivative order must be 0..{MAX_ORDER}", value=order)
     return np.clip(arr, 0.0, 1.0)
 
 
