@@ -291,6 +291,30 @@ def test_the_command_line_loads_the_case_schema_for_case_files_only(tmp_path):
         assert out == f"0 {loaded}", argv
 
 
+def test_spline_bands_are_the_sparse_products_to_the_last_bit():
+    # the bands against the sparse computation they replace (SciPy's products of the
+    # design matrix and the coefficient-difference matrices, the derivative recurrence):
+    # the same sums in the same order, so equal to the last bit, on a non-uniform grid with
+    # points at every knot and both ends
+    import scipy.sparse as sps
+
+    from flextopp.transcription.quartic import design_matrix, spline_maps
+    rng = np.random.default_rng(7)
+    u = np.sort(np.concatenate([[0.0, 1.0], rng.uniform(0, 1, 23)]))
+    x = np.concatenate([rng.uniform(0, 1, 400), u])
+    t = np.concatenate([[0.0] * 4, u, [1.0] * 4])
+    D = sps.identity(t.size - 5, format="csr")
+    tt, kk = t, 4
+    for d, M in enumerate(spline_maps(u, x, 4)):
+        if d > 0:
+            m = tt.size - kk - 1
+            f = kk / (tt[kk + 1: kk + m] - tt[1: m])
+            D = (sps.diags([-f, f], [0, 1], shape=(m - 1, m), format="csr") @ D).tocsr()
+            tt, kk = tt[1:-1], kk - 1
+        ref = sps.csr_matrix(design_matrix(x, tt, kk) @ D).toarray()
+        np.testing.assert_array_equal(M.toarray(), ref)
+
+
 @pytest.mark.parametrize("k", [1, 2, 3, 4, 5])
 def test_b_spline_design_matrix_is_scipys(k):
     # flextopp's de Boor design matrix against SciPy's BSpline.design_matrix (the

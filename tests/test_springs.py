@@ -208,8 +208,18 @@ def test_compiled_spring_kernel_matches_the_numpy_derivation(qbmove_robot, dynam
     for a, b in ((kv, v), (kg, g)):
         np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-12 * np.abs(b).max())
     # the blocks' contraction: multiplier 1 on one row, 0 elsewhere, gives its Hessian;
-    # sigma 1 on one row gives g g'
+    # sigma 1 on one row gives g g'; random ones the sum over the rows (a free row has
+    # y = 0: its Hessian, whatever its numbers, counts nowhere)
     P, F = v.shape
+    rng = np.random.default_rng(2)
+    ys, ss = rng.normal(size=(P, F)), rng.uniform(0.1, 2.0, size=(P, F))
+    ys[:, 0] = 0.0
+    bad = coef.copy()
+    bad[:, 0, :] = np.nan
+    A = K.spring_blocks(ys, ss, rows.idx, kg, iG, iH, bad)
+    ref = (np.einsum("pf,pfij->pij", ys, H)
+           + np.einsum("pf,pfi,pfj->pij", ss, g, g))
+    np.testing.assert_allclose(A, ref, rtol=1e-11, atol=1e-12 * np.abs(ref).max())
     for f in range(F):
         one = np.zeros((P, F))
         one[:, f] = 1.0
@@ -227,10 +237,16 @@ CLOSED_SPRINGS = {"sinh-linear": [SinhSpring(0.4, 9.0), LinearSpring(2.0)],
                                  AntagonisticPair(SinhSpring(0.0019, 8.9992), 0.0)]}
 
 
-@pytest.mark.parametrize("which", sorted(CLOSED_SPRINGS))
-def test_compiled_closed_form_laws_match_the_numpy_springs(qbmove_robot, dynamics, which):
+@pytest.mark.parametrize("which", sorted(CLOSED_SPRINGS) + ["scheduled"])
+def test_compiled_closed_form_laws_match_the_numpy_springs(case, qbmove_robot, dynamics, which):
     from flextopp.solvers import _banded_kernels as K
-    fast, forms = _rows(qbmove_robot.with_springs(CLOSED_SPRINGS[which]), dynamics)
+    if which == "scheduled":        # (the holding term k cosh(a x~) of a preset p(s))
+        robot = qbmove_robot.with_springs([AntagonisticPair.scheduled(
+            SinhSpring(0.0019, 8.9992), [0.0, 0.5, 1.0], [0.6, 0.4, 0.5])] * 2)
+        dynamics = project_dynamics(robot, EndClusteredPath(case.path, 4), dynamics.s)
+    else:
+        robot = qbmove_robot.with_springs(CLOSED_SPRINGS[which])
+    fast, forms = _rows(robot, dynamics)
     assert fast.closed_forms() is not None
     rows = SpringRows(forms, compiled=False)
     for seed, spread in ((5, 1.0), (6, 30.0)):     # (30: the sinh laws' far tails)
@@ -250,10 +266,38 @@ def test_compiled_closed_form_laws_match_the_numpy_springs(qbmove_robot, dynamic
             np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15 * np.abs(b).max())
 
 
+def test_compiled_sinh_inverse_holds_far_out():
+    # asinh(t / g) / a and its derivatives against NumPy's arcsinh and the closed forms
+    # (docs/formulation.md §7) from 1e-300 to 1e300 N m, both signs: a few ulps, no
+    # overflow of t^2 (the far tails: the last derivatives underflow to 0 as NumPy's do)
+    from flextopp.core._spring_kernels import _inverse_jet
+    g, a = 0.0019, 8.9992
+    t = np.concatenate([np.geomspace(1e-300, 1e300, 601), -np.geomspace(1e-300, 1e300, 601),
+                        [0.0]])
+    out = np.zeros((1, 5))
+    got = np.empty((t.size, 5))
+    for i, v in enumerate(t):
+        _inverse_jet(1, g, a, v, 4, out, 0)
+        got[i] = out[0]
+    ref = SinhSpring(g, a).jet(t, 4)
+    np.testing.assert_allclose(got[:, 0], ref[0], rtol=1e-14, atol=0)
+    # (NumPy's h1 = 1 / (a sqrt(g^2 + t^2)) is 0 once t^2 overflows: compared below that)
+    small = np.abs(t) < 1e150
+    np.testing.assert_allclose(got[small, 1], ref[1][small], rtol=1e-14, atol=0)
+    assert np.all(np.isfinite(got))
+
+
 def test_laws_without_a_closed_form_are_left_to_numpy(qbmove_robot, dynamics):
     for springs in ROW_SPRINGS.values():       # (a polynomial law: Newton's inverse)
-        rows, _ = _rows(qbmove_robot.with_springs(springs), dynamics)
+        rows, forms = _rows(qbmove_robot.with_springs(springs), dynamics)
         assert rows.closed_forms() is None
+        iv = rng_inner(rows)
+        np.testing.assert_array_equal(rows.values_from_inner(iv), SpringRows(
+            forms, compiled=False).values_from_inner(iv))
+
+
+def rng_inner(rows):
+    return np.random.default_rng(4).normal(size=(rows.weights.shape[0], rows.C.shape[1])) * 0.05
 
 
 # ------------------------------------------------------------------ plans

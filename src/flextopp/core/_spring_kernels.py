@@ -38,15 +38,21 @@ def _inverse_jet(law, g, a, t, order, out, q):  # pragma: no cover - compiled
         if order >= 1:
             out[q, 1] = 1.0 / g
         return
-    r2 = g * g + t * t
-    r = math.sqrt(r2)
-    # asinh(t / g) = sign(t) log1p(|t| / g + t^2 / (g (g + r))), r shared with h1
-    x = abs(t) / g
-    out[q, 0] = math.copysign(math.log1p(x + x * abs(t) / (g + r)), t) / a
+    r = math.hypot(g, t)
+    # asinh(t / g) with r = sqrt(g^2 + t^2) shared with h1: sign(t) log((|t| + r) / g)
+    # where |t| > g, sign(t) log1p(|t| / g + t^2 / (g (g + r))) below (no cancellation in
+    # either, no overflow of t^2)
+    at = abs(t)
+    if at > g:
+        v = math.log((at + r) / g)
+    else:
+        x = at / g
+        v = math.log1p(x + x * (at / (g + r)))
+    out[q, 0] = math.copysign(v, t) / a
     if order == 0:
         return
     w = 1.0 / (a * r)
-    ir2 = 1.0 / r2
+    ir2 = 1.0 / (r * r)
     out[q, 1] = w
     if order >= 2:
         out[q, 2] = -t * w * ir2
@@ -59,12 +65,16 @@ def _inverse_jet(law, g, a, t, order, out, q):  # pragma: no cover - compiled
 @njit(cache=True, error_model="numpy", inline="always")
 def _sinh_cosh(y):  # pragma: no cover - compiled
     """(sinh y, cosh y) from one exponential; sinh by expm1 where |y| < 1 (no
-    cancellation: a relative error of a few ulps everywhere)."""
-    if abs(y) < 1.0:
+    cancellation: a relative error of a few ulps everywhere), math's own where exp(|y|)
+    would overflow (|y| > 700; sinh and cosh reach 1.8e308 at 710.5)."""
+    ay = abs(y)
+    if ay < 1.0:
         e = math.expm1(y)
         return 0.5 * e * (1.0 + 1.0 / (1.0 + e)), 0.5 * ((1.0 + e) + 1.0 / (1.0 + e))
-    e = math.exp(y)
-    return 0.5 * (e - 1.0 / e), 0.5 * (e + 1.0 / e)
+    if ay > 700.0:
+        return math.sinh(y), math.cosh(y)
+    e = math.exp(ay)
+    return math.copysign(0.5 * (e - 1.0 / e), y), 0.5 * (e + 1.0 / e)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

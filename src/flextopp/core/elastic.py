@@ -458,21 +458,23 @@ class ClosedForms:
 def _inverse_law(s: Spring) -> tuple[int, tuple[float, float]] | None:
     """The closed form of h for :class:`ClosedForms`, or None."""
     from ..model.springs import LinearSpring
-    link = getattr(s, "_link", None) if isinstance(s, AntagonisticPair) else s
-    if isinstance(s, AntagonisticPair) and s.schedule is not None:
+    # (the classes themselves: a subclass may have another law under the same fields)
+    link = getattr(s, "_link", None) if type(s) is AntagonisticPair else s
+    if type(s) is AntagonisticPair and s.schedule is not None:
         return None
-    if isinstance(link, LinearSpring):
+    if type(link) is LinearSpring:
         return LAW_LINEAR, (link.K, 0.0)
-    if isinstance(link, SinhSpring):
+    if type(link) is SinhSpring:
         return LAW_SINH, (link.gain, link.rate)
     return None
 
 
 def _zeroth_law(z: "MotorTorque | PairHolding") -> tuple[int, tuple[float, float, float]] | None:
     """The closed form of a family's w0 function for :class:`ClosedForms`, or None."""
-    if isinstance(z, PairHolding):
+    if type(z) is PairHolding:
         return ZEROTH_HOLDING, (z.k, z.a, 0.0)
-    if isinstance(z, MotorTorque) and isinstance(z.pair.spring, SinhSpring):
+    if type(z) is MotorTorque and type(z.pair) is AntagonisticPair \
+            and type(z.pair.spring) is SinhSpring:
         sp = z.pair.spring
         return ZEROTH_MOTOR_SINH, (sp.gain, sp.rate, z.side * z.pair.preset)
     return None

@@ -869,6 +869,11 @@ def spring_blocks(ys, ss, idx, grad, iG, iH, coef):  # pragma: no cover - compil
             cH[k] = 0.0
         for f in range(F):
             y, s = ys[e, f], ss[e, f]
+            if y == 0.0:                # (no Hessian: a free row's may not be finite)
+                for i in range(4):
+                    for j in range(i, 4):
+                        A[e, i, j] += s * grad[e, f, i] * grad[e, f, j]
+                continue
             kb, kE, k1, k2 = idx[f, 0], idx[f, 1], idx[f, 2], idx[f, 3]
             cH[kb] += y
             cH[kE] += y * coef[e, f, 0]

@@ -174,9 +174,7 @@ def spline_bands(u: np.ndarray, x: np.ndarray, dmax: int) -> tuple[np.ndarray, n
             new = np.zeros((mm - 1, d + 1))
             # row r of diags([-f, f], [0, 1]) @ D: (-f_r) D[r] then + f_r D[r + 1]
             new[:, :d] = -f[:, None] * D[:-1, :]
-            new[:, 1:] = new[:, 1:] + f[:, None] * D[1:, :] if d > 1 else f[:, None] * D[1:, :]
-            if d > 1:
-                new[:, d] = f * D[1:, d - 1]
+            new[:, 1:] += f[:, None] * D[1:, :]    # (0 + x = x where only this term is)
             D = new
             tt, kk = tt[1:-1], kk - 1
         lo, h = _design_band(x, tt, kk)         # columns lo .. lo + kk of the level-d basis
@@ -202,7 +200,7 @@ def spline_maps(u: np.ndarray, x: np.ndarray, dmax: int) -> list[sp.csr_matrix]:
     indptr = 5 * np.arange(m + 1)
     out = []
     for band in bands:
-        M = sp.csr_matrix((band.ravel(), indices, indptr), shape=(m, n))
+        M = sp.csr_matrix((band.ravel(), indices.copy(), indptr.copy()), shape=(m, n))
         M.eliminate_zeros()                     # (a node's vanishing B-spline values)
         out.append(M)
     return out
