@@ -279,12 +279,17 @@ def test_compiled_sinh_inverse_holds_far_out():
     for i, v in enumerate(t):
         _inverse_jet(1, g, a, v, 4, out, 0)
         got[i] = out[0]
-    ref = SinhSpring(g, a).jet(t, 4)
+    with np.errstate(over="ignore", invalid="ignore"):     # (NumPy's far tails, below)
+        ref = SinhSpring(g, a).jet(t, 4)
     np.testing.assert_allclose(got[:, 0], ref[0], rtol=1e-14, atol=0)
-    # (NumPy's h1 = 1 / (a sqrt(g^2 + t^2)) is 0 once t^2 overflows: compared below that)
-    small = np.abs(t) < 1e150
-    np.testing.assert_allclose(got[small, 1], ref[1][small], rtol=1e-14, atol=0)
-    assert np.all(np.isfinite(got))
+    assert np.all(np.isfinite(got[:, :2]))
+    # (NumPy's closed forms overflow in t^2 beyond 1e150 N m, and the higher derivatives
+    # of both in t^3 beyond 1e100: compared below that, to round-off of the other order
+    # of operations)
+    small = np.abs(t) < 1e100
+    for k in range(1, 5):
+        np.testing.assert_allclose(got[small, k], ref[k][small], rtol=1e-13,
+                                   atol=1e-15 * np.abs(ref[k][small]).max())
 
 
 def test_laws_without_a_closed_form_are_left_to_numpy(qbmove_robot, dynamics):
