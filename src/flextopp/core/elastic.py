@@ -28,7 +28,7 @@ import numpy as np
 
 from ..model.robot import Robot
 from ..model.pairs import AntagonisticPair, PairHolding
-from ..model.springs import SinhSpring, Spring
+from ..model.springs import LinearSpring, SinhSpring, Spring
 from .dynamics import ProjectedDynamics
 from .monomials import FACTORS, INDEX, MONOMIALS, STATES
 
@@ -457,7 +457,6 @@ class ClosedForms:
 
 def _inverse_law(s: Spring) -> tuple[int, tuple[float, float]] | None:
     """The closed form of h for :class:`ClosedForms`, or None."""
-    from ..model.springs import LinearSpring
     # (the classes themselves: a subclass may have another law under the same fields)
     link = getattr(s, "_link", None) if type(s) is AntagonisticPair else s
     if type(s) is AntagonisticPair and s.schedule is not None:
