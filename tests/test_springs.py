@@ -296,12 +296,12 @@ def test_laws_without_a_closed_form_are_left_to_numpy(qbmove_robot, dynamics):
     for springs in ROW_SPRINGS.values():       # (a polynomial law: Newton's inverse)
         rows, forms = _rows(qbmove_robot.with_springs(springs), dynamics)
         assert rows.closed_forms() is None
-        iv = rng_inner(rows)
+        iv = _inner_values(rows)
         np.testing.assert_array_equal(rows.values_from_inner(iv), SpringRows(
             forms, compiled=False).values_from_inner(iv))
 
 
-def rng_inner(rows):
+def _inner_values(rows):
     return np.random.default_rng(4).normal(size=(rows.weights.shape[0], rows.C.shape[1])) * 0.05
 
 

@@ -52,26 +52,13 @@ class Structure:
     fitG: sp.csr_matrix    # z -> b at the Gauss points (start point fit)
 
 
-def blocks(maps: list[sp.csr_matrix], col: np.ndarray) -> np.ndarray:
-    """Dense (len(col), len(maps), 5) blocks of rows whose nonzeros lie in col .. col + 4."""
-    out = np.zeros((col.size, len(maps), 5))
-    for d, m in enumerate(maps):
-        coo = m.tocoo()
-        off = coo.col - col[coo.row]
-        keep = (off >= 0) & (off < 5)
-        if np.any(np.abs(coo.data[~keep]) > 1e-12 * max(1.0, np.abs(coo.data).max())):
-            raise AssertionError("B-spline map wider than 5 coefficients")  # pragma: no cover
-        out[coo.row[keep], d, off[keep]] = coo.data[keep]
-    return out
-
-
 def _point_blocks(grid: Grid, x: np.ndarray, dmax: int) -> tuple[np.ndarray, np.ndarray]:
     """(interval of each point, its (len(x), dmax + 1, 5) block): the B-spline bands of
     :func:`spline_bands`, whose first coefficient is the point's interval index."""
     j, _ = grid.locate(x)
     first, bands = spline_bands(grid.u, x, dmax)
-    if not np.array_equal(first, j):  # pragma: no cover - a node's span is its interval's
-        return j, blocks(spline_maps(grid.u, x, dmax), j)
+    # (a point's B-spline span is its interval on a strictly increasing grid)
+    assert np.array_equal(first, j), "B-spline spans differ from the grid's intervals"
     return j, bands.transpose(1, 0, 2)
 
 

@@ -164,7 +164,7 @@ def spline_bands(u: np.ndarray, x: np.ndarray, dmax: int) -> tuple[np.ndarray, n
     n = t.size - k - 1
     m = x.size
     out = np.zeros((dmax + 1, m, k + 1))
-    first = np.zeros(m, dtype=np.int64)
+    first, h = _design_band(x, t, k)           # level 0 (every level's span: the same)
     D = np.ones((n, 1))               # D_d[r, o]: coefficient of c[r + o] in the d-th
     tt, kk = t, k                     # derivative spline's coefficient r
     for d in range(dmax + 1):
@@ -177,17 +177,12 @@ def spline_bands(u: np.ndarray, x: np.ndarray, dmax: int) -> tuple[np.ndarray, n
             new[:, 1:] += f[:, None] * D[1:, :]    # (0 + x = x where only this term is)
             D = new
             tt, kk = tt[1:-1], kk - 1
-        lo, h = _design_band(x, tt, kk)         # columns lo .. lo + kk of the level-d basis
-        if d == 0:
-            first = lo
-        band = np.zeros((m, k + 1))
-        shift = lo - first                       # (= 0: the spans agree level by level)
-        assert not np.any(shift), "B-spline spans differ between derivative levels"
+            lo, h = _design_band(x, tt, kk)     # columns lo .. lo + kk of the level-d basis
+            assert np.array_equal(lo, first), "B-spline spans differ between levels"
         for q in range(kk + 1):                  # ascending in the left factor's columns
-            rows = D[lo + q]                     # (m, d + 1)
+            rows = D[first + q]                  # (m, d + 1)
             for o in range(d + 1):
-                band[:, q + o] += h[:, q] * rows[:, o]
-        out[d] = band
+                out[d, :, q + o] += h[:, q] * rows[:, o]
     return first, out
 
 
