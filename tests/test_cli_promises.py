@@ -213,3 +213,44 @@ def test_a_closed_pipe_is_no_internal_error():
     err = p.stderr.read().decode()
     assert p.wait(timeout=120) == 0, err
     assert "internal error" not in err and "Traceback" not in err, err
+
+
+#: runs flextopp's own entry with the arguments given, an exit handler reporting whether
+#: Python's cycle collector was on when the process ended
+ENTRY = ("import atexit, gc, sys\n"
+         "atexit.register(lambda: print('collector', gc.isenabled(), file=sys.stderr))\n"
+         "sys.argv = ['flextopp'] + sys.argv[1:]\n"
+         "from flextopp.app.entry import run; run()")
+
+
+@pytest.mark.parametrize("args, code, collector", [
+    (["robots"], 0, False),
+    (["--debug", "examples"], 0, False),
+    (["plan", "--help"], 0, False),
+    (["plan", "--robot", "no-such-robot"], 2, False),       # a usage error: argparse's 2
+    (["batch", "--help"], 0, True),                          # many jobs: the collector on
+])
+def test_the_entry_ends_a_one_job_command_with_its_exit_handlers_and_code(args, code,
+                                                                           collector):
+    r = run(*args, code=ENTRY)
+    assert r.returncode == code, r.stderr[-2000:]
+    assert "Traceback" not in r.stderr
+    # the exit handlers ran (the process ended early, not abruptly), with the collector off
+    # for a one-job command only
+    assert f"collector {collector}" in r.stderr.splitlines(), r.stderr[-2000:]
+
+
+def test_a_plan_ending_its_process_at_once_has_written_all_its_outputs(tmp_path):
+    # the process skips the interpreter's teardown: every file and stream is complete first
+    out = tmp_path / "t.csv"
+    r = run("plan", "--robot", "qb-2dof", "--grid", "20", "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads(r.stdout)
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    # every 1 kHz sample from t = 0, then the end at T (the summary's duration; its JSON
+    # float is the plan's own to the last digit printed)
+    T = summary["duration"]
+    assert rows.shape[0] == int(np.floor(T * 1000.0)) + 2
+    assert rows[-1, 0] == pytest.approx(T, rel=1e-12)
+    np.testing.assert_allclose(np.diff(rows[:-1, 0]), 1e-3, rtol=1e-9)
+    assert "done in" in r.stderr                      # the last progress line, flushed

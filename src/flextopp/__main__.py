@@ -1,5 +1,5 @@
 """``python -m flextopp``: the command line."""
 
-from .app.cli import main
+from .app.entry import run
 
-raise SystemExit(main())
+run()
