@@ -122,17 +122,26 @@ def main(repeat: int = 5) -> None:
                   f"whole plan() {t_j:.3f} s ({pj.solver})."]
 
     lines += ["", "## Command line, whole process (`flextopp plan --robot NAME --method ed`)",
-              "", "| robot | solver | median wall [s] |", "|---|---|---|"]
+              "", "The installed command against the same command line run by "
+              "`python -c \"...; sys.exit(main(sys.argv[1:]))\"` (cli.main with the cycle "
+              "collector on and the interpreter's teardown at exit, as the command ran "
+              "before), alternating, 5 rounds each; medians.", "",
+              "| robot | solver | median wall [s] | interpreter's exit [s] | ratio |",
+              "|---|---|---|---|---|"]
     exe = str(Path(sys.executable).parent / "flextopp")
+    plain = [sys.executable, "-c", "import sys; from flextopp.app.cli import main; "
+             "sys.exit(main(sys.argv[1:]))"]
     for name in ("qb-2dof", "panda-sea"):
         for solver in ("banded", "ipopt"):
-            ts = []
-            for _ in range(3):
-                t = time.perf_counter()
-                subprocess.run([exe, "plan", "--robot", name, "--method", "ed", "--solver",
-                                solver], capture_output=True, check=False)
-                ts.append(time.perf_counter() - t)
-            lines.append(f"| {name} | {solver} | {statistics.median(ts):.2f} |")
+            args = ["plan", "--robot", name, "--method", "ed", "--solver", solver]
+            ts: dict[str, list[float]] = {"entry": [], "plain": []}
+            for _ in range(5):
+                for key, cmd in (("entry", [exe]), ("plain", plain)):
+                    t = time.perf_counter()
+                    subprocess.run(cmd + args, capture_output=True, check=False)
+                    ts[key].append(time.perf_counter() - t)
+            e, q = statistics.median(ts["entry"]), statistics.median(ts["plain"])
+            lines.append(f"| {name} | {solver} | {e:.2f} | {q:.2f} | {e / q:.2f} |")
     # the start of a process: `import flextopp` (lazy) and the command line's imports
     for what in ("flextopp", "flextopp.app.cli"):
         ts = []
@@ -140,7 +149,7 @@ def main(repeat: int = 5) -> None:
             t = time.perf_counter()
             subprocess.run([sys.executable, "-c", f"import {what}"], check=True)
             ts.append(time.perf_counter() - t)
-        lines.append(f"| `python -c 'import {what}'` | - | {statistics.median(ts):.2f} |")
+        lines.append(f"| `python -c 'import {what}'` | - | {statistics.median(ts):.2f} | - | - |")
 
     lines += ["", "## Convergence of T with N (ED, banded)", "",
               "| case | N | T [s] | (T - T_finest) / T_finest | duration_error / T |",
