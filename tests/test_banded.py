@@ -356,3 +356,57 @@ def test_warm_start_of_a_refined_nlp():
     sol = BandedSolver(other.grid, other.u).solve(other.canon, z_other,
                                                   warm=first.warm)
     assert sol.outcome is SolveOutcome.OPTIMAL and "warm start" not in sol.message
+
+
+@pytest.mark.parametrize("name, method, N", [("qb-2dof", "r", 150), ("qb-2dof", "ic", 150),
+                                             ("qb-2dof", "ed", 150),
+                                             ("qb-2dof-vertical", "ed", 60),
+                                             ("panda-sea", "ed", 40)])
+def test_compiled_iteration_is_the_python_loop_to_the_last_bit(monkeypatch, name, method, N):
+    # the main NLP of a robot with linear springs runs its iterations as one compiled call
+    # (ipm._compiled_loop, _banded_kernels.main_iteration); the Python loop of ipm (kept
+    # for phase 1 and the rows of nonlinear springs) is the reference implementation of the
+    # same steps.  A whole default plan (first solve, the refinement's warm re-solve, the
+    # accuracy estimate's coarse grid) must be the same to the last bit: iterations, T,
+    # every coefficient of b(u), the estimate.  Strict IEEE arithmetic in both (no
+    # fast-math flags, see _banded_kernels._FAST) is what makes exact equality the check
+    from flextopp.solvers import ipm
+    from flextopp.solvers.banded_nlp import MainNLP
+    c = ft.load_case(name)
+    opts = ft.PlanOptions(grid=N)
+    calls = []
+    loop = ipm._compiled_loop
+
+    def counted(*a, **k):
+        calls.append(1)
+        return loop(*a, **k)
+
+    monkeypatch.setattr(ipm, "_compiled_loop", counted)
+    compiled = ft.plan(c.robot, c.path, c.bounds, method, options=opts)
+    assert calls, "the compiled loop did not run"
+    monkeypatch.setattr(MainNLP, "compiled_rows", lambda self: None)
+    n = len(calls)
+    python = ft.plan(c.robot, c.path, c.bounds, method, options=opts)
+    assert len(calls) == n                         # the Python loop alone this time
+    assert compiled.status is python.status is ft.Status.OPTIMAL
+    assert compiled.iterations == python.iterations
+    assert compiled.duration == python.duration
+    assert compiled.duration_error == python.duration_error
+    assert compiled.b is not None and python.b is not None
+    np.testing.assert_array_equal(compiled.b.z, python.b.z)
+
+
+def test_compiled_iteration_reports_its_limits_and_verbose_lines(capsys):
+    # the budget stays in Python: an iteration limit ends the compiled loop as it ends the
+    # Python one (the point that began the last iteration), and verbose prints a line per
+    # iteration with the step taken
+    tr, z0 = _problem("qb-2dof", "ed")
+    lim = BandedSolver(tr.grid, tr.u, {"max_iter": 5}).solve(tr.canon, z0)
+    assert lim.outcome is SolveOutcome.ITERATION_LIMIT and lim.iterations == 6
+    full = BandedSolver(tr.grid, tr.u, {"verbose": True}).solve(tr.canon, z0)
+    out = capsys.readouterr().out.splitlines()
+    assert full.outcome is SolveOutcome.OPTIMAL
+    steps = [ln for ln in out if ln.lstrip().startswith("alpha=")]
+    heads = [ln for ln in out if "mu=" in ln and " f=" in ln]
+    # one head line per iteration, a step line for each but the last (the optimal exit)
+    assert len(heads) == full.iterations and len(steps) == full.iterations - 1

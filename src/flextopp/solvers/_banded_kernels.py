@@ -15,10 +15,11 @@ The kernels are compiled once into numba's on-disk cache (``cache=True``), so a 
 process loads them (~0.25 s once) instead of compiling them (~6 s).  They use numba's
 NumPy error model (``error_model="numpy"``): no zero-division checks inside the loops (the
 iterates never divide by zero; an inf or NaN is rejected by the line search).  The fused
-kernels at the end (``main_values``, ``linearize``, ``band_factor``, ``newton_pair`` ...)
-make one call of each stage of an iteration of the main NLP.
+kernels (``main_values``, ``linearize``, ``band_factor``, ``newton_pair`` ...) make one
+call of each stage of an iteration of the main NLP, and ``main_iteration`` one call of a
+whole iteration (a robot with linear springs: flextopp.solvers.ipm's compiled loop).
 
-The module is longer than the others (~870 lines) on purpose: the kernels share small
+The module is longer than the others (~1150 lines) on purpose: the kernels share small
 ``@njit`` helpers that numba inlines into each of them, and they are compiled into one
 on-disk cache; split across modules they would be loaded, and on a fresh install compiled,
 module by module.
@@ -33,10 +34,14 @@ from typing import Any, Iterator
 import numpy as np
 from numba import njit
 
-#: LLVM's fast-math flags that allow reassociating and contracting floating-point sums
-#: (vectorised reductions), without assuming the absence of inf and NaN: the line search
-#: rejects a trial point by its inf or NaN, and rows without a bound carry infinite bounds
-_FAST = {"reassoc", "contract"}
+#: no fast-math flags: every kernel's arithmetic is the source's, strict IEEE operations in
+#: the order written.  With LLVM's reassociation and contraction (FMA) flags the same
+#: kernel gave results that differed in the last bits by the module it was compiled into
+#: (the copy linked into main_iteration fused other multiply-adds than the kernel called
+#: alone), so that the compiled iteration and the Python loop of flextopp.solvers.ipm drifted
+#: apart by round-off; without them the two are the same to the last bit (a test), at 3-7 %
+#: of an iteration's time (measured side by side in one process, docs/method.md section 9)
+_FAST = False
 
 __all__ = ["blas_single_thread", "point_states", "gauss_b", "family_values", "family_grads",
            "objective_derivs", "jt_vec", "j_vec", "assemble", "add_point_blocks", "band_gauss",
@@ -908,3 +913,247 @@ def spring_blocks(ys, ss, idx, grad, iG, iH, coef):  # pragma: no cover - compil
             for j in range(i):
                 A[e, i, j] = A[e, j, i]
     return A
+
+
+# ------------------------------------------------- an iteration of the main NLP, whole
+# One call of main_iteration is one iteration of flextopp.solvers.ipm's method on the main
+# NLP of a robot with linear springs (no spring rows), from the linearisation to the
+# accepted step: the same steps as ipm._loop's, in the same order, with the same arithmetic
+# (strict IEEE operations in the order written, as everywhere in this module, so that the
+# iterates are those of the Python loop to the last bit).  What stays in Python is the
+# loop itself: the budget (iterations, wall time), the exits, the verbose lines.
+#
+# The method's constants come in ``kc`` (ipm.iteration_constants()); the iterate's scalars
+# and the barrier's state in ``fs`` and ``st_`` (indices below), the last KKT errors of
+# the free mode in ``refs``, the filter in ``filt`` (its first ``st_[_NFILT]`` rows).
+
+# fs: the iterate's and the barrier's floats
+F_F, F_LOGSUM, F_DAMPSUM, F_MU, F_MU_MIN, F_THETA_MAX, F_THETA_MIN, F_MU_MAX, F_SWITCH, \
+    F_DELTA, F_DELTA_LAST, F_DUAL, F_PRIMAL, F_COMP, F_TOTAL, F_THETA, F_AVG, F_SC, \
+    F_ALPHA, F_AMAX, F_AZ = range(21)
+#: the length of fs
+F_SIZE = 21
+# st_: the barrier's mode, the number of refs and of filter entries, the acceptable count,
+# the last line search's verdict (1 filter, 2 Armijo)
+S_FREE, S_NREFS, S_NFILT, S_ACC, S_VERDICT = range(5)
+S_SIZE = 5
+# kc: the method's constants
+(K_TAU_MIN, K_KAPPA_SIGMA, K_KAPPA_D, K_S_MAX, K_GAMMA_THETA, K_GAMMA_PHI, K_DELTA_SW,
+ K_S_THETA, K_S_PHI, K_ETA_PHI, K_GAMMA_ALPHA, K_MAX_SOC, K_KAPPA_SOC, K_MU_SAFE,
+ K_SIGMA_MAX, K_KKT_RED_FACT, K_KKT_RED_ITERS, K_MONO_INIT, K_KAPPA_EPS, K_KAPPA_MU,
+ K_THETA_MU, K_D0, K_DMIN, K_DMAX, K_KMINUS, K_KPLUS, K_KPLUS_FIRST) = range(27)
+K_SIZE = 27
+#: what main_iteration returns first: go on, optimal, the line search failed, no positive
+#: definite shift of the Newton matrix
+IT_CONTINUE, IT_OPTIMAL, IT_LINE_SEARCH, IT_INERTIA = range(4)
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _kkt_into(fs, y, zl, zu, sl, su, r, s, hasl, hasu, m, rd_max, kc):  # pragma: no cover
+    """ipm.kkt_errors into fs."""
+    sy, sz, mrs, e_prim, theta, mc, scm, _, nb = row_stats(y, zl, zu, sl, su, r, s, hasl,
+                                                           hasu, fs[F_MU])
+    avg = scm / max(1, nb)
+    sd = max(kc[K_S_MAX], (sy + sz) / max(1, m + nb)) / kc[K_S_MAX]
+    sc = max(kc[K_S_MAX], sz / max(1, nb)) / kc[K_S_MAX]
+    e_dual = max(rd_max, mrs) / sd
+    e_comp = mc / sc
+    fs[F_DUAL] = e_dual
+    fs[F_PRIMAL] = e_prim
+    fs[F_COMP] = e_comp
+    fs[F_TOTAL] = max(max(e_dual, e_prim), e_comp)
+    fs[F_THETA] = theta
+    fs[F_AVG] = avg
+    fs[F_SC] = sc
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _reset_filter(fs, st_, filt):  # pragma: no cover - compiled
+    filt[0, 0] = fs[F_THETA_MAX]
+    filt[0, 1] = -np.inf
+    st_[S_NFILT] = 1
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _update_barrier(fs, st_, refs, filt, y, zl, zu, sl, su, r, s, hasl, hasu, acc_tol,
+                    kc):  # pragma: no cover - compiled
+    """ipm.update_barrier."""
+    if fs[F_MU_MAX] < 0:
+        fs[F_MU_MAX] = 1e3 * max(fs[F_AVG], fs[F_MU])
+    E0 = fs[F_TOTAL]
+    if st_[S_FREE]:
+        if st_[S_NREFS] >= kc[K_KKT_RED_ITERS]:
+            dropped = False
+            for k in range(st_[S_NREFS]):
+                if E0 <= kc[K_KKT_RED_FACT] * refs[k]:
+                    dropped = True
+                    break
+            if not dropped:
+                st_[S_FREE] = 0
+                fs[F_SWITCH] = E0
+                fs[F_MU] = min(max(kc[K_MONO_INIT] * fs[F_AVG], fs[F_MU_MIN]), fs[F_MU_MAX])
+                _reset_filter(fs, st_, filt)
+    elif E0 <= kc[K_KKT_RED_FACT] * fs[F_SWITCH] and fs[F_MU] <= kc[K_KAPPA_EPS] * fs[F_AVG] \
+            and E0 > acc_tol:
+        st_[S_FREE] = 1
+        st_[S_NREFS] = 0
+    if not st_[S_FREE]:
+        while fs[F_MU] > fs[F_MU_MIN]:
+            mcm = row_stats(y, zl, zu, sl, su, r, s, hasl, hasu, fs[F_MU])[7]
+            if max(max(fs[F_DUAL], fs[F_PRIMAL]), mcm / fs[F_SC]) > kc[K_KAPPA_EPS] * fs[F_MU]:
+                break
+            mu = fs[F_MU]
+            fs[F_MU] = max(fs[F_MU_MIN], min(kc[K_KAPPA_MU] * mu, mu ** kc[K_THETA_MU]))
+            _reset_filter(fs, st_, filt)
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _trial(colE, SE, colG, SG, wG, C, sq, m, hasl, hasu, onlyl, onlyu, x, s, sl, su, fs,
+           st_, filt, theta, phi, gphi_d, alpha, dx, ds, alpha_ref, kc):  # pragma: no cover
+    """ipm.trial: (verdict, whether b > 0 there, x, rows, states, Gauss b, f, theta,
+    logsum, dampsum) of the trial point x + alpha dx."""
+    xt = x + alpha * dx
+    ok_b, rt, Xt, bgt, ft = main_values(colE, SE, colG, SG, wG, C, sq, xt, m)
+    if not ok_b:
+        return 0, False, xt, rt, Xt, bgt, ft, 0.0, 0.0, 0.0
+    ok, tht, lg, dp = row_trial(rt, s, ds, alpha, sl, su, hasl, hasu, onlyl, onlyu)
+    mu = fs[F_MU]
+    pht = ft - mu * lg + kc[K_KAPPA_D] * mu * dp
+    verdict = 0
+    if ok and np.isfinite(pht) and tht <= fs[F_THETA_MAX]:
+        in_filter = True
+        for k in range(st_[S_NFILT]):
+            if not (tht < filt[k, 0] or pht < filt[k, 1]):
+                in_filter = False
+                break
+        if in_filter:
+            if theta <= fs[F_THETA_MIN] and gphi_d < 0 and \
+                    alpha_ref * (-gphi_d) ** kc[K_S_PHI] > kc[K_DELTA_SW] * theta ** kc[K_S_THETA]:
+                verdict = 2 if pht <= phi + kc[K_ETA_PHI] * alpha_ref * gphi_d else 0
+            elif tht <= (1 - kc[K_GAMMA_THETA]) * theta or pht <= phi - kc[K_GAMMA_PHI] * theta:
+                verdict = 1
+    return verdict, True, xt, rt, Xt, bgt, ft, tht, lg, dp
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, hasl, hasu, onlyl, onlyu, x, r,
+                   X, bg, s, sl, su, y, zl, zu, fs, st_, refs, filt, tol, acc_tol, acc_iter,
+                   kc):  # pragma: no cover - compiled
+    """One iteration (see above): (outcome IT_*, x, rows, point states, Gauss b) with the
+    iterate's arrays s, sl, su, y, zl, zu updated in place and its scalars in fs; at
+    IT_OPTIMAL and IT_LINE_SEARCH the iterate is the one this call began with (its KKT
+    errors in fs)."""
+    kd = kc[K_KAPPA_D]
+    gr, gf, gh, rd, rd_max = linearize(colE, SE, colG, SG, wG, C, sq, X, bg, y, n)
+    rp = r - s
+    _kkt_into(fs, y, zl, zu, sl, su, r, s, hasl, hasu, m, rd_max, kc)
+    total = fs[F_TOTAL]
+    st_[S_ACC] = st_[S_ACC] + 1 if total <= acc_tol else 0
+    if total <= tol or st_[S_ACC] >= acc_iter:
+        return IT_OPTIMAL, x, r, X, bg
+    _update_barrier(fs, st_, refs, filt, y, zl, zu, sl, su, r, s, hasl, hasu, acc_tol, kc)
+    sig, il, iu = row_sigma(zl, zu, sl, su, hasl, hasu)
+    ab = assemble(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gh, n)
+    cb, delta, ok = band_factor(ab, fs[F_DELTA_LAST], kc[K_D0], kc[K_DMIN], kc[K_DMAX],
+                                kc[K_KMINUS], kc[K_KPLUS], kc[K_KPLUS_FIRST])
+    if not ok:
+        return IT_INERTIA, x, r, X, bg
+    fs[F_DELTA] = delta
+    if delta != 0.0:
+        fs[F_DELTA_LAST] = delta
+    # the direction: in free mode from Mehrotra's probe (ipm.probe_mu, ipm._free_step)
+    if st_[S_FREE]:
+        dx0, dx1, j0, j1 = newton_pair(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu,
+                                       onlyl, onlyu, kd, E)
+        mu_aff = affine_mu(j0, rp, sl, su, il, iu, zl, zu, hasl, hasu)
+        avg = fs[F_AVG]
+        sigma = min(kc[K_SIGMA_MAX], (max(mu_aff, 0.0) / avg) ** 3.0) if avg > 0 else 0.0
+        mu_new = max(sigma * avg, kc[K_MU_SAFE] * min(avg, total))
+        mu_new = min(max(mu_new, fs[F_MU_MIN]), fs[F_MU_MAX])
+        if mu_new != fs[F_MU]:
+            _reset_filter(fs, st_, filt)
+        fs[F_MU] = mu_new
+        dx = combine(dx0, dx1, mu_new)
+        jdc = combine(j0, j1, mu_new)
+    else:
+        dx, jdc = newton_step(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu,
+                              fs[F_MU], kd, E)
+    mu = fs[F_MU]
+    tau = max(kc[K_TAU_MIN], 1.0 - mu)
+    ds, dy, dzl, dzu, a_max, a_z, gbar = row_recover(jdc, rp, sig, y, sl, su, il, iu, zl, zu,
+                                                     hasl, hasu, onlyl, onlyu, mu, kd, tau)
+    # the filter line search (ipm.filter_line_search, ipm.second_order_correction)
+    theta = fs[F_THETA]
+    phi = fs[F_F] - mu * fs[F_LOGSUM] + kd * mu * fs[F_DAMPSUM]
+    gphi_d = np.dot(gf, dx) + gbar
+    a_min = kc[K_GAMMA_THETA]
+    if gphi_d < 0:
+        a_min = min(a_min, kc[K_GAMMA_PHI] * theta / -gphi_d)
+        if theta <= fs[F_THETA_MIN]:
+            a_min = min(a_min, kc[K_DELTA_SW] * theta ** kc[K_S_THETA]
+                        / (-gphi_d) ** kc[K_S_PHI])
+    a_min *= kc[K_GAMMA_ALPHA]
+    alpha = a_max
+    verdict = 0
+    first = True
+    xt, rt, Xt, bgt = x, r, X, bg
+    ft = 0.0; lg = 0.0; dp = 0.0
+    while alpha >= a_min:
+        verdict, has, xt, rt, Xt, bgt, ft, tht, lg, dp = _trial(
+            colE, SE, colG, SG, wG, C, sq, m, hasl, hasu, onlyl, onlyu, x, s, sl, su, fs,
+            st_, filt, theta, phi, gphi_d, alpha, dx, ds, alpha, kc)
+        if verdict == 0 and first and has and tht >= theta:
+            # second-order correction: re-solve with the rows' residual at the trial point
+            rp_soc = alpha * rp + (rt - (s + alpha * ds))
+            th_prev = theta
+            for _ in range(int(kc[K_MAX_SOC])):
+                dxc, jdcc = newton_step(colE, SE, colG, SG, gr, cb, gf, sig, rp_soc, il, iu,
+                                        onlyl, onlyu, mu, kd, E)
+                dsc, dyc, dzlc, dzuc, amc, azc, gbc = row_recover(
+                    jdcc, rp_soc, sig, y, sl, su, il, iu, zl, zu, hasl, hasu, onlyl, onlyu,
+                    mu, kd, tau)
+                v, hc, xc, rc, Xc, bgc, fc, thc, lgc, dpc = _trial(
+                    colE, SE, colG, SG, wG, C, sq, m, hasl, hasu, onlyl, onlyu, x, s, sl, su,
+                    fs, st_, filt, theta, phi, gphi_d, amc, dxc, dsc, alpha, kc)
+                if v:
+                    verdict = v
+                    xt, rt, Xt, bgt, ft, tht, lg, dp = xc, rc, Xc, bgc, fc, thc, lgc, dpc
+                    ds, dy, dzl, dzu, a_z = dsc, dyc, dzlc, dzuc, azc
+                    alpha = amc
+                    a_max = amc
+                    break
+                if not hc or thc > kc[K_KAPPA_SOC] * th_prev:
+                    break
+                th_prev = thc
+                rp_soc = amc * rp_soc + (rc - (s + amc * dsc))
+        first = False
+        if verdict:
+            break
+        alpha *= 0.5
+    if not verdict:
+        return IT_LINE_SEARCH, x, r, X, bg
+    if verdict == 1:
+        k = st_[S_NFILT]
+        filt[k, 0] = (1 - kc[K_GAMMA_THETA]) * theta
+        filt[k, 1] = phi - kc[K_GAMMA_PHI] * theta
+        st_[S_NFILT] = k + 1
+    # accept (ipm.accept)
+    fs[F_F] = ft
+    fs[F_LOGSUM] = lg
+    fs[F_DAMPSUM] = dp
+    fs[F_ALPHA] = alpha
+    fs[F_AMAX] = a_max
+    fs[F_AZ] = a_z
+    st_[S_VERDICT] = verdict
+    row_accept(s, ds, alpha, y, dy, zl, dzl, zu, dzu, a_z, hasl, hasu, mu,
+               kc[K_KAPPA_SIGMA], sl, su)
+    if st_[S_FREE]:
+        k = st_[S_NREFS]
+        if k < refs.size:
+            refs[k] = total
+            st_[S_NREFS] = k + 1
+        else:
+            for i in range(refs.size - 1):
+                refs[i] = refs[i + 1]
+            refs[refs.size - 1] = total
+    return IT_CONTINUE, xt, rt, Xt, bgt

@@ -21,7 +21,7 @@ from ..transcription.quartic import Grid, spline_bands, spline_maps, state_maps
 from . import _banded_kernels as K
 from .base import B_MIN
 
-__all__ = ["Structure", "structure", "cached_structure", "STRUCTURE_CACHE", "Rows",
+__all__ = ["Structure", "structure", "cached_structure", "STRUCTURE_CACHE", "Rows", "INERTIA", "INERTIA_FAILED",
            "merge_shifted", "Failure", "factor_band", "MainNLP", "ElasticNLP"]
 
 _BOUND_RELAX = 1e-8        # rows relaxed by this fraction of max(1, |bound|), as IPOPT does
@@ -31,6 +31,11 @@ _DELTA_MAX = 1e40
 _KAPPA_W_MINUS = 1.0 / 3
 _KAPPA_W_PLUS = 8.0
 _KAPPA_W_PLUS_FIRST = 100.0
+#: the inertia correction's constants, in K.band_factor's order
+INERTIA = (_DELTA_0, _DELTA_MIN, _DELTA_MAX, _KAPPA_W_MINUS, _KAPPA_W_PLUS,
+           _KAPPA_W_PLUS_FIRST)
+#: what a failed inertia correction says
+INERTIA_FAILED = "inertia correction failed: no positive definite shift found"
 #: phase 1 starts every relaxed row this far inside its relaxed bound
 _P1_PUSH = 1e-2
 
@@ -223,10 +228,9 @@ def factor_band(ab: np.ndarray, delta_last: float) -> tuple[np.ndarray, float]:
     reaches 1e10 near the solution, and the relative shift stalled phase 1.)  The
     factorisation is LAPACK's unblocked dpbtf2 written out in a kernel
     (K.band_factor): the whole shift sequence is one call."""
-    cb, delta, ok = K.band_factor(ab, delta_last, _DELTA_0, _DELTA_MIN, _DELTA_MAX,
-                                  _KAPPA_W_MINUS, _KAPPA_W_PLUS, _KAPPA_W_PLUS_FIRST)
+    cb, delta, ok = K.band_factor(ab, delta_last, *INERTIA)
     if not ok:
-        raise Failure("inertia correction failed: no positive definite shift found")
+        raise Failure(INERTIA_FAILED)
     return cb, float(delta)
 
 
@@ -249,6 +253,25 @@ class MainNLP:
 
     def c_of(self, x: np.ndarray) -> np.ndarray:
         return x
+
+    def compiled_rows(self) -> tuple | None:
+        """The structure's and the rows' arrays of K.main_iteration (the method's iteration
+        as one compiled call, flextopp.solvers.ipm), None with spring rows."""
+        if self.rw.spring is not None:
+            return None
+        st, rw = self.st, self.rw
+        return (st.colE, st.SE, st.colG, st.SG, st.wG, rw.C, rw.sq, st.n, rw.E, rw.m,
+                self.hasl, self.hasu, self.onlyl, self.onlyu)
+
+    def point_data(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The point states and b at the Gauss points at x: those of the last values() call
+        when it was at x (as linearize() reuses them)."""
+        lx, lv, X, bg = self._last_values
+        if not (lx is x and lv is not None):
+            if self.values(x) is None:  # pragma: no cover - iterates have b > 0
+                raise Failure("linearisation at a point with b <= 0")
+            lx, lv, X, bg = self._last_values
+        return X, bg
 
     def widths(self) -> np.ndarray:
         """Per constraint row (not the b floors): the unit of the bound continuation, the

@@ -32,7 +32,7 @@ import numpy as np
 from ..errors import InvalidInputError
 from . import _banded_kernels as K
 from .base import SolveOutcome
-from .banded_nlp import Failure
+from .banded_nlp import INERTIA, INERTIA_FAILED, Failure
 
 __all__ = ["IpmOptions", "Iterate", "Snapshot", "Exit", "Budget", "run_ipm", "LIMITS"]
 
@@ -565,6 +565,10 @@ def _loop(nlp: Any, x: np.ndarray, tol: float, o: IpmOptions, budget: Budget,
     theta0 = float(np.sum(np.abs(it.r - it.s)))
     bar = Barrier(mu, tol / 100.0, 1e4 * max(1.0, theta0), 1e-4 * max(1.0, theta0))
     bar.reset_filter()
+    rows = None if (stop is not None or stationary is not None) else \
+        getattr(nlp, "compiled_rows", lambda: None)()
+    if rows is not None:
+        return _compiled_loop(nlp, rows, it, bar, tol, o, budget)
     w = _Watch()
     while True:
         if stop is not None and stop(it.x, it.r):
@@ -610,3 +614,83 @@ def _loop(nlp: Any, x: np.ndarray, tol: float, o: IpmOptions, budget: Budget,
             bar.refs.append(err.total)
             if len(bar.refs) > _KKT_RED_ITERS:
                 bar.refs.pop(0)
+
+
+# ------------------------------------------------------------- the loop, compiled steps
+#: the method's constants in the order of the kernels' K_* indices
+#: (flextopp.solvers._banded_kernels, "an iteration of the main NLP, whole")
+_CONSTANTS = np.array([_TAU_MIN, _KAPPA_SIGMA, _KAPPA_D, _S_MAX, _GAMMA_THETA, _GAMMA_PHI,
+                       _DELTA_SW, _S_THETA, _S_PHI, _ETA_PHI, _GAMMA_ALPHA, _MAX_SOC,
+                       _KAPPA_SOC, _MU_SAFE, _SIGMA_MAX, _KKT_RED_FACT, _KKT_RED_ITERS,
+                       _MONO_INIT, _KAPPA_EPS, _KAPPA_MU, _THETA_MU, *INERTIA], dtype=float)
+assert _CONSTANTS.size == K.K_SIZE
+#: the compiled iteration (typed as a plain callable: numba's dispatcher stubs do not take
+#: its 34 arguments)
+_MAIN_ITERATION: Callable[..., tuple] = K.main_iteration
+
+
+def _compiled_loop(nlp: Any, rows: tuple, it: Iterate, bar: Barrier, tol: float,
+                   o: IpmOptions, budget: Budget) -> Exit:
+    """The loop of :func:`_loop` for an NLP whose iteration is one compiled call
+    (``nlp.compiled_rows()``: the main NLP without spring rows; no stop or stationarity
+    test, not verbose): K.main_iteration runs steps 1-5 of the module docstring, the same
+    arithmetic in the same order; the budget and the exits stay here."""
+    fs = np.zeros(K.F_SIZE)
+    st = np.zeros(K.S_SIZE, dtype=np.int64)
+    fs[K.F_F], fs[K.F_LOGSUM], fs[K.F_DAMPSUM] = it.f, it.logsum, it.dampsum
+    fs[K.F_MU], fs[K.F_MU_MIN], fs[K.F_MU_MAX], fs[K.F_SWITCH] = \
+        bar.mu, bar.mu_min, bar.mu_max, bar.kkt_switch
+    fs[K.F_THETA_MAX], fs[K.F_THETA_MIN] = bar.theta_max, bar.theta_min
+    fs[K.F_DELTA], fs[K.F_DELTA_LAST] = nlp._delta, nlp._delta_last
+    st[K.S_FREE] = 1
+    refs = np.zeros(_KKT_RED_ITERS)
+    # (at most one entry a line search, and one where the filter was reset)
+    filt = np.empty((max(budget.max_iter - budget.iterations, 0) + 2, 2))
+    filt[0] = (bar.theta_max, -np.inf)
+    st[K.S_NFILT] = 1
+    x, r = it.x, it.r
+    X, bg = nlp.point_data(x)
+    code = K.IT_CONTINUE
+    try:
+        while True:
+            limit = budget.tick()
+            if limit is not None:
+                return Exit(limit, budget.last, f"{limit.value} after {budget.iterations} "
+                            "iterations")
+            budget.last = nlp.c_of(x)
+            before = (fs[K.F_F], fs[K.F_MU], st[K.S_FREE], fs[K.F_DELTA])
+            code, xn, rn, Xn, bgn = _MAIN_ITERATION(
+                *rows, x, r, X, bg, it.s, it.sl, it.su, it.y, it.zl, it.zu, fs, st, refs,
+                filt, tol, o.acceptable_tol, o.acceptable_iter, _CONSTANTS)
+            if o.verbose:
+                _print_iteration(budget.iterations, before, fs, st, code)
+            if code != K.IT_CONTINUE:
+                break
+            x, r, X, bg = xn, rn, Xn, bgn
+    finally:
+        it.x, it.r = x, r
+        it.f, it.logsum, it.dampsum = fs[K.F_F], fs[K.F_LOGSUM], fs[K.F_DAMPSUM]
+        bar.mu = float(fs[K.F_MU])
+        nlp._delta, nlp._delta_last = float(fs[K.F_DELTA]), float(fs[K.F_DELTA_LAST])
+    total = float(fs[K.F_TOTAL])
+    if code == K.IT_OPTIMAL:
+        return Exit(SolveOutcome.OPTIMAL, x, "optimal" if total <= tol else
+                    "solved to acceptable level", total, final=it.snapshot(bar.mu))
+    if code == K.IT_LINE_SEARCH:
+        if total <= o.acceptable_tol:
+            return Exit(SolveOutcome.OPTIMAL, x, "solved to acceptable level (line search)",
+                        total)
+        return Exit(SolveOutcome.FAILURE, x, "line search failed", total)
+    raise Failure(INERTIA_FAILED)
+
+
+def _print_iteration(k: int, before: tuple, fs: np.ndarray, st: np.ndarray, code: int
+                     ) -> None:
+    """The verbose lines of :func:`_loop` for one compiled iteration: the iterate's
+    objective, KKT errors, mu, mode and shift as it began, then the step taken."""
+    f, mu, free, delta = before
+    print(f"{k:4d} f={f:.10f} pr={fs[K.F_PRIMAL]:.2e} du={fs[K.F_DUAL]:.2e} "
+          f"co={fs[K.F_COMP]:.2e} mu={mu:.2e} {'free' if free else 'mono'} d={delta:.1e}")
+    if code == K.IT_CONTINUE:
+        print(f"      alpha={fs[K.F_ALPHA]:.3g} a_max={fs[K.F_AMAX]:.3g} a_z={fs[K.F_AZ]:.3g} "
+              f"f-type={st[K.S_VERDICT] == 2}")
