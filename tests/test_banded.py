@@ -361,12 +361,13 @@ def test_warm_start_of_a_refined_nlp():
 @pytest.mark.parametrize("name, method, N", [("qb-2dof", "r", 150), ("qb-2dof", "ic", 150),
                                              ("qb-2dof", "ed", 150),
                                              ("qb-2dof-vertical", "ed", 60),
-                                             ("panda-sea", "ed", 40)])
+                                             ("panda-sea", "ed", 40),
+                                             ("qbmove-2dof", "ed", 40)])
 def test_compiled_iteration_is_the_python_loop_to_the_last_bit(monkeypatch, name, method, N):
-    # the main NLP of a robot with linear springs runs its iterations as one compiled call
-    # (ipm._compiled_loop, _banded_kernels.main_iteration); the Python loop of ipm (kept
-    # for phase 1 and the rows of nonlinear springs) is the reference implementation of the
-    # same steps.  A whole default plan (first solve, the refinement's warm re-solve, the
+    # the main NLP runs its iterations as one compiled call (ipm._compiled_loop,
+    # _banded_kernels.main_iteration), with the rows of nonlinear springs whose laws have
+    # closed forms (qbmove-2dof's sinh pairs); the Python loop of ipm (kept for phase 1 and
+    # the springs without closed forms) is the reference implementation of the same steps.  A whole default plan (first solve, the refinement's warm re-solve, the
     # accuracy estimate's coarse grid) must be the same to the last bit: iterations, T,
     # every coefficient of b(u), the estimate.  Strict IEEE arithmetic in both (no
     # fast-math flags, see _banded_kernels._FAST) is what makes exact equality the check

@@ -270,7 +270,7 @@ def test_compiled_sinh_inverse_holds_far_out():
     # asinh(t / g) / a and its derivatives against NumPy's arcsinh and the closed forms
     # (docs/formulation.md §7) from 1e-300 to 1e300 N m, both signs: a few ulps, no
     # overflow of t^2 (the far tails: the last derivatives underflow to 0 as NumPy's do)
-    from flextopp.core._spring_kernels import _inverse_jet
+    from flextopp.core.spring_kernels import _inverse_jet
     g, a = 0.0019, 8.9992
     t = np.concatenate([np.geomspace(1e-300, 1e300, 601), -np.geomspace(1e-300, 1e300, 601),
                         [0.0]])

@@ -2,7 +2,7 @@
 (:class:`flextopp.isolate.Isolated`), stopped (with its process group) when a case runs past
 its limit.  :mod:`flextopp.app.batch` runs its time-limited cases here.
 
-A child warms up before it reports ready: two small plans load (on a fresh install:
+A child warms up before it reports ready: three small plans load (on a fresh install:
 compile) the banded solver's numba kernels, so that their compilation is not counted
 against the first task's limit.
 """
@@ -26,7 +26,7 @@ _READY_SECONDS = 300.0
 
 
 def warm_up() -> None:
-    """Two small plans before the clock of the first case starts: they import the planner
+    """Three small plans before the clock of the first case starts: they import the planner
     and load the banded solver's compiled kernels (compile them, on a fresh install, which
     alone can take longer than a case's time limit), those of nonlinear springs too."""
     from ..cases import load_case
@@ -39,6 +39,9 @@ def warm_up() -> None:
     # and the kernels of nonlinear springs' rows (a degree-1 polynomial takes their path)
     springs = tuple(PolynomialSpring((float(k),)) for k in case.robot.stiffness)
     plan(case.robot.with_springs(springs), case.path, case.bounds, "ed", options=opts)
+    # and the compiled iteration with the rows of closed-form laws (sinh pairs)
+    vsa = load_case("qbmove-2dof")
+    plan(vsa.robot, vsa.path, vsa.bounds, "ed", options=opts)
 
 
 def _run(child: Isolated, task: object, limit: float) -> dict[str, Any]:

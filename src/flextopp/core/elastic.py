@@ -530,16 +530,22 @@ class SpringRows:
             pairs.setdefault((int(idx[f, 1]), id(s)), (s, []))[1].append(f)
         self._pairs = [(k[0], s, np.array(fs, dtype=np.int64))
                        for k, (s, fs) in pairs.items()]
-        #: a _spring_kernels.CompiledSprings (that module imports this one), or None
+        #: a spring_kernels.CompiledSprings (that module imports this one), or None
         self._fast: Any = None
         if compiled and (laws := self.closed_forms()) is not None:
-            from ._spring_kernels import CompiledSprings   # (loaded for such springs only)
+            from .spring_kernels import CompiledSprings   # (loaded for such springs only)
             self._fast = CompiledSprings(self.idx, self.weights, laws)
+
+    @property
+    def compiled(self) -> Any:
+        """The :class:`~flextopp.core.spring_kernels.CompiledSprings` of these rows (their
+        laws' closed forms as numbers: ``idx``, ``W``, ``laws``), None when a law has none."""
+        return self._fast
 
     def closed_forms(self) -> ClosedForms | None:
         """The laws of these rows as numbers, for a compiled evaluation of
         :meth:`inverse_jets`, :meth:`zeroth_jets` and :meth:`values_from_inner` (the banded
-        solver's, :mod:`flextopp.core._spring_kernels`); None when a law has no closed
+        solver's, :mod:`flextopp.core.spring_kernels`); None when a law has no closed
         form there (a polynomial or tabulated spring, a pair of other springs than sinh:
         their inverse is Newton's, evaluated by NumPy)."""
         found = [_inverse_law(s) for _, s, _ in self._pairs]

@@ -34,6 +34,8 @@ from typing import Any, Iterator
 import numpy as np
 from numba import njit
 
+from ..core.spring_kernels import jets as law_jets, values as law_values
+
 #: no fast-math flags: every kernel's arithmetic is the source's, strict IEEE operations in
 #: the order written.  With LLVM's reassociation and contraction (FMA) flags the same
 #: kernel gave results that differed in the last bits by the module it was compiled into
@@ -1007,13 +1009,113 @@ def _update_barrier(fs, st_, refs, filt, y, zl, zu, sl, su, r, s, hasl, hasu, ac
             _reset_filter(fs, st_, filt)
 
 
+# The rows of nonlinear springs with closed-form laws (MainNLP's spring methods, the same
+# steps): ``sp`` = (C, sq, idx, W of the spring rows' inner forms and families; the laws'
+# slot, law, par, fam_pair, zcode, zpar (core.spring_kernels); the linear rows' indices
+# among all rows; the spring rows' (E, F); which of those are free; whether any is).  A
+# robot with linear springs passes None, which numba prunes at compile time (its
+# main_iteration is compiled without the spring rows' code, which is large).
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _trial(colE, SE, colG, SG, wG, C, sq, m, hasl, hasu, onlyl, onlyu, x, s, sl, su, fs,
+def _values(colE, SE, colG, SG, wG, C, sq, x, m, sp):  # pragma: no cover - compiled
+    """main_values, with the spring rows (MainNLP.values)."""
+    if sp is None:
+        return main_values(colE, SE, colG, SG, wG, C, sq, x, m)
+    Cs, sqs, idx, W, slot, law, par, fam_pair, zcode, zpar, lin_rows, spring_rows, free, \
+        any_free = sp
+    ok, r_lin, X, bg, f = main_values(colE, SE, colG, SG, wG, C, sq, x, lin_rows.size)
+    r = np.empty(m)
+    if not ok:
+        return False, r, X, bg, f
+    for i in range(lin_rows.size):
+        r[lin_rows[i]] = r_lin[i]
+    P, Fi = X.shape[0], Cs.shape[1]
+    inner = np.empty(P * Fi)
+    family_values(Cs, sqs, X, inner)
+    sv = law_values(inner.reshape(P, Fi), idx, W, slot, law, par, fam_pair, zcode, zpar)
+    finite = True
+    for e in range(P):
+        for j in range(spring_rows.shape[1]):
+            v = sv[e, j]
+            if not np.isfinite(v):
+                finite = False
+            r[spring_rows[e, j]] = 0.0 if any_free and free[e, j] else v
+    return finite, r, X, bg, f
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _linearize(colE, SE, colG, SG, wG, C, sq, X, bg, y, n, sp):  # pragma: no cover
+    """linearize, with the spring rows (MainNLP.linearize): the gradients of all rows, gf,
+    the Gauss terms' second derivatives, the dual residual and its largest magnitude; for
+    the band the linear rows' gradients, the spring rows' and spring_parts' pieces (empty
+    without spring rows)."""
+    E = X.shape[0]
+    if sp is None:
+        gr, gf, gh, rd, mx = linearize(colE, SE, colG, SG, wG, C, sq, X, bg, y, n)
+        return (gr, gf, gh, rd, mx, gr, np.zeros((E, 0, 4)), np.zeros((E, 0, 4)),
+                np.zeros((E, 0, 4, 4)), np.zeros((E, 0, 7)))
+    Cs, sqs, idx, W, slot, law, par, fam_pair, zcode, zpar, lin_rows, spring_rows, free, \
+        any_free = sp
+    gr_lin, gf, gh, _, _ = linearize(colE, SE, colG, SG, wG, C, sq, X, bg,
+                                     np.zeros(lin_rows.size), n)
+    Fi = Cs.shape[1]
+    inner = np.empty(E * Fi)
+    family_values(Cs, sqs, X, inner)
+    h, z = law_jets(inner.reshape(E, Fi), slot, law, par, fam_pair, zcode, zpar)
+    _, g, iG, iH, coef = spring_parts(Cs, sqs, idx, W, h, z, X)
+    R, F = gr_lin.shape[1], g.shape[1]
+    if any_free:
+        for e in range(E):
+            for j in range(F):
+                if free[e, j]:
+                    for i in range(4):
+                        g[e, j, i] = 0.0
+    gr = np.empty((E, R + F, 4))
+    for e in range(E):
+        for j in range(R):
+            for i in range(4):
+                gr[e, j, i] = gr_lin[e, j, i]
+        for j in range(F):
+            for i in range(4):
+                gr[e, R + j, i] = g[e, j, i]
+    rd = gf + jt_vec(colE, SE, colG, SG, gr, y, E, n)
+    mx = 0.0
+    for k in range(n):
+        mx = max(mx, abs(rd[k]))
+    return gr, gf, gh, rd, mx, gr_lin, g, iG, iH, coef
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _band(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gh, n, sp, gr_lin, g, iG, iH,
+          coef):  # pragma: no cover - compiled
+    """assemble, with the spring rows (MainNLP.band)."""
+    if sp is None:
+        return assemble(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gh, n)
+    Cs, sqs, idx, W, slot, law, par, fam_pair, zcode, zpar, lin_rows, spring_rows, free, \
+        any_free = sp
+    nl = lin_rows.size
+    r_lin, y_lin, s_lin = np.empty(nl), np.empty(nl), np.empty(nl)
+    for i in range(nl):
+        k = lin_rows[i]
+        r_lin[i], y_lin[i], s_lin[i] = r[k], y[k], sig[k]
+    ab = assemble(colE, SE, colG, SG, C, sq, X, bg, gr_lin, r_lin, y_lin, s_lin, gh, n)
+    E, F = spring_rows.shape[0], spring_rows.shape[1]
+    ys, ss = np.empty((E, F)), np.empty((E, F))
+    for e in range(E):
+        for j in range(F):
+            k = spring_rows[e, j]
+            ys[e, j] = 0.0 if any_free and free[e, j] else y[k]
+            ss[e, j] = sig[k]
+    A = spring_blocks(ys, ss, idx, g, iG, iH, coef)
+    return add_point_blocks(colE, SE, A, ab)
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _trial(colE, SE, colG, SG, wG, C, sq, m, sp, hasl, hasu, onlyl, onlyu, x, s, sl, su, fs,
            st_, filt, theta, phi, gphi_d, alpha, dx, ds, alpha_ref, kc):  # pragma: no cover
     """ipm.trial: (verdict, whether b > 0 there, x, rows, states, Gauss b, f, theta,
     logsum, dampsum) of the trial point x + alpha dx."""
     xt = x + alpha * dx
-    ok_b, rt, Xt, bgt, ft = main_values(colE, SE, colG, SG, wG, C, sq, xt, m)
+    ok_b, rt, Xt, bgt, ft = _values(colE, SE, colG, SG, wG, C, sq, xt, m, sp)
     if not ok_b:
         return 0, False, xt, rt, Xt, bgt, ft, 0.0, 0.0, 0.0
     ok, tht, lg, dp = row_trial(rt, s, ds, alpha, sl, su, hasl, hasu, onlyl, onlyu)
@@ -1036,15 +1138,16 @@ def _trial(colE, SE, colG, SG, wG, C, sq, m, hasl, hasu, onlyl, onlyu, x, s, sl,
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, hasl, hasu, onlyl, onlyu, x, r,
-                   X, bg, s, sl, su, y, zl, zu, fs, st_, refs, filt, tol, acc_tol, acc_iter,
-                   kc):  # pragma: no cover - compiled
+def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, sp, hasl, hasu, onlyl, onlyu, x,
+                   r, X, bg, s, sl, su, y, zl, zu, fs, st_, refs, filt, tol, acc_tol,
+                   acc_iter, kc):  # pragma: no cover - compiled
     """One iteration (see above): (outcome IT_*, x, rows, point states, Gauss b) with the
     iterate's arrays s, sl, su, y, zl, zu updated in place and its scalars in fs; at
     IT_OPTIMAL and IT_LINE_SEARCH the iterate is the one this call began with (its KKT
     errors in fs)."""
     kd = kc[K_KAPPA_D]
-    gr, gf, gh, rd, rd_max = linearize(colE, SE, colG, SG, wG, C, sq, X, bg, y, n)
+    gr, gf, gh, rd, rd_max, gr_lin, g, iG, iH, coef = _linearize(
+        colE, SE, colG, SG, wG, C, sq, X, bg, y, n, sp)
     rp = r - s
     _kkt_into(fs, y, zl, zu, sl, su, r, s, hasl, hasu, m, rd_max, kc)
     total = fs[F_TOTAL]
@@ -1053,7 +1156,8 @@ def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, hasl, hasu, onlyl, on
         return IT_OPTIMAL, x, r, X, bg
     _update_barrier(fs, st_, refs, filt, y, zl, zu, sl, su, r, s, hasl, hasu, acc_tol, kc)
     sig, il, iu = row_sigma(zl, zu, sl, su, hasl, hasu)
-    ab = assemble(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gh, n)
+    ab = _band(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gh, n, sp, gr_lin, g, iG, iH,
+               coef)
     cb, delta, ok = band_factor(ab, fs[F_DELTA_LAST], kc[K_D0], kc[K_DMIN], kc[K_DMAX],
                                 kc[K_KMINUS], kc[K_KPLUS], kc[K_KPLUS_FIRST])
     if not ok:
@@ -1100,8 +1204,8 @@ def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, hasl, hasu, onlyl, on
     ft = 0.0; lg = 0.0; dp = 0.0
     while alpha >= a_min:
         verdict, has, xt, rt, Xt, bgt, ft, tht, lg, dp = _trial(
-            colE, SE, colG, SG, wG, C, sq, m, hasl, hasu, onlyl, onlyu, x, s, sl, su, fs,
-            st_, filt, theta, phi, gphi_d, alpha, dx, ds, alpha, kc)
+            colE, SE, colG, SG, wG, C, sq, m, sp, hasl, hasu, onlyl, onlyu, x, s, sl, su,
+            fs, st_, filt, theta, phi, gphi_d, alpha, dx, ds, alpha, kc)
         if verdict == 0 and first and has and tht >= theta:
             # second-order correction: re-solve with the rows' residual at the trial point
             rp_soc = alpha * rp + (rt - (s + alpha * ds))
@@ -1113,8 +1217,8 @@ def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, hasl, hasu, onlyl, on
                     jdcc, rp_soc, sig, y, sl, su, il, iu, zl, zu, hasl, hasu, onlyl, onlyu,
                     mu, kd, tau)
                 v, hc, xc, rc, Xc, bgc, fc, thc, lgc, dpc = _trial(
-                    colE, SE, colG, SG, wG, C, sq, m, hasl, hasu, onlyl, onlyu, x, s, sl, su,
-                    fs, st_, filt, theta, phi, gphi_d, amc, dxc, dsc, alpha, kc)
+                    colE, SE, colG, SG, wG, C, sq, m, sp, hasl, hasu, onlyl, onlyu, x, s, sl,
+                    su, fs, st_, filt, theta, phi, gphi_d, amc, dxc, dsc, alpha, kc)
                 if v:
                     verdict = v
                     xt, rt, Xt, bgt, ft, tht, lg, dp = xc, rc, Xc, bgc, fc, thc, lgc, dpc

@@ -256,11 +256,27 @@ class MainNLP:
 
     def compiled_rows(self) -> tuple | None:
         """The structure's and the rows' arrays of K.main_iteration (the method's iteration
-        as one compiled call, flextopp.solvers.ipm), None with spring rows."""
-        if self.rw.spring is not None:
-            return None
+        as one compiled call, flextopp.solvers.ipm), with the spring rows' (``sp`` of the
+        kernels' section on them); None when a spring law has no closed form there (a
+        polynomial or tabulated spring: NumPy's Newton inverses, the Python loop)."""
         st, rw = self.st, self.rw
-        return (st.colE, st.SE, st.colG, st.SG, st.wG, rw.C, rw.sq, st.n, rw.E, rw.m,
+        sr = rw.spring
+        sp: tuple | None = None
+        if sr is None:
+            pass
+        elif sr.compiled is None:
+            return None
+        else:
+            laws = sr.compiled.laws
+            c = np.ascontiguousarray
+            sp = (c(sr.C, dtype=float), c(sr.sq, dtype=np.bool_), c(sr.idx, dtype=np.int64),
+                  c(sr.weights, dtype=float), c(laws.slot, dtype=np.int64),
+                  c(laws.law, dtype=np.int64), c(laws.par, dtype=float),
+                  c(laws.fam_pair, dtype=np.int64), c(laws.zcode, dtype=np.int64),
+                  c(laws.zpar, dtype=float), c(rw.lin_rows, dtype=np.int64),
+                  c(rw.spring_rows, dtype=np.int64), c(rw.spring_free, dtype=np.bool_),
+                  bool(rw.any_free))
+        return (st.colE, st.SE, st.colG, st.SG, st.wG, rw.C, rw.sq, st.n, rw.E, rw.m, sp,
                 self.hasl, self.hasu, self.onlyl, self.onlyu)
 
     def point_data(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -650,6 +650,8 @@ def _compiled_loop(nlp: Any, rows: tuple, it: Iterate, bar: Barrier, tol: float,
     st[K.S_NFILT] = 1
     x, r = it.x, it.r
     X, bg = nlp.point_data(x)
+    _ensure_compiled((*rows, x, r, X, bg, it.s, it.sl, it.su, it.y, it.zl, it.zu, fs, st, refs,
+                      filt, tol, o.acceptable_tol, o.acceptable_iter, _CONSTANTS), budget)
     code = K.IT_CONTINUE
     try:
         while True:
@@ -682,6 +684,20 @@ def _compiled_loop(nlp: Any, rows: tuple, it: Iterate, bar: Barrier, tol: float,
                         total)
         return Exit(SolveOutcome.FAILURE, x, "line search failed", total)
     raise Failure(INERTIA_FAILED)
+
+
+def _ensure_compiled(args: tuple, budget: Budget) -> None:
+    """The compiled iteration for the types of ``args``, loaded from numba's on-disk cache
+    (a new process: once) or compiled (a fresh install: tens of seconds, once) before the
+    first iteration, and the budget's deadline moved by the time it took: a solve's wall
+    time is the method's, not the loading of its code."""
+    import numba
+    sig = tuple(numba.typeof(a) for a in args)
+    if sig in K.main_iteration.overloads:
+        return
+    t0 = time.perf_counter()
+    K.main_iteration.compile(sig)
+    budget.deadline += time.perf_counter() - t0
 
 
 def _print_iteration(k: int, before: tuple, fs: np.ndarray, st: np.ndarray, code: int

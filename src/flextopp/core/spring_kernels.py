@@ -9,8 +9,10 @@ motor torques and holding terms): the same formulas as
 :meth:`PairHolding.jet_from <flextopp.model.pairs.PairHolding.jet_from>`), in one pass over
 the points instead of a few dozen NumPy operations on a few hundred numbers each (which
 took most of an iteration's time on qbmove-2dof: docs/method.md §9).  A module of its own:
-only a robot with such springs loads it (:class:`~flextopp.core.elastic.SpringRows` does,
-on first use).  No fast-math flags: the numbers are NumPy's to a few ulps.
+only a robot with such springs loads its compiled code (:class:`~flextopp.core.elastic.
+SpringRows` calls it on first use; the banded solver's compiled iteration,
+:func:`flextopp.solvers._banded_kernels.main_iteration`, calls :func:`jets` and
+:func:`values` itself).  No fast-math flags: the numbers are NumPy's to a few ulps.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from numba import njit
 
 from .elastic import LAW_LINEAR, ZEROTH_H, ZEROTH_MOTOR_SINH, ClosedForms
 
-__all__ = ["CompiledSprings"]
+__all__ = ["CompiledSprings", "jets", "values"]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
