@@ -651,7 +651,8 @@ def _compiled_loop(nlp: Any, rows: tuple, it: Iterate, bar: Barrier, tol: float,
     x, r = it.x, it.r
     X, bg = nlp.point_data(x)
     _ensure_compiled((*rows, x, r, X, bg, it.s, it.sl, it.su, it.y, it.zl, it.zu, fs, st, refs,
-                      filt, tol, o.acceptable_tol, o.acceptable_iter, _CONSTANTS), budget)
+                      filt, tol, o.acceptable_tol, o.acceptable_iter, _CONSTANTS),
+                     rows[10] is not None, budget)
     code = K.IT_CONTINUE
     try:
         while True:
@@ -686,18 +687,26 @@ def _compiled_loop(nlp: Any, rows: tuple, it: Iterate, bar: Barrier, tol: float,
     raise Failure(INERTIA_FAILED)
 
 
-def _ensure_compiled(args: tuple, budget: Budget) -> None:
+#: the variants of the compiled iteration this process has loaded (with spring rows or
+#: without: the argument types of a variant do not change from one NLP to the next)
+_LOADED: set[bool] = set()
+
+
+def _ensure_compiled(args: tuple, springs: bool, budget: Budget) -> None:
     """The compiled iteration for the types of ``args``, loaded from numba's on-disk cache
     (a new process: once) or compiled (a fresh install: tens of seconds, once) before the
     first iteration, and the budget's deadline moved by the time it took: a solve's wall
-    time is the method's, not the loading of its code."""
+    time is the method's, not the loading of its code.  Once per variant and process (the
+    types of 34 arguments cost ~0.5 ms to find, a tenth of a small solve)."""
+    if springs in _LOADED:
+        return
     import numba
     sig = tuple(numba.typeof(a) for a in args)
-    if sig in K.main_iteration.overloads:
-        return
-    t0 = time.perf_counter()
-    K.main_iteration.compile(sig)
-    budget.deadline += time.perf_counter() - t0
+    if sig not in K.main_iteration.overloads:
+        t0 = time.perf_counter()
+        K.main_iteration.compile(sig)
+        budget.deadline += time.perf_counter() - t0
+    _LOADED.add(springs)
 
 
 def _print_iteration(k: int, before: tuple, fs: np.ndarray, st: np.ndarray, code: int
