@@ -1138,56 +1138,65 @@ def _trial(colE, SE, colG, SG, wG, C, sq, m, sp, hasl, hasu, onlyl, onlyu, x, s,
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, sp, hasl, hasu, onlyl, onlyu, x,
-                   r, X, bg, s, sl, su, y, zl, zu, fs, st_, refs, filt, tol, acc_tol,
-                   acc_iter, kc):  # pragma: no cover - compiled
-    """One iteration (see above): (outcome IT_*, x, rows, point states, Gauss b) with the
-    iterate's arrays s, sl, su, y, zl, zu updated in place and its scalars in fs; at
-    IT_OPTIMAL and IT_LINE_SEARCH the iterate is the one this call began with (its KKT
-    errors in fs)."""
+def _direction(colE, SE, colG, SG, E, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu, sl, su, zl,
+               zu, hasl, hasu, fs, st_, filt, total, kc):  # pragma: no cover - compiled
+    """(dx, J dx): in free mode from Mehrotra's probe, which sets mu (ipm.probe_mu,
+    ipm._free_step), else the monotone mode's Newton step (ipm.direction)."""
     kd = kc[K_KAPPA_D]
-    gr, gf, gh, rd, rd_max, gr_lin, g, iG, iH, coef = _linearize(
-        colE, SE, colG, SG, wG, C, sq, X, bg, y, n, sp)
-    rp = r - s
-    _kkt_into(fs, y, zl, zu, sl, su, r, s, hasl, hasu, m, rd_max, kc)
-    total = fs[F_TOTAL]
-    st_[S_ACC] = st_[S_ACC] + 1 if total <= acc_tol else 0
-    if total <= tol or st_[S_ACC] >= acc_iter:
-        return IT_OPTIMAL, x, r, X, bg
-    _update_barrier(fs, st_, refs, filt, y, zl, zu, sl, su, r, s, hasl, hasu, acc_tol, kc)
-    sig, il, iu = row_sigma(zl, zu, sl, su, hasl, hasu)
-    ab = _band(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gh, n, sp, gr_lin, g, iG, iH,
-               coef)
-    cb, delta, ok = band_factor(ab, fs[F_DELTA_LAST], kc[K_D0], kc[K_DMIN], kc[K_DMAX],
-                                kc[K_KMINUS], kc[K_KPLUS], kc[K_KPLUS_FIRST])
-    if not ok:
-        return IT_INERTIA, x, r, X, bg
-    fs[F_DELTA] = delta
-    if delta != 0.0:
-        fs[F_DELTA_LAST] = delta
-    # the direction: in free mode from Mehrotra's probe (ipm.probe_mu, ipm._free_step)
-    if st_[S_FREE]:
-        dx0, dx1, j0, j1 = newton_pair(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu,
-                                       onlyl, onlyu, kd, E)
-        mu_aff = affine_mu(j0, rp, sl, su, il, iu, zl, zu, hasl, hasu)
-        avg = fs[F_AVG]
-        sigma = min(kc[K_SIGMA_MAX], (max(mu_aff, 0.0) / avg) ** 3.0) if avg > 0 else 0.0
-        mu_new = max(sigma * avg, kc[K_MU_SAFE] * min(avg, total))
-        mu_new = min(max(mu_new, fs[F_MU_MIN]), fs[F_MU_MAX])
-        if mu_new != fs[F_MU]:
-            _reset_filter(fs, st_, filt)
-        fs[F_MU] = mu_new
-        dx = combine(dx0, dx1, mu_new)
-        jdc = combine(j0, j1, mu_new)
-    else:
-        dx, jdc = newton_step(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu,
-                              fs[F_MU], kd, E)
-    mu = fs[F_MU]
-    tau = max(kc[K_TAU_MIN], 1.0 - mu)
-    ds, dy, dzl, dzu, a_max, a_z, gbar = row_recover(jdc, rp, sig, y, sl, su, il, iu, zl, zu,
-                                                     hasl, hasu, onlyl, onlyu, mu, kd, tau)
-    # the filter line search (ipm.filter_line_search, ipm.second_order_correction)
-    theta = fs[F_THETA]
+    if not st_[S_FREE]:
+        return newton_step(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu,
+                           fs[F_MU], kd, E)
+    dx0, dx1, j0, j1 = newton_pair(colE, SE, colG, SG, gr, cb, gf, sig, rp, il, iu, onlyl,
+                                   onlyu, kd, E)
+    mu_aff = affine_mu(j0, rp, sl, su, il, iu, zl, zu, hasl, hasu)
+    avg = fs[F_AVG]
+    sigma = min(kc[K_SIGMA_MAX], (max(mu_aff, 0.0) / avg) ** 3.0) if avg > 0 else 0.0
+    mu_new = max(sigma * avg, kc[K_MU_SAFE] * min(avg, total))
+    mu_new = min(max(mu_new, fs[F_MU_MIN]), fs[F_MU_MAX])
+    if mu_new != fs[F_MU]:
+        _reset_filter(fs, st_, filt)
+    fs[F_MU] = mu_new
+    return combine(dx0, dx1, mu_new), combine(j0, j1, mu_new)
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _soc(colE, SE, colG, SG, wG, C, sq, m, E, sp, hasl, hasu, onlyl, onlyu, x, s, sl, su, y,
+         zl, zu, gr, cb, gf, sig, rp, il, iu, tau, fs, st_, filt, theta, phi, gphi_d, alpha,
+         ds, rt, kc):  # pragma: no cover - compiled
+    """ipm.second_order_correction after the rejected first trial (rows rt) of step length
+    alpha: (verdict, the accepted point's x, rows, states, Gauss b, f, theta, logsum,
+    dampsum, the corrected step's ds, dy, dzl, dzu, a_z, a_max); verdict 0 and the inputs
+    where no correction is accepted."""
+    mu, kd = fs[F_MU], kc[K_KAPPA_D]
+    rp_soc = alpha * rp + (rt - (s + alpha * ds))
+    th_prev = theta
+    for _ in range(int(kc[K_MAX_SOC])):
+        dxc, jdcc = newton_step(colE, SE, colG, SG, gr, cb, gf, sig, rp_soc, il, iu, onlyl,
+                                onlyu, mu, kd, E)
+        dsc, dyc, dzlc, dzuc, amc, azc, _ = row_recover(jdcc, rp_soc, sig, y, sl, su, il, iu,
+                                                        zl, zu, hasl, hasu, onlyl, onlyu, mu,
+                                                        kd, tau)
+        v, hc, xc, rc, Xc, bgc, fc, thc, lgc, dpc = _trial(
+            colE, SE, colG, SG, wG, C, sq, m, sp, hasl, hasu, onlyl, onlyu, x, s, sl, su, fs,
+            st_, filt, theta, phi, gphi_d, amc, dxc, dsc, alpha, kc)
+        if v:
+            return v, xc, rc, Xc, bgc, fc, thc, lgc, dpc, dsc, dyc, dzlc, dzuc, azc, amc
+        if not hc or thc > kc[K_KAPPA_SOC] * th_prev:
+            break
+        th_prev = thc
+        rp_soc = amc * rp_soc + (rc - (s + amc * dsc))
+    return 0, x, rt, np.empty((0, 4)), np.empty(0), 0.0, 0.0, 0.0, 0.0, ds, ds, ds, ds, 0.0, 0.0
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _line_search(colE, SE, colG, SG, wG, C, sq, m, E, sp, hasl, hasu, onlyl, onlyu, x, r, X,
+                 bg, s, sl, su, y, zl, zu, gr, cb, gf, sig, rp, il, iu, tau, dx, ds, dy, dzl,
+                 dzu, a_max, a_z, gbar, fs, st_, filt, kc):  # pragma: no cover - compiled
+    """ipm.filter_line_search: backtracking from a_max by halves, the second-order
+    correction at the first trial; (verdict, the accepted point's x, rows, states, Gauss b,
+    f, logsum, dampsum, the step taken: ds, dy, dzl, dzu, a_z, a_max, its length alpha),
+    verdict 0 when the search failed; a filter entry for a filter-type acceptance."""
+    mu, kd, theta = fs[F_MU], kc[K_KAPPA_D], fs[F_THETA]
     phi = fs[F_F] - mu * fs[F_LOGSUM] + kd * mu * fs[F_DAMPSUM]
     gphi_d = np.dot(gf, dx) + gbar
     a_min = kc[K_GAMMA_THETA]
@@ -1207,41 +1216,31 @@ def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, sp, hasl, hasu, onlyl
             colE, SE, colG, SG, wG, C, sq, m, sp, hasl, hasu, onlyl, onlyu, x, s, sl, su,
             fs, st_, filt, theta, phi, gphi_d, alpha, dx, ds, alpha, kc)
         if verdict == 0 and first and has and tht >= theta:
-            # second-order correction: re-solve with the rows' residual at the trial point
-            rp_soc = alpha * rp + (rt - (s + alpha * ds))
-            th_prev = theta
-            for _ in range(int(kc[K_MAX_SOC])):
-                dxc, jdcc = newton_step(colE, SE, colG, SG, gr, cb, gf, sig, rp_soc, il, iu,
-                                        onlyl, onlyu, mu, kd, E)
-                dsc, dyc, dzlc, dzuc, amc, azc, gbc = row_recover(
-                    jdcc, rp_soc, sig, y, sl, su, il, iu, zl, zu, hasl, hasu, onlyl, onlyu,
-                    mu, kd, tau)
-                v, hc, xc, rc, Xc, bgc, fc, thc, lgc, dpc = _trial(
-                    colE, SE, colG, SG, wG, C, sq, m, sp, hasl, hasu, onlyl, onlyu, x, s, sl,
-                    su, fs, st_, filt, theta, phi, gphi_d, amc, dxc, dsc, alpha, kc)
-                if v:
-                    verdict = v
-                    xt, rt, Xt, bgt, ft, tht, lg, dp = xc, rc, Xc, bgc, fc, thc, lgc, dpc
-                    ds, dy, dzl, dzu, a_z = dsc, dyc, dzlc, dzuc, azc
-                    alpha = amc
-                    a_max = amc
-                    break
-                if not hc or thc > kc[K_KAPPA_SOC] * th_prev:
-                    break
-                th_prev = thc
-                rp_soc = amc * rp_soc + (rc - (s + amc * dsc))
+            v, xc, rc, Xc, bgc, fc, _, lgc, dpc, dsc, dyc, dzlc, dzuc, azc, amc = _soc(
+                colE, SE, colG, SG, wG, C, sq, m, E, sp, hasl, hasu, onlyl, onlyu, x, s, sl,
+                su, y, zl, zu, gr, cb, gf, sig, rp, il, iu, tau, fs, st_, filt, theta, phi,
+                gphi_d, alpha, ds, rt, kc)
+            if v:
+                verdict = v
+                xt, rt, Xt, bgt, ft, lg, dp = xc, rc, Xc, bgc, fc, lgc, dpc
+                ds, dy, dzl, dzu, a_z = dsc, dyc, dzlc, dzuc, azc
+                alpha = a_max = amc
         first = False
         if verdict:
             break
         alpha *= 0.5
-    if not verdict:
-        return IT_LINE_SEARCH, x, r, X, bg
     if verdict == 1:
         k = st_[S_NFILT]
         filt[k, 0] = (1 - kc[K_GAMMA_THETA]) * theta
         filt[k, 1] = phi - kc[K_GAMMA_PHI] * theta
         st_[S_NFILT] = k + 1
-    # accept (ipm.accept)
+    return verdict, xt, rt, Xt, bgt, ft, lg, dp, ds, dy, dzl, dzu, a_z, a_max, alpha
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _accept(s, sl, su, y, zl, zu, ds, dy, dzl, dzu, a_z, a_max, alpha, verdict, ft, lg, dp,
+            hasl, hasu, fs, st_, refs, total, kc):  # pragma: no cover - compiled
+    """ipm.accept, and the free mode's record of the iteration's KKT error."""
     fs[F_F] = ft
     fs[F_LOGSUM] = lg
     fs[F_DAMPSUM] = dp
@@ -1249,7 +1248,7 @@ def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, sp, hasl, hasu, onlyl
     fs[F_AMAX] = a_max
     fs[F_AZ] = a_z
     st_[S_VERDICT] = verdict
-    row_accept(s, ds, alpha, y, dy, zl, dzl, zu, dzu, a_z, hasl, hasu, mu,
+    row_accept(s, ds, alpha, y, dy, zl, dzl, zu, dzu, a_z, hasl, hasu, fs[F_MU],
                kc[K_KAPPA_SIGMA], sl, su)
     if st_[S_FREE]:
         k = st_[S_NREFS]
@@ -1260,4 +1259,48 @@ def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, sp, hasl, hasu, onlyl
             for i in range(refs.size - 1):
                 refs[i] = refs[i + 1]
             refs[refs.size - 1] = total
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, sp, hasl, hasu, onlyl, onlyu, x,
+                   r, X, bg, s, sl, su, y, zl, zu, fs, st_, refs, filt, tol, acc_tol,
+                   acc_iter, kc):  # pragma: no cover - compiled
+    """One iteration (see above): (outcome IT_*, x, rows, point states, Gauss b) with the
+    iterate's arrays s, sl, su, y, zl, zu updated in place and its scalars in fs; at
+    IT_OPTIMAL and IT_LINE_SEARCH the iterate is the one this call began with (its KKT
+    errors in fs)."""
+    gr, gf, gh, rd, rd_max, gr_lin, g, iG, iH, coef = _linearize(
+        colE, SE, colG, SG, wG, C, sq, X, bg, y, n, sp)
+    rp = r - s
+    _kkt_into(fs, y, zl, zu, sl, su, r, s, hasl, hasu, m, rd_max, kc)
+    total = fs[F_TOTAL]
+    st_[S_ACC] = st_[S_ACC] + 1 if total <= acc_tol else 0
+    if total <= tol or st_[S_ACC] >= acc_iter:
+        return IT_OPTIMAL, x, r, X, bg
+    _update_barrier(fs, st_, refs, filt, y, zl, zu, sl, su, r, s, hasl, hasu, acc_tol, kc)
+    sig, il, iu = row_sigma(zl, zu, sl, su, hasl, hasu)
+    ab = _band(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gh, n, sp, gr_lin, g, iG, iH,
+               coef)
+    cb, delta, ok = band_factor(ab, fs[F_DELTA_LAST], kc[K_D0], kc[K_DMIN], kc[K_DMAX],
+                                kc[K_KMINUS], kc[K_KPLUS], kc[K_KPLUS_FIRST])
+    if not ok:
+        return IT_INERTIA, x, r, X, bg
+    fs[F_DELTA] = delta
+    if delta != 0.0:
+        fs[F_DELTA_LAST] = delta
+    dx, jdc = _direction(colE, SE, colG, SG, E, gr, cb, gf, sig, rp, il, iu, onlyl, onlyu, sl,
+                         su, zl, zu, hasl, hasu, fs, st_, filt, total, kc)
+    mu = fs[F_MU]
+    tau = max(kc[K_TAU_MIN], 1.0 - mu)
+    ds, dy, dzl, dzu, a_max, a_z, gbar = row_recover(jdc, rp, sig, y, sl, su, il, iu, zl, zu,
+                                                     hasl, hasu, onlyl, onlyu, mu,
+                                                     kc[K_KAPPA_D], tau)
+    verdict, xt, rt, Xt, bgt, ft, lg, dp, ds, dy, dzl, dzu, a_z, a_max, alpha = _line_search(
+        colE, SE, colG, SG, wG, C, sq, m, E, sp, hasl, hasu, onlyl, onlyu, x, r, X, bg, s, sl,
+        su, y, zl, zu, gr, cb, gf, sig, rp, il, iu, tau, dx, ds, dy, dzl, dzu, a_max, a_z,
+        gbar, fs, st_, filt, kc)
+    if not verdict:
+        return IT_LINE_SEARCH, x, r, X, bg
+    _accept(s, sl, su, y, zl, zu, ds, dy, dzl, dzu, a_z, a_max, alpha, verdict, ft, lg, dp,
+            hasl, hasu, fs, st_, refs, total, kc)
     return IT_CONTINUE, xt, rt, Xt, bgt
