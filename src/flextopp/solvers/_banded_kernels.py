@@ -919,7 +919,7 @@ def spring_blocks(ys, ss, idx, grad, iG, iH, coef):  # pragma: no cover - compil
 
 # ------------------------------------------------- an iteration of the main NLP, whole
 # One call of main_iteration is one iteration of flextopp.solvers.ipm's method on the main
-# NLP of a robot with linear springs (no spring rows), from the linearisation to the
+# NLP (with the rows of closed-form spring laws, below), from the linearisation to the
 # accepted step: the same steps as ipm._loop's, in the same order, with the same arithmetic
 # (strict IEEE operations in the order written, as everywhere in this module, so that the
 # iterates are those of the Python loop to the last bit).  What stays in Python is the

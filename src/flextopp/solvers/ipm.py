@@ -632,9 +632,10 @@ _MAIN_ITERATION: Callable[..., tuple] = K.main_iteration
 def _compiled_loop(nlp: Any, rows: tuple, it: Iterate, bar: Barrier, tol: float,
                    o: IpmOptions, budget: Budget) -> Exit:
     """The loop of :func:`_loop` for an NLP whose iteration is one compiled call
-    (``nlp.compiled_rows()``: the main NLP without spring rows; no stop or stationarity
-    test, not verbose): K.main_iteration runs steps 1-5 of the module docstring, the same
-    arithmetic in the same order; the budget and the exits stay here."""
+    (``nlp.compiled_rows()``: the main NLP, with the rows of closed-form spring laws; no
+    stop or stationarity test): K.main_iteration runs steps 1-5 of the module docstring,
+    the same arithmetic in the same order; the budget, the exits and the verbose lines stay
+    here."""
     fs = np.zeros(K.F_SIZE)
     st = np.zeros(K.S_SIZE, dtype=np.int64)
     fs[K.F_F], fs[K.F_LOGSUM], fs[K.F_DAMPSUM] = it.f, it.logsum, it.dampsum
@@ -661,7 +662,8 @@ def _compiled_loop(nlp: Any, rows: tuple, it: Iterate, bar: Barrier, tol: float,
                 return Exit(limit, budget.last, f"{limit.value} after {budget.iterations} "
                             "iterations")
             budget.last = nlp.c_of(x)
-            before = (fs[K.F_F], fs[K.F_MU], st[K.S_FREE], fs[K.F_DELTA])
+            before = (fs[K.F_F], fs[K.F_MU], st[K.S_FREE], fs[K.F_DELTA]) if o.verbose \
+                else ()
             code, xn, rn, Xn, bgn = _MAIN_ITERATION(
                 *rows, x, r, X, bg, it.s, it.sl, it.su, it.y, it.zl, it.zu, fs, st, refs,
                 filt, tol, o.acceptable_tol, o.acceptable_iter, _CONSTANTS)
