@@ -90,15 +90,31 @@ def test_the_command_line_simulates_with_replanning():
     out = subprocess.run([sys.executable, "-m", "flextopp", "simulate", "--robot", "qb-2dof",
                           "--method", "ed", "--replan", "20"], capture_output=True, text=True,
                          timeout=300)
-    # exit 5 (an executed bound exceeded): each re-plan fixes s and its first three time
-    # derivatives at its start, not the fourth, so the motor torque's feed-forward jumps at
-    # every switch (by up to 4 % of its bound here) and the loop's answer peaks at 1.0047
-    # (docs/method.md §12); 0 once it does not
-    assert out.returncode in (0, 5), out.stderr
+    # the exact model, each re-plan's references taking over without a step (bumpless):
+    # the executed peaks are the plan's, 1.0000 torque and 1.0003 velocity measured, inside
+    # the dense contract of 1e-3, so exit 0 (5 would be an executed bound exceeded)
+    assert out.returncode == 0, out.stdout + out.stderr
     assert "12 re-plans, latency median" in out.stdout
-    if out.returncode == 5:
-        assert "the executed motor_torque peaks at" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_the_command_line_holds_the_bounds_with_a_stiffness_error_by_a_margin():
+    base = [sys.executable, "-m", "flextopp", "simulate", "--robot", "qb-2dof", "--method",
+            "ed", "--stiffness-error", "5", "--replan", "20"]
+    held = subprocess.run(base + ["--replan-margin", "3"], capture_output=True, text=True,
+                          timeout=300)
+    assert held.returncode == 0, held.stdout + held.stderr
+    assert "exceeds its bound" not in held.stdout
+    # the references stepping at each re-plan: the PD loop's answer to the step exceeds the
+    # torque bound even with the margin (1.052 measured), exit 5 with the peak named
+    step = subprocess.run(base + ["--replan-margin", "3", "--handover", "at_once"],
+                          capture_output=True, text=True, timeout=300)
+    assert step.returncode == 5, step.stdout + step.stderr
+    assert "the executed motor_torque peaks at" in step.stderr
+    bad = subprocess.run(base + ["--replan-margin", "70"], capture_output=True, text=True,
+                         timeout=300)
+    assert bad.returncode == 2 and "simulation.replan_margin" in bad.stderr
+    assert "Traceback" not in bad.stderr + step.stderr + held.stderr
 
 
 def test_replan_is_the_function_after_its_module_is_imported():
@@ -222,3 +238,87 @@ def test_a_replan_with_a_lower_bound_is_certified(case):
     r = replan(small, small.state_at(0.3 * small.duration),
                options=replace(small.options, accuracy=False, bound=True))
     assert r.certificate is not None and r.lower_bound <= r.duration * (1 + 1e-9)
+
+
+def _narrowed(case, m):
+    b = case.bounds
+    return ft.Bounds(**{k: getattr(b, k) for k in ("link_velocity", "link_acceleration",
+                                                   "motor_angle", "elastic_deflection")},
+                     motor_velocity=b.motor_velocity.upper * (1 - m),
+                     motor_torque=b.motor_torque.upper * (1 - m))
+
+
+def test_a_margin_is_the_plan_of_the_narrowed_bounds(case, base):
+    # a state where neither motor bound is within 3 % of active: the margin only narrows
+    m = 0.03
+    t = next(t for t in np.arange(0.05, 0.6, 0.01)
+             if np.all(np.abs(base.at_time(np.array([t])).signals["motor_velocity"][0])
+                       < 0.96 * case.bounds.motor_velocity.upper))
+    st = base.state_at(float(t))
+    r = replan(base, st, margin=m)
+    assert r.status is ft.Status.OPTIMAL and "margin kept: motor_torque 3 %" in r.message
+    assert "widened" not in r.message
+    assert r.bounds is base.bounds                  # the bounds given, not the narrowed
+    # the same rest of the path from the same state with the bounds narrowed by hand, on a
+    # fresh grid: the two discretisations agree to ~1e-4 (measured 2.5e-5..6.7e-5 between a
+    # re-plan on its plan's points and a fresh grid of the rest, docs/method.md §12)
+    fresh = ft.plan(case.robot, case.path, _narrowed(case, m), "ed", start=st,
+                    options=ft.PlanOptions(grid=base.grid, accuracy=False))
+    assert r.duration == pytest.approx(fresh.duration, rel=2e-4)
+    # narrower bounds cannot be faster (Bellman: the rest of the plan is optimal)
+    assert t + r.duration > base.duration * (1 + 1e-4)
+    sig = r.sample(20000).signals
+    for q in ("motor_torque", "motor_velocity"):
+        assert np.abs(sig[q]).max() <= (1 - m) * getattr(case.bounds, q).upper.max() \
+            * (1 + r.dense_tolerance)
+
+
+def test_a_state_beyond_a_narrowed_bound_returns_inside_it(case, base):
+    from flextopp.replanning import RECOVERY
+    m = 0.03
+    # t = 0.3 s: joint J2's motor velocity is on its bound (3 rad/s), beyond 0.97 * 3
+    st = base.state_at(0.3)
+    v0 = base.at_time(np.array([0.3])).signals["motor_velocity"][0]
+    assert abs(v0[1]) > (1 - m) * 3.0
+    r = replan(base, st, margin=m)
+    assert r.status is ft.Status.OPTIMAL, r.message
+    assert "widened at the start for J2" in r.message
+    smp = r.sample(20000)
+    v = smp.signals["motor_velocity"]
+    # it starts at the state's own velocity (the dense contract's 1e-3 of the bound) ...
+    assert v[0] == pytest.approx(v0, abs=3e-3)
+    # ... never past the bound given, and is inside the narrowed bound once the motion has
+    # covered what it does in RECOVERY at the start's speed (2 * RECOVERY: the speed changes)
+    assert np.abs(v).max() <= 3.0 * (1 + r.dense_tolerance)
+    later = smp.t >= 2 * RECOVERY
+    assert np.abs(v[later]).max() <= (1 - m) * 3.0 * (1 + r.dense_tolerance)
+
+
+def test_margin_errors_are_typed(base):
+    for bad, field in ((0.7, "margin.motor_torque"), ({"link_snap": 0.1}, "margin.link_snap"),
+                       ({"motor_tork": 0.1}, "margin"), ({"motor_torque": "x"},
+                                                         "margin.motor_torque")):
+        with pytest.raises(ft.InvalidInputError, match=field.replace(".", r"\.")):
+            replan(base, base.state_at(0.2), margin=bad)
+    with pytest.raises(ft.InvalidInputError, match="replan_margin"):
+        ft.simulate(base, ft.SimulationOptions(replan_rate=20.0, replan_margin=0.6))
+    with pytest.raises(ft.InvalidInputError, match="replan_handover"):
+        ft.simulate(base, ft.SimulationOptions(replan_rate=20.0, replan_handover="blend"))
+
+
+def test_replanning_holds_the_bounds_a_stiffness_error_breaks_open_loop(base):
+    tol = base.dense_tolerance
+    err = dict(stiffness_error=0.05)
+    open_loop = ft.simulate(base, ft.SimulationOptions(**err))
+    # open loop the PD loop's answer to the stiffer springs exceeds the torque bound
+    # (1.0066 measured)
+    assert open_loop.peaks["motor_torque"] > 1 + tol
+    held = ft.simulate(base, ft.SimulationOptions(**err, replan_rate=20.0, replan_margin=0.03))
+    assert held.replan_failures == 0
+    assert not held.exceeded, held.peaks          # torque 1.0000, velocity 0.9999 measured
+    # the re-plans follow the path closer than the open loop (8.6e-3 against 1.6e-2 rad)
+    assert held.tracking_error < open_loop.tracking_error
+    # without the margin every bang-bang phase leaves the loop no headroom (1.021 measured,
+    # and states measured beyond a bound cannot be re-planned from)
+    bare = ft.simulate(base, ft.SimulationOptions(**err, replan_rate=20.0))
+    assert bare.exceeded

@@ -44,6 +44,9 @@ logger = logging.getLogger("flextopp")
 #: rad: the link counts as arrived once it stays this close to the goal
 SETTLE_TOL = 1e-3
 
+#: how a re-plan's references take over from the references in force
+HANDOVERS = ("bumpless", "at_once")
+
 __all__ = ["SimulationOptions", "SimulationResult", "simulate", "locked_motor_energy"]
 
 
@@ -71,6 +74,12 @@ class SimulationOptions:
     replan_rate: float | None = None
     #: the re-plan's projection of the measured state (:data:`flextopp.replanning.REPLAN_TOLERANCE`)
     replan_tolerance: float = 0.05
+    #: the fraction of the motor torque and velocity bounds each re-plan keeps free for the
+    #: PD loop (:func:`flextopp.replan`'s ``margin``; a number, or one per quantity)
+    replan_margin: float | dict[str, float] = 0.0
+    #: how a re-plan's references take over: "bumpless" (offset to start where the
+    #: references in force are, :class:`_Bumpless`) or "at_once" (they step)
+    replan_handover: str = "bumpless"
 
     def validated(self) -> "SimulationOptions":
         for name in ("control_rate", "bandwidth_hz", "damping_ratio"):
@@ -87,6 +96,16 @@ class SimulationOptions:
                                                  and 0 < self.replan_rate <= self.control_rate):
             raise InvalidInputError("simulation.replan_rate", "must be a positive rate up "
                                     "to the control rate (Hz)", value=self.replan_rate)
+        margins = (self.replan_margin.items() if isinstance(self.replan_margin, dict)
+                   else (("", self.replan_margin),))
+        for key, v in margins:
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and 0 <= v < 0.5):
+                raise InvalidInputError("simulation.replan_margin" + (f".{key}" if key else ""),
+                                        "must be a fraction in [0, 0.5) of the bound's width",
+                                        value=v)
+        if self.replan_handover not in HANDOVERS:
+            raise InvalidInputError("simulation.replan_handover", f"expected one of "
+                                    f"{list(HANDOVERS)}", value=self.replan_handover)
         if not (np.isfinite(self.replan_tolerance) and 0 < self.replan_tolerance < 1):
             raise InvalidInputError("simulation.replan_tolerance", "must be in (0, 1)",
                                     value=self.replan_tolerance)
@@ -213,15 +232,81 @@ class _Controller:
     kd: np.ndarray
     limit: np.ndarray | None
 
-    def __call__(self, tt: float, x: np.ndarray) -> np.ndarray:
-        m = self.kp.size                  # motors; the state's motor part is its last 2 m
+    def reference(self, tt: float) -> np.ndarray:
+        """(theta, theta_dot, tau_ff) at the controller's time tt, one row of 3 m."""
         t_ref, R = self.t_ref, self.R
         j = min(int(np.searchsorted(t_ref, tt, side="right")) - 1, len(t_ref) - 2)
         w_ = (tt - t_ref[j]) / (t_ref[j + 1] - t_ref[j])
-        r = (1 - w_) * R[j] + w_ * R[j + 1]
-        th, thd = x[-2 * m:-m], x[-m:]
-        tau = r[2 * m:] + self.kp * (r[:m] - th) + self.kd * (r[m:2 * m] - thd)
-        return tau if self.limit is None else np.clip(tau, -self.limit, self.limit)
+        return (1 - w_) * R[j] + w_ * R[j + 1]
+
+    def __call__(self, tt: float, x: np.ndarray) -> np.ndarray:
+        return _pd(self, self.reference(tt), x)
+
+
+def _pd(c: "_Controller | _Bumpless", r: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The motor torques of the PD loop with feed-forward on the reference row r."""
+    m = c.kp.size                     # motors; the state's motor part is its last 2 m
+    th, thd = x[-2 * m:-m], x[-m:]
+    tau = r[2 * m:] + c.kp * (r[:m] - th) + c.kd * (r[m:2 * m] - thd)
+    return tau if c.limit is None else np.clip(tau, -c.limit, c.limit)
+
+
+#: s: the time constant over which a bumpless hand-over's velocity offset fades
+HANDOVER_VELOCITY_TIME = 0.02
+#: s: after the planned end, the time over which its angle offset goes (a C1 smoothstep)
+HANDOVER_END_TIME = 0.1
+
+
+@dataclass(frozen=True)
+class _Bumpless:
+    """A re-plan's references taking over from the references in force without a step
+    (``SimulationOptions.replan_handover = "bumpless"``): the new motor angles and velocities
+    plus the offsets e0, v0 that make them start where the references in force are at the
+    hand-over. The velocity offset fades with the time constant HANDOVER_VELOCITY_TIME (its
+    integral is added to the angle, so the two stay consistent); the angle offset is held
+    to the new plan's end (a re-plan starts from the path point of a measured link that lies
+    off the path by the model's error: putting it back at once would ask the motors for a
+    step), then goes over HANDOVER_END_TIME at rest. The feed-forward is the new plan's."""
+
+    new: _Controller
+    e0: np.ndarray
+    v0: np.ndarray
+    t_end: float                  #: s, the new plan's duration
+
+    @property
+    def kp(self) -> np.ndarray:
+        return self.new.kp
+
+    @property
+    def kd(self) -> np.ndarray:
+        return self.new.kd
+
+    @property
+    def limit(self) -> np.ndarray | None:
+        return self.new.limit
+
+    def offset(self, tt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The angle and velocity offsets at the new controller's time tt."""
+        tau = HANDOVER_VELOCITY_TIME
+        t = min(max(tt, 0.0), self.t_end)
+        g = np.exp(-t / tau)
+        e, v = self.e0 + self.v0 * tau * (1.0 - g), self.v0 * g
+        if tt <= self.t_end:
+            return e, v
+        x = min((tt - self.t_end) / HANDOVER_END_TIME, 1.0)
+        return (e * (1.0 - x * x * (3.0 - 2.0 * x)),
+                -e * 6.0 * x * (1.0 - x) / HANDOVER_END_TIME)
+
+    def reference(self, tt: float) -> np.ndarray:
+        r = self.new.reference(tt).copy()
+        m = self.kp.size
+        e, v = self.offset(tt)
+        r[:m] += e
+        r[m:2 * m] += v
+        return r
+
+    def __call__(self, tt: float, x: np.ndarray) -> np.ndarray:
+        return _pd(self, self.reference(tt), x)
 
 
 def _motor_references(robot: Robot, springs: tuple[Spring, ...], theta: np.ndarray,
@@ -298,7 +383,7 @@ def _controller(plan: Plan, ref: SampledTrajectory, opts: SimulationOptions,
                        kd=2 * opts.damping_ratio * B * w, limit=lim)
 
 
-def _integrate(plant: _Plant, control: _Controller, x: np.ndarray, steps: int,
+def _integrate(plant: _Plant, control: "_Controller | _Bumpless", x: np.ndarray, steps: int,
                opts: SimulationOptions, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Classical RK4 with ``opts.substeps`` sub-steps per control period; the states and the
     applied motor torques at the control instants (the controller's time from ``t0``)."""
@@ -355,7 +440,8 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
     chunk = max(1, int(round(opts.control_rate / opts.replan_rate)))
     n, m = plant.n, plant.m
     cur, cur_ref, since = plan, ref, 0       # the plan in force, from control step `since`
-    control = _controller(cur, cur_ref, opts, plant)
+    control: _Controller | _Bumpless = _controller(cur, cur_ref, opts, plant)
+    old_since = 0
     Xs: list[np.ndarray] = [x[None, :]]
     TAUs: list[np.ndarray] = []
     pieces: list[tuple[SampledTrajectory, int, int | None]] = []
@@ -380,7 +466,8 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
         state = RobotState(q=q, q_dot=qd, theta=x[2 * n:2 * n + m], theta_dot=x[2 * n + m:])
         t_wall = time.perf_counter()
         try:
-            new = replan(cur, state, tolerance=opts.replan_tolerance)
+            new = replan(cur, state, tolerance=opts.replan_tolerance,
+                         margin=opts.replan_margin)
         except Exception as exc:     # any failure of one re-plan: the plan before goes on
             logger.info("re-plan at t = %.4f s failed: %s: %s", k * dt, type(exc).__name__, exc)
             new = None
@@ -389,9 +476,16 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
             failures += 1
             continue
         pieces.append((cur_ref, since, k))
+        old_since = since
         cur, since = new, k
         cur_ref = cur.sample(opts.control_rate)
-        control = _controller(cur, cur_ref, opts, plant)
+        fresh = _controller(cur, cur_ref, opts, plant)
+        if opts.replan_handover == "bumpless":
+            r_old, r_new = control.reference((k - old_since) * dt), fresh.reference(0.0)
+            control = _Bumpless(fresh, r_old[:m] - r_new[:m], r_old[m:2 * m] - r_new[m:2 * m],
+                                cur.duration)
+        else:
+            control = fresh
     pieces.append((cur_ref, since, None))
     t_ref, s_ref, q_ref = [], [], []
     for r, a, e in pieces:                      # each plan's samples while it was in force

@@ -153,7 +153,9 @@ def _sim_options(args: argparse.Namespace) -> SimulationOptions:
                              stiffness_error=args.stiffness_error / 100.0,
                              inertia_error=args.inertia_error / 100.0,
                              torque_limit=args.torque_limit,
-                             replan_rate=getattr(args, "replan", None))
+                             replan_rate=getattr(args, "replan", None),
+                             replan_margin=getattr(args, "replan_margin", 0.0) / 100.0,
+                             replan_handover=getattr(args, "handover", "bumpless"))
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -229,6 +231,12 @@ def _add_sim_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--replan", type=float, default=None, metavar="HZ",
                    help="re-plan the rest of the motion from the measured state HZ times a "
                    "second (flextopp.replan; default: open loop)")
+    g.add_argument("--replan-margin", type=float, default=0.0, metavar="PERCENT",
+                   help="each re-plan keeps PERCENT of the motor torque and velocity bounds "
+                   "free for the PD loop (default 0)")
+    g.add_argument("--handover", choices=("bumpless", "at_once"), default="bumpless",
+                   help="how a re-plan's references take over: offset to start where the "
+                   "references in force are (bumpless, default) or with a step (at_once)")
 
 
 def _grid_arg(text: str) -> int | str:
