@@ -71,22 +71,32 @@ def main(states: int = 20) -> None:
                 f"{max(bell['s'], default=float('nan')):.1e} / "
                 f"{max(bell['b'], default=float('nan')):.1e} | {on_points} of {states} |")
         lines += ["", "## In the simulated loop (qb-2dof ED, re-planning at 20 Hz)", "",
+                  "Peaks are executed |x| / bound (the dense contract: 1.001); margin: the "
+                  "fraction of the motor torque and velocity bounds each re-plan keeps free "
+                  "for the PD loop; hand-over: how a re-plan's references take over.", "",
                   "| plant | re-planned | motor torque peak | motor velocity peak | tracking "
-                  "[rad] | settled | re-plans (failed) | latency median, p99 [ms] |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "[rad] | settled | planned T [s] | re-plans (failed) | latency median, "
+                  "p99 [ms] |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         c = ft.load_case("qb-2dof")
         p = ft.plan(c.robot, c.path, c.bounds, "ed")
+        loops = [(None, 0.0, "bumpless"), (20.0, 0.0, "at_once"), (20.0, 0.0, "bumpless"),
+                 (20.0, 0.03, "at_once"), (20.0, 0.03, "bumpless")]
         for err in (0.0, 0.05):
-            for rate in (None, 20.0):
-                r = ft.simulate(p, ft.SimulationOptions(stiffness_error=err, replan_rate=rate))
+            for rate, margin, handover in loops:
+                r = ft.simulate(p, ft.SimulationOptions(stiffness_error=err, replan_rate=rate,
+                                                        replan_margin=margin,
+                                                        replan_handover=handover))
                 lat_s = list(r.replan_seconds)
                 lt = (f"{1e3 * statistics.median(lat_s):.1f}, {1e3 * _p(lat_s, 0.99):.1f}"
                       if lat_s else "-")
+                how = (f"20 Hz, margin {100 * margin:g} %, {handover}" if rate else
+                       "open loop")
                 lines.append(
-                    f"| stiffness {100 * err:+.0f} % | {'20 Hz' if rate else 'open loop'} | "
+                    f"| stiffness {100 * err:+.0f} % | {how} | "
                     f"{r.peaks['motor_torque']:.4f} | {r.peaks['motor_velocity']:.4f} | "
-                    f"{r.tracking_error:.2e} | {r.settled} | {len(lat_s)} "
-                    f"({r.replan_failures}) | {lt} |")
+                    f"{r.tracking_error:.2e} | {r.settled} | {r.planned_duration:.4f} | "
+                    f"{len(lat_s)} ({r.replan_failures}) | {lt} |")
     write_section("replan", lines)
 
 

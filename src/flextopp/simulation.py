@@ -431,8 +431,9 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
                opts: SimulationOptions) -> _Executed:
     """Run the plan, re-planning the rest of the motion from the measured state every
     1 / replan_rate s (:func:`flextopp.replanning.replan`) while more than two re-plan periods
-    of it are left; each new plan's references take over at once (its latency reported,
-    not simulated)."""
+    of it are left (with a margin, first at t = 0: the loop's own plan keeps it from the
+    start); each new plan's references take over at once or bumpless
+    (``replan_handover``), its latency reported, not simulated."""
     from .replanning import replan
     from .path.states import RobotState
     dt = 1.0 / opts.control_rate
@@ -447,6 +448,21 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
     pieces: list[tuple[SampledTrajectory, int, int | None]] = []
     seconds: list[float] = []
     failures = k = 0
+    margin = opts.replan_margin
+    if any(v > 0 for v in (margin.values() if isinstance(margin, dict) else (margin,))):
+        # the loop's own first plan: the plan's motion with the margin kept from its start
+        t_wall = time.perf_counter()
+        try:
+            first: Plan | None = replan(plan, plan.state_at(0.0), margin=margin)
+        except Exception as exc:     # (as any re-plan: the plan given goes on)
+            logger.info("re-plan at t = 0 failed: %s: %s", type(exc).__name__, exc)
+            first = None
+        seconds.append(time.perf_counter() - t_wall)
+        if first is None or first.b is None or first.status.value != "optimal":
+            failures += 1
+        else:
+            cur, cur_ref = first, first.sample(opts.control_rate)
+            control = _controller(cur, cur_ref, opts, plant)
     while True:
         left = since * dt + cur.duration - k * dt      # planned time left
         active = left > 2.0 / opts.replan_rate
