@@ -330,16 +330,19 @@ def test_replan_reports_its_verification_in_s_of_the_path_given(get_case, get_pl
                 options=ft.PlanOptions(accuracy=False))
     assert a.status is ft.Status.OPTIMAL and a.span[0] == st.s > 0.5
     again = a.verify()
+    # s0 + L s computed in two places, and the plan's own check reads its plan's dense
+    # dynamics rescaled after the first intervals where the fresh one projects them again
+    # (the same points; the dynamics' differences of ~1e-9 relative move a located peak by
+    # ~1e-14 in s, 4.4e-15 measured): atol 1e-10 on s <= 1
     for k, w in a.verification.where_s.items():
-        # s0 + L s computed in two places: equal to round-off (atol 1e-15 on s <= 1)
-        np.testing.assert_allclose(w, again.where_s[k], rtol=0, atol=1e-15, err_msg=k)
+        np.testing.assert_allclose(w, again.where_s[k], rtol=0, atol=1e-10, err_msg=k)
         assert np.all(w >= st.s)
     # the same points and values: the ranges equal, up to the round-off of the two maps
     for k, runs in a.verification.active.items():
         assert [len(r) for r in runs] == [len(r) for r in again.active[k]], k
         for r1, r2 in zip(runs, again.active[k]):
             np.testing.assert_allclose(np.array(r1, float).ravel(),
-                                       np.array(r2, float).ravel(), rtol=0, atol=1e-15)
+                                       np.array(r2, float).ravel(), rtol=0, atol=1e-10)
 
 
 def test_remainder_problem_rows_come_from_its_own_path(get_case, get_plan):

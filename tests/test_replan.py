@@ -325,3 +325,32 @@ def test_replanning_holds_the_bounds_a_stiffness_error_breaks_open_loop(base):
     # and states measured beyond a bound cannot be re-planned from)
     bare = ft.simulate(base, ft.SimulationOptions(**err, replan_rate=20.0))
     assert bare.exceeded
+
+
+def test_a_replans_dense_check_takes_over_its_plans_dynamics(base):
+    from flextopp.verify import dense_sampling
+    r = replan(base, base.state_at(0.3))
+    assert "remainder" in r.message and base.seed is not None and r.seed is not None
+    tr = r.seed.tr                      # the remainder's transcription: its grid and path
+    args = (tr.grid, tr.robot, tr.path, tr.bounds, r.constrained)
+    taken = dense_sampling(*args, reuse=(base.seed.dense, tr.path.x_t))
+    fresh = dense_sampling(*args)
+    assert np.array_equal(taken.u, fresh.u)
+    # the same points of the path (after the first intervals, whose points are not the
+    # plan's): the plan's dynamics rescaled are the dynamics projected afresh, up to the
+    # sampled differences' truncation (~1e-9 relative, core/dynamics.py) and round-off
+    for f_t, f_f in zip(taken.forms, fresh.forms):
+        scale = np.abs(f_f.coeffs).max()
+        np.testing.assert_allclose(f_t.coeffs, f_f.coeffs, rtol=0, atol=1e-8 * scale)
+    # most of them taken over, not projected: the first five intervals (24 points each
+    # against the plan's 6 there) and the state's are the fresh ones
+    old = base.seed.dense
+    u = 1.0 - tr.path.x_t * (1.0 - taken.u)
+    j = np.searchsorted(old.u, u - 1e-12)
+    own = (j < old.u.size) & (np.abs(old.u[np.minimum(j, old.u.size - 1)] - u) <= 1e-12)
+    assert own.mean() > 0.8
+    # past the last point of its own (and two more) a point's gravity torque is its plan's,
+    # to the bit (g carries no derivative of the coordinate, so it is not rescaled)
+    tail = np.arange(u.size) > np.flatnonzero(~own).max() + 2
+    assert tail.mean() > 0.7
+    assert np.array_equal(taken.pd.g[tail], old.pd.g[j[tail]])

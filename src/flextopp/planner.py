@@ -78,22 +78,27 @@ class _Solved:
     status: Status
     effort: Effort                         #: of every solve, the refinements' too
     dense: Resampling | None
+    #: the dense sampling of the grid the solves ran on (what a seed keeps of it)
+    sampled: DenseSampling | None = None
 
 
 class Seed:
     """What a re-plan from a state of a plan starts from (:attr:`Plan.seed`): the
     transcription the plan's final solve ran on (its refinement's points included), that
-    solve's time scale and the banded solver's final iterate."""
+    solve's time scale, the banded solver's final iterate, and the dense sampling of its
+    grid (a re-plan's verification takes over its dynamics after the first intervals)."""
 
-    __slots__ = ("tr", "warm", "scale")
+    __slots__ = ("tr", "warm", "scale", "dense")
 
-    def __init__(self, tr: Transcription, warm: Any, scale: float) -> None:
-        self.tr, self.warm, self.scale = tr, warm, scale
+    def __init__(self, tr: Transcription, warm: Any, scale: float,
+                 dense: DenseSampling | None = None) -> None:
+        self.tr, self.warm, self.scale, self.dense = tr, warm, scale, dense
 
 
 def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
                    z0: np.ndarray | None = None, warm0: object | None = None,
-                   fallback: bool = True) -> _Solved:
+                   fallback: bool = True,
+                   dense_from: tuple[DenseSampling, float] | None = None) -> _Solved:
     """Solve from the constant start (or ``z0``: a re-plan on the remainder of the plan its
     start state was sampled from starts from that plan's motion); while the dense
     resampling of the solution exceeds a bound by more than REFINE_SHARE of the dense
@@ -102,7 +107,9 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
     banded solver's re-solve starts warm, from its own final iterate (multipliers and slacks
     of the rows it shares with the previous NLP, docs/method.md §9); ``warm0``: the first
     solve's warm start (a re-plan's, :class:`MappedWarm`); ``fallback``: IPOPT after a
-    banded solver that gave up (see :func:`_local_solve`)."""
+    banded solver that gave up (see :func:`_local_solve`); ``dense_from``: the dense
+    sampling of the plan this is the remainder of, and x_t (its dynamics taken over,
+    :func:`flextopp.verify.dense_sampling`)."""
     opts, grid = tr.options, tr.grid
     base = tr
     scale = tr.time_scale()
@@ -122,7 +129,8 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
         warm = sol.warm
         if sampled is None:
             sampled = dense_sampling(grid, tr.robot, tr.path, tr.bounds, constrained,
-                                     tr.path_constraints)
+                                     tr.path_constraints,
+                                     reuse=dense_from)
         dense = resample_dense(PiecewiseQuartic(grid, z), tr.robot, tr.path, tr.bounds,
                                constrained, sampled, tr.path_constraints)
         ud, worst = dense.u, dense.worst
@@ -138,7 +146,7 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
         sol = replace(sol, message=f"{sol.message}; after {it} refinement(s) of the constraint "
                       "sampling on this grid, whose first solution exceeded a bound between "
                       "its points: a finer grid may be feasible")
-    return _Solved(tr, base, sol, status, effort, dense)
+    return _Solved(tr, base, sol, status, effort, dense, sampled)
 
 
 def _local_solve(tr: Transcription, z0: np.ndarray, scale: float,
@@ -565,11 +573,16 @@ def _from_seed(tr: Transcription, constrained: tuple[Quantity, ...]
         return None, Effort()
     from .solvers.banded import MappedWarm       # (the banded solver's own warm start)
     rem_tr, z0, point_of = rem
-    k_new = rem_tr.time_scale()
     x_t = float(getattr(rem_tr.path, "x_t"))
+    # the plan's own unit of b: b = s_dot^2 in v is b(u) / x_t^2, so in the unit
+    # seed.scale / x_t^2 the plan's motion has its scaled values of before (and there is no
+    # bisection for the remainder's kappa)
+    rem_tr = replace(rem_tr, scale=seed.scale / x_t ** 2)
+    k_new = rem_tr.time_scale()
     warm = MappedWarm(seed.warm, point_of, float(np.sqrt(k_new / seed.scale)),
                       b_ratio=seed.scale / (x_t ** 2 * k_new))
-    solved = _solve_refined(rem_tr, constrained, z0, warm0=warm, fallback=False)
+    solved = _solve_refined(rem_tr, constrained, z0, warm0=warm, fallback=False,
+                            dense_from=None if seed.dense is None else (seed.dense, x_t))
     held = solved.status is Status.OPTIMAL and (
         solved.dense is None
         or float(solved.dense.worst.max()) <= 1.0 + tr.options.dense_tolerance)
@@ -625,7 +638,7 @@ def _seed_of(solved: _Solved) -> Seed | None:
         return None
     tr = solved.tr
     return Seed(replace(tr, start=replace(tr.start, origin=None)), sol.warm,
-                solved.base.time_scale())
+                solved.base.time_scale(), solved.sampled)
 
 
 def _plan_grid(robot: Robot, path: Path, bounds: Bounds, method: Method | str,

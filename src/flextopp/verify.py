@@ -3,7 +3,7 @@ continuous b(u) and fresh path-projected dynamics on a dense resampling."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -14,7 +14,7 @@ from .model.robot import Robot
 from .path import EndClusteredPath
 from .result import PEAK_TOLERANCE, Plan, Verification
 from .core.dynamics import (ProjectedDynamics, path_jet, project_dynamics,
-                            project_dynamics_sampled)
+                            project_dynamics_sampled, rescaled_dynamics, take_dynamics)
 from .core.elastic import SpringForm, evaluate_any, signal_form
 from .core.quantities import LinearForm, needs_dynamics
 from .core.path_constraints import Constraint as PathConstraint
@@ -154,6 +154,9 @@ class DenseSampling:
     upper: np.ndarray
     edges: np.ndarray           #: quantity k's columns are edges[k]:edges[k + 1]
     constrained: np.ndarray     #: (columns,): the column's quantity is constrained
+    #: the projected dynamics (or the path's jet) at ``u``: a re-plan on the remainder of
+    #: this grid takes them over (:func:`dense_sampling`'s ``reuse``)
+    pd: ProjectedDynamics | None = field(default=None, repr=False, compare=False)
 
 
 def _side_by_side(arrays: list[np.ndarray], n: int) -> np.ndarray:
@@ -179,16 +182,53 @@ def _columns(bounded: tuple[Quantity, ...], robot: Robot, bounds: Bounds, pd: Pr
             _side_by_side([hi for _, hi in limits], n))
 
 
+#: a point of a remainder's dense sampling is one of its plan's when the two coordinates
+#: agree to this (the map v -> u is one multiplication and two subtractions in [0, 1])
+SAME_POINT = 1e-12
+
+
+def _reused_dynamics(robot: Robot, path: EndClusteredPath, v: np.ndarray,
+                     old: DenseSampling, x_t: float) -> ProjectedDynamics | None:
+    """The dynamics at the dense points ``v`` of a remainder (u = 1 - x_t (1 - v) in the
+    coordinate of the plan whose dense sampling is ``old``): at the points after the last
+    one that is not among old's, old's dynamics rescaled
+    (:func:`~flextopp.core.dynamics.rescaled_dynamics`); before it, and at two more points
+    (so that the differences of the fresh part see no edge of the old one), projected
+    afresh.  None when old has no dynamics to take over (a preset's coordinate)."""
+    if old.pd is None or old.pd.coord is not None:
+        return None
+    u = 1.0 - x_t * (1.0 - v)
+    j = np.clip(np.searchsorted(old.u, u), 1, old.u.size - 1)
+    near = np.where(np.abs(old.u[j - 1] - u) < np.abs(old.u[j] - u), j - 1, j)
+    match = np.abs(old.u[near] - u) <= SAME_POINT
+    miss = np.flatnonzero(~match)
+    cut = 0 if miss.size == 0 else min(int(miss[-1]) + 3, v.size)
+    if cut == v.size:
+        return None
+    scaled = rescaled_dynamics(take_dynamics(old.pd, old.pd, near[cut:]), x_t, v[cut:])
+    if scaled is None:
+        return None
+    if cut == 0:
+        return scaled
+    fresh = project_dynamics_sampled(robot, path, v[:cut])
+    return take_dynamics(fresh, scaled, np.arange(v.size))
+
+
 def dense_sampling(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bounds,
                    constrained: tuple[Quantity, ...],
-                   extra: tuple[PathConstraint, ...] = ()) -> DenseSampling:
+                   extra: tuple[PathConstraint, ...] = (),
+                   reuse: tuple[DenseSampling, float] | None = None) -> DenseSampling:
     """The :class:`DenseSampling` of ``grid``: only the bounded quantities (all that a
     verification reports) and the user constraints ``extra`` (all constrained); a plan
-    whose bounds are all kinematic needs no dynamics."""
+    whose bounds are all kinematic needs no dynamics.  ``reuse``: the dense sampling of
+    the plan whose remainder this grid is, and x_t (a seeded re-plan): its dynamics are
+    taken over where the points are its own (:func:`_reused_dynamics`)."""
     bounded = tuple(_bounded(bounds, constrained))
     u = _sampling(grid)
-    pd = (project_dynamics_sampled(robot, path, u) if needs_dynamics(bounded)
-          else path_jet(robot, path, u))
+    dyn = needs_dynamics(bounded)
+    pd = None if reuse is None or not dyn else _reused_dynamics(robot, path, u, *reuse)
+    if pd is None:
+        pd = project_dynamics_sampled(robot, path, u) if dyn else path_jet(robot, path, u)
     forms, _, lower, upper = _columns(bounded, robot, bounds, pd, path.phi(u), None, extra)
     widths = [f.width for f in forms]
     keys = tuple(q.value for q in bounded) + tuple(c.name for c in extra)
@@ -198,7 +238,7 @@ def dense_sampling(grid: Grid, robot: Robot, path: EndClusteredPath, bounds: Bou
     return DenseSampling(u=u, bounded=bounded, forms=forms, keys=keys, extra=tuple(extra),
                          lower=lower, upper=upper,
                          edges=np.concatenate([[0], np.cumsum(widths)]).astype(int),
-                         constrained=con)
+                         constrained=con, pd=pd)
 
 
 def _limits(bounds: Bounds, q: Quantity, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

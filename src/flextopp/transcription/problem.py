@@ -203,6 +203,8 @@ class Transcription:
     #: the points are not the grid's own (a re-plan on its plan's points,
     #: :func:`remainder_problem` with ``seed``): a refinement adds its points to them
     own_points: bool = field(default=True, compare=False)
+    #: the unit of b the solvers see, where it is not kappa (:meth:`time_scale`)
+    scale: float | None = field(default=None, compare=False)
     #: applied to the rows after every rebuild of them (:meth:`resample`, :meth:`relaxed`):
     #: a seeded re-plan's start rows (:func:`seeded_start_rows`)
     rows_hook: Callable[["Transcription"], "Transcription"] | None = field(
@@ -296,7 +298,11 @@ class Transcription:
 
     def time_scale(self) -> float:
         """The unit of b in which the solvers see the problem: kappa, so that the scaled
-        b~ = b / kappa is of order one (1 when no constant b is feasible)."""
+        b~ = b / kappa is of order one (1 when no constant b is feasible); or ``scale``
+        where it is given (a seeded re-plan: its plan's unit, in which the plan's own
+        motion has the same scaled values)."""
+        if self.scale is not None:
+            return self.scale
         k = self.kappa()
         return k if k > 0 else 1.0
 
