@@ -136,3 +136,19 @@ def test_more_plan_input_errors(get_case):
         ft.plan(c.robot, c.path, c.bounds, "r", options=ft.PlanOptions(refinements=-1))
     with pytest.raises(InvalidInputError, match="plan.ipopt.*no_such_option"):
         ft.plan(c.robot, c.path, c.bounds, "r", options=ft.PlanOptions(ipopt={"no_such_option": 1}))
+
+
+def test_the_retimings_horner_is_numpys_polynomial_to_the_bit():
+    # the re-timing's maps are evaluated by our Horner loop instead of numpy's Polynomial
+    # call (its per-call domain map and set-up): the same operations in the same order, so
+    # the same values exactly, at every contact order, for ends at rest and in motion
+    from numpy.polynomial import Polynomial
+    from flextopp.path.retiming import _maps
+    x = np.random.default_rng(3).uniform(0.0, 1.0, 2000)
+    for order in (1, 2, 3, 4):
+        for start, end in (((), ()), ((0.3, 0.1), ()), ((), (0.2,)),
+                           ((0.5, -0.2, 0.1), (0.1, 0.3))):
+            derivs, rev = _maps(order, start, end)
+            for h in derivs + [rev]:
+                assert np.array_equal(Polynomial(h.coef)(x), h(x))
+                assert float(Polynomial(h.coef)(0.37)) == h(0.37)

@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import PathError
 from .base import MAX_ORDER, Path, check_s
 
-__all__ = ["EndClusteredPath"]
+__all__ = ["EndClusteredPath", "horner"]
 
 
 class EndClusteredPath:
@@ -97,6 +97,34 @@ class EndClusteredPath:
         return out
 
 
+class _Horner:
+    """A polynomial (coefficients in increasing powers, ``coef``) evaluated by Horner's
+    rule: numpy's ``Polynomial.__call__`` without its domain map and per-call set-up (the
+    same multiplications and additions in the same order, so the same values to the
+    bit; the re-timing is evaluated a hundred times a plan)."""
+
+    __slots__ = ("coef", "_c")
+
+    def __init__(self, coef: np.ndarray) -> None:
+        self.coef = np.asarray(coef, dtype=float)
+        self._c = [float(c) for c in self.coef[::-1]]
+
+    def __call__(self, x: Any) -> Any:
+        c = self._c
+        y = c[0] + x * 0
+        for ci in c[1:]:
+            y = ci + y * x
+        return y
+
+
+def horner(p: Any) -> _Horner:
+    """numpy's polynomial ``p`` as a :class:`_Horner`."""
+    # (the maps are built with numpy's default domain and window, so its call maps x to
+    # 0 + 1 x = x: nothing to reproduce)
+    assert np.array_equal(p.domain, [-1, 1]) and np.array_equal(p.window, [-1, 1])
+    return _Horner(p.coef)
+
+
 @lru_cache(maxsize=64)
 def _maps(order: int, start_poly: tuple[float, ...], end_poly: tuple[float, ...]
           ) -> tuple[list[Any], Any]:
@@ -119,4 +147,4 @@ def _maps(order: int, start_poly: tuple[float, ...], end_poly: tuple[float, ...]
     # phi itself when phi is symmetric
     rev = P([1.0]) - phi(P([1.0, -1.0]))
     rev.coef[0] = 0.0                  # 1 - phi(1) = 0 exactly, not round-off
-    return derivs, (phi if start_poly == end_poly else rev)
+    return [horner(d) for d in derivs], horner(phi if start_poly == end_poly else rev)

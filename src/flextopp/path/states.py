@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import InvalidInputError, PathError
 from .base import MAX_ORDER, Path, check_s
-from .retiming import EndClusteredPath
+from .retiming import EndClusteredPath, horner
 
 __all__ = ["PathState", "RobotState", "SubPath", "REST", "RemainderRetiming"]
 
@@ -182,7 +182,7 @@ class RemainderRetiming(EndClusteredPath):
         self.start_poly, self.end_poly = (), ()
         self.start_speed, self.end_speed = float(phi.deriv()(0.0)), 0.0
         self.start_order, self.end_order = 1, old.end_order
-        self._phi = [phi.deriv(k) if k else phi for k in range(MAX_ORDER + 1)]
-        self._rev = rev
+        self._phi = [horner(phi.deriv(k) if k else phi) for k in range(MAX_ORDER + 1)]
+        self._rev = horner(rev)
         #: where the remainder starts on ``old``: u_t = 1 - x_t
         self.x_t = float(x_t)
