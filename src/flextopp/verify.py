@@ -205,7 +205,7 @@ def _reused_dynamics(robot: Robot, path: EndClusteredPath, v: np.ndarray,
     cut = 0 if miss.size == 0 else min(int(miss[-1]) + 3, v.size)
     if cut == v.size:
         return None
-    scaled = rescaled_dynamics(take_dynamics(old.pd, old.pd, near[cut:]), x_t, v[cut:])
+    scaled = rescaled_dynamics(take_dynamics(old.pd, None, near[cut:]), x_t, v[cut:])
     if scaled is None:
         return None
     if cut == 0:

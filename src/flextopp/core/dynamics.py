@@ -98,13 +98,18 @@ def _coord(robot: Robot, path: Path, s: np.ndarray) -> np.ndarray | None:
     return coordinate_jet(path, s) if robot.scheduled else None
 
 
-def take_dynamics(a: ProjectedDynamics, b: ProjectedDynamics,
+def take_dynamics(a: ProjectedDynamics, b: ProjectedDynamics | None,
                   index: np.ndarray) -> ProjectedDynamics:
-    """The points ``index`` of ``a`` followed by ``b`` (indices from len(a.s) on are b's)."""
-    vals: dict[str, Any] = {f.name: (None if getattr(a, f.name) is None else
-                                     np.concatenate([getattr(a, f.name),
-                                                     getattr(b, f.name)])[index])
-                            for f in fields(ProjectedDynamics)}
+    """The points ``index`` of ``a`` followed by ``b`` (indices from len(a.s) on are b's;
+    ``b`` None: of ``a`` alone)."""
+    if b is None or b is a and np.all(index < a.s.size):
+        vals: dict[str, Any] = {f.name: (None if getattr(a, f.name) is None else
+                                         getattr(a, f.name)[index])
+                                for f in fields(ProjectedDynamics)}
+        return ProjectedDynamics(**vals)
+    vals = {f.name: (None if getattr(a, f.name) is None else
+                     np.concatenate([getattr(a, f.name), getattr(b, f.name)])[index])
+            for f in fields(ProjectedDynamics)}
     return ProjectedDynamics(**vals)
 
 

@@ -282,7 +282,7 @@ class Transcription:
         old = np.searchsorted(self.u, u).clip(0, self.u.size - 1)
         have = self.u[old] == u
         if have.all():
-            return take_dynamics(self.pd, self.pd, old)
+            return take_dynamics(self.pd, None, old)
         new = _dynamics(self.robot, self.path, self.constraints, u[~have])
         # a kept point's index in self.pd, an added one's in new (after self.pd's)
         index = np.where(have, old, self.u.size + np.cumsum(~have) - 1)
@@ -623,7 +623,7 @@ def _on_old_points(tr: Transcription, seed: Transcription, path: RemainderRetimi
     point_of = np.concatenate([np.full(first.size, -1), idx])[order]
     if seed.pd is None:
         return u, None, point_of
-    old_pd = take_dynamics(seed.pd, seed.pd, idx)
+    old_pd = take_dynamics(seed.pd, None, idx)
     scaled = rescaled_dynamics(old_pd, x_t, v_old)
     if scaled is None:
         return None
