@@ -258,7 +258,13 @@ def test_a_margin_is_the_plan_of_the_narrowed_bounds(case, base):
     r = replan(base, st, margin=m)
     assert r.status is ft.Status.OPTIMAL and "margin kept: motor_torque 3 %" in r.message
     assert "widened" not in r.message
-    assert r.bounds is base.bounds                  # the bounds given, not the narrowed
+    # its bounds (and verification) are the narrowed ones it was planned with; the bounds
+    # given are kept for a re-plan of it, which narrows them again, not twice
+    assert r.given_bounds is base.bounds
+    np.testing.assert_array_equal(r.bounds.motor_torque.upper, (1 - m) * 3.0)
+    again = replan(r, r.state_at(0.1), margin=m)
+    assert again.status is ft.Status.OPTIMAL and again.given_bounds is base.bounds
+    np.testing.assert_array_equal(again.bounds.motor_torque.upper, (1 - m) * 3.0)
     # the same rest of the path from the same state with the bounds narrowed by hand, on a
     # fresh grid: the two discretisations agree to ~1e-4 (measured 2.5e-5..6.7e-5 between a
     # re-plan on its plan's points and a fresh grid of the rest, docs/method.md §12)
@@ -302,6 +308,8 @@ def test_margin_errors_are_typed(base):
             replan(base, base.state_at(0.2), margin=bad)
     with pytest.raises(ft.InvalidInputError, match="replan_margin"):
         ft.simulate(base, ft.SimulationOptions(replan_rate=20.0, replan_margin=0.6))
+    with pytest.raises(ft.InvalidInputError, match="replan_margin"):   # (no re-plans)
+        ft.simulate(base, ft.SimulationOptions(replan_margin=0.03))
     with pytest.raises(ft.InvalidInputError, match="replan_handover"):
         ft.simulate(base, ft.SimulationOptions(replan_rate=20.0, replan_handover="blend"))
 

@@ -19,9 +19,10 @@ cent needs a few per cent here.
 measured state may already lie beyond a narrowed bound (the feedback used the headroom it
 was kept for); that bound is then widened at the start to the state's own value and back to
 its narrowed value over the path the motion covers in :data:`RECOVERY` seconds at the
-start's speed, never past the bound given.  The re-plan holds the narrowed bounds elsewhere;
-its :attr:`~flextopp.Plan.bounds` are the bounds given (a re-plan of it narrows them again,
-not twice), and its message says what was kept and widened.
+start's speed, never past the bound given.  The re-plan holds the narrowed bounds elsewhere:
+they are its :attr:`~flextopp.Plan.bounds` (and its verification's); its
+:attr:`~flextopp.Plan.given_bounds` are the bounds given, which a re-plan of it narrows again
+(not the narrowed ones twice); its message says what was kept and widened.
 """
 
 from __future__ import annotations
@@ -125,6 +126,8 @@ def _with_margin(robot: Robot, path: Path, bounds: Bounds, state: PathState,
                     x = np.stack([x, x])
                 values[q] = x
     s1 = min(s0 + sd * RECOVERY, 0.5 * (s0 + 1.0))
+    if not s1 > s0:                     # (a speed too small for a ramp: nothing to widen)
+        values = {}
     kw, notes = {}, []
     for q, m in margins.items():
         given = bounds.get(q)
@@ -137,24 +140,27 @@ def _with_margin(robot: Robot, path: Path, bounds: Bounds, state: PathState,
         lo_x, hi_x = values[q]
         glo, ghi = (a[0] for a in given.at(np.array([s0])))
         tlo, thi = (a[0] for a in tight.at(np.array([s0])))
-        lo0 = np.where(lo_x < tlo, np.maximum(lo_x, glo), tlo)
-        hi0 = np.where(hi_x > thi, np.minimum(hi_x, ghi), thi)
-        if np.array_equal(lo0, tlo) and np.array_equal(hi0, thi):
+        wide_lo, wide_hi = lo_x < tlo, hi_x > thi
+        if not (wide_lo.any() or wide_hi.any()):
             continue
-        # (a relative step keeps the state's own value inside its widened bound)
-        lo0 = np.where(lo0 < tlo, lo0 - 1e-9 * np.abs(lo0), lo0)
-        hi0 = np.where(hi0 > thi, hi0 + 1e-9 * np.abs(hi0), hi0)
+        # (a relative step keeps the state's own value inside its widened bound; then no
+        # further than the bound given)
+        lo0 = np.where(wide_lo, np.maximum(lo_x - 1e-9 * np.abs(lo_x), glo), tlo)
+        hi0 = np.where(wide_hi, np.minimum(hi_x + 1e-9 * np.abs(hi_x), ghi), thi)
         table = np.unique(np.concatenate([[0.0, s0, s1, 1.0], given.s_table
                                           if given.s_table is not None else []]))
         lo, hi = tight.at(table)
+        g_lo, g_hi = given.at(table)
         at0 = table == s0
         lo[at0], hi[at0] = lo0, hi0
         inside = (table > s0) & (table < s1)     # (a table point inside the ramp)
         w = ((table[inside] - s0) / (s1 - s0))[:, None]
-        lo[inside] = (1 - w) * lo0 + w * lo[inside]
-        hi[inside] = (1 - w) * hi0 + w * hi[inside]
+        lo[inside] = np.where(wide_lo, np.maximum((1 - w) * lo0 + w * lo[inside],
+                                                  g_lo[inside]), lo[inside])
+        hi[inside] = np.where(wide_hi, np.minimum((1 - w) * hi0 + w * hi[inside],
+                                                  g_hi[inside]), hi[inside])
         kw[q.value] = Bound(lower=lo, upper=hi, s_table=table)
-        joints = [robot.joint_names[j] for j in np.flatnonzero((lo0 < tlo) | (hi0 > thi))]
+        joints = [robot.joint_names[j] for j in np.flatnonzero(wide_lo | wide_hi)]
         notes[-1] += f" (widened at the start for {', '.join(joints)})"
     return replace(bounds, **kw), notes
 
@@ -181,9 +187,12 @@ def replan(previous: Plan, state: RobotState | PathState, *,
         raise InvalidInputError("previous", "a plan with a trajectory is needed",
                                 value=type(previous).__name__ if not isinstance(previous, Plan)
                                 else previous.status.value)
-    if any(getattr(previous.bounds, name, None) is not None
-           and getattr(previous.bounds, name).s_table is not None
-           for name in previous.bounds.__dataclass_fields__) and previous.span != (0.0, 1.0):
+    # the bounds to hold: those a re-plan with a margin was given (of the path given), else
+    # the previous plan's own (a re-plan's are of its part of the path)
+    given = previous.given_bounds if previous.given_bounds is not None else previous.bounds
+    if previous.given_bounds is None and any(
+            getattr(given, name, None) is not None and getattr(given, name).s_table is not None
+            for name in given.__dataclass_fields__) and previous.span != (0.0, 1.0):
         raise InvalidInputError("previous", "re-planning a re-plan with bounds tabulated in "
                                 "s: re-plan from the first plan (its bounds are of the "
                                 "whole path)")
@@ -204,14 +213,16 @@ def replan(previous: Plan, state: RobotState | PathState, *,
     if not previous.end.is_rest:
         raise InvalidInputError("previous.end", "re-planning toward an end in motion: not "
                                 "yet (re-plan to rest)", value=previous.end.derivatives())
-    margins = _margins(margin, previous.bounds, previous.constrained)
+    margins = _margins(margin, given, previous.constrained)
     if options is None:
         base = previous.options or PlanOptions(dense_tolerance=previous.dense_tolerance)
         options = replace(base, grid=previous.grid, accuracy=False)
-    bounds, kept = _with_margin(robot, path, previous.bounds, state, margins)
+    bounds, kept = _with_margin(robot, path, given, state, margins)
     new = plan(robot, path, bounds, previous.method, extra=previous.constrained,
                options=options, start=state, constraints=previous.constraints)
     if not kept:
         return new
-    return replace(new, bounds=previous.bounds,
+    # (its bounds and verification are the narrowed ones it was planned with; given_bounds
+    # are what a re-plan of it narrows again)
+    return replace(new, given_bounds=given,
                    message=new.message + "; margin kept: " + ", ".join(kept))

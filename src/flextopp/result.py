@@ -258,6 +258,9 @@ class Plan:
     #: solved on and the banded solver's final iterate (:class:`flextopp.planner.Seed`;
     #: None for other solvers and for plans the solver did not end optimal)
     seed: object | None = field(default=None, repr=False)
+    #: a re-plan with a margin (:func:`flextopp.replan`): the bounds it was given, of the
+    #: path given, before the margin narrowed them into :attr:`bounds`; None otherwise
+    given_bounds: Bounds | None = field(default=None, repr=False)
 
     def column_names(self, key: str) -> list[str]:
         """The names of the columns of a bounded quantity or constraint ``key`` (joints,

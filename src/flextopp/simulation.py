@@ -103,6 +103,10 @@ class SimulationOptions:
                 raise InvalidInputError("simulation.replan_margin" + (f".{key}" if key else ""),
                                         "must be a fraction in [0, 0.5) of the bound's width",
                                         value=v)
+        if self.replan_rate is None and any(v for _, v in margins):
+            raise InvalidInputError("simulation.replan_margin", "a margin is what re-plans "
+                                    "keep: give a re-plan rate too (replan_rate, --replan)",
+                                    value=self.replan_margin)
         if self.replan_handover not in HANDOVERS:
             raise InvalidInputError("simulation.replan_handover", f"expected one of "
                                     f"{list(HANDOVERS)}", value=self.replan_handover)
@@ -266,7 +270,8 @@ class _Bumpless:
     integral is added to the angle, so the two stay consistent); the angle offset is held
     to the new plan's end (a re-plan starts from the path point of a measured link that lies
     off the path by the model's error: putting it back at once would ask the motors for a
-    step), then goes over HANDOVER_END_TIME at rest. The feed-forward is the new plan's."""
+    step), then both go to zero over HANDOVER_END_TIME at rest (a cubic Hermite: angle and
+    velocity continuous). The feed-forward is the new plan's."""
 
     new: _Controller
     e0: np.ndarray
@@ -293,9 +298,13 @@ class _Bumpless:
         e, v = self.e0 + self.v0 * tau * (1.0 - g), self.v0 * g
         if tt <= self.t_end:
             return e, v
-        x = min((tt - self.t_end) / HANDOVER_END_TIME, 1.0)
-        return (e * (1.0 - x * x * (3.0 - 2.0 * x)),
-                -e * 6.0 * x * (1.0 - x) / HANDOVER_END_TIME)
+        # (a cubic Hermite from the offsets at the end to zero: angle and velocity
+        # continuous there)
+        T = HANDOVER_END_TIME
+        x = min((tt - self.t_end) / T, 1.0)
+        h00, h10 = 2 * x ** 3 - 3 * x ** 2 + 1, x ** 3 - 2 * x ** 2 + x
+        d00, d10 = 6 * x ** 2 - 6 * x, 3 * x ** 2 - 4 * x + 1
+        return e * h00 + T * v * h10, (e * d00 + T * v * d10) / T
 
     def reference(self, tt: float) -> np.ndarray:
         r = self.new.reference(tt).copy()

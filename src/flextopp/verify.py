@@ -195,8 +195,8 @@ def _reused_dynamics(robot: Robot, path: EndClusteredPath, v: np.ndarray,
     (:func:`~flextopp.core.dynamics.rescaled_dynamics`); before it, and at two more points
     (so that the differences of the fresh part see no edge of the old one), projected
     afresh.  None when old has no dynamics to take over (a preset's coordinate)."""
-    if old.pd is None or old.pd.coord is not None:
-        return None
+    if old.pd is None or old.pd.coord is not None or np.isnan(old.pd.m).any():
+        return None           # (no dynamics: the old plan's bounds were all kinematic)
     u = 1.0 - x_t * (1.0 - v)
     j = np.clip(np.searchsorted(old.u, u), 1, old.u.size - 1)
     near = np.where(np.abs(old.u[j - 1] - u) < np.abs(old.u[j] - u), j - 1, j)
