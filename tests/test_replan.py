@@ -326,10 +326,10 @@ def test_replanning_holds_the_bounds_a_stiffness_error_breaks_open_loop(base):
     # with a margin the loop plans once more at t = 0 (its own plan keeps the margin from
     # the start): 13 re-plans on the 0.74 s motion
     assert len(held.replan_seconds) == 13
-    assert not held.exceeded, held.peaks          # torque 1.0000, velocity 0.9999 measured
+    assert not held.exceeded, held.peaks          # torque 0.989, velocity 0.971 measured
     # the re-plans follow the path closer than the open loop (8.6e-3 against 1.6e-2 rad)
     assert held.tracking_error < open_loop.tracking_error
-    # without the margin every bang-bang phase leaves the loop no headroom (1.021 measured,
+    # without the margin every bang-bang phase leaves the loop no headroom (1.0145 measured,
     # and states measured beyond a bound cannot be re-planned from)
     bare = ft.simulate(base, ft.SimulationOptions(**err, replan_rate=20.0))
     assert bare.exceeded
