@@ -81,6 +81,15 @@ class SimulationOptions:
     #: references in force are, :class:`_Bumpless`) or "at_once" (they step)
     replan_handover: str = "bumpless"
 
+    def _margins(self) -> tuple[tuple[str, Any], ...]:
+        m = self.replan_margin
+        return tuple(m.items()) if isinstance(m, dict) else (("", m),)
+
+    @property
+    def keeps_margin(self) -> bool:
+        """Whether the re-plans keep a margin (any of ``replan_margin`` above 0)."""
+        return any(v > 0 for _, v in self._margins())
+
     def validated(self) -> "SimulationOptions":
         for name in ("control_rate", "bandwidth_hz", "damping_ratio"):
             v = getattr(self, name)
@@ -96,14 +105,12 @@ class SimulationOptions:
                                                  and 0 < self.replan_rate <= self.control_rate):
             raise InvalidInputError("simulation.replan_rate", "must be a positive rate up "
                                     "to the control rate (Hz)", value=self.replan_rate)
-        margins = (self.replan_margin.items() if isinstance(self.replan_margin, dict)
-                   else (("", self.replan_margin),))
-        for key, v in margins:
+        for key, v in self._margins():
             if not (isinstance(v, (int, float)) and np.isfinite(v) and 0 <= v < 0.5):
                 raise InvalidInputError("simulation.replan_margin" + (f".{key}" if key else ""),
                                         "must be a fraction in [0, 0.5) of the bound's width",
                                         value=v)
-        if self.replan_rate is None and any(v for _, v in margins):
+        if self.replan_rate is None and self.keeps_margin:
             raise InvalidInputError("simulation.replan_margin", "a margin is what re-plans "
                                     "keep: give a re-plan rate too (replan_rate, --replan)",
                                     value=self.replan_margin)
@@ -257,7 +264,7 @@ def _pd(c: "_Controller | _Bumpless", r: np.ndarray, x: np.ndarray) -> np.ndarra
 
 #: s: the time constant over which a bumpless hand-over's velocity offset fades
 HANDOVER_VELOCITY_TIME = 0.02
-#: s: after the planned end, the time over which its angle offset goes (a C1 smoothstep)
+#: s: after the planned end, the time over which its offsets go (a cubic Hermite)
 HANDOVER_END_TIME = 0.1
 
 
@@ -458,7 +465,7 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
     seconds: list[float] = []
     failures = k = 0
     margin = opts.replan_margin
-    if any(v > 0 for v in (margin.values() if isinstance(margin, dict) else (margin,))):
+    if opts.keeps_margin:
         # the loop's own first plan: the plan's motion with the margin kept from its start
         t_wall = time.perf_counter()
         try:

@@ -102,7 +102,7 @@ def take_dynamics(a: ProjectedDynamics, b: ProjectedDynamics | None,
                   index: np.ndarray) -> ProjectedDynamics:
     """The points ``index`` of ``a`` followed by ``b`` (indices from len(a.s) on are b's;
     ``b`` None: of ``a`` alone)."""
-    if b is None or b is a and np.all(index < a.s.size):
+    if b is None:
         vals: dict[str, Any] = {f.name: (None if getattr(a, f.name) is None else
                                          getattr(a, f.name)[index])
                                 for f in fields(ProjectedDynamics)}
