@@ -94,7 +94,7 @@ def _evaluate(C: np.ndarray, mono: list[Any], sqrt_b: bool, sig: Any) -> list[An
 
 
 class PresetNLP:
-    """The NLP of one problem (built once: IPOPT's symbolic derivatives take seconds);
+    """The NLP of one problem (built once: its exact derivatives take about a second);
     :meth:`solve` from any start on the same grid."""
 
     def __init__(self, robot: Robot, grid: Grid, u: np.ndarray, pd: Any,
@@ -107,11 +107,14 @@ class PresetNLP:
         self.grid, self.u, self.n = grid, u, robot.n
         laws = check_planned_robot(robot)
         n, E, nz = robot.n, u.size, grid.n_z
-        z = ca.SX.sym("z", nz)
-        sig = ca.SX.sym("sigma", E)
+        # (MX: each node is a whole vector over the points, so that building the solver
+        # and its exact Hessian takes 0.8-1.1 s on qbmove-2dof at N = 150, where scalar
+        # SX nodes took 5.5-6.4 s; the same iterates: T equal to 1 ulp, the same iterations)
+        z = ca.MX.sym("z", nz)
+        sig = ca.MX.sym("sigma", E)
         pgrid = Grid.uniform(knots)
         npz = pgrid.n_z
-        zp = ca.SX.sym("zp", npz * n)
+        zp = ca.MX.sym("zp", npz * n)
         maps = [_dm(m) for m in state_maps(grid, u)]
         pmaps = [_dm(m) for m in state_maps(pgrid, u)]
         b, a1, a2, a3 = (ca.mtimes(m, z) for m in maps)
