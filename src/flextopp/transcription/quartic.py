@@ -126,29 +126,14 @@ def design_matrix(x: np.ndarray, t: np.ndarray, k: int) -> sp.csr_matrix:
 
 def _design_band(x: np.ndarray, t: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """(first, h): the k + 1 non-zero degree-k B-splines at each point x, h[:, q] the one of
-    index first + q (:func:`design_matrix`'s values, as a band)."""
-    n = t.size - k - 1
-    # the interval t[i] <= x < t[i + 1] with k <= i <= n - 1 (empty intervals skipped)
-    i = np.searchsorted(t, x, side="right") - 1
-    i = np.clip(i, k, n - 1)
-    last = np.flatnonzero(t[k:n + 1] < t[n])          # non-empty intervals
-    i = np.minimum(i, k + int(last[-1]) if last.size else k)
-    m = x.size
-    # de Boor's recurrence in the order of SciPy's evaluate_all_bspl (so its values are
-    # the same to the last bit): h[n] the n-th non-zero B-spline of degree j at x
-    h = np.zeros((m, k + 1))
-    h[:, 0] = 1.0
-    for j in range(1, k + 1):
-        hh = h[:, :j].copy()
-        h[:, 0] = 0.0
-        for nn in range(1, j + 1):
-            xb, xa = t[i + nn], t[i + nn - j]
-            same = xb == xa
-            with np.errstate(divide="ignore", invalid="ignore"):
-                w = np.where(same, 0.0, hh[:, nn - 1] / np.where(same, 1.0, xb - xa))
-            h[:, nn - 1] += w * (xb - x)
-            h[:, nn] = w * (x - xa)
-    return i - k, h
+    index first + q (:func:`design_matrix`'s values, as a band): for each point its span
+    t[i] <= x < t[i + 1], k <= i <= n - 1 (empty intervals skipped: at most the last
+    non-empty one), then de Boor's recurrence in the order of SciPy's evaluate_all_bspl
+    (so its values are the same to the last bit), compiled
+    (:func:`flextopp.transcription._spline_kernels.design_band`)."""
+    from ._spline_kernels import design_band
+    return design_band(np.ascontiguousarray(x, dtype=float),
+                       np.ascontiguousarray(t, dtype=float), int(k))
 
 
 def spline_bands(u: np.ndarray, x: np.ndarray, dmax: int) -> tuple[np.ndarray, np.ndarray]:
@@ -156,33 +141,32 @@ def spline_bands(u: np.ndarray, x: np.ndarray, dmax: int) -> tuple[np.ndarray, n
     coefficients c on the knots u (5-fold at the ends) is
     sum_p bands[d, :, p] c[first + p], p = 0..4: :func:`spline_maps` as dense bands.
     Derivatives by the exact recurrence on the coefficients (a degree-(4 - d) spline on the
-    inner knots, D_d = diag-difference products), the sums in the order of the sparse
-    products it replaces (the same numbers to the last bit, at a fraction of the cost)."""
+    inner knots, D_d = diag-difference products, here), the sums per point in the order of
+    the sparse products it replaces (the same numbers to the last bit, at a fraction of the
+    cost; compiled: :func:`flextopp.transcription._spline_kernels.derivative_bands`)."""
+    from ._spline_kernels import derivative_bands
     k = 4
-    x = np.asarray(x, dtype=float)
-    t = np.concatenate([[u[0]] * k, u, [u[-1]] * k])
+    x = np.ascontiguousarray(x, dtype=float)
+    t = np.concatenate([[u[0]] * k, u, [u[-1]] * k]).astype(float)
     n = t.size - k - 1
-    m = x.size
-    out = np.zeros((dmax + 1, m, k + 1))
-    first, h = _design_band(x, t, k)           # level 0 (every level's span: the same)
-    D = np.ones((n, 1))               # D_d[r, o]: coefficient of c[r + o] in the d-th
-    tt, kk = t, k                     # derivative spline's coefficient r
-    for d in range(dmax + 1):
-        if d > 0:
-            mm = tt.size - kk - 1
-            f = kk / (tt[kk + 1: kk + mm] - tt[1: mm])
-            new = np.zeros((mm - 1, d + 1))
-            # row r of diags([-f, f], [0, 1]) @ D: (-f_r) D[r] then + f_r D[r + 1]
-            new[:, :d] = -f[:, None] * D[:-1, :]
-            new[:, 1:] += f[:, None] * D[1:, :]    # (0 + x = x where only this term is)
-            D = new
-            tt, kk = tt[1:-1], kk - 1
-            lo, h = _design_band(x, tt, kk)     # columns lo .. lo + kk of the level-d basis
-            assert np.array_equal(lo, first), "B-spline spans differ between levels"
-        for q in range(kk + 1):                  # ascending in the left factor's columns
-            rows = D[first + q]                  # (m, d + 1)
-            for o in range(d + 1):
-                out[d, :, q + o] += h[:, q] * rows[:, o]
+    # D_d[r, o]: coefficient of c[r + o] in the d-th derivative spline's coefficient r,
+    # side by side in Ds[d, :n - d, :d + 1]
+    Ds = np.zeros((dmax + 1, n, dmax + 1))
+    D = np.ones((n, 1))
+    tt, kk = t, k
+    Ds[0, :, :1] = D
+    for d in range(1, dmax + 1):
+        mm = tt.size - kk - 1
+        f = kk / (tt[kk + 1: kk + mm] - tt[1: mm])
+        new = np.zeros((mm - 1, d + 1))
+        # row r of diags([-f, f], [0, 1]) @ D: (-f_r) D[r] then + f_r D[r + 1]
+        new[:, :d] = -f[:, None] * D[:-1, :]
+        new[:, 1:] += f[:, None] * D[1:, :]    # (0 + x = x where only this term is)
+        D = new
+        tt, kk = tt[1:-1], kk - 1
+        Ds[d, :D.shape[0], :d + 1] = D
+    first, out, same = derivative_bands(x, t, k, Ds, int(dmax))
+    assert same, "B-spline spans differ between levels"
     return first, out
 
 
