@@ -315,6 +315,23 @@ def test_spline_bands_are_the_sparse_products_to_the_last_bit():
         np.testing.assert_array_equal(M.toarray(), ref)
 
 
+def test_spline_fit_is_the_dense_least_squares():
+    # the banded normal equations of fit_spline against NumPy's dense least squares (SVD)
+    # of the same design matrix, on random non-uniform grids with noisy values at 8 Gauss
+    # points an interval (a re-plan's fit): 1e-12 of the largest coefficient, because the
+    # normal equations square the basis' condition number (measured <= 5.6e-14)
+    from flextopp.transcription.quartic import Grid, fit_spline, spline_maps
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        n = int(rng.integers(5, 300))
+        u = np.unique(np.concatenate([[0.0, 1.0], rng.uniform(0, 1, n - 1)]))
+        x = Grid(u).gauss(8)[0]
+        y = np.cos(3 * x) + 2 + rng.normal(0, 1e-3, x.size)
+        ref = np.linalg.lstsq(spline_maps(u, x, 0)[0].toarray(), y, rcond=None)[0]
+        np.testing.assert_allclose(fit_spline(u, x, y), ref, rtol=0,
+                                   atol=1e-12 * np.abs(ref).max())
+
+
 @pytest.mark.parametrize("k", [1, 2, 3, 4, 5])
 def test_b_spline_design_matrix_is_scipys(k):
     # flextopp's de Boor design matrix against SciPy's BSpline.design_matrix (the

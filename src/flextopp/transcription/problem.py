@@ -27,7 +27,7 @@ from ..path.states import REST, PathState, RemainderRetiming, SubPath
 from .presolve import drop_implied
 from .boundary import (SampledMotion, admit_boundary, boundary_rows, fixed_count,
                        retimed_state)
-from .quartic import Grid, PiecewiseQuartic, quartic_basis, spline_maps
+from .quartic import Grid, PiecewiseQuartic, fit_spline, quartic_basis
 from .screening import check_path
 
 #: a bound the transcription turns into rows: a built-in quantity's, or a user or Cartesian
@@ -526,9 +526,7 @@ def remainder_problem(tr: Transcription, stride: int = 1, seed: Transcription | 
         # (the old motion is no C^3 quartic on the merged first interval: the closest one,
         # at 8 points an interval, so that z is a point of this problem as the solver sees it)
         xg = grid.gauss(8)[0]
-        A = spline_maps(grid.u, xg, 0)[0].toarray()      # (no scipy.interpolate import)
-        coef = np.linalg.lstsq(A, old.states(1.0 - x_t * (1.0 - xg))[0] / x_t ** 2,
-                               rcond=None)[0]
+        coef = fit_spline(grid.u, xg, old.states(1.0 - x_t * (1.0 - xg))[0] / x_t ** 2)
         z = quartic_basis(grid) @ coef
     path = RemainderRetiming(base, motion.path, x_t)
     if seed is not None:

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["Grid", "PiecewiseQuartic", "state_maps", "continuity_matrix", "quartic_basis",
-           "design_matrix", "spline_maps", "spline_bands", "GAUSS_POINTS"]
+           "design_matrix", "spline_maps", "spline_bands", "fit_spline", "GAUSS_POINTS"]
 
 GAUSS_POINTS = 4
 _FACT = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
@@ -183,6 +183,27 @@ def spline_maps(u: np.ndarray, x: np.ndarray, dmax: int) -> list[sp.csr_matrix]:
         M.eliminate_zeros()                     # (a node's vanishing B-spline values)
         out.append(M)
     return out
+
+
+def fit_spline(u: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Coefficients c of the quartic B-spline on the knots u (5-fold at the ends) closest to
+    the values y at the points x in least squares: the normal equations, banded (half
+    bandwidth 4: a point's five B-splines), by a Cholesky factorisation.  The points must
+    determine every coefficient (e.g. Gauss points on every interval: the B-spline basis is
+    well conditioned, so the squared condition number of the normal equations costs a few
+    digits at most; against a dense least-squares solve 1e-15 of the largest coefficient
+    on a re-plan's fit, tests/test_layers.py)."""
+    from scipy.linalg import solveh_banded
+    first, bands = spline_bands(u, x, 0)
+    B = bands[0]                                  # (m, 5)
+    n = u.size + 3
+    ab = np.zeros((5, n))                         # upper band: ab[4 + i - j, j] = A[i, j]
+    rhs = np.zeros(n)
+    for p in range(5):
+        rhs += np.bincount(first + p, weights=B[:, p] * y, minlength=n)
+        for q in range(p, 5):
+            ab[4 + p - q] += np.bincount(first + q, weights=B[:, p] * B[:, q], minlength=n)
+    return solveh_banded(ab, rhs, lower=False)
 
 
 def quartic_basis(grid: Grid) -> sp.csr_matrix:
