@@ -362,3 +362,19 @@ def test_a_replans_dense_check_takes_over_its_plans_dynamics(base):
     tail = np.arange(u.size) > np.flatnonzero(~own).max() + 2
     assert tail.mean() > 0.7
     assert np.array_equal(taken.pd.g[tail], old.pd.g[j[tail]])
+
+
+def test_the_remainders_map_is_numpys_polynomial_composition():
+    # the remainder's re-timing composes its polynomial with 1 - v by a loop of its own:
+    # against NumPy's Polynomial(c)(Polynomial([1, -1])) (the independent implementation it
+    # replaces) on random polynomials of degree 1-15 and magnitudes 1e-5..1e5, the same
+    # numbers to the last bit (the same operations in the same order)
+    from numpy.polynomial import Polynomial
+
+    from flextopp.path.states import _at_one_minus
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        d = int(rng.integers(1, 16))
+        c = rng.normal(size=d + 1) * 10.0 ** rng.uniform(-5, 5, d + 1)
+        np.testing.assert_array_equal(_at_one_minus(c),
+                                      Polynomial(c)(Polynomial([1.0, -1.0])).coef)

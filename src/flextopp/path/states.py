@@ -151,6 +151,27 @@ class SubPath:
 
 
 
+def _at_one_minus(c: np.ndarray) -> np.ndarray:
+    """The coefficients of p(1 - v) for p with coefficients ``c``: NumPy's
+    ``Polynomial(c)(Polynomial([1, -1]))`` operation by operation (its Horner scheme on
+    polynomials: times (1 - v), then plus the next coefficient, trailing zeros trimmed), so
+    the same numbers to the last bit (tests/test_replan.py), without the objects' overhead
+    (0.36 ms of a re-plan against 19 us)."""
+    c = np.asarray(c, dtype=float)
+    out = c[-1:].copy()
+    for a in c[-2::-1]:
+        nxt = np.empty(out.size + 1)
+        nxt[0] = out[0]
+        nxt[1:-1] = out[1:] - out[:-1]
+        nxt[-1] = -out[-1]
+        nxt[0] = a + nxt[0]
+        k = nxt.size
+        while k > 1 and nxt[k - 1] == 0.0:
+            k -= 1
+        out = nxt[:k]
+    return out
+
+
 class RemainderRetiming(EndClusteredPath):
     """The re-timing of a plan's remainder: the part u in [u_t, 1] of a re-timed path
     ``old`` (its map s = phi(u) on its base), with u = u_t + x_t v, x_t = 1 - u_t, on the
@@ -175,7 +196,7 @@ class RemainderRetiming(EndClusteredPath):
         coef = np.asarray(R.coef, dtype=float)
         rev = P(coef * x_t ** np.arange(coef.size) / r_t)          # 1 - psi(1 - w)
         rev.coef[0] = 0.0
-        phi = P([1.0]) - rev(P([1.0, -1.0]))
+        phi = P([1.0]) - P(_at_one_minus(rev.coef))
         phi.coef[0] = 0.0                                          # psi(0) = 0 exactly
         self.base = base
         self.order = old.order
