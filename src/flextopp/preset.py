@@ -2,11 +2,12 @@
 docs/formulation.md §7.3).
 
 1. Plan at constant presets: the robot's own (a schedule's mean) and START_PRESETS common
-   ones spread over the preset's range (T alone, no accuracy estimate).  The starts are
-   the robot's own and the fastest common one: feasible points of the planned problem,
-   and what the result is never slower than (T over a constant preset has several local
-   minima, docs/bench/vsa.md, and so has the planned problem: on qbmove-2dof IPOPT ends at
-   T = 0.597 s from the default presets, 0.674 s from the fastest common one).
+   ones spread over the preset's range (T alone on the NLP's points: no refinement, no
+   accuracy estimate).  The starts are the robot's own and the fastest common one:
+   feasible points of the planned problem, and what the result is never slower than (T
+   over a constant preset has several local minima, docs/bench/vsa.md, and so has the
+   planned problem: on qbmove-2dof IPOPT ends at T = 0.597 s from the default presets,
+   0.674 s from the fastest common one).
 2. From each start's plan, on its grid, IPOPT minimises T over b(u) and each joint's
    preset p(u) together (:func:`flextopp.solvers.preset.solve_preset`); the fastest wins.
 3. The presets found become a schedule p(s) (:class:`flextopp.PresetSchedule`, through the
@@ -139,7 +140,8 @@ def plan_planned_preset(robot: Robot, path: Path, bounds: Bounds, method: Method
         why = ("not faster" if planned.status is Status.OPTIMAL else planned.status.value)
         return keep_first(f"the planned preset was {why} (T {planned.duration:.6g} s)")
     return replace(planned, message=f"{planned.message}; preset planned with the motion "
-                   f"(T {first.duration:.6g} s at the fastest of the constant presets "
+                   f"(T {first.duration:.6g} s on the grid's points at the fastest of the "
+                   f"constant presets "
                    f"{tried} rad)")
 
 
@@ -206,7 +208,10 @@ def _starts(robot: Robot, path: Path, bounds: Bounds, method: Method | str, extr
             raise InvalidInputError("preset_bounds", f"the robot's preset {p:.6g} rad is "
                                     f"outside ({lo[j]:g}, {hi[j]:g})", joint=name, value=p)
     top, bottom = float(np.min(hi)), float(np.max(lo))
-    quick = replace(fixed, accuracy=False)
+    # each start's plan on the NLP's own points (no refinement: a feasible point of the
+    # planned NLP, whose rows are at those points; its dense peak may exceed the contract
+    # between them, BOUND_EXCEEDED then), 0.56 of the refined plans' time on qbmove-2dof
+    quick = replace(fixed, accuracy=False, refinements=0)
     out: list[tuple[np.ndarray, Plan]] = []
     best: tuple[np.ndarray, Plan] | None = None
     for k, p in enumerate([own] + [np.full(robot.n, v) for v in
@@ -216,7 +221,7 @@ def _starts(robot: Robot, path: Path, bounds: Bounds, method: Method | str, extr
         pl = plan(r, path, bounds, method, extra=extra, options=quick, constraints=cons)
         logger.debug("planned preset: start %s rad: %s, T %.6g s", np.round(p, 4),
                      pl.status.value, pl.duration)
-        if pl.status is not Status.OPTIMAL:
+        if pl.status not in (Status.OPTIMAL, Status.BOUND_EXCEEDED) or pl.b is None:
             continue
         if k == 0:
             out.append((p, pl))
