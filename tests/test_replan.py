@@ -114,7 +114,11 @@ def test_the_command_line_holds_the_bounds_with_a_stiffness_error_by_a_margin():
     bad = subprocess.run(base + ["--replan-margin", "70"], capture_output=True, text=True,
                          timeout=300)
     assert bad.returncode == 2 and "simulation.replan_margin" in bad.stderr
-    assert "Traceback" not in bad.stderr + step.stderr + held.stderr
+    late = subprocess.run(base + ["--replan-margin", "3", "--replan-latency", "20"],
+                          capture_output=True, text=True, timeout=300)
+    assert late.returncode == 0, late.stdout + late.stderr
+    assert "each taking over 20 ms after its measurement" in late.stdout
+    assert "Traceback" not in bad.stderr + step.stderr + held.stderr + late.stderr
 
 
 def test_replan_is_the_function_after_its_module_is_imported():
@@ -326,13 +330,44 @@ def test_replanning_holds_the_bounds_a_stiffness_error_breaks_open_loop(base):
     # with a margin the loop plans once more at t = 0 (its own plan keeps the margin from
     # the start): 13 re-plans on the 0.74 s motion
     assert len(held.replan_seconds) == 13
-    assert not held.exceeded, held.peaks          # torque 0.989, velocity 0.971 measured
+    assert not held.exceeded, held.peaks          # torque 0.9915, velocity 0.971 measured
     # the re-plans follow the path closer than the open loop (8.6e-3 against 1.6e-2 rad)
     assert held.tracking_error < open_loop.tracking_error
-    # without the margin every bang-bang phase leaves the loop no headroom (1.0145 measured,
+    # without the margin every bang-bang phase leaves the loop no headroom (1.0211 measured,
     # and states measured beyond a bound cannot be re-planned from)
     bare = ft.simulate(base, ft.SimulationOptions(**err, replan_rate=20.0))
     assert bare.exceeded
+
+
+def test_a_simulated_latency_still_holds_the_bounds(base):
+    # each re-plan takes over 20 ms after its measurement, planned from the state predicted
+    # that far along the references in force: with the 5 % stiffness error and the 3 %
+    # margin the bounds still hold (torque 0.9915, velocity 0.9713 measured; 0.9853, 0.9716
+    # at 40 ms), and on the exact model the link follows the plan as without re-plans
+    # (2.5e-5 rad measured; 1e-4 is a hundredth of the +5 % plant's 8.6e-3 and 30x the PD
+    # loop's own lag on the exact model, 3e-6 open loop)
+    err = ft.SimulationOptions(stiffness_error=0.05, replan_rate=20.0, replan_margin=0.03,
+                               replan_latency=0.02)
+    held = ft.simulate(base, err)
+    assert not held.exceeded, held.peaks
+    assert held.replan_latency == 0.02 and len(held.replan_seconds) == 13
+    assert 0 <= held.replan_late <= 13
+    assert "each taking over 20 ms after its measurement" in held.summary()
+    exact = ft.simulate(base, ft.SimulationOptions(replan_rate=20.0, replan_latency=0.02))
+    assert not exact.exceeded, exact.peaks
+    assert exact.tracking_error < 1e-4
+
+
+@pytest.mark.parametrize("opts, field", [
+    (dict(replan_rate=20.0, replan_latency=-0.01), "simulation.replan_latency"),
+    (dict(replan_latency=0.01), "simulation.replan_latency"),
+    (dict(replan_rate=20.0, replan_latency=0.05), "simulation.replan_latency"),
+    (dict(replan_rate=20.0, replan_latency=float("nan")), "simulation.replan_latency")])
+def test_latency_errors_are_typed(base, opts, field):
+    # negative or not a number, without re-plans, or not below one re-plan period (50 ms
+    # at 20 Hz): a typed error naming the field, before any simulation
+    with pytest.raises(ft.InvalidInputError, match=field.replace(".", r"\.")):
+        ft.simulate(base, ft.SimulationOptions(**opts))
 
 
 def test_a_replans_dense_check_takes_over_its_plans_dynamics(base):

@@ -80,6 +80,11 @@ class SimulationOptions:
     #: how a re-plan's references take over: "bumpless" (offset to start where the
     #: references in force are, :class:`_Bumpless`) or "at_once" (they step)
     replan_handover: str = "bumpless"
+    #: s: each re-plan takes over this long after the state it starts from was measured
+    #: (a real loop's computing time): it is planned from that state predicted over the
+    #: latency along the references in force, and the plant runs on them meanwhile; 0: at
+    #: once (the latency then reported, not simulated).  Below one re-plan period.
+    replan_latency: float = 0.0
 
     def _margins(self) -> tuple[tuple[str, Any], ...]:
         m = self.replan_margin
@@ -89,6 +94,11 @@ class SimulationOptions:
     def keeps_margin(self) -> bool:
         """Whether the re-plans keep a margin (any of ``replan_margin`` above 0)."""
         return any(v > 0 for _, v in self._margins())
+
+    @property
+    def latency_steps(self) -> int:
+        """Control periods of ``replan_latency``, rounded up (0: none)."""
+        return int(np.ceil(self.replan_latency * self.control_rate - 1e-9))
 
     def validated(self) -> "SimulationOptions":
         for name in ("control_rate", "bandwidth_hz", "damping_ratio"):
@@ -114,6 +124,18 @@ class SimulationOptions:
             raise InvalidInputError("simulation.replan_margin", "a margin is what re-plans "
                                     "keep: give a re-plan rate too (replan_rate, --replan)",
                                     value=self.replan_margin)
+        if not (np.isfinite(self.replan_latency) and self.replan_latency >= 0):
+            raise InvalidInputError("simulation.replan_latency", "must be >= 0 (s)",
+                                    value=self.replan_latency)
+        if self.replan_latency > 0 and self.replan_rate is None:
+            raise InvalidInputError("simulation.replan_latency", "a latency is a re-plan's: "
+                                    "give a re-plan rate too (replan_rate, --replan)",
+                                    value=self.replan_latency)
+        if self.replan_rate is not None and self.latency_steps >= round(
+                self.control_rate / self.replan_rate):
+            raise InvalidInputError("simulation.replan_latency", f"must be below one re-plan "
+                                    f"period ({1.0 / self.replan_rate:g} s) at the control "
+                                    f"rate", value=self.replan_latency)
         if self.replan_handover not in HANDOVERS:
             raise InvalidInputError("simulation.replan_handover", f"expected one of "
                                     f"{list(HANDOVERS)}", value=self.replan_handover)
@@ -151,6 +173,10 @@ class SimulationResult:
     #: motion then went on with the plan before)
     replan_seconds: tuple[float, ...] = ()
     replan_failures: int = 0
+    #: the simulated latency (s, ``SimulationOptions.replan_latency``), and how many
+    #: re-plans took longer than it on this machine (in a real loop: late)
+    replan_latency: float = 0.0
+    replan_late: int = 0
 
     @property
     def exceeded(self) -> dict[str, float]:
@@ -168,7 +194,10 @@ class SimulationResult:
                    f"ms" if ms.size else "")
             lines.append(f"{ms.size} re-plans{lat}"
                          + (f"; {self.replan_failures} of them failed (the plan before "
-                            "went on)" if self.replan_failures else ""))
+                            "went on)" if self.replan_failures else "")
+                         + (f"; each taking over {1e3 * self.replan_latency:g} ms after its "
+                            f"measurement, {self.replan_late} of them computed slower "
+                            "than that here" if self.replan_latency else ""))
         over = self.exceeded
         for k, v in self.peaks.items():
             flag = f"  > 1 + {self.tolerance:g}: exceeds its bound" if k in over else ""
@@ -441,6 +470,22 @@ class _Executed:
     planned_end: float                #: s, when the last plan in force ends
     seconds: tuple[float, ...] = ()
     failures: int = 0
+    late: int = 0
+
+
+def _predicted(state: np.ndarray, control: "_Controller | _Bumpless", ref: SampledTrajectory,
+               tt: float, lag: float, n: int, m: int) -> np.ndarray:
+    """The measured plant state (q, q_dot, theta, theta_dot) carried ``lag`` s ahead along
+    the plan in force, whose references are at its time tt: the link's by the plan's own
+    motion, the motors' by the controller's references (with a bumpless hand-over's
+    offsets), so that a deviation measured now is kept (a re-plan starts from where the
+    robot will be when it takes over)."""
+    q_d = [np.array([np.interp(t, ref.t, ref.q[:, j]) for j in range(n)]) for t in (tt, tt + lag)]
+    lv = ref.signals[Quantity.LINK_VELOCITY.value]
+    v_d = [np.array([np.interp(t, ref.t, lv[:, j]) for j in range(n)]) for t in (tt, tt + lag)]
+    r0, r1 = control.reference(tt), control.reference(tt + lag)
+    return state + np.concatenate([q_d[1] - q_d[0], v_d[1] - v_d[0],
+                                   r1[:m] - r0[:m], r1[m:2 * m] - r0[m:2 * m]])
 
 
 def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
@@ -449,7 +494,10 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
     1 / replan_rate s (:func:`flextopp.replanning.replan`) while more than two re-plan periods
     of it are left (with a margin, first at t = 0: the loop's own plan keeps it from the
     start); each new plan's references take over at once or bumpless
-    (``replan_handover``), its latency reported, not simulated."""
+    (``replan_handover``), its latency reported; with ``replan_latency`` simulated too:
+    a re-plan is planned from the measured state predicted over the latency
+    (:func:`_predicted`) and takes over that long after the measurement, the plant running on
+    the references in force meanwhile."""
     from .replanning import replan
     from .path.states import RobotState
     dt = 1.0 / opts.control_rate
@@ -463,7 +511,8 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
     TAUs: list[np.ndarray] = []
     pieces: list[tuple[SampledTrajectory, int, int | None]] = []
     seconds: list[float] = []
-    failures = k = 0
+    failures = late = k = lag = 0
+    n_lat = opts.latency_steps
     margin = opts.replan_margin
     if opts.keeps_margin:
         # the loop's own first plan: the plan's motion with the margin kept from its start
@@ -482,7 +531,9 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
     while True:
         left = since * dt + cur.duration - k * dt      # planned time left
         active = left > 2.0 / opts.replan_rate
-        count = chunk if active else int(np.ceil((left + opts.settle) / dt))
+        # (a re-plan's latency was spent of this period already)
+        count = chunk - lag if active else int(np.ceil((left + opts.settle) / dt))
+        lag = 0
         X, TAU = _integrate(plant, control, x, count, opts, t0=(k - since) * dt)
         Xs.append(X[1:]); TAUs.append(TAU[:-1])
         x, k = X[-1], k + count
@@ -494,8 +545,10 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
                 Xs.append(X[1:]); TAUs.append(TAU[:-1])
                 x, k = X[-1], k + X.shape[0] - 1
             break
-        q, qd = x[:n], x[n:2 * n]
-        state = RobotState(q=q, q_dot=qd, theta=x[2 * n:2 * n + m], theta_dot=x[2 * n + m:])
+        xs = x if not n_lat else _predicted(x, control, cur_ref, (k - since) * dt,
+                                            n_lat * dt, n, m)
+        state = RobotState(q=xs[:n], q_dot=xs[n:2 * n], theta=xs[2 * n:2 * n + m],
+                           theta_dot=xs[2 * n + m:])
         t_wall = time.perf_counter()
         try:
             new = replan(cur, state, tolerance=opts.replan_tolerance,
@@ -504,6 +557,13 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
             logger.info("re-plan at t = %.4f s failed: %s: %s", k * dt, type(exc).__name__, exc)
             new = None
         seconds.append(time.perf_counter() - t_wall)
+        if n_lat:
+            # the latency: the plant runs on the references in force until the re-plan
+            # takes over (or, failed, the next measurement comes a period after this one)
+            late += seconds[-1] > opts.replan_latency
+            X, TAU = _integrate(plant, control, x, n_lat, opts, t0=(k - since) * dt)
+            Xs.append(X[1:]); TAUs.append(TAU[:-1])
+            x, k, lag = X[-1], k + n_lat, n_lat
         if new is None or new.b is None or new.status.value != "optimal":
             failures += 1
             continue
@@ -526,7 +586,8 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
     X_all = np.concatenate(Xs)
     TAU_all = np.concatenate(TAUs + [control(k * dt - since * dt, x)[None, :]])
     return _Executed(X_all, TAU_all, np.concatenate(t_ref), np.concatenate(s_ref),
-                     np.concatenate(q_ref), since * dt + cur.duration, tuple(seconds), failures)
+                     np.concatenate(q_ref), since * dt + cur.duration, tuple(seconds), failures,
+                     late)
 
 
 def simulate(plan: Plan, options: SimulationOptions | None = None) -> SimulationResult:
@@ -613,7 +674,9 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
                             constrained=tuple(q.value for q in plan.constrained),
                             tolerance=plan.dense_tolerance, springs=springs,
                             motor_joints=joints, replan_seconds=ex.seconds,
-                            replan_failures=ex.failures)
+                            replan_failures=ex.failures,
+                            replan_latency=opts.replan_latency if ex.seconds else 0.0,
+                            replan_late=ex.late)
 
 
 def locked_motor_energy(plan: Plan, result: SimulationResult) -> np.ndarray:

@@ -155,7 +155,8 @@ def _sim_options(args: argparse.Namespace) -> SimulationOptions:
                              torque_limit=args.torque_limit,
                              replan_rate=getattr(args, "replan", None),
                              replan_margin=getattr(args, "replan_margin", 0.0) / 100.0,
-                             replan_handover=getattr(args, "handover", "bumpless"))
+                             replan_handover=getattr(args, "handover", "bumpless"),
+                             replan_latency=getattr(args, "replan_latency", 0.0) / 1000.0)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -234,6 +235,9 @@ def _add_sim_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--replan-margin", type=float, default=0.0, metavar="PERCENT",
                    help="each re-plan keeps PERCENT of the motor torque and velocity bounds "
                    "free for the PD loop (default 0)")
+    g.add_argument("--replan-latency", type=float, default=0.0, metavar="MS",
+                   help="each re-plan takes over MS milliseconds after its measurement, "
+                   "planned from the state predicted that far (default 0: at once)")
     g.add_argument("--handover", choices=("bumpless", "at_once"), default="bumpless",
                    help="how a re-plan's references take over: offset to start where the "
                    "references in force are (bumpless, default) or with a step (at_once)")
