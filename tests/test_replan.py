@@ -117,7 +117,7 @@ def test_the_command_line_holds_the_bounds_with_a_stiffness_error_by_a_margin():
     late = subprocess.run(base + ["--replan-margin", "3", "--replan-latency", "20"],
                           capture_output=True, text=True, timeout=300)
     assert late.returncode == 0, late.stdout + late.stderr
-    assert "each taking over 20 ms after its measurement" in late.stdout
+    assert "taking over 20 ms after their measurement" in late.stdout
     assert "Traceback" not in bad.stderr + step.stderr + held.stderr + late.stderr
 
 
@@ -351,11 +351,27 @@ def test_a_simulated_latency_still_holds_the_bounds(base):
     held = ft.simulate(base, err)
     assert not held.exceeded, held.peaks
     assert held.replan_latency == 0.02 and len(held.replan_seconds) == 13
-    assert 0 <= held.replan_late <= 13
-    assert "each taking over 20 ms after its measurement" in held.summary()
+    assert 0 <= held.replan_late <= 12       # (the re-plan at t = 0 is not one of them)
+    assert "taking over 20 ms after their measurement" in held.summary()
     exact = ft.simulate(base, ft.SimulationOptions(replan_rate=20.0, replan_latency=0.02))
     assert not exact.exceeded, exact.peaks
     assert exact.tracking_error < 1e-4
+
+
+@pytest.mark.parametrize("latency, step", [(0.0, 51), (0.02, 71), (0.0305, 82)])
+def test_a_replan_takes_over_after_its_latency(base, latency, step):
+    # the first re-plan is measured at step 50 (20 Hz at 1 kHz) and takes over `latency`
+    # later, rounded up to whole control periods: until then the loop runs the plan given,
+    # so its motors move exactly as open loop's, and the first state that differs is the
+    # one after the take-over (a step change at once, no margin: nothing else differs)
+    err = dict(stiffness_error=0.05)
+    open_loop = ft.simulate(base, ft.SimulationOptions(**err))
+    r = ft.simulate(base, ft.SimulationOptions(**err, replan_rate=20.0, replan_latency=latency,
+                                               replan_handover="at_once"))
+    a, b = r.signals["motor_angle"], open_loop.signals["motor_angle"]
+    n = min(len(a), len(b))
+    assert np.flatnonzero(np.any(a[:n] != b[:n], axis=1))[0] == step
+    assert r.replan_latency == pytest.approx(np.ceil(latency * 1000 - 1e-9) / 1000, abs=1e-15)
 
 
 @pytest.mark.parametrize("opts, field", [
@@ -408,8 +424,14 @@ def test_the_remainders_map_is_numpys_polynomial_composition():
 
     from flextopp.path.states import _at_one_minus
     rng = np.random.default_rng(5)
+    cases = [np.array(c, float) for c in ([0.0, 1.0, 0.0, 0.0], [3.0, 0.0, 0.0, 5.0],
+                                          [0.0, 1.0, 2.0, -0.0], [0.0, 2.0, -1.0], [7.0])]
     for _ in range(500):
         d = int(rng.integers(1, 16))
         c = rng.normal(size=d + 1) * 10.0 ** rng.uniform(-5, 5, d + 1)
-        np.testing.assert_array_equal(_at_one_minus(c),
-                                      Polynomial(c)(Polynomial([1.0, -1.0])).coef)
+        c[0] = 0.0 if rng.uniform() < 0.5 else c[0]       # (the re-timing's case: rev(0) = 0)
+        cases.append(c)
+    for c in cases:
+        mine, numpys = _at_one_minus(c), Polynomial(c)(Polynomial([1.0, -1.0])).coef
+        # bit for bit (the bytes: assert_array_equal takes -0.0 == 0.0)
+        assert mine.shape == numpys.shape and mine.tobytes() == numpys.tobytes(), c

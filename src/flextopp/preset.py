@@ -136,13 +136,20 @@ def plan_planned_preset(robot: Robot, path: Path, bounds: Bounds, method: Method
     # a rate bound stays a bound of the plan of the schedule (with p fixed, a bound on b)
     rate_row = () if rate is None else (preset_rate_constraint(scheduled, float(rate[0])),)
     planned = fixed_plan(scheduled, rate_row)
-    if planned.status is not Status.OPTIMAL or planned.duration >= first.duration:
-        why = ("not faster" if planned.status is Status.OPTIMAL else planned.status.value)
-        return keep_first(f"the planned preset was {why} (T {planned.duration:.6g} s)")
-    return replace(planned, message=f"{planned.message}; preset planned with the motion "
-                   f"(T {first.duration:.6g} s on the grid's points at the fastest of the "
-                   f"constant presets "
-                   f"{tried} rad)")
+    if planned.status is not Status.OPTIMAL:
+        return keep_first(f"the planned preset was {planned.status.value} "
+                          f"(T {planned.duration:.6g} s)")
+    said = (f"{planned.message}; preset planned with the motion (T {first.duration:.6g} s "
+            f"on the grid's points at the fastest of the constant presets {tried} rad")
+    if planned.duration < first.duration:
+        # (faster than that start on the grid's points, so than its refined plan too: a
+        # refinement only adds rows)
+        return replace(planned, message=said + ")")
+    # the start's T is on the grid's points only: its refined plan decides
+    kept = keep_first(f"the planned preset was not faster (T {planned.duration:.6g} s)")
+    if kept.status is Status.OPTIMAL and kept.duration <= planned.duration:
+        return kept
+    return replace(planned, message=said + f", {kept.duration:.6g} s refined)")
 
 
 @dataclass(frozen=True)
@@ -198,9 +205,10 @@ START_PRESETS = 8
 def _starts(robot: Robot, path: Path, bounds: Bounds, method: Method | str, extra: tuple,
             fixed: PlanOptions, cons: tuple, lo: np.ndarray, hi: np.ndarray
             ) -> list[tuple[np.ndarray, Plan]]:
-    """The constant presets the planned one starts from and their plans (without the
-    accuracy estimate): the robot's own (if it plans) and the fastest of START_PRESETS
-    common ones spread over (lo, hi); the result is never slower than these."""
+    """The constant presets the planned one starts from and their plans on the NLP's own
+    points (no refinement, no accuracy estimate): the robot's own (if it plans) and the
+    fastest of START_PRESETS common ones spread over (lo, hi); the result is never slower
+    than the fastest of these, refined."""
     pairs = _pairs(robot)
     own = np.array([float(np.mean(s.preset_at(np.linspace(0, 1, 33)))) for s in pairs])
     for j, (name, p) in enumerate(zip(robot.joint_names, own)):

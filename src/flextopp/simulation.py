@@ -133,9 +133,11 @@ class SimulationOptions:
                                     value=self.replan_latency)
         if self.replan_rate is not None and self.latency_steps >= round(
                 self.control_rate / self.replan_rate):
+            chunk = round(self.control_rate / self.replan_rate)
             raise InvalidInputError("simulation.replan_latency", f"must be below one re-plan "
-                                    f"period ({1.0 / self.replan_rate:g} s) at the control "
-                                    f"rate", value=self.replan_latency)
+                                    f"period, {chunk} control periods ({chunk:d} / "
+                                    f"{self.control_rate:g} Hz), rounded up to whole control "
+                                    f"periods", value=self.replan_latency)
         if self.replan_handover not in HANDOVERS:
             raise InvalidInputError("simulation.replan_handover", f"expected one of "
                                     f"{list(HANDOVERS)}", value=self.replan_handover)
@@ -173,8 +175,9 @@ class SimulationResult:
     #: motion then went on with the plan before)
     replan_seconds: tuple[float, ...] = ()
     replan_failures: int = 0
-    #: the simulated latency (s, ``SimulationOptions.replan_latency``), and how many
-    #: re-plans took longer than it on this machine (in a real loop: late)
+    #: the simulated latency (s: ``SimulationOptions.replan_latency`` rounded up to whole
+    #: control periods), and how many re-plans during the motion took longer than it on
+    #: this machine (in a real loop: late; not the one at t = 0 that a margin adds)
     replan_latency: float = 0.0
     replan_late: int = 0
 
@@ -195,9 +198,10 @@ class SimulationResult:
             lines.append(f"{ms.size} re-plans{lat}"
                          + (f"; {self.replan_failures} of them failed (the plan before "
                             "went on)" if self.replan_failures else "")
-                         + (f"; each taking over {1e3 * self.replan_latency:g} ms after its "
-                            f"measurement, {self.replan_late} of them computed slower "
-                            "than that here" if self.replan_latency else ""))
+                         + (f"; those during the motion taking over "
+                            f"{1e3 * self.replan_latency:g} ms after their measurement, "
+                            f"{self.replan_late} of them computed slower than that here"
+                            if self.replan_latency else ""))
         over = self.exceeded
         for k, v in self.peaks.items():
             flag = f"  > 1 + {self.tolerance:g}: exceeds its bound" if k in over else ""
@@ -560,7 +564,7 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
         if n_lat:
             # the latency: the plant runs on the references in force until the re-plan
             # takes over (or, failed, the next measurement comes a period after this one)
-            late += seconds[-1] > opts.replan_latency
+            late += seconds[-1] > n_lat * dt
             X, TAU = _integrate(plant, control, x, n_lat, opts, t0=(k - since) * dt)
             Xs.append(X[1:]); TAUs.append(TAU[:-1])
             x, k, lag = X[-1], k + n_lat, n_lat
@@ -675,7 +679,7 @@ def simulate(plan: Plan, options: SimulationOptions | None = None) -> Simulation
                             tolerance=plan.dense_tolerance, springs=springs,
                             motor_joints=joints, replan_seconds=ex.seconds,
                             replan_failures=ex.failures,
-                            replan_latency=opts.replan_latency if ex.seconds else 0.0,
+                            replan_latency=opts.latency_steps * dt if ex.seconds else 0.0,
                             replan_late=ex.late)
 
 

@@ -191,8 +191,8 @@ def fit_spline(u: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     bandwidth 4: a point's five B-splines), by a Cholesky factorisation.  The points must
     determine every coefficient (e.g. Gauss points on every interval: the B-spline basis is
     well conditioned, so the squared condition number of the normal equations costs a few
-    digits at most; against a dense least-squares solve 1e-15 of the largest coefficient
-    on a re-plan's fit, tests/test_layers.py)."""
+    digits at most; against a dense least-squares solve <= 5.6e-14 of the largest
+    coefficient on random non-uniform grids, tests/test_layers.py)."""
     from scipy.linalg import solveh_banded
     first, bands = spline_bands(u, x, 0)
     B = bands[0]                                  # (m, 5)
