@@ -6,8 +6,9 @@ docs/formulation.md §7.3).
    accuracy estimate).  The starts are the robot's own and the fastest common one:
    feasible points of the planned problem, and what the result is never slower than (T
    over a constant preset has several local minima, docs/bench/vsa.md, and so has the
-   planned problem: on qbmove-2dof IPOPT ends at T = 0.597 s from the default presets,
-   0.674 s from the fastest common one).
+   planned problem: on qbmove-2dof at N = 60 with presets in (0.05, 0.8) rad IPOPT ends at
+   T = 0.5717 s from the default presets, 0.6332 s from the fastest common one, 0.717 rad;
+   at N = 150 with the default bounds both reach 0.5700 s).
 2. From each start's plan, on its grid, IPOPT minimises T over b(u) and each joint's
    preset p(u) together (:func:`flextopp.solvers.preset.solve_preset`); the fastest wins.
 3. The presets found become a schedule p(s) (:class:`flextopp.PresetSchedule`, through the
