@@ -96,6 +96,12 @@ class SimulationOptions:
         return any(v > 0 for _, v in self._margins())
 
     @property
+    def replan_steps(self) -> int:
+        """Control periods between two re-plans (``replan_rate`` given)."""
+        assert self.replan_rate is not None
+        return max(1, int(round(self.control_rate / self.replan_rate)))
+
+    @property
     def latency_steps(self) -> int:
         """Control periods of ``replan_latency``, rounded up (0: none)."""
         return int(np.ceil(self.replan_latency * self.control_rate - 1e-9))
@@ -131,9 +137,8 @@ class SimulationOptions:
             raise InvalidInputError("simulation.replan_latency", "a latency is a re-plan's: "
                                     "give a re-plan rate too (replan_rate, --replan)",
                                     value=self.replan_latency)
-        if self.replan_rate is not None and self.latency_steps >= round(
-                self.control_rate / self.replan_rate):
-            chunk = round(self.control_rate / self.replan_rate)
+        if self.replan_rate is not None and self.latency_steps >= self.replan_steps:
+            chunk = self.replan_steps
             raise InvalidInputError("simulation.replan_latency", f"must be below one re-plan "
                                     f"period, {chunk} control periods ({chunk:d} / "
                                     f"{self.control_rate:g} Hz), rounded up to whole control "
@@ -506,7 +511,7 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
     from .path.states import RobotState
     dt = 1.0 / opts.control_rate
     assert opts.replan_rate is not None
-    chunk = max(1, int(round(opts.control_rate / opts.replan_rate)))
+    chunk = opts.replan_steps
     n, m = plant.n, plant.m
     cur, cur_ref, since = plan, ref, 0       # the plan in force, from control step `since`
     control: _Controller | _Bumpless = _controller(cur, cur_ref, opts, plant)
