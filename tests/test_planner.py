@@ -292,3 +292,21 @@ def test_grid_solution_is_consistent(get_plan):
     ds = np.diff(g["s"])
     mid = 0.5 * (g["s_dot"][1:] + g["s_dot"][:-1])
     assert np.abs(ds - mid * dt).max() < 1e-4
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_refinement_adds_the_overshoots_beside_a_bad_peak(seed):
+    # _beside against a loop over the points: within ARC_INTERVALS intervals of the grid
+    # (intervals counted by index, on a non-uniform grid, points on the nodes included)
+    from flextopp.planner import ARC_INTERVALS, _beside
+    from flextopp.transcription.quartic import Grid
+    rng = np.random.default_rng(seed)
+    grid = Grid(np.concatenate([[0.0], np.sort(rng.uniform(0, 1, 30)), [1.0]]))
+    u = np.sort(np.concatenate([rng.uniform(0, 1, 200), grid.u[::3]]))
+    bad = rng.uniform(size=u.size) < 0.03
+    j, _ = grid.locate(u)
+    ref = np.array([any(abs(int(j[i]) - int(j[k])) <= ARC_INTERVALS for k in np.flatnonzero(bad))
+                    for i in range(u.size)])
+    got = _beside(grid, u, bad)
+    assert np.array_equal(got, ref) and got[bad].all()
+    assert not _beside(grid, u, np.zeros(u.size, dtype=bool)).any()

@@ -329,12 +329,17 @@ def qbmove_plan(case, qbmove_robot):
     return ft.plan(qbmove_robot, case.path, case.bounds, "ed")
 
 
-def test_banded_and_ipopt_agree_on_the_nonlinear_nlp(case, qbmove_robot, qbmove_plan):
-    ip = ft.plan(qbmove_robot, case.path, case.bounds, "ed",
-                 options=ft.PlanOptions(solver="ipopt"))
-    assert qbmove_plan.status is ip.status is ft.Status.OPTIMAL
+def test_banded_and_ipopt_agree_on_the_nonlinear_nlp(case, qbmove_robot):
+    # one NLP, on the grid's own points: a refinement adds the dense peaks of each solver's
+    # own solution, points ~1e-7 apart in T, so neither refines nor estimates
+    one = dict(refinements=0, accuracy=False)
+    bd, ip = (ft.plan(qbmove_robot, case.path, case.bounds, "ed",
+                      options=ft.PlanOptions(solver=solver, **one))
+              for solver in ("banded", "ipopt"))
+    assert bd.status is ip.status and bd.b is not None and ip.b is not None
+    assert (bd.solver, ip.solver) == ("banded", "ipopt")
     # the same NLP, two solvers at tol 1e-9 (IPOPT with d = h(E) lifted): ~1e-9
-    assert qbmove_plan.duration == pytest.approx(ip.duration, rel=1e-8)
+    assert bd.duration == pytest.approx(ip.duration, rel=1e-8)
 
 
 def test_nonlinear_plan_against_time_domain_optimal_control(case, qbmove_robot, qbmove_plan):

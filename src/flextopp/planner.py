@@ -48,7 +48,7 @@ from .transcription.problem import (Transcription, path_constraints,
                                     remainder_problem,
                                     scaled_constraints,
                                     transcribe)
-from .transcription.quartic import PiecewiseQuartic
+from .transcription.quartic import Grid, PiecewiseQuartic
 from .verify import DenseSampling, Resampling, dense_sampling, resample_dense
 from .certify import certify
 from .diagnosis import screened, static_check, user_key, worst_violation
@@ -66,6 +66,21 @@ _OUTCOME_STATUS = {
 #: the refinement re-solves while a dense peak exceeds 1 + REFINE_SHARE * dense_tolerance:
 #: the added points then hold the bound to well inside the contract at the next peaks
 REFINE_SHARE = 0.5
+
+
+#: how far (in intervals of the grid) beside a peak that exceeds the refinement's level an
+#: overshoot of a bound is added to the constraint sampling with it
+ARC_INTERVALS = 3
+
+
+def _beside(grid: Grid, u: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """The points of ``u`` within ARC_INTERVALS intervals of ``grid`` of a point where
+    ``bad``."""
+    j, _ = grid.locate(u)
+    hit = np.zeros(grid.N + 2 * ARC_INTERVALS + 1, dtype=bool)
+    hit[j[bad] + ARC_INTERVALS] = True
+    near = np.convolve(hit, np.ones(2 * ARC_INTERVALS + 1), mode="same") > 0
+    return near[j + ARC_INTERVALS]
 
 
 @dataclass
@@ -139,6 +154,9 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
         bad |= worst > 1.0 + opts.dense_tolerance
         if not bad.any() or it == opts.refinements:
             break      # (tr stays the transcription this solution was computed on)
+        # an overshoot beside a bad peak is the same active arc: pinned alone, the worst
+        # peaks move to the arc's other intervals (a round of refinement each)
+        bad |= _beside(grid, ud, bad) & dense.steers & (worst > 1.0)
         extra_u = ud[bad] if extra_u is None else np.concatenate([extra_u, ud[bad]])
         tr = tr.resample(extra_u)
     if it > 0 and status is Status.INFEASIBLE:

@@ -438,9 +438,11 @@ def _controller(plan: Plan, ref: SampledTrajectory, opts: SimulationOptions,
 
 
 def _integrate(plant: _Plant, control: "_Controller | _Bumpless", x: np.ndarray, steps: int,
-               opts: SimulationOptions, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+               opts: SimulationOptions, k0: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Classical RK4 with ``opts.substeps`` sub-steps per control period; the states and the
-    applied motor torques at the control instants (the controller's time from ``t0``)."""
+    applied motor torques at the control instants (the controller's time from control step
+    ``k0``: each instant's time computed from its step's number, so that a run in pieces
+    integrates what one run does, to the last bit)."""
     dt = 1.0 / opts.control_rate
     h = dt / opts.substeps
 
@@ -453,7 +455,7 @@ def _integrate(plant: _Plant, control: "_Controller | _Bumpless", x: np.ndarray,
     X[0] = x
     for k in range(steps):
         for m in range(opts.substeps):
-            tt = t0 + k * dt + m * h
+            tt = (k0 + k) * dt + m * h
             k1, tau = f(tt, x)
             if m == 0:
                 TAU[k] = tau
@@ -462,7 +464,7 @@ def _integrate(plant: _Plant, control: "_Controller | _Bumpless", x: np.ndarray,
             k4 = f(tt + h, x + h * k3)[0]
             x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         X[k + 1] = x
-    TAU[-1] = control(t0 + steps * dt, x)
+    TAU[-1] = control((k0 + steps) * dt, x)
     return X, TAU
 
 
@@ -543,14 +545,14 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
         # (a re-plan's latency was spent of this period already)
         count = chunk - lag if active else int(np.ceil((left + opts.settle) / dt))
         lag = 0
-        X, TAU = _integrate(plant, control, x, count, opts, t0=(k - since) * dt)
+        X, TAU = _integrate(plant, control, x, count, opts, k0=k - since)
         Xs.append(X[1:]); TAUs.append(TAU[:-1])
         x, k = X[-1], k + count
         if not active or since * dt + cur.duration - k * dt <= 2.0 / opts.replan_rate:
             if active:                       # too little left to re-plan: run it out
                 left = since * dt + cur.duration - k * dt
                 X, TAU = _integrate(plant, control, x, int(np.ceil((left + opts.settle) / dt)),
-                                    opts, t0=(k - since) * dt)
+                                    opts, k0=k - since)
                 Xs.append(X[1:]); TAUs.append(TAU[:-1])
                 x, k = X[-1], k + X.shape[0] - 1
             break
@@ -570,7 +572,7 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
             # the latency: the plant runs on the references in force until the re-plan
             # takes over (or, failed, the next measurement comes a period after this one)
             late += seconds[-1] > n_lat * dt
-            X, TAU = _integrate(plant, control, x, n_lat, opts, t0=(k - since) * dt)
+            X, TAU = _integrate(plant, control, x, n_lat, opts, k0=k - since)
             Xs.append(X[1:]); TAUs.append(TAU[:-1])
             x, k, lag = X[-1], k + n_lat, n_lat
         if new is None or new.b is None or new.status.value != "optimal":
