@@ -411,3 +411,28 @@ def test_compiled_iteration_reports_its_limits_and_verbose_lines(capsys):
     heads = [ln for ln in out if "mu=" in ln and " f=" in ln]
     # one head line per iteration, a step line for each but the last (the optimal exit)
     assert len(heads) == full.iterations and len(steps) == full.iterations - 1
+
+
+@pytest.mark.parametrize("name", ["qb-2dof", "qbmove-2dof", "panda-sea"])
+def test_the_constant_start_is_the_largest_constant_b_that_holds_every_bound(get_case, name):
+    # independent of the search's own arithmetic: every row (linear and spring, each form's
+    # own evaluation) at b = kappa, a = 0 within its bounds, and some row outside them at
+    # kappa (1 + 1e-9): the search bisects to 1e-12 and tests a row that failed before
+    # first (qbmove-2dof: a spring row, the motor velocity, sets kappa)
+    from flextopp.core.elastic import evaluate_any
+    c = get_case(name)
+    tr = transcribe(c.robot, c.path, c.bounds, "ed", options=ft.PlanOptions(grid=60))
+    k = tr.kappa()
+    assert 0.0 < k < 1e6
+
+    def holds(k: float) -> bool:
+        rows = tr.bound_rows
+        n = rows[0].lower.shape[0]
+        b, zero = np.full(n, k), np.zeros(n)
+        vals = evaluate_any([r.form for r in rows], b, zero, zero, zero)
+        # rounding of the two evaluations: 1e-12 of each row's bound width
+        return all(np.all(v >= r.lower - 1e-12 * np.abs(r.lower))
+                   and np.all(v <= r.upper + 1e-12 * np.abs(r.upper))
+                   for v, r in zip(vals, rows))
+
+    assert holds(k) and not holds(k * (1 + 1e-9))

@@ -163,6 +163,11 @@ class CompiledSprings:
         self.W = np.ascontiguousarray(weights, dtype=float)
         self.laws = laws
 
+    def at(self, points: np.ndarray) -> "CompiledSprings":
+        """The same rows at the points ``points`` (indices) alone: a point's values are
+        computed from its own numbers only, so they are those of all points' evaluation."""
+        return CompiledSprings(self.idx, self.W[points], self.laws)
+
     def values(self, inner: np.ndarray) -> np.ndarray:
         c = self.laws
         return values(inner, self.idx, self.W, c.slot, c.law, c.par, c.fam_pair, c.zcode,

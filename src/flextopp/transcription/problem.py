@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Callable, Iterable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
@@ -139,17 +139,46 @@ def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
         i0, i1, i2 = INDEX["1"], INDEX["b"], INDEX["b*b"]
         sc0, sc1, sc2 = (srows.C[:, :, i] for i in (i0, i1, i2))
 
+    # where a trial k failed, the next trial tests first the row (of the spring rows: the
+    # point) that failed by most: most trials of the bisection that fail fail there too,
+    # and the answer is the same (a test of one row first, then of all)
+    lin_seen = np.zeros(0, dtype=np.int64)
+    spr_seen: tuple[np.ndarray, Any] | None = None
+
+    def lin_values(k: float, at: np.ndarray | slice) -> np.ndarray:
+        v = c0[at] + k * (c1[at] + k * c2[at])
+        return np.where(sq[at], v * np.sqrt(k), v)
+
+    def spring_inner(k: float, at: np.ndarray | slice) -> np.ndarray:
+        inner = sc0[at] + k * (sc1[at] + k * sc2[at])
+        return np.where(srows.sq[None, :], inner * np.sqrt(k), inner)
+
     def feasible(k: float) -> bool:
+        nonlocal lin_seen, spr_seen
         if lin:
-            v = c0 + k * (c1 + k * c2)
-            v = np.where(sq, v * np.sqrt(k), v)
-            if not (np.all(v >= lower) and np.all(v <= upper)):
+            if lin_seen.size:
+                v = lin_values(k, lin_seen)
+                if not (np.all(v >= lower[lin_seen]) and np.all(v <= upper[lin_seen])):
+                    return False
+            v = lin_values(k, slice(None))
+            over = np.maximum(lower - v, v - upper)
+            j = int(np.argmax(over))
+            if over[j] > 0:
+                lin_seen = np.array([j])
                 return False
         if springs:
-            inner = sc0 + k * (sc1 + k * sc2)
-            inner = np.where(srows.sq[None, :], inner * np.sqrt(k), inner)
-            v = srows.values_from_inner(inner)
-            if not (np.all(v >= s_lo) and np.all(v <= s_hi)):
+            if spr_seen is not None:
+                pts, sub = spr_seen
+                v = sub.values(spring_inner(k, pts))
+                if not (np.all(v >= s_lo[pts]) and np.all(v <= s_hi[pts])):
+                    return False
+            v = srows.values_from_inner(spring_inner(k, slice(None)))
+            over = np.maximum(s_lo - v, v - s_hi).max(axis=1)
+            j = int(np.argmax(over))
+            if over[j] > 0:
+                if srows.compiled is not None:
+                    pts = np.array([j])
+                    spr_seen = (pts, srows.compiled.at(pts))
                 return False
         return True
 
