@@ -14,6 +14,7 @@ import pytest
 
 import flextopp as ft
 from flextopp.core.constraints import Bound
+from flextopp.core.elastic import evaluate_any
 from flextopp.core.quantities import Quantity, evaluate
 from flextopp.solvers.ipopt import solver_for
 from flextopp.transcription import transcribe
@@ -39,10 +40,13 @@ def _free(c):
 
 
 @pytest.mark.parametrize("name,dropped", [("qb-2dof", Quantity.ELASTIC_DEFLECTION),
-                                          ("panda-sea", Quantity.MOTOR_ANGLE)])
+                                          ("panda-sea", Quantity.MOTOR_ANGLE),
+                                          ("qbmove-2dof", Quantity.MOTOR_ANGLE)])
 def test_the_implied_family_is_dropped_and_the_optimum_unchanged(get_case, name, dropped):
     # qb-2dof: the deflection bound (+-pi) is implied by the motor angle bound (+-1.75 rad
-    # with |q| <= 0.79); panda-sea: every motor angle bound by the deflection bound (0.05 rad)
+    # with |q| <= 0.79); panda-sea: every motor angle bound by the deflection bound (0.05 rad);
+    # qbmove-2dof: each motor's angle (+-1.75 rad, theta_i = q + x +- p) by its spring's
+    # deflection (+-0.8 rad: the pair's x = theta_eq - q within +-(0.8 - p))
     c = get_case(name)
     tr = transcribe(c.robot, c.path, c.bounds, "ed", options=ft.PlanOptions(grid=40))
     by_q = {r.quantity: r for r in tr.canon}
@@ -62,7 +66,7 @@ def test_the_implied_family_is_dropped_and_the_optimum_unchanged(get_case, name,
     # bound) and theta = q - delta carries it over, times K delta / theta's scale <= 10
     x = PiecewiseQuartic(tr.grid, a.z).states(tr.u)
     r = next(f for f in full if f.quantity is dropped)
-    v = evaluate(r.form, *x)
+    v = evaluate_any([r.form], *x)[0]
     half = 0.5 * (r.upper - r.lower)
     assert np.all(v >= r.lower - 1e-7 * half) and np.all(v <= r.upper + 1e-7 * half)
 
@@ -117,3 +121,21 @@ def test_an_infeasible_kept_bound_is_named(get_case):
     assert p.status is ft.Status.INFEASIBLE
     assert p.infeasibility is not None
     assert p.infeasibility.quantity == "elastic_deflection", p.message
+
+
+def test_a_pairs_motor_angle_is_kept_where_the_deflection_does_not_imply_it(get_case):
+    # qbmove-2dof with a motor angle range of 1.2 rad: motor 1 of joint 1 reaches
+    # q + p + (0.8 - p) = 0.79 + 0.8 > 1.2 within its deflection bound at the path's end
+    # (q = 0.79), so the angle bound is not implied there; joint 2 likewise (p = 0.54)
+    c = get_case("qbmove-2dof")
+    b = dataclasses.replace(c.bounds, motor_angle=Bound.symmetric([1.2, 1.2]))
+    tr = transcribe(c.robot, c.path, b, "ed", options=ft.PlanOptions(grid=40))
+    by_q = {r.quantity: r for r in tr.canon}
+    assert not _free(by_q[Quantity.MOTOR_ANGLE]).any()
+    assert not _free(by_q[Quantity.ELASTIC_DEFLECTION]).any()
+    # and with the deflection's own range wide (+-3 rad), the deflection is the one implied
+    b = dataclasses.replace(c.bounds, elastic_deflection=Bound.symmetric([3.0, 3.0]))
+    tr = transcribe(c.robot, c.path, b, "ed", options=ft.PlanOptions(grid=40))
+    by_q = {r.quantity: r for r in tr.canon}
+    assert _free(by_q[Quantity.ELASTIC_DEFLECTION]).all()
+    assert not _free(by_q[Quantity.MOTOR_ANGLE]).any()

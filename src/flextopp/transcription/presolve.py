@@ -17,7 +17,9 @@ angle limit).  Its bounds become infinite there: the banded solver then skips th
 (one row family in six of every ED solve), IPOPT and SCIP keep it as a free row.  This
 changes neither the feasible set, the optimum, nor the infeasibility a solve reports:
 the kept bound is the tighter one there.  The dense verification still checks every bound
-the user gave (it reads ``Transcription.bounds``, not the rows).
+the user gave (it reads ``Transcription.bounds``, not the rows).  A robot with antagonistic
+pairs has one column per motor: :func:`drop_implied_motors` reads its motor angles and
+deflections as intervals of the pair's own deflection instead.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from ..core.constraints import CanonicalConstraint
 from ..core.quantities import Quantity
 from ..model.springs import Spring
 
-__all__ = ["drop_implied"]
+__all__ = ["drop_implied", "drop_implied_motors"]
 
 #: containment must hold with this margin (relative to max(1, |tau_e bound|)): round-off
 #: in the rows' coefficients is ~1e-16 relative, the solvers' row tolerance 1e-8 of a
@@ -96,5 +98,54 @@ def drop_implied(canon: list[CanonicalConstraint], q: np.ndarray,
             c = canon[i]
             lo, hi = c.lower.copy(), c.upper.copy()
             lo[:, dropped[i]], hi[:, dropped[i]] = -np.inf, np.inf
+            out[i] = replace(c, lower=lo, upper=hi)
+    return out
+
+
+def _contained(flo: np.ndarray, fhi: np.ndarray, glo: np.ndarray, ghi: np.ndarray,
+               first: bool) -> np.ndarray:
+    """Per column: [glo, ghi] inside [flo, fhi] at every point with MARGIN (relative to
+    max(1, |bound|)), or (``first``: g comes first) equal to it."""
+    tol_lo = MARGIN * np.maximum(1.0, np.abs(np.where(np.isfinite(flo), flo, 0.0)))
+    tol_hi = MARGIN * np.maximum(1.0, np.abs(np.where(np.isfinite(fhi), fhi, 0.0)))
+    inside = np.all((glo >= flo + tol_lo) & (ghi <= fhi - tol_hi), axis=0)
+    if first:
+        inside |= np.all((glo == flo) & (ghi == fhi), axis=0)
+    return inside
+
+
+def drop_implied_motors(canon: list[CanonicalConstraint], q: np.ndarray, joints: np.ndarray,
+                        offsets: np.ndarray) -> list[CanonicalConstraint]:
+    """The same presolve for a robot with antagonistic pairs (one column per motor, a
+    constant preset): motor i of joint j has the angle x = q_j + o_i + y and its spring the
+    deflection x = -o_i - y, both of y = h(E_j), the pair's inverse at the joint's elastic
+    torque (increasing; the same for both motors of a joint), o_i = theta_i - theta_eq
+    (+-p).  So each bound of a motor is an interval of y, a quantity's for the joint the
+    intersection over its motors; where the motor angle's interval contains the
+    deflection's at every constraint point (or the other way round), its bounds are made
+    infinite for that joint's motors.  ``q``: the path at the rows' points, per motor
+    column; ``joints``: each column's joint; ``offsets``: each column's o_i."""
+    at = {c.quantity: i for i, c in enumerate(canon)
+          if c.boundary is None and c.quantity in (Quantity.MOTOR_ANGLE,
+                                                   Quantity.ELASTIC_DEFLECTION)}
+    if len(at) < 2:
+        return canon
+    ia, idf = at[Quantity.MOTOR_ANGLE], at[Quantity.ELASTIC_DEFLECTION]
+    a, d = canon[ia], canon[idf]
+    o = offsets[None, :]
+    per_column = {ia: (a.lower - q - o, a.upper - q - o), idf: (-d.upper - o, -d.lower - o)}
+    ids = np.unique(joints)
+    iv = {i: (np.stack([lo[:, joints == j].max(axis=1) for j in ids], axis=1),
+              np.stack([hi[:, joints == j].min(axis=1) for j in ids], axis=1))
+          for i, (lo, hi) in per_column.items()}
+    drop_a = _contained(*iv[ia], *iv[idf], first=idf < ia)
+    drop_d = _contained(*iv[idf], *iv[ia], first=ia < idf) & ~drop_a
+    out = list(canon)
+    for i, dropped in ((ia, drop_a), (idf, drop_d)):
+        cols = np.isin(joints, ids[dropped])
+        if cols.any():
+            c = canon[i]
+            lo, hi = c.lower.copy(), c.upper.copy()
+            lo[:, cols], hi[:, cols] = -np.inf, np.inf
             out[i] = replace(c, lower=lo, upper=hi)
     return out

@@ -20,11 +20,12 @@ from ..core.monomials import FACTORS, INDEX
 from ..core.elastic import SpringForm, SpringRows
 from ..core.quantities import LinearForm, Quantity, needs_dynamics
 from ..errors import InvalidInputError, PathError
+from ..model.pairs import AntagonisticPair
 from ..model.robot import Robot
 from ..options import PlanOptions
 from ..path import EndClusteredPath, Path, check_s
 from ..path.states import REST, PathState, RemainderRetiming, SubPath
-from .presolve import drop_implied
+from .presolve import drop_implied, drop_implied_motors
 from .boundary import (SampledMotion, admit_boundary, boundary_rows, fixed_count,
                        retimed_state)
 from .quartic import Grid, PiecewiseQuartic, fit_spline, quartic_basis
@@ -88,6 +89,12 @@ def _canonical(robot: Robot, path: EndClusteredPath, cons: list[AnyConstraint],
     out = admit_boundary([c.canonical(pd, robot, s) for c in cons], path, start, end)
     if not robot.has_pairs:     # (its tau_e intervals are per joint, not per motor)
         out = drop_implied(out, pd.q, robot.springs)
+    elif not robot.scheduled:   # (per motor, in the pair's own deflection)
+        cols = robot.motor_joints
+        offsets = np.array([sp.offset(int(side)) if isinstance(sp, AntagonisticPair) else 0.0
+                            for sp, side in zip((robot.springs[j] for j in cols),
+                                                robot.motor_sides)])
+        out = drop_implied_motors(out, pd.q[:, cols], cols, offsets)
     rows = boundary_rows(path, u, start, end)
     return out if rows is None else out + [rows]
 
