@@ -264,6 +264,14 @@ def test_compiled_closed_form_laws_match_the_numpy_springs(case, qbmove_robot, d
                                                         rows.values_from_inner(iv))]
         for a, b in pairs:
             np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15 * np.abs(b).max())
+        # a trial point's values and jets in one pass (the compiled iteration's line
+        # search): each to the bit the separate kernels' (the same operations)
+        from flextopp.core.spring_kernels import values_jets
+        c = fast.compiled
+        v1, h1, z1 = values_jets(iv, c.idx, c.W, c.laws.slot, c.laws.law, c.laws.par,
+                                 c.laws.fam_pair, c.laws.zcode, c.laws.zpar)
+        for a, b in ((v1, fast.values_from_inner(iv)), (h1, kh), (z1, kz)):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_compiled_sinh_inverse_holds_far_out():

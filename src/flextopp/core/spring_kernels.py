@@ -24,7 +24,7 @@ from numba import njit
 
 from .elastic import LAW_LINEAR, ZEROTH_H, ZEROTH_MOTOR_SINH, ClosedForms
 
-__all__ = ["CompiledSprings", "jets", "values"]
+__all__ = ["CompiledSprings", "jets", "values", "values_jets"]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -152,6 +152,37 @@ def values(inner, idx, W, slot, law, par, fam_pair, zcode, zpar):  # pragma: no 
                 v += W[p, f, 2] * hp[q, 2] * l2 * l2
             out[p, f] = v
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def values_jets(inner, idx, W, slot, law, par, fam_pair, zcode, zpar):  # pragma: no cover
+    """(:func:`values`, and :func:`jets`' h and z) in one pass: the rows' values at a trial
+    point of the banded solver's line search, and what the linearisation there needs if
+    it is accepted.  A value is :func:`values`' to the bit (h's jet to order 4 has the
+    same h, h', h'' as to order 2, the w0 function's to order 2 the same value)."""
+    P, F = inner.shape[0], fam_pair.size
+    out = np.empty((P, F))
+    h = np.zeros((5, P, F))
+    z = np.zeros((3, P, F))
+    hp = np.zeros((slot.size, 5))
+    zz = np.zeros(3)
+    for p in range(P):
+        _pair_jets(inner, p, slot, law, par, 4, hp)
+        for f in range(F):
+            q = fam_pair[f]
+            for k in range(5):
+                h[k, p, f] = hp[q, k]
+            _zeroth(zcode[f], zpar[f, 0], zpar[f, 1], zpar[f, 2], hp, q, 2, zz)
+            for k in range(3):
+                z[k, p, f] = zz[k]
+            v = inner[p, idx[f, 0]] + W[p, f, 0] * zz[0]
+            if idx[f, 2] >= 0:
+                v += W[p, f, 1] * hp[q, 1] * inner[p, idx[f, 2]]
+            if idx[f, 3] >= 0:
+                l2 = inner[p, idx[f, 3]]
+                v += W[p, f, 2] * hp[q, 2] * l2 * l2
+            out[p, f] = v
+    return out, h, z
 
 
 class CompiledSprings:

@@ -34,7 +34,7 @@ from typing import Any, Iterator
 import numpy as np
 from numba import njit
 
-from ..core.spring_kernels import jets as law_jets, values as law_values
+from ..core.spring_kernels import jets as law_jets, values_jets as law_values_jets
 
 #: no fast-math flags: every kernel's arithmetic is the source's, strict IEEE operations in
 #: the order written.  With LLVM's reassociation and contraction (FMA) flags the same
@@ -1016,22 +1016,33 @@ def _update_barrier(fs, st_, refs, filt, y, zl, zu, sl, su, r, s, hasl, hasu, ac
 # robot with linear springs passes None, which numba prunes at compile time (its
 # main_iteration is compiled without the spring rows' code, which is large).
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
+def no_state():  # pragma: no cover - compiled
+    """The spring rows' state of a point not evaluated (or of an NLP without them): empty
+    (h, z), see :func:`_values`."""
+    return np.zeros((5, 0, 0)), np.zeros((3, 0, 0))
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _values(colE, SE, colG, SG, wG, C, sq, x, m, sp):  # pragma: no cover - compiled
-    """main_values, with the spring rows (MainNLP.values)."""
+    """main_values, with the spring rows (MainNLP.values); and their state at x: h's and
+    the w0 functions' jets, which :func:`_linearize`
+    takes over when x is accepted (no_state() without spring rows)."""
     if sp is None:
-        return main_values(colE, SE, colG, SG, wG, C, sq, x, m)
+        ok, r, X, bg, f = main_values(colE, SE, colG, SG, wG, C, sq, x, m)
+        return ok, r, X, bg, f, no_state()
     Cs, sqs, idx, W, slot, law, par, fam_pair, zcode, zpar, lin_rows, spring_rows, free, \
         any_free = sp
     ok, r_lin, X, bg, f = main_values(colE, SE, colG, SG, wG, C, sq, x, lin_rows.size)
     r = np.empty(m)
     if not ok:
-        return False, r, X, bg, f
+        return False, r, X, bg, f, no_state()
     for i in range(lin_rows.size):
         r[lin_rows[i]] = r_lin[i]
     P, Fi = X.shape[0], Cs.shape[1]
     inner = np.empty(P * Fi)
     family_values(Cs, sqs, X, inner)
-    sv = law_values(inner.reshape(P, Fi), idx, W, slot, law, par, fam_pair, zcode, zpar)
+    iv = inner.reshape(P, Fi)
+    sv, h, z = law_values_jets(iv, idx, W, slot, law, par, fam_pair, zcode, zpar)
     finite = True
     for e in range(P):
         for j in range(spring_rows.shape[1]):
@@ -1039,15 +1050,16 @@ def _values(colE, SE, colG, SG, wG, C, sq, x, m, sp):  # pragma: no cover - comp
             if not np.isfinite(v):
                 finite = False
             r[spring_rows[e, j]] = 0.0 if any_free and free[e, j] else v
-    return finite, r, X, bg, f
+    return finite, r, X, bg, f, (h, z)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _linearize(colE, SE, colG, SG, wG, C, sq, X, bg, y, n, sp):  # pragma: no cover
+def _linearize(colE, SE, colG, SG, wG, C, sq, X, bg, y, n, sp, ss):  # pragma: no cover
     """linearize, with the spring rows (MainNLP.linearize): the gradients of all rows, gf,
     the Gauss terms' second derivatives, the dual residual and its largest magnitude; for
     the band the linear rows' gradients, the spring rows' and spring_parts' pieces (empty
-    without spring rows)."""
+    without spring rows).  ``ss``: the spring rows' state at X from :func:`_values` (the
+    accepted trial's), or no_state() (computed here)."""
     E = X.shape[0]
     if sp is None:
         gr, gf, gh, rd, mx = linearize(colE, SE, colG, SG, wG, C, sq, X, bg, y, n)
@@ -1057,10 +1069,12 @@ def _linearize(colE, SE, colG, SG, wG, C, sq, X, bg, y, n, sp):  # pragma: no co
         any_free = sp
     gr_lin, gf, gh, _, _ = linearize(colE, SE, colG, SG, wG, C, sq, X, bg,
                                      np.zeros(lin_rows.size), n)
-    Fi = Cs.shape[1]
-    inner = np.empty(E * Fi)
-    family_values(Cs, sqs, X, inner)
-    h, z = law_jets(inner.reshape(E, Fi), slot, law, par, fam_pair, zcode, zpar)
+    h, z = ss
+    if h.shape[1] != E:
+        Fi = Cs.shape[1]
+        inner = np.empty(E * Fi)
+        family_values(Cs, sqs, X, inner)
+        h, z = law_jets(inner.reshape(E, Fi), slot, law, par, fam_pair, zcode, zpar)
     _, g, iG, iH, coef = spring_parts(Cs, sqs, idx, W, h, z, X)
     R, F = gr_lin.shape[1], g.shape[1]
     if any_free:
@@ -1112,12 +1126,12 @@ def _band(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gh, n, sp, gr_lin, g,
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _trial(colE, SE, colG, SG, wG, C, sq, m, sp, hasl, hasu, onlyl, onlyu, x, s, sl, su, fs,
            st_, filt, theta, phi, gphi_d, alpha, dx, ds, alpha_ref, kc):  # pragma: no cover
-    """ipm.trial: (verdict, whether b > 0 there, x, rows, states, Gauss b, f, theta,
-    logsum, dampsum) of the trial point x + alpha dx."""
+    """ipm.trial: (verdict, whether b > 0 there, x, rows, states, Gauss b, the spring rows'
+    state, f, theta, logsum, dampsum) of the trial point x + alpha dx."""
     xt = x + alpha * dx
-    ok_b, rt, Xt, bgt, ft = _values(colE, SE, colG, SG, wG, C, sq, xt, m, sp)
+    ok_b, rt, Xt, bgt, ft, sst = _values(colE, SE, colG, SG, wG, C, sq, xt, m, sp)
     if not ok_b:
-        return 0, False, xt, rt, Xt, bgt, ft, 0.0, 0.0, 0.0
+        return 0, False, xt, rt, Xt, bgt, sst, ft, 0.0, 0.0, 0.0
     ok, tht, lg, dp = row_trial(rt, s, ds, alpha, sl, su, hasl, hasu, onlyl, onlyu)
     mu = fs[F_MU]
     pht = ft - mu * lg + kc[K_KAPPA_D] * mu * dp
@@ -1134,7 +1148,7 @@ def _trial(colE, SE, colG, SG, wG, C, sq, m, sp, hasl, hasu, onlyl, onlyu, x, s,
                 verdict = 2 if pht <= phi + kc[K_ETA_PHI] * alpha_ref * gphi_d else 0
             elif tht <= (1 - kc[K_GAMMA_THETA]) * theta or pht <= phi - kc[K_GAMMA_PHI] * theta:
                 verdict = 1
-    return verdict, True, xt, rt, Xt, bgt, ft, tht, lg, dp
+    return verdict, True, xt, rt, Xt, bgt, sst, ft, tht, lg, dp
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -1164,9 +1178,9 @@ def _soc(colE, SE, colG, SG, wG, C, sq, m, E, sp, hasl, hasu, onlyl, onlyu, x, s
          zl, zu, gr, cb, gf, sig, rp, il, iu, tau, fs, st_, filt, theta, phi, gphi_d, alpha,
          ds, rt, kc):  # pragma: no cover - compiled
     """ipm.second_order_correction after the rejected first trial (rows rt) of step length
-    alpha: (verdict, the accepted point's x, rows, states, Gauss b, f, theta, logsum,
-    dampsum, the corrected step's ds, dy, dzl, dzu, a_z, a_max); verdict 0 and the inputs
-    where no correction is accepted."""
+    alpha: (verdict, the accepted point's x, rows, states, Gauss b, spring rows' state, f,
+    theta, logsum, dampsum, the corrected step's ds, dy, dzl, dzu, a_z, a_max); verdict 0
+    and the inputs where no correction is accepted."""
     mu, kd = fs[F_MU], kc[K_KAPPA_D]
     rp_soc = alpha * rp + (rt - (s + alpha * ds))
     th_prev = theta
@@ -1176,25 +1190,28 @@ def _soc(colE, SE, colG, SG, wG, C, sq, m, E, sp, hasl, hasu, onlyl, onlyu, x, s
         dsc, dyc, dzlc, dzuc, amc, azc, _ = row_recover(jdcc, rp_soc, sig, y, sl, su, il, iu,
                                                         zl, zu, hasl, hasu, onlyl, onlyu, mu,
                                                         kd, tau)
-        v, hc, xc, rc, Xc, bgc, fc, thc, lgc, dpc = _trial(
+        v, hc, xc, rc, Xc, bgc, ssc, fc, thc, lgc, dpc = _trial(
             colE, SE, colG, SG, wG, C, sq, m, sp, hasl, hasu, onlyl, onlyu, x, s, sl, su, fs,
             st_, filt, theta, phi, gphi_d, amc, dxc, dsc, alpha, kc)
         if v:
-            return v, xc, rc, Xc, bgc, fc, thc, lgc, dpc, dsc, dyc, dzlc, dzuc, azc, amc
+            return (v, xc, rc, Xc, bgc, ssc, fc, thc, lgc, dpc, dsc, dyc, dzlc, dzuc, azc,
+                    amc)
         if not hc or thc > kc[K_KAPPA_SOC] * th_prev:
             break
         th_prev = thc
         rp_soc = amc * rp_soc + (rc - (s + amc * dsc))
-    return 0, x, rt, np.empty((0, 4)), np.empty(0), 0.0, 0.0, 0.0, 0.0, ds, ds, ds, ds, 0.0, 0.0
+    return (0, x, rt, np.empty((0, 4)), np.empty(0), no_state(), 0.0, 0.0, 0.0, 0.0, ds, ds,
+            ds, ds, 0.0, 0.0)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _line_search(colE, SE, colG, SG, wG, C, sq, m, E, sp, hasl, hasu, onlyl, onlyu, x, r, X,
-                 bg, s, sl, su, y, zl, zu, gr, cb, gf, sig, rp, il, iu, tau, dx, ds, dy, dzl,
-                 dzu, a_max, a_z, gbar, fs, st_, filt, kc):  # pragma: no cover - compiled
+                 bg, ss, s, sl, su, y, zl, zu, gr, cb, gf, sig, rp, il, iu, tau, dx, ds, dy,
+                 dzl, dzu, a_max, a_z, gbar, fs, st_, filt, kc):  # pragma: no cover
     """ipm.filter_line_search: backtracking from a_max by halves, the second-order
     correction at the first trial; (verdict, the accepted point's x, rows, states, Gauss b,
-    f, logsum, dampsum, the step taken: ds, dy, dzl, dzu, a_z, a_max, its length alpha),
+    spring rows' state, f, logsum, dampsum, the step taken: ds, dy, dzl, dzu, a_z, a_max,
+    its length alpha),
     verdict 0 when the search failed; a filter entry for a filter-type acceptance."""
     mu, kd, theta = fs[F_MU], kc[K_KAPPA_D], fs[F_THETA]
     phi = fs[F_F] - mu * fs[F_LOGSUM] + kd * mu * fs[F_DAMPSUM]
@@ -1209,20 +1226,20 @@ def _line_search(colE, SE, colG, SG, wG, C, sq, m, E, sp, hasl, hasu, onlyl, onl
     alpha = a_max
     verdict = 0
     first = True
-    xt, rt, Xt, bgt = x, r, X, bg
+    xt, rt, Xt, bgt, sst = x, r, X, bg, ss
     ft = 0.0; lg = 0.0; dp = 0.0
     while alpha >= a_min:
-        verdict, has, xt, rt, Xt, bgt, ft, tht, lg, dp = _trial(
+        verdict, has, xt, rt, Xt, bgt, sst, ft, tht, lg, dp = _trial(
             colE, SE, colG, SG, wG, C, sq, m, sp, hasl, hasu, onlyl, onlyu, x, s, sl, su,
             fs, st_, filt, theta, phi, gphi_d, alpha, dx, ds, alpha, kc)
         if verdict == 0 and first and has and tht >= theta:
-            v, xc, rc, Xc, bgc, fc, _, lgc, dpc, dsc, dyc, dzlc, dzuc, azc, amc = _soc(
+            v, xc, rc, Xc, bgc, ssc, fc, _, lgc, dpc, dsc, dyc, dzlc, dzuc, azc, amc = _soc(
                 colE, SE, colG, SG, wG, C, sq, m, E, sp, hasl, hasu, onlyl, onlyu, x, s, sl,
                 su, y, zl, zu, gr, cb, gf, sig, rp, il, iu, tau, fs, st_, filt, theta, phi,
                 gphi_d, alpha, ds, rt, kc)
             if v:
                 verdict = v
-                xt, rt, Xt, bgt, ft, lg, dp = xc, rc, Xc, bgc, fc, lgc, dpc
+                xt, rt, Xt, bgt, sst, ft, lg, dp = xc, rc, Xc, bgc, ssc, fc, lgc, dpc
                 ds, dy, dzl, dzu, a_z = dsc, dyc, dzlc, dzuc, azc
                 alpha = a_max = amc
         first = False
@@ -1234,7 +1251,7 @@ def _line_search(colE, SE, colG, SG, wG, C, sq, m, E, sp, hasl, hasu, onlyl, onl
         filt[k, 0] = (1 - kc[K_GAMMA_THETA]) * theta
         filt[k, 1] = phi - kc[K_GAMMA_PHI] * theta
         st_[S_NFILT] = k + 1
-    return verdict, xt, rt, Xt, bgt, ft, lg, dp, ds, dy, dzl, dzu, a_z, a_max, alpha
+    return verdict, xt, rt, Xt, bgt, sst, ft, lg, dp, ds, dy, dzl, dzu, a_z, a_max, alpha
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -1263,20 +1280,21 @@ def _accept(s, sl, su, y, zl, zu, ds, dy, dzl, dzu, a_z, a_max, alpha, verdict, 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, sp, hasl, hasu, onlyl, onlyu, x,
-                   r, X, bg, s, sl, su, y, zl, zu, fs, st_, refs, filt, tol, acc_tol,
+                   r, X, bg, ss, s, sl, su, y, zl, zu, fs, st_, refs, filt, tol, acc_tol,
                    acc_iter, kc):  # pragma: no cover - compiled
-    """One iteration (see above): (outcome IT_*, x, rows, point states, Gauss b) with the
-    iterate's arrays s, sl, su, y, zl, zu updated in place and its scalars in fs; at
-    IT_OPTIMAL and IT_LINE_SEARCH the iterate is the one this call began with (its KKT
-    errors in fs)."""
+    """One iteration (see above): (outcome IT_*, x, rows, point states, Gauss b, the spring
+    rows' state) with the iterate's arrays s, sl, su, y, zl, zu updated in place and its
+    scalars in fs; at IT_OPTIMAL and IT_LINE_SEARCH the iterate is the one this call began
+    with (its KKT errors in fs).  ``ss``: the spring rows' state at x (:func:`_values`'s,
+    of the trial accepted by the iteration before; no_state() at the first)."""
     gr, gf, gh, rd, rd_max, gr_lin, g, iG, iH, coef = _linearize(
-        colE, SE, colG, SG, wG, C, sq, X, bg, y, n, sp)
+        colE, SE, colG, SG, wG, C, sq, X, bg, y, n, sp, ss)
     rp = r - s
     _kkt_into(fs, y, zl, zu, sl, su, r, s, hasl, hasu, m, rd_max, kc)
     total = fs[F_TOTAL]
     st_[S_ACC] = st_[S_ACC] + 1 if total <= acc_tol else 0
     if total <= tol or st_[S_ACC] >= acc_iter:
-        return IT_OPTIMAL, x, r, X, bg
+        return IT_OPTIMAL, x, r, X, bg, ss
     _update_barrier(fs, st_, refs, filt, y, zl, zu, sl, su, r, s, hasl, hasu, acc_tol, kc)
     sig, il, iu = row_sigma(zl, zu, sl, su, hasl, hasu)
     ab = _band(colE, SE, colG, SG, C, sq, X, bg, gr, r, y, sig, gh, n, sp, gr_lin, g, iG, iH,
@@ -1284,7 +1302,7 @@ def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, sp, hasl, hasu, onlyl
     cb, delta, ok = band_factor(ab, fs[F_DELTA_LAST], kc[K_D0], kc[K_DMIN], kc[K_DMAX],
                                 kc[K_KMINUS], kc[K_KPLUS], kc[K_KPLUS_FIRST])
     if not ok:
-        return IT_INERTIA, x, r, X, bg
+        return IT_INERTIA, x, r, X, bg, ss
     fs[F_DELTA] = delta
     if delta != 0.0:
         fs[F_DELTA_LAST] = delta
@@ -1295,12 +1313,12 @@ def main_iteration(colE, SE, colG, SG, wG, C, sq, n, E, m, sp, hasl, hasu, onlyl
     ds, dy, dzl, dzu, a_max, a_z, gbar = row_recover(jdc, rp, sig, y, sl, su, il, iu, zl, zu,
                                                      hasl, hasu, onlyl, onlyu, mu,
                                                      kc[K_KAPPA_D], tau)
-    verdict, xt, rt, Xt, bgt, ft, lg, dp, ds, dy, dzl, dzu, a_z, a_max, alpha = _line_search(
-        colE, SE, colG, SG, wG, C, sq, m, E, sp, hasl, hasu, onlyl, onlyu, x, r, X, bg, s, sl,
-        su, y, zl, zu, gr, cb, gf, sig, rp, il, iu, tau, dx, ds, dy, dzl, dzu, a_max, a_z,
-        gbar, fs, st_, filt, kc)
+    verdict, xt, rt, Xt, bgt, sst, ft, lg, dp, ds, dy, dzl, dzu, a_z, a_max, alpha = \
+        _line_search(colE, SE, colG, SG, wG, C, sq, m, E, sp, hasl, hasu, onlyl, onlyu, x, r,
+                     X, bg, ss, s, sl, su, y, zl, zu, gr, cb, gf, sig, rp, il, iu, tau, dx, ds,
+                     dy, dzl, dzu, a_max, a_z, gbar, fs, st_, filt, kc)
     if not verdict:
-        return IT_LINE_SEARCH, x, r, X, bg
+        return IT_LINE_SEARCH, x, r, X, bg, ss
     _accept(s, sl, su, y, zl, zu, ds, dy, dzl, dzu, a_z, a_max, alpha, verdict, ft, lg, dp,
             hasl, hasu, fs, st_, refs, total, kc)
-    return IT_CONTINUE, xt, rt, Xt, bgt
+    return IT_CONTINUE, xt, rt, Xt, bgt, sst

@@ -625,7 +625,7 @@ _CONSTANTS = np.array([_TAU_MIN, _KAPPA_SIGMA, _KAPPA_D, _S_MAX, _GAMMA_THETA, _
                        _MONO_INIT, _KAPPA_EPS, _KAPPA_MU, _THETA_MU, *INERTIA], dtype=float)
 assert _CONSTANTS.size == K.K_SIZE
 #: the compiled iteration (typed as a plain callable: numba's dispatcher stubs do not take
-#: its 34 arguments)
+#: its 35 arguments)
 _MAIN_ITERATION: Callable[..., tuple] = K.main_iteration
 
 
@@ -651,8 +651,9 @@ def _compiled_loop(nlp: Any, rows: tuple, it: Iterate, bar: Barrier, tol: float,
     st[K.S_NFILT] = 1
     x, r = it.x, it.r
     X, bg = nlp.point_data(x)
-    _ensure_compiled((*rows, x, r, X, bg, it.s, it.sl, it.su, it.y, it.zl, it.zu, fs, st, refs,
-                      filt, tol, o.acceptable_tol, o.acceptable_iter, _CONSTANTS),
+    ss = K.no_state()               # (the spring rows' jets at x: computed at the first)
+    _ensure_compiled((*rows, x, r, X, bg, ss, it.s, it.sl, it.su, it.y, it.zl, it.zu, fs, st,
+                      refs, filt, tol, o.acceptable_tol, o.acceptable_iter, _CONSTANTS),
                      rows[10] is not None, budget)
     code = K.IT_CONTINUE
     try:
@@ -664,14 +665,14 @@ def _compiled_loop(nlp: Any, rows: tuple, it: Iterate, bar: Barrier, tol: float,
             budget.last = nlp.c_of(x)
             before = (fs[K.F_F], fs[K.F_MU], st[K.S_FREE], fs[K.F_DELTA]) if o.verbose \
                 else ()
-            code, xn, rn, Xn, bgn = _MAIN_ITERATION(
-                *rows, x, r, X, bg, it.s, it.sl, it.su, it.y, it.zl, it.zu, fs, st, refs,
+            code, xn, rn, Xn, bgn, ssn = _MAIN_ITERATION(
+                *rows, x, r, X, bg, ss, it.s, it.sl, it.su, it.y, it.zl, it.zu, fs, st, refs,
                 filt, tol, o.acceptable_tol, o.acceptable_iter, _CONSTANTS)
             if o.verbose:
                 _print_iteration(budget.iterations, before, fs, st, code)
             if code != K.IT_CONTINUE:
                 break
-            x, r, X, bg = xn, rn, Xn, bgn
+            x, r, X, bg, ss = xn, rn, Xn, bgn, ssn
     finally:
         it.x, it.r = x, r
         it.f, it.logsum, it.dampsum = fs[K.F_F], fs[K.F_LOGSUM], fs[K.F_DAMPSUM]
@@ -699,7 +700,7 @@ def _ensure_compiled(args: tuple, springs: bool, budget: Budget) -> None:
     (a new process: once) or compiled (a fresh install: tens of seconds, once) before the
     first iteration, and the budget's deadline moved by the time it took: a solve's wall
     time is the method's, not the loading of its code.  Once per variant and process (the
-    types of 34 arguments cost ~0.5 ms to find, a tenth of a small solve)."""
+    types of 35 arguments cost ~0.5 ms to find, a tenth of a small solve)."""
     if springs in _LOADED:
         return
     import numba
