@@ -82,3 +82,23 @@ def test_r_does_not_undercut_the_converged_optimum(get_case, name):
     ref = 2 * t8 - t4
     assert p.duration >= ref * (1 - T_UNDERCUT), (p.duration, ref)
     assert p.duration <= ref * (1 + 3e-4)
+
+
+@pytest.mark.parametrize("name, method", [("qb-2dof", "r"), ("qb-2dof", "ed"),
+                                          ("qbmove-2dof", "ed")])
+def test_a_reported_quantitys_peak_is_located_at_its_largest_maxima_only(get_plan, name,
+                                                                         method, monkeypatch):
+    # R's motor torque and ED's jerk and snap are reported, not constrained, and exceed
+    # their bounds all along the path: only their local maxima within TOP_SHARE of the
+    # largest are located.  The same plan verified with every local maximum above NEAR
+    # located: every peak the same (the largest is among the located ones in both), with
+    # fewer points
+    from flextopp import verify
+    p = get_plan(name, method)
+    mine = verify.verify_plan(p)
+    every = verify._vertices
+    monkeypatch.setattr(verify, "_vertices", lambda u, r, top_only=False: every(u, r))
+    full = verify.verify_plan(p)
+    assert mine.points < full.points
+    for key, peak in full.peaks.items():
+        np.testing.assert_allclose(mine.peaks[key], peak, rtol=1e-12, err_msg=key)

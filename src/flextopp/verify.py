@@ -78,14 +78,21 @@ DENSE_POINTS = 6
 END_INTERVALS, END_POINTS = 5, 24
 NEAR = 0.98
 PEAK_GAIN = 1e-5
+#: a reported (not constrained) quantity's peaks are located only where a sampled local
+#: maximum is within this share of its largest sample: the peak reported is the largest,
+#: and a parabola's vertex rises above its sample by ~delta^2 |f''| / 8, far below 1 %
+#: (a quantity not constrained may exceed its bound everywhere, e.g. R's motor torque:
+#: locating every local maximum above NEAR was half the points located)
+TOP_SHARE = 0.01
 
 
-def _vertices(u: np.ndarray, r: np.ndarray) -> np.ndarray:
+def _vertices(u: np.ndarray, r: np.ndarray, top_only: bool = False) -> np.ndarray:
     """Vertices of the parabolas through each sampled local maximum of the columns of ``r``
     (points x columns) above NEAR and its two neighbours, or it and two neighbours on one
     side (at an end sample: the first or last three samples), where the vertex lies within a
     sample of the maximum and the parabola's peak exceeds the sampled value by more than
-    PEAK_GAIN."""
+    PEAK_GAIN.  ``top_only``: only the local maxima within TOP_SHARE of their column's
+    largest sample (a reported quantity's peak, not every local maximum above its bound)."""
     n = u.size
     if n < 3:
         return np.empty(0)
@@ -99,6 +106,8 @@ def _vertices(u: np.ndarray, r: np.ndarray) -> np.ndarray:
     peak[1:-1] = (f1 >= f0) & (f1 >= f2)
     peak[0], peak[-1] = r[0] >= r[1], r[-1] >= r[-2]
     peak &= r > NEAR
+    if top_only:
+        peak &= r >= (1.0 - TOP_SHARE) * r.max(axis=0, initial=-np.inf)[None, :]
     i, col = np.nonzero(peak)
     lo, hi = u[np.maximum(i - 1, 0)], u[np.minimum(i + 1, n - 1)]
     found = []
@@ -284,14 +293,14 @@ def resample_dense(b: PiecewiseQuartic, robot: Robot, path: EndClusteredPath,
     vals = _side_by_side(evaluate_any(sampling.forms, *b.states(u)), u.size)
     cols = normalised(vals, sampling.lower, sampling.upper)
     worst = worst_of(cols)
-    # the peaks of every bounded quantity are located, and at each located point the
-    # constrained quantities are measured too: the verdict reads them all (a reported
-    # quantity's peak may fall where a constrained one is higher than at its own located
-    # vertex).  The refinement's points are the samples and the constrained vertices (a
+    # the peaks of every constrained quantity are located, and of a reported one its
+    # largest (TOP_SHARE); at each located point the constrained quantities are measured
+    # too: the verdict reads them all (a reported quantity's peak may fall where a
+    # constrained one is higher than at its own located vertex).  The refinement's points are the samples and the constrained vertices (a
     # reported quantity that is not time-scale covariant, e.g. the motor torque under IC,
     # would otherwise steer it), see Resampling.steers
     checked = _vertices(u, cols[:, con])
-    new = np.setdiff1d(np.union1d(checked, _vertices(u, cols[:, ~con])), u)
+    new = np.setdiff1d(np.union1d(checked, _vertices(u, cols[:, ~con], top_only=True)), u)
     steers = np.ones(u.size, dtype=bool)
     if new.size:
         pd = (project_dynamics(robot, path, new, stencil=CHECK_STENCIL)
