@@ -111,24 +111,46 @@ def _pair_jets(inner, p, slot, law, par, order, hp):  # pragma: no cover - compi
         _inverse_jet(law[q], par[q, 0], par[q, 1], inner[p, slot[q]], order, hp, q)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _jet_arrays(P, F, pairs):  # pragma: no cover - compiled
+    """h (5, P, F), z (3, P, F) zeroed, and the scratch jets of the pairs and of one w0
+    function."""
+    return np.zeros((5, P, F)), np.zeros((3, P, F)), np.zeros((pairs, 5)), np.zeros(3)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _family_jets(zcode, zpar, hp, q, f, p, h, z, zz):  # pragma: no cover - compiled
+    """Family f's h (from its pair's jet hp[q]) and w0 function to order 2 at point p into
+    h (5, P, F) and z (3, P, F); zz: that function's jet."""
+    for k in range(5):
+        h[k, p, f] = hp[q, k]
+    _zeroth(zcode[f], zpar[f, 0], zpar[f, 1], zpar[f, 2], hp, q, 2, zz)
+    for k in range(3):
+        z[k, p, f] = zz[k]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _row_value(inner, p, f, idx, W, h1, h2, z0):  # pragma: no cover - compiled
+    """Row f's value at point p: base + w0 z(E) + w1 h'(E) L1 + w2 h''(E) L2^2."""
+    v = inner[p, idx[f, 0]] + W[p, f, 0] * z0
+    if idx[f, 2] >= 0:
+        v += W[p, f, 1] * h1 * inner[p, idx[f, 2]]
+    if idx[f, 3] >= 0:
+        l2 = inner[p, idx[f, 3]]
+        v += W[p, f, 2] * h2 * l2 * l2
+    return v
+
+
 @njit(cache=True, error_model="numpy")
 def jets(inner, slot, law, par, fam_pair, zcode, zpar):  # pragma: no cover - compiled
     """(h (5, P, F), z (3, P, F)): h to its fourth derivative and the w0 functions to
     their second at each family's E, from the inner forms' values (P, Fi)."""
     P, F = inner.shape[0], fam_pair.size
-    h = np.zeros((5, P, F))
-    z = np.zeros((3, P, F))
-    hp = np.zeros((slot.size, 5))
-    zz = np.zeros(3)
+    h, z, hp, zz = _jet_arrays(P, F, slot.size)
     for p in range(P):
         _pair_jets(inner, p, slot, law, par, 4, hp)
         for f in range(F):
-            q = fam_pair[f]
-            for k in range(5):
-                h[k, p, f] = hp[q, k]
-            _zeroth(zcode[f], zpar[f, 0], zpar[f, 1], zpar[f, 2], hp, q, 2, zz)
-            for k in range(3):
-                z[k, p, f] = zz[k]
+            _family_jets(zcode, zpar, hp, fam_pair[f], f, p, h, z, zz)
     return h, z
 
 
@@ -144,13 +166,7 @@ def values(inner, idx, W, slot, law, par, fam_pair, zcode, zpar):  # pragma: no 
         for f in range(F):
             q = fam_pair[f]
             _zeroth(zcode[f], zpar[f, 0], zpar[f, 1], zpar[f, 2], hp, q, 0, zz)
-            v = inner[p, idx[f, 0]] + W[p, f, 0] * zz[0]
-            if idx[f, 2] >= 0:
-                v += W[p, f, 1] * hp[q, 1] * inner[p, idx[f, 2]]
-            if idx[f, 3] >= 0:
-                l2 = inner[p, idx[f, 3]]
-                v += W[p, f, 2] * hp[q, 2] * l2 * l2
-            out[p, f] = v
+            out[p, f] = _row_value(inner, p, f, idx, W, hp[q, 1], hp[q, 2], zz[0])
     return out
 
 
@@ -162,26 +178,13 @@ def values_jets(inner, idx, W, slot, law, par, fam_pair, zcode, zpar):  # pragma
     same h, h', h'' as to order 2, the w0 function's to order 2 the same value)."""
     P, F = inner.shape[0], fam_pair.size
     out = np.empty((P, F))
-    h = np.zeros((5, P, F))
-    z = np.zeros((3, P, F))
-    hp = np.zeros((slot.size, 5))
-    zz = np.zeros(3)
+    h, z, hp, zz = _jet_arrays(P, F, slot.size)
     for p in range(P):
         _pair_jets(inner, p, slot, law, par, 4, hp)
         for f in range(F):
             q = fam_pair[f]
-            for k in range(5):
-                h[k, p, f] = hp[q, k]
-            _zeroth(zcode[f], zpar[f, 0], zpar[f, 1], zpar[f, 2], hp, q, 2, zz)
-            for k in range(3):
-                z[k, p, f] = zz[k]
-            v = inner[p, idx[f, 0]] + W[p, f, 0] * zz[0]
-            if idx[f, 2] >= 0:
-                v += W[p, f, 1] * hp[q, 1] * inner[p, idx[f, 2]]
-            if idx[f, 3] >= 0:
-                l2 = inner[p, idx[f, 3]]
-                v += W[p, f, 2] * hp[q, 2] * l2 * l2
-            out[p, f] = v
+            _family_jets(zcode, zpar, hp, q, f, p, h, z, zz)
+            out[p, f] = _row_value(inner, p, f, idx, W, hp[q, 1], hp[q, 2], zz[0])
     return out, h, z
 
 
