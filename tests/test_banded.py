@@ -430,9 +430,24 @@ def test_the_constant_start_is_the_largest_constant_b_that_holds_every_bound(get
         n = rows[0].lower.shape[0]
         b, zero = np.full(n, k), np.zeros(n)
         vals = evaluate_any([r.form for r in rows], b, zero, zero, zero)
-        # rounding of the two evaluations: 1e-12 of each row's bound width
+        # rounding of the two evaluations: 1e-12 of each bound's magnitude (the search's
+        # own tests are exact, the forms' evaluation another order of operations)
         return all(np.all(v >= r.lower - 1e-12 * np.abs(r.lower))
                    and np.all(v <= r.upper + 1e-12 * np.abs(r.upper))
                    for v, r in zip(vals, rows))
 
     assert holds(k) and not holds(k * (1 + 1e-9))
+
+
+@pytest.mark.parametrize("name", ["qb-2dof", "qbmove-2dof"])
+def test_a_row_that_is_not_a_number_is_never_satisfied_by_the_constant_start(get_case, name):
+    # a value that is not a number (e.g. a Newton inverse that did not converge) fails its
+    # bounds whatever k, so no constant start exists: kappa 0, not the search's upper end
+    from flextopp.transcription.problem import _constant_guess
+    c = get_case(name)
+    tr = transcribe(c.robot, c.path, c.bounds, "ed", options=ft.PlanOptions(grid=20))
+    rows = tr.bound_rows
+    for i in (0, len(rows) - 1):            # a linear row, then (qbmove-2dof) a spring row
+        bad = [replace(r, lower=r.lower.copy()) for r in rows]
+        bad[i].lower[3, 0] = np.nan
+        assert _constant_guess(bad, tr.u) == 0.0

@@ -100,5 +100,7 @@ def test_a_reported_quantitys_peak_is_located_at_its_largest_maxima_only(get_pla
     monkeypatch.setattr(verify, "_vertices", lambda u, r, top_only=False: every(u, r))
     full = verify.verify_plan(p)
     assert mine.points < full.points
+    # (the same located vertex and its fresh dynamics in both: equal but for the order of
+    # the points' projection, round-off)
     for key, peak in full.peaks.items():
         np.testing.assert_allclose(mine.peaks[key], peak, rtol=1e-12, err_msg=key)

@@ -139,3 +139,41 @@ def test_a_pairs_motor_angle_is_kept_where_the_deflection_does_not_imply_it(get_
     by_q = {r.quantity: r for r in tr.canon}
     assert _free(by_q[Quantity.ELASTIC_DEFLECTION]).all()
     assert not _free(by_q[Quantity.MOTOR_ANGLE]).any()
+
+
+def test_a_pairs_dropped_bound_holds_wherever_the_kept_one_does(get_case):
+    # soundness, independent of the intervals' algebra: qbmove-2dof with asymmetric bounds
+    # (a sign error in q, the presets' offsets or the deflection's map would show), the
+    # rows without the presolve evaluated at random point states (the elastic torque over
+    # its whole range): wherever every motor's deflection row holds, so does every motor's
+    # angle row (the one the presolve dropped); 1e-12: the two rows' round-off
+    c = get_case("qbmove-2dof")
+    b = dataclasses.replace(c.bounds, motor_angle=ft.Bound([-1.0, -0.95], [1.55, 1.7]),
+                            elastic_deflection=ft.Bound([-0.8, -0.75], [0.7, 0.8]))
+    # a path not symmetric about 0 (q from -0.2 to 0.7 rad): joint 1's angles (p = 0.60)
+    # are implied (its pair's x within [-0.10, 0.20], the angles' x within
+    # [-1.0 - q + p, 1.55 - q - p] for both motors); with q's sign wrong they would not be
+    # (-1.0 + q + p > -0.10 at q = 0.7); joint 2's (p = 0.54) are not: -0.95 - q + p is
+    # above -0.26 at q = -0.2
+    path = ft.StraightPath(np.array([-0.2, -0.2]), np.array([0.7, 0.7]))
+    tr = transcribe(c.robot, path, b, "ed", options=ft.PlanOptions(grid=40))
+    dropped = _free({r.quantity: r for r in tr.canon}[Quantity.MOTOR_ANGLE])
+    assert list(dropped) == [True, True, False, False]
+    full = {r.quantity: r for r in _rows(tr)}
+    ang, dfl = full[Quantity.MOTOR_ANGLE], full[Quantity.ELASTIC_DEFLECTION]
+    rng = np.random.default_rng(4)
+    n = tr.u.size
+    held = 0
+    for _ in range(40):
+        x = (rng.uniform(0.01, 4.0, n), rng.uniform(-60, 60, n), rng.uniform(-500, 500, n),
+             rng.uniform(-5e3, 5e3, n))
+        va, vd = evaluate_any([ang.form, dfl.form], *x)
+        j1 = slice(0, 2)                     # (joint 1's two motors)
+        ok_d = np.all((vd[:, j1] >= dfl.lower[:, j1]) & (vd[:, j1] <= dfl.upper[:, j1]),
+                      axis=1)
+        tol = 1e-12 * np.maximum(1.0, np.abs(ang.upper[:, j1]))
+        ok_a = np.all((va[:, j1] >= ang.lower[:, j1] - tol)
+                      & (va[:, j1] <= ang.upper[:, j1] + tol), axis=1)
+        assert np.all(ok_a[ok_d])
+        held += int(ok_d.sum())
+    assert held > 100                     # (the test saw states inside the kept bound)

@@ -337,16 +337,21 @@ def qbmove_plan(case, qbmove_robot):
     return ft.plan(qbmove_robot, case.path, case.bounds, "ed")
 
 
-def test_banded_and_ipopt_agree_on_the_nonlinear_nlp(case, qbmove_robot):
-    # one NLP, on the grid's own points: a refinement adds the dense peaks of each solver's
-    # own solution, points ~1e-7 apart in T, so neither refines nor estimates
-    one = dict(refinements=0, accuracy=False)
-    bd, ip = (ft.plan(qbmove_robot, case.path, case.bounds, "ed",
-                      options=ft.PlanOptions(solver=solver, **one))
-              for solver in ("banded", "ipopt"))
+@pytest.mark.parametrize("one_nlp", [True, False])
+def test_banded_and_ipopt_agree_on_the_nonlinear_nlp(case, qbmove_robot, qbmove_plan, one_nlp):
+    # the same NLP, two solvers at tol 1e-9 (IPOPT with d = h(E) lifted): ~1e-9.  One NLP
+    # on the grid's own points (no refinement, no estimate), and the whole default plan:
+    # its refinement adds the same points after either solver (the overshoots it adds
+    # beside a bad peak are those above 1 + 1e-4, far above the solvers' round-off)
+    opts = dict(refinements=0, accuracy=False) if one_nlp else {}
+    ip = ft.plan(qbmove_robot, case.path, case.bounds, "ed",
+                 options=ft.PlanOptions(solver="ipopt", **opts))
+    bd = ft.plan(qbmove_robot, case.path, case.bounds, "ed",
+                 options=ft.PlanOptions(**opts)) if one_nlp else qbmove_plan
     assert bd.status is ip.status and bd.b is not None and ip.b is not None
+    assert not one_nlp or bd.status is ft.Status.OPTIMAL or bd.status is ft.Status.BOUND_EXCEEDED
+    assert one_nlp or bd.status is ft.Status.OPTIMAL
     assert (bd.solver, ip.solver) == ("banded", "ipopt")
-    # the same NLP, two solvers at tol 1e-9 (IPOPT with d = h(E) lifted): ~1e-9
     assert bd.duration == pytest.approx(ip.duration, rel=1e-8)
 
 

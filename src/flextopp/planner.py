@@ -69,8 +69,11 @@ REFINE_SHARE = 0.5
 
 
 #: how far (in intervals of the grid) beside a peak that exceeds the refinement's level an
-#: overshoot of a bound is added to the constraint sampling with it
+#: overshoot of a bound is added to the constraint sampling with it, and from what level
+#: on (1 + ARC_SHARE * dense_tolerance: 1e-4 by default, far above the solvers' own
+#: round-off, so that two solvers of one NLP refine it alike)
 ARC_INTERVALS = 3
+ARC_SHARE = 0.1
 
 
 def _beside(grid: Grid, u: np.ndarray, bad: np.ndarray) -> np.ndarray:
@@ -156,7 +159,8 @@ def _solve_refined(tr: Transcription, constrained: tuple[Quantity, ...],
             break      # (tr stays the transcription this solution was computed on)
         # an overshoot beside a bad peak is the same active arc: pinned alone, the worst
         # peaks move to the arc's other intervals (a round of refinement each)
-        bad |= _beside(grid, ud, bad) & dense.steers & (worst > 1.0)
+        bad |= (_beside(grid, ud, bad) & dense.steers
+                & (worst > 1.0 + ARC_SHARE * opts.dense_tolerance))
         extra_u = ud[bad] if extra_u is None else np.concatenate([extra_u, ud[bad]])
         tr = tr.resample(extra_u)
     if it > 0 and status is Status.INFEASIBLE:

@@ -595,7 +595,7 @@ def _replanned(plan: Plan, ref: SampledTrajectory, plant: _Plant, x: np.ndarray,
         keep = r.t < ((e - a) * dt if e is not None else np.inf) - 1e-12
         t_ref.append(a * dt + r.t[keep]); s_ref.append(r.s[keep]); q_ref.append(r.q[keep])
     X_all = np.concatenate(Xs)
-    TAU_all = np.concatenate(TAUs + [control(k * dt - since * dt, x)[None, :]])
+    TAU_all = np.concatenate(TAUs + [control((k - since) * dt, x)[None, :]])
     return _Executed(X_all, TAU_all, np.concatenate(t_ref), np.concatenate(s_ref),
                      np.concatenate(q_ref), since * dt + cur.duration, tuple(seconds), failures,
                      late)

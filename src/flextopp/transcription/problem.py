@@ -168,10 +168,9 @@ def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
                 if not (np.all(v >= lower[lin_seen]) and np.all(v <= upper[lin_seen])):
                     return False
             v = lin_values(k, slice(None))
-            over = np.maximum(lower - v, v - upper)
-            j = int(np.argmax(over))
-            if over[j] > 0:
-                lin_seen = np.array([j])
+            bad = ~((v >= lower) & (v <= upper))        # (NaN fails, as it always did)
+            if bad.any():
+                lin_seen = np.array([_most_violated(v, lower, upper, bad)])
                 return False
         if springs:
             if spr_seen is not None:
@@ -180,11 +179,10 @@ def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
                 if not (np.all(v >= s_lo[pts]) and np.all(v <= s_hi[pts])):
                     return False
             v = srows.values_from_inner(spring_inner(k, slice(None)))
-            over = np.maximum(s_lo - v, v - s_hi).max(axis=1)
-            j = int(np.argmax(over))
-            if over[j] > 0:
+            bad = ~((v >= s_lo) & (v <= s_hi))
+            if bad.any():
                 if srows.compiled is not None:
-                    pts = np.array([j])
+                    pts = np.array([_most_violated(v, s_lo, s_hi, bad) // v.shape[1]])
                     spr_seen = (pts, srows.compiled.at(pts))
                 return False
         return True
@@ -205,6 +203,13 @@ def _constant_guess(canon: list[CanonicalConstraint], u: np.ndarray) -> float:
         mid = np.sqrt(lo * hi)
         lo, hi = (mid, hi) if feasible(mid) else (lo, mid)
     return float(lo)
+
+
+def _most_violated(v: np.ndarray, lo: np.ndarray, hi: np.ndarray, bad: np.ndarray) -> int:
+    """The flat index of the value of ``v`` farthest outside [lo, hi] (a value that is not a
+    number first) among the ``bad`` ones."""
+    over = np.where(bad, np.maximum(lo - v, v - hi), -np.inf)
+    return int(np.argmax(np.where(np.isnan(over) & bad, np.inf, over)))
 
 
 @dataclass
