@@ -299,8 +299,7 @@ def spring_form(quantity: Quantity, pd: ProjectedDynamics, robot: Robot) -> Spri
         B, q_path = B[cols], q_path[:, cols]
         springs = tuple(springs[j] for j in cols)
         offset = np.zeros((3, N, len(cols)))    # theta_i - theta_eq and its u-derivatives
-        offset[0] = [sp.offset(int(sd)) if isinstance(sp, AntagonisticPair) else 0.0
-                     for sp, sd in zip(springs, sides)]
+        offset[0] = robot.motor_offsets
         pair_col = sides != 0
         if robot.scheduled:
             sched = _schedule(pd, springs, sides)

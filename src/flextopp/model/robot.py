@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InvalidInputError, RobotModelError
+from .pairs import AntagonisticPair
 from .springs import LinearSpring, Spring, check_springs
 
 __all__ = ["Robot", "example_robot_data_dir", "check_joint_vector"]
@@ -157,6 +158,14 @@ class Robot:
         (theta_i = theta_eq + side * preset)."""
         return np.array([side for s in self.springs
                          for side in ((0,) if s.motors == 1 else (1, -1))], dtype=np.int64)
+
+    @property
+    def motor_offsets(self) -> np.ndarray:
+        """Per motor column: theta_i - theta_eq, side * preset for the motors of a pair (its
+        constant preset, or its schedule's first), 0 for a joint's only motor."""
+        return np.array([s.offset(side) if isinstance(s, AntagonisticPair) else 0.0
+                         for s in self.springs
+                         for side in ((0,) if s.motors == 1 else (1, -1))], dtype=float)
 
     @property
     def motor_names(self) -> list[str]:

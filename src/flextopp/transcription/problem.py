@@ -20,7 +20,6 @@ from ..core.monomials import FACTORS, INDEX
 from ..core.elastic import SpringForm, SpringRows
 from ..core.quantities import LinearForm, Quantity, needs_dynamics
 from ..errors import InvalidInputError, PathError
-from ..model.pairs import AntagonisticPair
 from ..model.robot import Robot
 from ..options import PlanOptions
 from ..path import EndClusteredPath, Path, check_s
@@ -91,10 +90,7 @@ def _canonical(robot: Robot, path: EndClusteredPath, cons: list[AnyConstraint],
         out = drop_implied(out, pd.q, robot.springs)
     elif not robot.scheduled:   # (per motor, in the pair's own deflection)
         cols = robot.motor_joints
-        offsets = np.array([sp.offset(int(side)) if isinstance(sp, AntagonisticPair) else 0.0
-                            for sp, side in zip((robot.springs[j] for j in cols),
-                                                robot.motor_sides)])
-        out = drop_implied_motors(out, pd.q[:, cols], cols, offsets)
+        out = drop_implied_motors(out, pd.q[:, cols], cols, robot.motor_offsets)
     rows = boundary_rows(path, u, start, end)
     return out if rows is None else out + [rows]
 
